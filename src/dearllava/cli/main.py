@@ -1,0 +1,70 @@
+"""``dearllava`` entry point. Each subcommand module exposes ``register(subparsers)``.
+
+Library errors (:class:`dearllava.errors.DearLlavaError`, missing files) become one readable line on
+stderr and exit code 2; Ctrl-C exits with 130.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+
+# Subcommand modules, in the order they appear in --help. A module that fails to import (e.g. an
+# optional dependency missing) is reported when its command is used, not at start-up.
+SUBCOMMAND_MODULES = [
+    "dearllava.cli.demo",
+    "dearllava.cli.navigate",
+    "dearllava.cli.data",
+    "dearllava.cli.collect",
+    "dearllava.cli.world",
+    "dearllava.cli.train",
+    "dearllava.cli.eval",
+    "dearllava.cli.model",
+    "dearllava.cli.results",
+]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="dearllava",
+        description="Depth-aware vision-language agent for closed-loop robot navigation.",
+    )
+    parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in SUBCOMMAND_MODULES:
+        try:
+            module = importlib.import_module(name)
+        except ModuleNotFoundError as exc:
+            if exc.name == name:  # module not written (yet): skip quietly
+                continue
+            raise
+        module.register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    from dearllava.errors import DearLlavaError
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(
+        level=logging.DEBUG if args.verbose else logging.INFO, format="%(levelname)s %(name)s: %(message)s"
+    )
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 1
+    try:
+        rc = args.func(args)
+    except KeyboardInterrupt:
+        print("dearllava: interrupted", file=sys.stderr)
+        return 130
+    except (DearLlavaError, FileNotFoundError, NotADirectoryError, IsADirectoryError) as exc:
+        print(f"dearllava {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    return int(rc or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
