@@ -1,0 +1,167 @@
+"""iPlanner's imperative loss, with per-sample cost maps.
+
+``L = alpha * C_obs + beta * C_goal + gamma * C_motion + fear_weight * L_fear (+ height_weight * C_height)``
+
+* ``C_obs``: cost-map value at every trajectory point (base -> world by the sample's odometry),
+  summed over the points, averaged over the batch.
+* ``C_goal``: ``log(1 + ||goal - last point||)``, averaged over the batch.
+* ``C_motion``: ``sum_k | ds_ref - ds_k |`` where ``ds_k`` are the prediction's point spacings and
+  ``ds_ref`` the spacings of an evenly spaced straight path to the goal with the same number of
+  points; averaged over the batch.
+* ``L_fear``: binary cross-entropy of the predicted collision probability ``mu`` against labels
+  that are 1 when the maximum cost over the trajectory points (the origin excluded) within the
+  first ``fear_ahead_dist`` metres of path length exceeds ``obstacle_threshold``. With the cost
+  scale of :mod:`dearllava.costmap.build`, 0.5 means the robot's body touches an obstacle.
+* ``C_height`` (optional, off by default): ``|z_world - ground(x, y)|`` summed over points.
+
+Divisions and norms are guarded so that finite inputs never give NaN values or gradients.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import torch
+import torch.nn.functional as F
+
+from dearllava.costmap.lookup import CostMapBank
+from dearllava.errors import ConfigError
+from dearllava.geometry.frames import pose7_to_matrix_torch, transform_points_torch
+from dearllava.geometry.spline import straight_reference
+
+_NORM_EPS2 = 1e-18  # added under square roots: makes d||x||/dx finite (zero) at x = 0
+
+
+@dataclass
+class ImperativeLossConfig:
+    """Weights and thresholds of the imperative loss (defaults: the paper's / iPlanner's values).
+
+    Attributes:
+        alpha: obstacle-cost weight (0.5).
+        beta: goal weight (5.0).
+        gamma: motion-smoothness weight (2.0).
+        fear_weight: lambda, weight of the fear BCE (1.0).
+        fear_ahead_dist: path length (metres) inspected for the fear label (2.0).
+        obstacle_threshold: cost above which a point counts as a collision (0.5).
+        height_weight: optional terrain-height term weight (0.0 = off; needs ground layers).
+        cost_mode: cost-map interpolation, "bicubic" (iPlanner) or "bilinear".
+        fear_eps: mu is clamped to ``[eps, 1 - eps]`` inside the BCE.
+    """
+
+    alpha: float = 0.5
+    beta: float = 5.0
+    gamma: float = 2.0
+    fear_weight: float = 1.0
+    fear_ahead_dist: float = 2.0
+    obstacle_threshold: float = 0.5
+    height_weight: float = 0.0
+    cost_mode: str = "bicubic"
+    fear_eps: float = 1e-6
+
+    def __post_init__(self) -> None:
+        if self.cost_mode not in ("bicubic", "bilinear"):
+            raise ConfigError(f"cost_mode must be 'bicubic' or 'bilinear', got {self.cost_mode!r}")
+        if not 0 < self.fear_eps < 0.5:
+            raise ConfigError(f"fear_eps must be in (0, 0.5), got {self.fear_eps}")
+
+
+@dataclass
+class LossTerms:
+    """Every loss term as a scalar tensor (``fear_labels``: ``[B]`` float 0/1, no gradient)."""
+
+    total: torch.Tensor
+    obstacle: torch.Tensor
+    goal: torch.Tensor
+    motion: torch.Tensor
+    fear: torch.Tensor
+    height: torch.Tensor
+    fear_labels: torch.Tensor
+
+    def as_dict(self) -> dict[str, float]:
+        """Scalar terms as Python floats for logging (``fear_labels`` as their mean)."""
+        return {f.name: float(getattr(self, f.name).detach().float().mean()) for f in fields(self)}
+
+
+def _safe_norm(x: torch.Tensor, dim: int = -1) -> torch.Tensor:
+    return torch.sqrt((x * x).sum(dim) + _NORM_EPS2)
+
+
+def _check_shapes(trajectory, fear, goal, odom) -> torch.Tensor:
+    if trajectory.dim() != 3 or trajectory.shape[-1] != 3 or trajectory.shape[1] < 2:
+        raise ConfigError(f"trajectory must be [B, M>=2, 3], got {tuple(trajectory.shape)}")
+    B = trajectory.shape[0]
+    fear = fear.reshape(-1)
+    if fear.shape[0] != B:
+        raise ConfigError(f"fear must have B={B} entries, got {tuple(fear.shape)}")
+    if tuple(goal.shape) != (B, 3):
+        raise ConfigError(f"goal must be [B, 3] (base frame), got {tuple(goal.shape)}")
+    if tuple(odom.shape) != (B, 7):
+        raise ConfigError(f"odom must be [B, 7] (x, y, z, qx, qy, qz, qw), got {tuple(odom.shape)}")
+    return fear
+
+
+def fear_labels_from_costs(costs: torch.Tensor, spacing: torch.Tensor, ahead_dist: float,
+                           threshold: float) -> torch.Tensor:
+    """Collision labels ``[B]``: max cost over points 1..M-1 whose path length is <= ``ahead_dist``.
+
+    ``costs``: ``[B, M]`` per-point cost; ``spacing``: ``[B, M-1]`` distances between points (metres).
+    """
+    with torch.no_grad():
+        arc = torch.cumsum(spacing, dim=1)  # path length from the origin to points 1..M-1
+        ahead = torch.where(arc <= ahead_dist, costs[:, 1:], torch.zeros_like(arc))
+        return (ahead.max(dim=1).values > threshold).to(costs.dtype)
+
+
+def imperative_loss(
+    trajectory: torch.Tensor,
+    fear: torch.Tensor,
+    goal: torch.Tensor,
+    odom: torch.Tensor,
+    bank: CostMapBank,
+    map_index,
+    config: ImperativeLossConfig | None = None,
+) -> LossTerms:
+    """The imperative loss of a batch of predicted trajectories.
+
+    Args:
+        trajectory: ``[B, M, 3]`` predicted path, robot base frame of each sample, metres.
+        fear: ``[B]`` (or ``[B, 1]``) predicted collision probability mu in [0, 1].
+        goal: ``[B, 3]`` goal in the same base frame, metres.
+        odom: ``[B, 7]`` ``T_world_base`` as ``[x, y, z, qx, qy, qz, qw]``.
+        bank: the cost maps; ``map_index`` ``[B]`` (or an int) selects each sample's map.
+        config: weights; default :class:`ImperativeLossConfig`.
+
+    Returns:
+        :class:`LossTerms` with the total and every (unweighted) term.
+    """
+    config = config or ImperativeLossConfig()
+    fear = _check_shapes(trajectory, fear, goal, odom)
+    dtype = trajectory.dtype
+    goal = goal.to(dtype)
+    B, M, _ = trajectory.shape
+
+    T_world_base = pose7_to_matrix_torch(odom.to(dtype))
+    world = transform_points_torch(T_world_base, trajectory)
+    costs = bank.cost(world, map_index, mode=config.cost_mode)  # [B, M]
+    obstacle = costs.sum(dim=1).mean()
+
+    goal_term = torch.log1p(_safe_norm(goal - trajectory[:, -1])).mean()
+
+    spacing = _safe_norm(trajectory[:, 1:] - trajectory[:, :-1])  # [B, M-1]
+    reference = straight_reference(goal, M)
+    ref_spacing = _safe_norm(reference[:, 1:] - reference[:, :-1])
+    motion = (ref_spacing - spacing).abs().sum(dim=1).mean()
+
+    labels = fear_labels_from_costs(costs, spacing, config.fear_ahead_dist, config.obstacle_threshold)
+    mu = fear.to(dtype).clamp(config.fear_eps, 1.0 - config.fear_eps)
+    fear_term = F.binary_cross_entropy(mu, labels)
+
+    if config.height_weight > 0:
+        ground = bank.ground(world, map_index, mode="bilinear")
+        height = (world[..., 2] - ground).abs().sum(dim=1).mean()
+    else:
+        height = torch.zeros((), dtype=dtype, device=trajectory.device)
+
+    total = (config.alpha * obstacle + config.beta * goal_term + config.gamma * motion
+             + config.fear_weight * fear_term + config.height_weight * height)
+    return LossTerms(total, obstacle, goal_term, motion, fear_term, height, labels)
