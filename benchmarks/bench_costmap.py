@@ -18,7 +18,7 @@ from dearllava.costmap import CostMapConfig, costmap_from_occupancy
 def random_box_world(size_m: float, resolution: float, boxes: int, seed: int) -> np.ndarray:
     """Occupancy ``[n, n]`` with ``boxes`` random axis-aligned boxes of 0.2 - 3 m sides."""
     rng = np.random.default_rng(seed)
-    n = int(round(size_m / resolution))
+    n = round(size_m / resolution)
     occ = np.zeros((n, n), dtype=bool)
     for _ in range(boxes):
         w, h = (rng.uniform(0.2, 3.0, 2) / resolution).astype(int) + 1
@@ -42,7 +42,9 @@ def main() -> None:
         t0 = time.perf_counter()
         cm = costmap_from_occupancy(occ, (-args.size / 2, -args.size / 2), args.resolution, config)
         times.append(time.perf_counter() - t0)
-    print(f"grid {cm.shape[0]}x{cm.shape[1]}, occupied {occ.mean():.1%}, build times {[round(t, 3) for t in times]}")
+    print(
+        f"grid {cm.shape[0]}x{cm.shape[1]}, occupied {occ.mean():.1%}, build times {[round(t, 3) for t in times]}"
+    )
     print(f"median {statistics.median(times):.3f} s")
 
 

@@ -63,7 +63,9 @@ def test_costmap_from_point_clouds_band_and_ground():
     rng = np.random.default_rng(0)
     floor_xy = rng.uniform(-3, 3, size=(20000, 2))
     floor = np.column_stack([floor_xy, np.full(len(floor_xy), 0.1)])  # floor at z = 0.1
-    pillar = np.column_stack([rng.uniform(0.8, 1.2, 2000), rng.uniform(-0.2, 0.2, 2000), rng.uniform(0.1, 1.0, 2000)])
+    pillar = np.column_stack(
+        [rng.uniform(0.8, 1.2, 2000), rng.uniform(-0.2, 0.2, 2000), rng.uniform(0.1, 1.0, 2000)]
+    )
     overhang = np.column_stack([rng.uniform(-2, -1.6, 500), rng.uniform(-2, -1.6, 500), np.full(500, 2.5)])
     obstacles, free = split_terrain(np.concatenate([floor, pillar, overhang]), CostMapConfig(ground_z=0.1))
     assert len(obstacles) < 2000 and len(free) > 19000  # overhang and low pillar points are not obstacles

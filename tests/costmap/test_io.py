@@ -2,15 +2,27 @@ import numpy as np
 import pytest
 import torch
 
-from dearllava.costmap import CostMap, CostMapBank, load_npz, read_iplanner_maps, save_npz, write_iplanner_maps
+from dearllava.costmap import (
+    CostMap,
+    CostMapBank,
+    load_npz,
+    read_iplanner_maps,
+    save_npz,
+    write_iplanner_maps,
+)
 from dearllava.errors import DataFormatError
 
 
 def _map(seed=0, with_esdf=True):
     rng = np.random.default_rng(seed)
-    return CostMap(rng.uniform(0, 4, (12, 9)).astype(np.float32), 0.05, (-3.125, 7.3),
-                   esdf=rng.normal(size=(12, 9)).astype(np.float32) if with_esdf else None,
-                   ground=rng.normal(size=(12, 9)).astype(np.float32), clear_dist=1.0)
+    return CostMap(
+        rng.uniform(0, 4, (12, 9)).astype(np.float32),
+        0.05,
+        (-3.125, 7.3),
+        esdf=rng.normal(size=(12, 9)).astype(np.float32) if with_esdf else None,
+        ground=rng.normal(size=(12, 9)).astype(np.float32),
+        clear_dist=1.0,
+    )
 
 
 def test_iplanner_files_round_trip(tmp_path):

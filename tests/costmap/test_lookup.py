@@ -8,8 +8,13 @@ from dearllava.errors import ConfigError
 
 def _random_map(nx, ny, res, origin, seed):
     rng = np.random.default_rng(seed)
-    return CostMap(rng.uniform(0, 3, (nx, ny)).astype(np.float32), res, origin,
-                   esdf=rng.normal(size=(nx, ny)).astype(np.float32), ground=rng.normal(size=(nx, ny)))
+    return CostMap(
+        rng.uniform(0, 3, (nx, ny)).astype(np.float32),
+        res,
+        origin,
+        esdf=rng.normal(size=(nx, ny)).astype(np.float32),
+        ground=rng.normal(size=(nx, ny)),
+    )
 
 
 @pytest.mark.parametrize("mode", ["bilinear", "bicubic", "nearest"])
@@ -35,7 +40,9 @@ def test_outside_map_takes_border_value():
     cost = np.arange(12, dtype=np.float32).reshape(4, 3)
     bank = CostMapBank(CostMap(cost, 0.5, (0.0, 0.0)))
     pts = torch.tensor([[[-10.0, 0.25], [100.0, 1.25], [0.25, -7.0]]])
-    np.testing.assert_allclose(bank.cost(pts, mode="bilinear")[0].numpy(), [cost[0, 0], cost[3, 2], cost[0, 0]])
+    np.testing.assert_allclose(
+        bank.cost(pts, mode="bilinear")[0].numpy(), [cost[0, 0], cost[3, 2], cost[0, 0]]
+    )
 
 
 def test_per_sample_maps_of_different_shapes_in_one_batch():

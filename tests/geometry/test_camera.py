@@ -11,7 +11,9 @@ def test_iplanner_12_value_file(tmp_path):
     cam = PinholeCamera.from_iplanner_file(p)
     assert cam == IPLANNER_SIM_CAMERA
     assert (cam.width, cam.height) == (640, 360)
-    np.testing.assert_allclose(cam.to_iplanner_values(), [205.47, 0, 320.5, 0, 0, 205.47, 180.5, 0, 0, 0, 1, 0])
+    np.testing.assert_allclose(
+        cam.to_iplanner_values(), [205.47, 0, 320.5, 0, 0, 205.47, 180.5, 0, 0, 0, 1, 0]
+    )
 
 
 def test_iplanner_16_value_bracketed_file(tmp_path):
@@ -52,7 +54,7 @@ def test_projection_backprojection_round_trip():
 
 
 def test_points_behind_camera_are_nan():
-    uv, z = IPLANNER_SIM_CAMERA.project([[0.0, 0.0, -1.0], [0.0, 0.0, 2.0]])
+    uv, _ = IPLANNER_SIM_CAMERA.project([[0.0, 0.0, -1.0], [0.0, 0.0, 2.0]])
     assert np.isnan(uv[0]).all() and np.allclose(uv[1], [320.5, 180.5])
 
 

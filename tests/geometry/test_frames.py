@@ -61,8 +61,9 @@ def test_torch_matches_numpy_and_has_gradients():
     out = F.transform_points_torch(T, torch.tensor(pts))
     for b in range(4):
         np.testing.assert_allclose(T[b].detach().numpy(), F.pose7_to_matrix(poses[b]), atol=1e-12)
-        np.testing.assert_allclose(out[b].detach().numpy(), F.transform_points(F.pose7_to_matrix(poses[b]), pts[b]),
-                                   atol=1e-12)
+        np.testing.assert_allclose(
+            out[b].detach().numpy(), F.transform_points(F.pose7_to_matrix(poses[b]), pts[b]), atol=1e-12
+        )
     out.sum().backward()
     assert torch.isfinite(odom.grad).all() and odom.grad[:, :3].abs().sum() > 0
 

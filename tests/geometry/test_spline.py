@@ -14,8 +14,10 @@ def test_spline_passes_through_origin_and_keypoints():
 
 
 def test_spline_gradients_flow_to_keypoints():
-    kp = torch.tensor([[[1.0, 0.0, 0.0], [2.0, 0.5, 0.0], [3.0, 1.0, 0.0], [4.0, 1.0, 0.0], [5.0, 0.0, 0.0]]],
-                      requires_grad=True)
+    kp = torch.tensor(
+        [[[1.0, 0.0, 0.0], [2.0, 0.5, 0.0], [3.0, 1.0, 0.0], [4.0, 1.0, 0.0], [5.0, 0.0, 0.0]]],
+        requires_grad=True,
+    )
     traj = spline_trajectory(kp)
     traj[:, 15, 1].backward()  # a point between keypoints 1 and 2 (1-based)
     g = kp.grad[0, :, 1]

@@ -27,7 +27,9 @@ def test_terms_on_a_free_straight_path_are_zero():
     bank = CostMapBank([_disc_map([(20.0, 20.0)], 0.1)])  # no obstacle nearby
     goal = torch.tensor([[5.0, 0.0, 0.0]])
     traj = straight_reference(goal, 51)
-    terms = imperative_loss(traj, torch.tensor([0.5]), goal, torch.tensor([[0, 0, 0, 0, 0, 0, 1.0]]), bank, [0])
+    terms = imperative_loss(
+        traj, torch.tensor([0.5]), goal, torch.tensor([[0, 0, 0, 0, 0, 0, 1.0]]), bank, [0]
+    )
     assert terms.obstacle.item() == pytest.approx(0.0, abs=1e-6)
     assert terms.goal.item() == pytest.approx(0.0, abs=1e-6)
     assert terms.motion.item() == pytest.approx(0.0, abs=1e-5)
@@ -44,7 +46,12 @@ def test_goal_and_motion_values():
     assert terms.goal.item() == pytest.approx(math.log(3.0), rel=1e-6)
     assert terms.motion.item() == pytest.approx(10 * (0.4 - 0.2), rel=1e-5)
     cfg = ImperativeLossConfig()
-    expected = cfg.alpha * terms.obstacle + cfg.beta * terms.goal + cfg.gamma * terms.motion + cfg.fear_weight * terms.fear
+    expected = (
+        cfg.alpha * terms.obstacle
+        + cfg.beta * terms.goal
+        + cfg.gamma * terms.motion
+        + cfg.fear_weight * terms.fear
+    )
     assert terms.total.item() == pytest.approx(expected.item(), rel=1e-6)
 
 
@@ -61,8 +68,12 @@ def test_fear_labels_only_look_ahead_and_use_per_sample_maps():
     expected_bce = (-math.log(0.9) - 2 * math.log(0.1)) / 3
     assert terms.fear.item() == pytest.approx(expected_bce, rel=1e-5)
     # the far obstacle still costs something, the empty map nothing
-    per_sample = [imperative_loss(traj[i:i + 1], torch.tensor([0.9]), goal[i:i + 1], odom[i:i + 1], bank, [i]).obstacle
-                  for i in range(3)]
+    per_sample = [
+        imperative_loss(
+            traj[i : i + 1], torch.tensor([0.9]), goal[i : i + 1], odom[i : i + 1], bank, [i]
+        ).obstacle
+        for i in range(3)
+    ]
     assert per_sample[0] > 1.0 and per_sample[1] > 1.0 and per_sample[2].item() == 0.0
     assert terms.obstacle.item() == pytest.approx(sum(p.item() for p in per_sample) / 3, rel=1e-5)
 
@@ -97,8 +108,15 @@ def test_height_term_measures_distance_to_ground():
     bank = CostMapBank([cm])
     goal = torch.tensor([[3.0, 0.0, 0.0]])
     traj = straight_reference(goal, 31)
-    terms = imperative_loss(traj, torch.tensor([0.5]), goal, torch.tensor([[0, 0, 0, 0, 0, 0, 1.0]]), bank, 0,
-                            ImperativeLossConfig(height_weight=1.0))
+    terms = imperative_loss(
+        traj,
+        torch.tensor([0.5]),
+        goal,
+        torch.tensor([[0, 0, 0, 0, 0, 0, 1.0]]),
+        bank,
+        0,
+        ImperativeLossConfig(height_weight=1.0),
+    )
     assert terms.height.item() == pytest.approx(31 * 0.2, rel=1e-4)
 
 
@@ -110,7 +128,11 @@ def test_direct_trajectory_optimisation_leaves_obstacle_and_reaches_goal():
     odom = torch.tensor(matrix_to_pose7(T_wb), dtype=torch.float32)[None]
     goal = torch.tensor([[6.0, 0.0, 0.0]])
     # initial keypoints on the straight line, short of the goal: through the obstacle
-    kp = torch.stack([torch.tensor([0.8 * (k + 1), 0.0, 0.0]) for k in range(5)])[None].clone().requires_grad_(True)
+    kp = (
+        torch.stack([torch.tensor([0.8 * (k + 1), 0.0, 0.0]) for k in range(5)])[None]
+        .clone()
+        .requires_grad_(True)
+    )
     opt = torch.optim.Adam([kp], lr=0.05)
     fear = torch.tensor([0.5])
 
@@ -129,7 +151,9 @@ def test_direct_trajectory_optimisation_leaves_obstacle_and_reaches_goal():
     end_max_cost = bank.cost(transform_points_torch_np(T_wb, traj1), 0).max().item()
     goal_dist0 = (goal - traj0[:, -1]).norm().item()
     goal_dist1 = (goal - traj1[:, -1]).norm().item()
-    assert start.obstacle.item() > 10.0 and start_max_cost > 1.0 and goal_dist0 == pytest.approx(2.0, abs=1e-5)
+    assert (
+        start.obstacle.item() > 10.0 and start_max_cost > 1.0 and goal_dist0 == pytest.approx(2.0, abs=1e-5)
+    )
     assert end.obstacle.item() < 0.2 * start.obstacle.item()
     assert end_max_cost < 0.5  # no point touches the obstacle any more
     assert goal_dist1 < 0.3

@@ -63,7 +63,9 @@ class CostMapConfig:
         if not self.resolution > 0:
             raise ConfigError(f"CostMapConfig.resolution must be > 0, got {self.resolution}")
         if self.robot_radius < 0 or not self.safety_margin > 0 or self.smoothing_sigma < 0:
-            raise ConfigError("CostMapConfig: need robot_radius >= 0, safety_margin > 0, smoothing_sigma >= 0")
+            raise ConfigError(
+                "CostMapConfig: need robot_radius >= 0, safety_margin > 0, smoothing_sigma >= 0"
+            )
         if not self.obstacle_z_max > self.obstacle_z_min:
             raise ConfigError("CostMapConfig: obstacle_z_max must exceed obstacle_z_min")
 
@@ -208,8 +210,14 @@ def costmap_from_point_clouds(
 
     esdf = signed_esdf(occupied, res)
     cost = cost_from_esdf(esdf, config, res)
-    return CostMap(cost, res, (float(origin[0]), float(origin[1])), esdf=esdf, ground=ground.astype(np.float32),
-                   clear_dist=config.clear_dist)
+    return CostMap(
+        cost,
+        res,
+        (float(origin[0]), float(origin[1])),
+        esdf=esdf,
+        ground=ground.astype(np.float32),
+        clear_dist=config.clear_dist,
+    )
 
 
 def _as_points(points, what: str) -> np.ndarray:

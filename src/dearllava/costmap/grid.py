@@ -96,7 +96,12 @@ class CostMap:
     def contains(self, xy) -> np.ndarray:
         """Boolean ``[...]``: world points inside the grid's extent."""
         ij = self.world_to_index(xy)
-        return (ij[..., 0] >= 0) & (ij[..., 0] < self.shape[0]) & (ij[..., 1] >= 0) & (ij[..., 1] < self.shape[1])
+        return (
+            (ij[..., 0] >= 0)
+            & (ij[..., 0] < self.shape[0])
+            & (ij[..., 1] >= 0)
+            & (ij[..., 1] < self.shape[1])
+        )
 
     def value_at(self, xy, layer: str = "cost") -> np.ndarray:
         """Value of the cell containing each world point ``[..., 2]`` (no interpolation).

@@ -53,7 +53,9 @@ def _default_cloud(costmap: CostMap) -> np.ndarray:
     return np.column_stack([xy, z])
 
 
-def write_iplanner_maps(env_dir, name: str, costmap: CostMap, cloud: np.ndarray | None = None) -> dict[str, Path]:
+def write_iplanner_maps(
+    env_dir, name: str, costmap: CostMap, cloud: np.ndarray | None = None
+) -> dict[str, Path]:
     """Write ``costmap`` as iPlanner map files under ``env_dir/maps``; returns the written paths.
 
     ``cloud``: ``[N, 3]`` world points for ``_cloud.txt``; default: obstacle-boundary cell centres.
@@ -103,7 +105,9 @@ def read_iplanner_params(path) -> tuple[float, float, float, float]:
         raise DataFormatError(f"{path}: map params file not found")
     lines = path.read_text().splitlines()
     if len(lines) < 4:
-        raise DataFormatError(f"{path}: expected 4 lines (voxel_size, start_x, start_y, clear_dist), got {len(lines)}")
+        raise DataFormatError(
+            f"{path}: expected 4 lines (voxel_size, start_x, start_y, clear_dist), got {len(lines)}"
+        )
     values = []
     for lineno, what in enumerate(("voxel_size", "start_x", "start_y", "clear_dist"), start=1):
         try:
@@ -142,8 +146,13 @@ def save_npz(path, costmap: CostMap) -> Path:
     """Save a cost map as a compressed ``.npz`` (all layers and parameters)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    arrays = {"format": np.array(NPZ_FORMAT), "cost": costmap.cost, "resolution": np.float64(costmap.resolution),
-              "origin": np.asarray(costmap.origin, dtype=np.float64), "clear_dist": np.float64(costmap.clear_dist)}
+    arrays = {
+        "format": np.array(NPZ_FORMAT),
+        "cost": costmap.cost,
+        "resolution": np.float64(costmap.resolution),
+        "origin": np.asarray(costmap.origin, dtype=np.float64),
+        "clear_dist": np.float64(costmap.clear_dist),
+    }
     for layer in ("esdf", "ground"):
         if getattr(costmap, layer) is not None:
             arrays[layer] = getattr(costmap, layer)
@@ -162,8 +171,11 @@ def load_npz(path) -> CostMap:
             if "format" not in z or str(z["format"]) != NPZ_FORMAT:
                 raise DataFormatError(f"{path}: not a {NPZ_FORMAT} file")
             return CostMap(
-                z["cost"], float(z["resolution"]), tuple(z["origin"].tolist()),
-                esdf=z["esdf"] if "esdf" in z else None, ground=z["ground"] if "ground" in z else None,
+                z["cost"],
+                float(z["resolution"]),
+                tuple(z["origin"].tolist()),
+                esdf=z.get("esdf"),
+                ground=z.get("ground"),
                 clear_dist=float(z["clear_dist"]),
             )
     except (OSError, ValueError, KeyError) as exc:

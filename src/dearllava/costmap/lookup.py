@@ -16,7 +16,7 @@ different shapes and resolutions; samples are grouped by map and each group is o
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import torch
 import torch.nn.functional as F
@@ -48,17 +48,20 @@ class CostMapBank:
             grids = []
             for m in self.maps:
                 arr = getattr(m, layer)
-                grids.append(None if arr is None else torch.as_tensor(arr.T.copy(), device=self.device)[None, None])
+                grids.append(
+                    None if arr is None else torch.as_tensor(arr.T.copy(), device=self.device)[None, None]
+                )
             self._grids[layer] = grids
         self._origin = torch.tensor([m.origin for m in self.maps], dtype=torch.float64, device=self.device)
         self._res = torch.tensor([m.resolution for m in self.maps], dtype=torch.float64, device=self.device)
-        self._half = torch.tensor([[m.shape[0] / 2.0, m.shape[1] / 2.0] for m in self.maps], dtype=torch.float64,
-                                  device=self.device)
+        self._half = torch.tensor(
+            [[m.shape[0] / 2.0, m.shape[1] / 2.0] for m in self.maps], dtype=torch.float64, device=self.device
+        )
 
     def __len__(self) -> int:
         return len(self.maps)
 
-    def to(self, device: torch.device | str) -> "CostMapBank":
+    def to(self, device: torch.device | str) -> CostMapBank:
         """A copy of the bank on another device."""
         return CostMapBank(self.maps, device)
 
@@ -76,10 +79,16 @@ class CostMapBank:
 
     def has_layer(self, layer: str, map_index=None) -> bool:
         """Whether every map (or every map in ``map_index``) has the layer."""
-        idx = range(len(self.maps)) if map_index is None else torch.as_tensor(map_index).reshape(-1).unique().tolist()
+        idx = (
+            range(len(self.maps))
+            if map_index is None
+            else torch.as_tensor(map_index).reshape(-1).unique().tolist()
+        )
         return all(self._grids[layer][int(i)] is not None for i in idx)
 
-    def sample(self, layer: str, points_world: torch.Tensor, map_index=None, mode: str = "bicubic") -> torch.Tensor:
+    def sample(
+        self, layer: str, points_world: torch.Tensor, map_index=None, mode: str = "bicubic"
+    ) -> torch.Tensor:
         """Interpolated ``layer`` values ``[B, N]`` at world points ``[B, N, 2|3]`` (metres).
 
         ``map_index``: ``[B]`` integers into the bank (or one int, or None for map 0).
@@ -109,7 +118,9 @@ class CostMapBank:
             h = (p.to(torch.float64) - self._origin[m]) / self._res[m]
             g = ((h - self._half[m]) / self._half[m]).to(dtype)
             image = grid.to(dtype).expand(p.shape[0], -1, -1, -1)
-            vals = F.grid_sample(image, g[:, None], mode=mode, padding_mode="border", align_corners=False)[:, 0, 0]
+            vals = F.grid_sample(image, g[:, None], mode=mode, padding_mode="border", align_corners=False)[
+                :, 0, 0
+            ]
             if len(groups) == 1:
                 return vals
             if out is None:

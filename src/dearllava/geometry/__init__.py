@@ -19,8 +19,8 @@ from dearllava.geometry.spline import spline_trajectory, straight_reference
 
 __all__ = [
     "IPLANNER_SIM_CAMERA",
-    "PinholeCamera",
     "R_BASEALIGNED_FROM_OPTICAL",
+    "PinholeCamera",
     "camera_mount",
     "extrinsic7_to_matrix",
     "invert_transform",

@@ -31,7 +31,9 @@ def parse_intrinsic_values(values, source: str = "intrinsics") -> np.ndarray:
     else:
         raise DataFormatError(f"{source}: expected 9, 12 or 16 intrinsic values, got {v.size}")
     if not np.isfinite(K).all() or K[0, 0] <= 0 or K[1, 1] <= 0 or abs(K[2, 2] - 1.0) > 1e-6:
-        raise DataFormatError(f"{source}: not a valid pinhole matrix (need fx, fy > 0 and K[2,2] = 1): {v.tolist()}")
+        raise DataFormatError(
+            f"{source}: not a valid pinhole matrix (need fx, fy > 0 and K[2,2] = 1): {v.tolist()}"
+        )
     return K
 
 
@@ -59,17 +61,22 @@ class PinholeCamera:
     def K_inv(self) -> np.ndarray:
         """Inverse of :attr:`K` (closed form)."""
         return np.array(
-            [[1.0 / self.fx, 0.0, -self.cx / self.fx], [0.0, 1.0 / self.fy, -self.cy / self.fy], [0.0, 0.0, 1.0]]
+            [
+                [1.0 / self.fx, 0.0, -self.cx / self.fx],
+                [0.0, 1.0 / self.fy, -self.cy / self.fy],
+                [0.0, 0.0, 1.0],
+            ]
         )
 
     @classmethod
-    def from_K(cls, K, width: int, height: int) -> "PinholeCamera":
+    def from_K(cls, K, width: int, height: int) -> PinholeCamera:
         K = np.asarray(K, dtype=np.float64)
         return cls(int(width), int(height), float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]))
 
     @classmethod
-    def from_iplanner_values(cls, values, width: int | None = None, height: int | None = None,
-                             source: str = "intrinsics") -> "PinholeCamera":
+    def from_iplanner_values(
+        cls, values, width: int | None = None, height: int | None = None, source: str = "intrinsics"
+    ) -> PinholeCamera:
         """Camera from 9/12/16 iPlanner intrinsic values.
 
         The file does not store the image size: pass ``width``/``height`` when known (e.g. from the
@@ -82,7 +89,7 @@ class PinholeCamera:
         return cls.from_K(K, w, h)
 
     @classmethod
-    def from_iplanner_file(cls, path, width: int | None = None, height: int | None = None) -> "PinholeCamera":
+    def from_iplanner_file(cls, path, width: int | None = None, height: int | None = None) -> PinholeCamera:
         """Read iPlanner's ``depth_intrinsic.txt`` (first non-empty line). Errors name the file and line."""
         path = Path(path)
         if not path.is_file():
@@ -102,11 +109,16 @@ class PinholeCamera:
         """The 12-value row-major 3x4 P matrix ``[K | 0]`` iPlanner writes."""
         return [self.fx, 0.0, self.cx, 0.0, 0.0, self.fy, self.cy, 0.0, 0.0, 0.0, 1.0, 0.0]
 
-    def resized(self, width: int, height: int) -> "PinholeCamera":
+    def resized(self, width: int, height: int) -> PinholeCamera:
         """The same camera for an image resized to ``width`` x ``height`` (pixel-centre aware)."""
         sx, sy = width / self.width, height / self.height
         return PinholeCamera(
-            int(width), int(height), self.fx * sx, self.fy * sy, (self.cx + 0.5) * sx - 0.5, (self.cy + 0.5) * sy - 0.5
+            int(width),
+            int(height),
+            self.fx * sx,
+            self.fy * sy,
+            (self.cx + 0.5) * sx - 0.5,
+            (self.cy + 0.5) * sy - 0.5,
         )
 
     def pixel_rays(self) -> np.ndarray:
@@ -123,7 +135,9 @@ class PinholeCamera:
         """Depth image ``[H, W]`` (z-depth, metres) -> ``[H, W, 3]`` optical-frame points (0 depth -> origin)."""
         depth = np.asarray(depth, dtype=np.float32)
         if depth.shape != (self.height, self.width):
-            raise ConfigError(f"backproject: depth shape {depth.shape} != camera ({self.height}, {self.width})")
+            raise ConfigError(
+                f"backproject: depth shape {depth.shape} != camera ({self.height}, {self.width})"
+            )
         return depth[..., None] * self.pixel_rays()
 
     def backproject_pixels(self, u, v, depth) -> np.ndarray:

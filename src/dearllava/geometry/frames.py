@@ -24,9 +24,7 @@ from dearllava.errors import ConfigError
 
 #: Rotation taking optical-frame coordinates (x right, y down, z forward) to base-aligned axes
 #: (x forward, y left, z up): ``p_base_axes = R_BASEALIGNED_FROM_OPTICAL @ p_optical``.
-R_BASEALIGNED_FROM_OPTICAL = np.array(
-    [[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]], dtype=np.float64
-)
+R_BASEALIGNED_FROM_OPTICAL = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]], dtype=np.float64)
 
 
 def _as_vec(values, n: int, what: str) -> np.ndarray:

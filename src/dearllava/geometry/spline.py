@@ -27,7 +27,7 @@ def sample_parameters(num_keypoints: int, step: float, device=None, dtype=torch.
     """
     if step <= 0 or not math.isfinite(step):
         raise ConfigError(f"spline step must be a positive finite number, got {step}")
-    n = int(math.floor(num_keypoints / step + 1e-6))
+    n = math.floor(num_keypoints / step + 1e-6)
     t = torch.arange(n + 1, device=device, dtype=torch.float64) * step
     if num_keypoints - float(t[-1]) > 1e-6:
         t = torch.cat([t, torch.tensor([float(num_keypoints)], dtype=torch.float64, device=device)])
@@ -41,7 +41,7 @@ def hermite_interpolate(knots: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
 
     ``t``: ``[M]`` parameters in ``[0, P-1]``. Returns ``[B, M, D]``; differentiable w.r.t. ``knots``.
     """
-    B, P, D = knots.shape
+    P = knots.shape[1]
     if P < 2:
         raise ConfigError("spline needs at least 2 knots")
     chords = knots[:, 1:] - knots[:, :-1]  # [B, P-1, D]
@@ -63,7 +63,9 @@ def spline_trajectory(keypoints: torch.Tensor, step: float = 0.1) -> torch.Tenso
     ``round(k / step)`` is keypoint k exactly. Differentiable w.r.t. ``keypoints``.
     """
     if keypoints.dim() != 3 or keypoints.shape[1] < 1:
-        raise ConfigError(f"spline_trajectory: keypoints must be [B, K, D] with K >= 1, got {tuple(keypoints.shape)}")
+        raise ConfigError(
+            f"spline_trajectory: keypoints must be [B, K, D] with K >= 1, got {tuple(keypoints.shape)}"
+        )
     B, K, D = keypoints.shape
     origin = torch.zeros(B, 1, D, dtype=keypoints.dtype, device=keypoints.device)
     knots = torch.cat([origin, keypoints], dim=1)

@@ -100,8 +100,9 @@ def _check_shapes(trajectory, fear, goal, odom) -> torch.Tensor:
     return fear
 
 
-def fear_labels_from_costs(costs: torch.Tensor, spacing: torch.Tensor, ahead_dist: float,
-                           threshold: float) -> torch.Tensor:
+def fear_labels_from_costs(
+    costs: torch.Tensor, spacing: torch.Tensor, ahead_dist: float, threshold: float
+) -> torch.Tensor:
     """Collision labels ``[B]``: max cost over points 1..M-1 whose path length is <= ``ahead_dist``.
 
     ``costs``: ``[B, M]`` per-point cost; ``spacing``: ``[B, M-1]`` distances between points (metres).
@@ -138,7 +139,7 @@ def imperative_loss(
     fear = _check_shapes(trajectory, fear, goal, odom)
     dtype = trajectory.dtype
     goal = goal.to(dtype)
-    B, M, _ = trajectory.shape
+    M = trajectory.shape[1]
 
     T_world_base = pose7_to_matrix_torch(odom.to(dtype))
     world = transform_points_torch(T_world_base, trajectory)
@@ -162,6 +163,11 @@ def imperative_loss(
     else:
         height = torch.zeros((), dtype=dtype, device=trajectory.device)
 
-    total = (config.alpha * obstacle + config.beta * goal_term + config.gamma * motion
-             + config.fear_weight * fear_term + config.height_weight * height)
+    total = (
+        config.alpha * obstacle
+        + config.beta * goal_term
+        + config.gamma * motion
+        + config.fear_weight * fear_term
+        + config.height_weight * height
+    )
     return LossTerms(total, obstacle, goal_term, motion, fear_term, height, labels)
