@@ -1,0 +1,133 @@
+"""``dearllava train --planner NAME --data DIR [DIR ...] --out DIR``: train a planner with the imperative loss.
+
+Multi-process / multi-GPU: ``accelerate launch [--num_processes N] -m dearllava.cli.main train ...``.
+
+Planner-specific options live in argument groups registered in :data:`PLANNER_ARGUMENTS`
+(planner name -> ``add_arguments(group)`` callable or lazy ``"module:function"``; a lazy module
+that does not exist yet is skipped). The chosen planner's builder
+(:func:`dearllava.train.factory.build_planner_model`) receives ``vars(args)``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+from pathlib import Path
+
+log = logging.getLogger(__name__)
+
+
+def _add_iplanner_arguments(group) -> None:
+    group.add_argument("--goal-channels", type=int, default=None, help="PlannerNet goal encoding width (16)")
+    group.add_argument("--num-keypoints", type=int, default=None, help="PlannerNet keypoints K (5)")
+
+
+PLANNER_ARGUMENTS = {
+    "iplanner": _add_iplanner_arguments,
+    # The VLM planner adds its options (backbone, LoRA rank, ...) here; keep that module light to import.
+    "vlm": "dearllava.models.vlm.cli:add_train_arguments",
+}
+
+DEFAULT_MODALITY = {"iplanner": "depth", "vlm": "both"}
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "train",
+        help="train a planner on iPlanner-format folders",
+        description="Train a planner with the imperative loss. Runs on CPU, one GPU, or many via accelerate launch.",
+    )
+    p.add_argument("--planner", default="iplanner", help="planner to train: iplanner (PlannerNet) or vlm")
+    p.add_argument("--data", nargs="+", type=Path, required=True, help="iPlanner env folders (each with its cost map)")
+    p.add_argument("--out", type=Path, required=True, help="output folder (last/, best/, metrics.csv, tb/)")
+    g = p.add_argument_group("training")
+    g.add_argument("--epochs", type=int, default=50, help="total epochs (50)")
+    g.add_argument("--batch-size", type=int, default=128, help="samples per step per process (128)")
+    g.add_argument("--lr", type=float, default=1e-4, help="AdamW learning rate (1e-4)")
+    g.add_argument("--weight-decay", type=float, default=1e-3, help="AdamW weight decay (1e-3)")
+    g.add_argument("--patience", type=int, default=4, help="ReduceLROnPlateau / early-stop patience in epochs (4)")
+    g.add_argument("--min-lr", type=float, default=1e-6, help="learning-rate floor (1e-6)")
+    g.add_argument("--max-steps", type=int, default=None, help="cut each epoch after this many steps")
+    g.add_argument("--max-val-steps", type=int, default=None, help="cut validation after this many batches")
+    g.add_argument("--grad-accum", type=int, default=1, help="gradient accumulation steps (1)")
+    g.add_argument("--num-workers", type=int, default=2, help="DataLoader workers (2)")
+    g.add_argument("--mixed-precision", choices=("no", "fp16", "bf16"), default="no")
+    g.add_argument("--seed", type=int, default=0)
+    g.add_argument("--cpu", action="store_true", help="train on CPU even if a GPU is present")
+    g.add_argument("--resume", action="store_true", help="continue from OUT/last")
+    g.add_argument("--no-progress", action="store_true", help="no progress bar")
+    d = p.add_argument_group("data")
+    d.add_argument("--image-size", nargs=2, type=int, metavar=("H", "W"), default=None,
+                   help="resize images to H W (default: the stored size)")
+    d.add_argument("--max-episode", type=int, default=25, help="furthest goal in frames (25)")
+    d.add_argument("--goal-step", type=int, default=5, help="frames between goals (5)")
+    d.add_argument("--max-depth", type=float, default=10.0, help="depth beyond this (m) becomes 0 (10)")
+    d.add_argument("--val-fraction", type=float, default=0.1, help="validation share of images (0.1)")
+    d.add_argument("--modality", choices=("depth", "rgb", "both"), default=None,
+                   help="images fed to the model (default: depth for iplanner, both for vlm)")
+    for name, adder in PLANNER_ARGUMENTS.items():
+        if isinstance(adder, str):
+            module_name, _, func = adder.partition(":")
+            try:
+                adder = getattr(importlib.import_module(module_name), func)
+            except ModuleNotFoundError as exc:
+                if module_name.startswith(exc.name or "\0"):
+                    continue  # that planner's package is not written yet
+                raise
+        adder(p.add_argument_group(f"{name} planner"))
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from accelerate.utils import set_seed
+
+    from dearllava.data.dataset import DatasetConfig, PlannerDataset
+    from dearllava.train.config import TrainConfig
+    from dearllava.train.factory import build_planner_model
+    from dearllava.train.trainer import Trainer
+
+    set_seed(args.seed)
+    data_cfg = DatasetConfig(
+        max_episode=args.max_episode,
+        goal_step=args.goal_step,
+        max_depth=args.max_depth,
+        val_fraction=args.val_fraction,
+        seed=args.seed,
+        image_size=tuple(args.image_size) if args.image_size else None,
+        modality=args.modality or DEFAULT_MODALITY.get(args.planner, "depth"),
+    )
+    train_set = PlannerDataset(args.data, "train", data_cfg)
+    val_set = PlannerDataset(args.data, "val", data_cfg)
+    train_cfg = TrainConfig(
+        epochs=args.epochs,
+        batch_size=args.batch_size,
+        lr=args.lr,
+        weight_decay=args.weight_decay,
+        patience=args.patience,
+        min_lr=args.min_lr,
+        max_steps_per_epoch=args.max_steps,
+        max_val_steps=args.max_val_steps,
+        grad_accum_steps=args.grad_accum,
+        num_workers=args.num_workers,
+        mixed_precision=args.mixed_precision,
+        seed=args.seed,
+        cpu=args.cpu,
+        resume=args.resume,
+        progress=not args.no_progress,
+    )
+    model = build_planner_model(args.planner, vars(args), train_set)
+    trainer = Trainer(model, train_set, val_set, args.out, train_cfg)
+    if trainer.is_main:
+        print(
+            f"training {args.planner} on {len(train_set)} pairs ({train_set.num_images} images), "
+            f"validating on {len(val_set)}; {trainer.accelerator.num_processes} process(es) on {trainer.accelerator.device}"
+        )
+    result = trainer.fit()
+    if trainer.is_main:
+        print(
+            f"done: {result.epochs_done} epochs, best val loss {result.best_val_loss:.4f}, "
+            f"{result.samples_per_s:.1f} samples/s{' (early stop)' if result.stopped_early else ''}; "
+            f"checkpoints {result.last_dir} and {result.best_dir}"
+        )
+    return 0

@@ -1,0 +1,293 @@
+"""Image-goal pairs from iPlanner environment folders, for every trainable planner.
+
+Pairs are counted exactly as iPlanner's ``PlannerData``: for every frame ``i`` of a folder with
+``N`` frames and every ``ahead`` in ``range(1, max_episode + 1, goal_step)`` (defaults 25 and 5:
+ahead = 1, 6, 11, 16, 21, so 5 goals per image), the goal is the translation of
+``inverse(T_world_base_i) @ T_world_base_min(i + ahead, N - 1)``, i.e. a later pose of the recorded
+path expressed in frame ``i``'s robot base frame (x forward, y left, z up, metres).
+
+Unlike iPlanner, the 90/10 train/val split is drawn **by image** (all goals of an image fall on the
+same side, so validation never sees a training image), seeded, and persisted as
+``split_seed<seed>.json`` inside each environment folder; it is reused when it still matches the
+folder (same number of images and the same validation fraction).
+
+Several folders can form one dataset; each item carries ``map_index`` (the folder's position in
+``env_dirs``) so the loss looks up that folder's cost map in :meth:`PlannerDataset.bank`.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import tempfile
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch.utils.data import Dataset
+
+from dearllava.data.iplanner_format import EnvFolder, read_env_folder
+from dearllava.errors import ConfigError, DataFormatError
+
+if TYPE_CHECKING:
+    from dearllava.costmap import CostMap
+
+log = logging.getLogger(__name__)
+
+MODALITIES = ("depth", "rgb", "both")
+
+
+@dataclass
+class DatasetConfig:
+    """How image-goal pairs are made (defaults: iPlanner's training config).
+
+    Attributes:
+        max_episode: furthest goal, in frames ahead (25).
+        goal_step: frames between successive goals of one image (5).
+        max_depth: metres; depth beyond it (and non-finite depth) becomes 0 = no return (10.0).
+        val_fraction: share of images in the validation split (0.1).
+        seed: seed of the split (0); the split file is ``split_seed<seed>.json``.
+        image_size: ``(H, W)`` to resize images to, or None to keep the stored size.
+            Depth is resized bilinearly with anti-aliasing, as iPlanner's PIL/torchvision resize.
+        modality: ``"depth"``, ``"rgb"`` or ``"both"``: which images an item carries.
+        persist_split: write the split file into the folder (False: draw it in memory only).
+    """
+
+    max_episode: int = 25
+    goal_step: int = 5
+    max_depth: float = 10.0
+    val_fraction: float = 0.1
+    seed: int = 0
+    image_size: tuple[int, int] | None = None
+    modality: str = "depth"
+    persist_split: bool = True
+
+    def __post_init__(self) -> None:
+        if self.max_episode < 1 or self.goal_step < 1:
+            raise ConfigError(f"max_episode and goal_step must be >= 1, got {self.max_episode}, {self.goal_step}")
+        if not 0.0 <= self.val_fraction < 1.0:
+            raise ConfigError(f"val_fraction must be in [0, 1), got {self.val_fraction}")
+        if self.modality not in MODALITIES:
+            raise ConfigError(f"modality must be one of {MODALITIES}, got {self.modality!r}")
+        if self.max_depth <= 0:
+            raise ConfigError(f"max_depth must be positive, got {self.max_depth}")
+        if self.image_size is not None:
+            self.image_size = (int(self.image_size[0]), int(self.image_size[1]))
+
+    @property
+    def aheads(self) -> list[int]:
+        """Frame offsets of the goals of one image: ``range(1, max_episode + 1, goal_step)``."""
+        return list(range(1, self.max_episode + 1, self.goal_step))
+
+
+def goals_for_folder(odom: np.ndarray, aheads: Sequence[int]) -> np.ndarray:
+    """Goals of every (frame, ahead) pair: ``[N, len(aheads), 3]`` metres in frame i's base frame.
+
+    ``odom`` is ``[N, 7]`` T_world_base ``[x, y, z, qx, qy, qz, qw]``; the goal of ``(i, ahead)`` is
+    the translation of ``inverse(T_i) @ T_min(i + ahead, N - 1)``.
+    """
+    from dearllava.geometry.frames import invert_transform, pose7_to_matrix
+
+    n = len(odom)
+    T = np.stack([np.asarray(pose7_to_matrix(o), dtype=np.float64) for o in odom])  # [N,4,4]
+    T_inv = np.stack([np.asarray(invert_transform(t), dtype=np.float64) for t in T])
+    out = np.zeros((n, len(aheads), 3), dtype=np.float64)
+    for a, ahead in enumerate(aheads):
+        j = np.minimum(np.arange(n) + ahead, n - 1)
+        rel = T_inv @ T[j]
+        out[:, a] = rel[:, :3, 3]
+    return out
+
+
+def split_images(num_images: int, val_fraction: float, seed: int) -> tuple[list[int], list[int]]:
+    """Seeded split of image indices into (train, val); val has ``round(val_fraction * N)`` images,
+    at least 1 and at most N - 1 when ``val_fraction > 0`` and N >= 2."""
+    n_val = int(round(val_fraction * num_images))
+    if val_fraction > 0 and num_images >= 2:
+        n_val = min(max(n_val, 1), num_images - 1)
+    else:
+        n_val = 0
+    perm = np.random.default_rng(seed).permutation(num_images)
+    val = sorted(int(i) for i in perm[:n_val])
+    train = sorted(int(i) for i in perm[n_val:])
+    return train, val
+
+
+def split_file(env_dir: str | os.PathLike, seed: int) -> Path:
+    return Path(env_dir) / f"split_seed{seed}.json"
+
+
+def load_or_make_split(env: EnvFolder, val_fraction: float, seed: int, persist: bool = True) -> tuple[list[int], list[int]]:
+    """The folder's persisted split if it matches (image count, fraction, seed), else a new one.
+
+    A new split is written atomically (temp file + rename), so concurrent training processes that
+    draw the same seeded split cannot leave a half-written file.
+    """
+    path = split_file(env.path, seed)
+    n = env.num_frames
+    if path.is_file():
+        try:
+            with open(path, encoding="utf-8") as f:
+                data = json.load(f)
+            train, val = [int(i) for i in data["train"]], [int(i) for i in data["val"]]
+            consistent = (
+                data.get("num_images") == n
+                and abs(float(data.get("val_fraction", -1)) - val_fraction) < 1e-12
+                and sorted(train + val) == list(range(n))
+            )
+        except (ValueError, KeyError, TypeError) as exc:
+            raise DataFormatError(f"{path}: unreadable split file ({exc}); delete it to draw a new split") from None
+        if consistent:
+            return train, val
+        log.warning("%s does not match the folder (%d images); drawing a new split", path, n)
+    train, val = split_images(n, val_fraction, seed)
+    if persist:
+        payload = {"seed": seed, "val_fraction": val_fraction, "num_images": n, "train": train, "val": val}
+        try:
+            fd, tmp = tempfile.mkstemp(prefix=".split", suffix=".json", dir=env.path)
+            with os.fdopen(fd, "w", encoding="utf-8") as f:
+                json.dump(payload, f)
+            os.replace(tmp, path)
+        except OSError as exc:  # read-only data: keep the (deterministic) split in memory
+            log.warning("cannot write %s (%s); using the split in memory", path, exc)
+    return train, val
+
+
+def clean_depth(depth: np.ndarray | torch.Tensor, max_depth: float):
+    """Non-finite and > ``max_depth`` (metres) -> 0 (no return); negative values -> 0 too."""
+    if isinstance(depth, torch.Tensor):
+        bad = ~torch.isfinite(depth) | (depth > max_depth) | (depth < 0)
+        return torch.where(bad, torch.zeros_like(depth), depth)
+    d = np.asarray(depth, dtype=np.float32)
+    bad = ~np.isfinite(d) | (d > max_depth) | (d < 0)
+    return np.where(bad, np.float32(0), d).astype(np.float32)
+
+
+def resize_image(img: torch.Tensor, size: tuple[int, int] | None) -> torch.Tensor:
+    """Bilinear, anti-aliased resize of ``[C, H, W]`` or ``[B, C, H, W]`` to ``size=(H, W)`` (no-op if equal)."""
+    if size is None or tuple(img.shape[-2:]) == tuple(size):
+        return img
+    batched = img.dim() == 4
+    x = img if batched else img.unsqueeze(0)
+    x = F.interpolate(x, size=tuple(size), mode="bilinear", align_corners=False, antialias=True)
+    return x if batched else x[0]
+
+
+class PlannerDataset(Dataset):
+    """Image-goal pairs of one or more iPlanner environment folders.
+
+    Args:
+        env_dirs: environment folders (one path or a list). Folder k's items get ``map_index = k``.
+        split: ``"train"``, ``"val"`` or ``"all"``.
+        config: :class:`DatasetConfig`.
+        require_maps: every folder must have a cost map (True for training).
+
+    Items (dicts of tensors):
+        ``depth [1, H, W]`` float32 metres (0 = no return), when modality is depth/both;
+        ``rgb [3, H, W]`` float32 in 0..1, when modality is rgb/both;
+        ``goal [3]`` float32 metres in frame i's base frame; ``odom [7]`` float32 T_world_base of frame i;
+        ``map_index`` int64; ``frame_index`` int64 (frame i within its folder).
+    """
+
+    def __init__(
+        self,
+        env_dirs: str | os.PathLike | Sequence[str | os.PathLike],
+        split: str = "train",
+        config: DatasetConfig | None = None,
+        require_maps: bool = True,
+    ):
+        if split not in ("train", "val", "all"):
+            raise ConfigError(f"split must be 'train', 'val' or 'all', got {split!r}")
+        if isinstance(env_dirs, (str, os.PathLike)):
+            env_dirs = [env_dirs]
+        if not env_dirs:
+            raise ConfigError("no environment folders given")
+        self.config = config or DatasetConfig()
+        self.split = split
+        self.envs: list[EnvFolder] = [read_env_folder(d, require_map=require_maps) for d in env_dirs]
+        want_rgb = self.config.modality in ("rgb", "both")
+        for env in self.envs:
+            if want_rgb and env.rgb_paths is None:
+                raise DataFormatError(f"{env.path / 'camera'}: modality {self.config.modality!r} needs RGB images")
+        aheads = self.config.aheads
+        rows: list[tuple[int, int]] = []  # (map_index, frame)
+        goals: list[np.ndarray] = []
+        self.split_indices: list[tuple[list[int], list[int]]] = []
+        for k, env in enumerate(self.envs):
+            train, val = load_or_make_split(env, self.config.val_fraction, self.config.seed, self.config.persist_split)
+            self.split_indices.append((train, val))
+            frames = {"train": train, "val": val, "all": list(range(env.num_frames))}[split]
+            g = goals_for_folder(env.odom, aheads)  # [N, A, 3]
+            for i in frames:
+                for a in range(len(aheads)):
+                    rows.append((k, i))
+                    goals.append(g[i, a])
+        self._rows = np.asarray(rows, dtype=np.int64).reshape(-1, 2)
+        self._goals = np.asarray(goals, dtype=np.float32).reshape(-1, 3)
+        self._costmaps: list[CostMap] | None = None
+
+    # ---------------------------------------------------------------- sizes
+    def __len__(self) -> int:
+        return len(self._rows)
+
+    @property
+    def num_images(self) -> int:
+        """Distinct images in this split (over all folders)."""
+        return len({(int(k), int(i)) for k, i in self._rows})
+
+    @property
+    def image_size(self) -> tuple[int, int]:
+        """``(H, W)`` of the items' images."""
+        return self.config.image_size or self.envs[0].image_size
+
+    @property
+    def goals(self) -> np.ndarray:
+        """``[len, 3]`` goals in the base frame of each item's image (metres)."""
+        return self._goals
+
+    # ---------------------------------------------------------------- maps
+    @property
+    def costmaps(self) -> list[CostMap]:
+        """Cost map of each folder (index = ``map_index``)."""
+        if self._costmaps is None:
+            self._costmaps = [env.load_costmap() for env in self.envs]
+        return self._costmaps
+
+    def bank(self, device: str | torch.device = "cpu"):
+        """:class:`~dearllava.costmap.lookup.CostMapBank` of :attr:`costmaps` on ``device``."""
+        from dearllava.costmap.lookup import CostMapBank
+
+        return CostMapBank(self.costmaps, device)
+
+    # ---------------------------------------------------------------- items
+    def __getitem__(self, idx: int) -> dict[str, torch.Tensor]:
+        k, i = (int(v) for v in self._rows[idx])
+        env = self.envs[k]
+        item: dict[str, torch.Tensor] = {}
+        size = self.config.image_size
+        if self.config.modality in ("depth", "both"):
+            depth = clean_depth(env.load_depth(i), self.config.max_depth)
+            d = resize_image(torch.from_numpy(depth)[None], size)
+            item["depth"] = d.contiguous()
+        if self.config.modality in ("rgb", "both"):
+            rgb = torch.from_numpy(env.load_rgb(i)).permute(2, 0, 1).float().div_(255.0)
+            item["rgb"] = resize_image(rgb, size).clamp_(0.0, 1.0).contiguous()
+        item["goal"] = torch.from_numpy(self._goals[idx].copy())
+        item["odom"] = torch.from_numpy(env.odom[i].astype(np.float32))
+        item["map_index"] = torch.tensor(k, dtype=torch.int64)
+        item["frame_index"] = torch.tensor(i, dtype=torch.int64)
+        return item
+
+    def describe(self) -> dict:
+        """Summary used by ``dearllava data info``."""
+        return {
+            "folders": [str(e.path) for e in self.envs],
+            "images": self.num_images,
+            "pairs": len(self),
+            "image_size": list(self.image_size),
+        }

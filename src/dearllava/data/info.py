@@ -1,0 +1,86 @@
+"""Summaries of iPlanner environment folders (what ``dearllava data info`` prints)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from dearllava.data.dataset import DatasetConfig, PlannerDataset
+from dearllava.data.iplanner_format import DEPTH_DIR
+from dearllava.errors import DataFormatError
+
+
+def env_folders_under(path: str | os.PathLike) -> list[Path]:
+    """``[path]`` if it is an env folder (has ``depth/``), else its sub-folders that are, sorted."""
+    path = Path(path)
+    if not path.is_dir():
+        raise DataFormatError(f"{path}: no such folder")
+    if (path / DEPTH_DIR).is_dir():
+        return [path]
+    found = sorted(p for p in path.iterdir() if (p / DEPTH_DIR).is_dir())
+    if not found:
+        raise DataFormatError(f"{path}: not an iPlanner env folder (no depth/) and holds none")
+    return found
+
+
+def folder_info(path: str | os.PathLike, **dataset_options) -> dict:
+    """Images, pairs per split, image size, intrinsics (pixels), extrinsics and cost-map geometry.
+
+    The split is computed without writing a split file (the same seeded split training would draw,
+    or the persisted one if present).
+    """
+    cfg = DatasetConfig(persist_split=False, **dataset_options)
+    sets = {s: PlannerDataset(path, s, cfg, require_maps=False) for s in ("train", "val")}
+    env = sets["train"].envs[0]
+    cam = env.camera
+    info = {
+        "path": str(env.path),
+        "images": env.num_frames,
+        "rgb": env.rgb_paths is not None,
+        "pairs": {"total": len(sets["train"]) + len(sets["val"]), "train": len(sets["train"]), "val": len(sets["val"])},
+        "images_per_split": {"train": sets["train"].num_images, "val": sets["val"].num_images},
+        "goals_per_image": len(cfg.aheads),
+        "image_size": {"height": cam.height, "width": cam.width},
+        "intrinsics": {"fx": cam.fx, "fy": cam.fy, "cx": cam.cx, "cy": cam.cy},
+        "T_base_camera": [[float(v) for v in row] for row in env.T_base_camera],
+        "map": None,
+    }
+    if env.map_name is not None:
+        cm = env.load_costmap()
+        x0, x1, y0, y1 = cm.extent
+        info["map"] = {
+            "name": env.map_name,
+            "shape": list(cm.shape),
+            "resolution": cm.resolution,
+            "origin": list(cm.origin),
+            "extent": {"x": [x0, x1], "y": [y0, y1]},
+            "has_esdf": cm.esdf is not None,
+            "has_ground": cm.ground is not None,
+        }
+    return info
+
+
+def format_info(info: dict) -> str:
+    """Human-readable form of :func:`folder_info`."""
+    p, im, k = info["pairs"], info["image_size"], info["intrinsics"]
+    lines = [
+        f"folder      {info['path']}",
+        (
+            f"images      {info['images']} ({'depth + rgb' if info['rgb'] else 'depth only'}); "
+            f"train {info['images_per_split']['train']}, val {info['images_per_split']['val']}"
+        ),
+        f"pairs       {p['total']} ({info['goals_per_image']} goals per image): train {p['train']}, val {p['val']}",
+        f"image size  {im['width']} x {im['height']} (W x H)",
+        f"intrinsics  fx {k['fx']:.3f}, fy {k['fy']:.3f}, cx {k['cx']:.3f}, cy {k['cy']:.3f} (pixels)",
+    ]
+    m = info["map"]
+    if m is None:
+        lines.append("map         none (maps/params/<name>_param.txt missing)")
+    else:
+        ex = m["extent"]
+        lines.append(
+            f"map         {m['name']}: {m['shape'][0]} x {m['shape'][1]} cells (x, y), {m['resolution']} m/cell, "
+            f"origin ({m['origin'][0]:.3f}, {m['origin'][1]:.3f}) m, x {ex['x'][0]:.2f}..{ex['x'][1]:.2f}, "
+            f"y {ex['y'][0]:.2f}..{ex['y'][1]:.2f} m"
+        )
+    return "\n".join(lines)

@@ -1,0 +1,74 @@
+"""Training options shared by every planner (defaults: iPlanner's ``training_config.json``)."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+from dearllava.errors import ConfigError
+
+MIXED_PRECISION = ("no", "fp16", "bf16")
+
+
+@dataclass
+class TrainConfig:
+    """Trainer options.
+
+    Attributes:
+        epochs: total epochs (a resumed run continues up to this number) (50).
+        batch_size: samples per step per process (128).
+        lr: AdamW learning rate (1e-4).
+        weight_decay: AdamW weight decay (1e-3).
+        lr_factor: ReduceLROnPlateau factor (0.1).
+        min_lr: ReduceLROnPlateau floor (1e-6).
+        patience: epochs without validation improvement before the learning rate drops (4). Early
+            stopping follows iPlanner's rule: a plateau while the learning rate is already at
+            ``min_lr`` ends training.
+        early_stop_patience: optional hard limit: stop after this many epochs without improvement
+            (None: only iPlanner's rule above).
+        num_workers: DataLoader worker processes (2).
+        max_steps_per_epoch: cut each training epoch after this many steps (None: full epoch).
+        max_val_steps: cut validation after this many batches (None: full validation split).
+        grad_accum_steps: gradient accumulation steps (1).
+        grad_clip: max gradient norm, or None for no clipping (iPlanner does not clip).
+        mixed_precision: ``"no"``, ``"fp16"`` or ``"bf16"`` (accelerate's autocast around the model).
+        seed: seeds model init, data order and dropout (0).
+        log_every: steps between TensorBoard step logs (10).
+        progress: show the tqdm progress bar (main process only).
+        cpu: force CPU even where a GPU exists.
+        resume: continue from ``out/last`` if it exists.
+    """
+
+    epochs: int = 50
+    batch_size: int = 128
+    lr: float = 1e-4
+    weight_decay: float = 1e-3
+    lr_factor: float = 0.1
+    min_lr: float = 1e-6
+    patience: int = 4
+    early_stop_patience: int | None = None
+    num_workers: int = 2
+    max_steps_per_epoch: int | None = None
+    max_val_steps: int | None = None
+    grad_accum_steps: int = 1
+    grad_clip: float | None = None
+    mixed_precision: str = "no"
+    seed: int = 0
+    log_every: int = 10
+    progress: bool = True
+    cpu: bool = False
+    resume: bool = False
+
+    def __post_init__(self) -> None:
+        if self.epochs < 1 or self.batch_size < 1 or self.grad_accum_steps < 1:
+            raise ConfigError("epochs, batch_size and grad_accum_steps must be >= 1")
+        if not self.lr > 0 or self.min_lr < 0 or not 0 < self.lr_factor < 1:
+            raise ConfigError(f"bad learning-rate settings: lr={self.lr}, min_lr={self.min_lr}, factor={self.lr_factor}")
+        if self.mixed_precision not in MIXED_PRECISION:
+            raise ConfigError(f"mixed_precision must be one of {MIXED_PRECISION}, got {self.mixed_precision!r}")
+        for name in ("max_steps_per_epoch", "max_val_steps", "early_stop_patience"):
+            v = getattr(self, name)
+            if v is not None and v < 1:
+                raise ConfigError(f"{name} must be >= 1 or None, got {v}")
+
+    def to_dict(self) -> dict:
+        return asdict(self)

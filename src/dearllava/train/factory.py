@@ -1,0 +1,60 @@
+"""Build a trainable planner model by name: ``build_planner_model("iplanner", options)``.
+
+Builders are registered by planner name as callables ``builder(options: dict, dataset) -> nn.Module``
+or lazy ``"module.path:function"`` strings (the VLM planner is imported only when asked for, so
+training PlannerNet never imports transformers). The CLI passes ``vars(args)`` as ``options``;
+a builder picks the keys it knows. ``dataset`` is the training :class:`PlannerDataset` (for the
+image size); it may be None.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable, Mapping
+from typing import Any
+
+from torch import nn
+
+from dearllava.errors import ConfigError
+
+Builder = Callable[[Mapping[str, Any], Any], nn.Module]
+
+
+def build_iplanner(options: Mapping[str, Any], dataset=None) -> nn.Module:
+    """PlannerNet for the dataset's image size (or ``options["image_size"]``)."""
+    from dearllava.models.plannernet import PlannerNet, PlannerNetConfig
+
+    size = options.get("image_size") or (dataset.image_size if dataset is not None else None)
+    kwargs = {}
+    if size is not None:
+        kwargs["image_size"] = tuple(size)
+    for key in ("goal_channels", "num_keypoints", "spline_step", "max_depth"):
+        if options.get(key) is not None:
+            kwargs[key] = options[key]
+    return PlannerNet(PlannerNetConfig(**kwargs))
+
+
+MODEL_BUILDERS: dict[str, str | Builder] = {
+    "iplanner": build_iplanner,
+    "vlm": "dearllava.models.vlm:build_vlm_planner",
+}
+
+
+def register_model_builder(name: str, builder: str | Builder) -> None:
+    """Register a builder (callable or ``"module:function"``) for ``dearllava train --planner NAME``."""
+    MODEL_BUILDERS[name] = builder
+
+
+def build_planner_model(name: str, options: Mapping[str, Any] | None = None, dataset=None) -> nn.Module:
+    """A freshly initialised trainable planner ``name`` (see module doc)."""
+    if name not in MODEL_BUILDERS:
+        raise ConfigError(f"unknown planner {name!r} (known: {', '.join(sorted(MODEL_BUILDERS))})")
+    builder = MODEL_BUILDERS[name]
+    if isinstance(builder, str):
+        module_name, _, func = builder.partition(":")
+        try:
+            builder = getattr(importlib.import_module(module_name), func)
+        except (ImportError, AttributeError) as exc:
+            raise ConfigError(f"planner {name!r} is not available ({exc})") from None
+        MODEL_BUILDERS[name] = builder
+    return builder(dict(options or {}), dataset)

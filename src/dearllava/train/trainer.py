@@ -1,0 +1,355 @@
+"""The trainer every planner shares (PlannerNet now, the VLM planner later), built on ``accelerate``.
+
+The same code runs on CPU, one GPU, or many GPUs/nodes (``accelerate launch ... -m
+dearllava.cli.main train ...``). Per epoch: train (AdamW over the trainable parameters only),
+validate, step ReduceLROnPlateau on the validation loss, write ``out/best`` when it improved and
+``out/last`` always, append a row to ``out/metrics.csv`` and TensorBoard (``out/tb``).
+
+Model contract (see docs/INTERFACES.md): ``forward(batch) -> PlannerOutput``,
+``save_checkpoint(dir)`` (config.json + safetensors) and ``load_weights(dir)`` (load a folder
+written by ``save_checkpoint`` into this instance; used by ``--resume``).
+
+Loss: :func:`dearllava.losses.imperative_loss` with the dataset's :class:`CostMapBank`, so one
+batch can mix samples of different environments (``batch["map_index"]``).
+
+Checkpoint folders:
+    ``out/last/``: model checkpoint + ``trainer_state.pt`` (optimizer, scheduler, epoch, best
+    validation loss, early-stop counter, RNG states) -- what ``resume`` continues from.
+    ``out/best/``: model checkpoint of the best validation epoch.
+Both are written atomically (temp folder, then rename; see :mod:`dearllava.train.checkpoint`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import math
+import os
+import random
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+from torch.utils.data import DataLoader
+
+from dearllava.errors import CheckpointError, ConfigError, DearLlavaError
+from dearllava.train.checkpoint import TRAINER_STATE_FILE, atomic_write_dir, find_checkpoint
+from dearllava.train.config import TrainConfig
+from dearllava.train.metrics import MetricsLogger
+
+log = logging.getLogger(__name__)
+
+BATCH_KEYS = ("depth", "rgb", "goal", "odom", "map_index")
+
+
+@dataclass
+class TrainResult:
+    """What :meth:`Trainer.fit` returns.
+
+    Attributes:
+        epochs_done: completed epochs in total (including those before a resume).
+        best_val_loss: best validation total loss (inf if never validated).
+        stopped_early: early stopping ended the run.
+        samples_per_s: training throughput of the last epoch (all processes together).
+        last_dir / best_dir: checkpoint folders.
+    """
+
+    epochs_done: int
+    best_val_loss: float
+    stopped_early: bool
+    samples_per_s: float
+    last_dir: Path
+    best_dir: Path
+
+
+def loss_term_names() -> list[str]:
+    """Scalar fields of :class:`dearllava.losses.LossTerms` (everything but ``fear_labels``)."""
+    from dearllava.losses import LossTerms
+
+    return [f.name for f in dataclasses.fields(LossTerms) if f.name != "fear_labels"]
+
+
+class Trainer:
+    """Train ``model`` on ``train_set`` with the imperative loss; validate on ``val_set``.
+
+    Args:
+        model: trainable planner (see module doc for the contract).
+        train_set / val_set: :class:`~dearllava.data.dataset.PlannerDataset` (``val_set`` may be None or
+            empty: the training loss is then monitored instead, with a warning).
+        out_dir: output folder (checkpoints, metrics.csv, tb/).
+        config: :class:`TrainConfig`.
+        loss_config: :class:`dearllava.losses.ImperativeLossConfig` (default: the paper's weights).
+        collate_fn: optional DataLoader collate function (default: torch's dict collation).
+    """
+
+    def __init__(
+        self,
+        model: nn.Module,
+        train_set,
+        val_set,
+        out_dir: str | os.PathLike,
+        config: TrainConfig | None = None,
+        loss_config=None,
+        collate_fn=None,
+    ):
+        from accelerate import Accelerator
+        from accelerate.utils import DataLoaderConfiguration
+
+        from dearllava.losses import ImperativeLossConfig
+
+        self.config = config or TrainConfig()
+        self.loss_config = loss_config or ImperativeLossConfig()
+        self.out_dir = Path(out_dir)
+        self.last_dir = self.out_dir / "last"
+        self.best_dir = self.out_dir / "best"
+        if len(train_set) == 0:
+            raise ConfigError("the training split is empty")
+        for attr in ("save_checkpoint", "load_weights"):
+            if not callable(getattr(model, attr, None)):
+                raise ConfigError(f"{type(model).__name__} lacks {attr}(dir), required by the trainer")
+        self.accelerator = Accelerator(
+            cpu=self.config.cpu,
+            mixed_precision=self.config.mixed_precision,
+            gradient_accumulation_steps=self.config.grad_accum_steps,
+            dataloader_config=DataLoaderConfiguration(use_seedable_sampler=True, data_seed=self.config.seed),
+        )
+        self.train_set, self.val_set = train_set, val_set
+        self.has_val = val_set is not None and len(val_set) > 0
+        if not self.has_val:
+            log.warning("no validation samples: monitoring the training loss for LR schedule/early stop")
+
+        # Resume: model weights before wrapping, optimizer/scheduler state after.
+        self.state = {"epoch": 0, "best_val": math.inf, "bad_epochs": 0, "global_step": 0}
+        resume_from = find_checkpoint(self.last_dir) if self.config.resume else None
+        trainer_state = None
+        if self.config.resume and resume_from is None:
+            log.warning("--resume: no checkpoint in %s, starting from scratch", self.last_dir)
+        if resume_from is not None:
+            state_path = resume_from / TRAINER_STATE_FILE
+            if not state_path.is_file():
+                raise CheckpointError(f"{state_path}: trainer state missing, cannot resume")
+            trainer_state = torch.load(state_path, map_location="cpu", weights_only=False)
+            model.load_weights(resume_from)
+            for k in self.state:
+                self.state[k] = trainer_state[k]
+            log.info("resuming from %s after epoch %d", resume_from, self.state["epoch"])
+
+        params = [p for p in model.parameters() if p.requires_grad]
+        if not params:
+            raise ConfigError(f"{type(model).__name__} has no trainable parameters")
+        optimizer = torch.optim.AdamW(params, lr=self.config.lr, weight_decay=self.config.weight_decay)
+        self.scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(
+            optimizer, mode="min", factor=self.config.lr_factor, patience=self.config.patience, min_lr=self.config.min_lr
+        )
+        loader_kw = dict(
+            batch_size=self.config.batch_size,
+            num_workers=self.config.num_workers,
+            collate_fn=collate_fn,
+            persistent_workers=self.config.num_workers > 0,
+        )
+        train_loader = DataLoader(train_set, shuffle=True, **loader_kw)
+        val_loader = DataLoader(val_set, shuffle=False, **loader_kw) if self.has_val else None
+        if val_loader is not None:
+            self.model, self.optimizer, self.train_loader, self.val_loader = self.accelerator.prepare(
+                model, optimizer, train_loader, val_loader
+            )
+        else:
+            self.model, self.optimizer, self.train_loader = self.accelerator.prepare(model, optimizer, train_loader)
+            self.val_loader = None
+        if trainer_state is not None:
+            self.optimizer.load_state_dict(trainer_state["optimizer"])
+            self.scheduler.load_state_dict(trainer_state["scheduler"])
+            self._set_rng_state(trainer_state.get("rng"))
+
+        device = self.accelerator.device
+        self.train_bank = train_set.bank(device)
+        self.val_bank = val_set.bank(device) if self.has_val else None
+        self.term_names = loss_term_names()
+        self.metrics = MetricsLogger(self.out_dir, tensorboard=True) if self.accelerator.is_main_process else None
+
+    # ------------------------------------------------------------------ helpers
+    @property
+    def is_main(self) -> bool:
+        return self.accelerator.is_main_process
+
+    @property
+    def lr(self) -> float:
+        return float(self.optimizer.param_groups[0]["lr"])
+
+    def _unwrapped(self) -> nn.Module:
+        return self.accelerator.unwrap_model(self.model)
+
+    @staticmethod
+    def _rng_state() -> dict:
+        return {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state()}
+
+    @staticmethod
+    def _set_rng_state(state) -> None:
+        if not state:
+            return
+        random.setstate(state["python"])
+        np.random.set_state(state["numpy"])
+        torch.set_rng_state(state["torch"])
+
+    def _loss(self, batch: dict, bank):
+        from dearllava.losses import imperative_loss
+
+        model_batch = {k: batch[k] for k in BATCH_KEYS if k in batch}
+        with self.accelerator.autocast():
+            out = self.model(model_batch)
+        # The loss runs in float32 outside autocast (BCE is not autocast-safe in fp16).
+        return imperative_loss(
+            out.trajectory.float(),
+            out.fear.float(),
+            batch["goal"].float(),
+            batch["odom"].float(),
+            bank,
+            batch["map_index"],
+            self.loss_config,
+        )
+
+    def _terms_vector(self, terms, n: int) -> torch.Tensor:
+        """Batch-size-weighted sums of every loss term plus the sample count (for cross-process means)."""
+        vals = [torch.as_tensor(getattr(terms, k)).detach().float().reshape(()) * n for k in self.term_names]
+        return torch.stack(vals + [torch.tensor(float(n))]).to(self.accelerator.device)
+
+    def _reduce_means(self, sums: torch.Tensor) -> dict[str, float]:
+        total = self.accelerator.reduce(sums.clone(), reduction="sum").cpu()
+        n = max(float(total[-1]), 1.0)
+        return {k: float(total[i]) / n for i, k in enumerate(self.term_names)} | {"samples": float(total[-1])}
+
+    # ------------------------------------------------------------------ epochs
+    def train_epoch(self, epoch: int) -> dict[str, float]:
+        """One training epoch (1-based ``epoch``); returns mean terms over all processes + samples/s."""
+        from tqdm.auto import tqdm
+
+        self.model.train()
+        self.train_loader.set_epoch(epoch)
+        steps = len(self.train_loader)
+        if self.config.max_steps_per_epoch is not None:
+            steps = min(steps, self.config.max_steps_per_epoch)
+        sums = torch.zeros(len(self.term_names) + 1, device=self.accelerator.device)
+        bar = tqdm(
+            total=steps, desc=f"epoch {epoch}/{self.config.epochs}", leave=False,
+            disable=not (self.config.progress and self.accelerator.is_local_main_process),
+        )
+        t0 = time.perf_counter()
+        for step, batch in enumerate(self.train_loader):
+            if step >= steps:
+                break
+            with self.accelerator.accumulate(self.model):
+                terms = self._loss(batch, self.train_bank)
+                if not torch.isfinite(terms.total):
+                    raise DearLlavaError(
+                        f"non-finite training loss at epoch {epoch} step {step}: "
+                        + ", ".join(f"{k}={float(getattr(terms, k)):.4g}" for k in self.term_names)
+                    )
+                self.accelerator.backward(terms.total)
+                if self.config.grad_clip is not None and self.accelerator.sync_gradients:
+                    self.accelerator.clip_grad_norm_(self.model.parameters(), self.config.grad_clip)
+                self.optimizer.step()
+                self.optimizer.zero_grad(set_to_none=True)
+            n = int(batch["goal"].shape[0])
+            sums += self._terms_vector(terms, n)
+            self.state["global_step"] += 1
+            running = {k: float(sums[i] / sums[-1]) for i, k in enumerate(self.term_names)}
+            bar.set_postfix({k: f"{v:.3f}" for k, v in running.items()}, refresh=False)
+            bar.update(1)
+            if self.metrics is not None and self.state["global_step"] % self.config.log_every == 0:
+                for k, v in running.items():
+                    self.metrics.scalar(f"step/train_{k}", v, self.state["global_step"])
+        bar.close()
+        elapsed = time.perf_counter() - t0
+        means = self._reduce_means(sums)
+        means["samples_per_s"] = means["samples"] / max(elapsed, 1e-9)
+        means["time_s"] = elapsed
+        return means
+
+    @torch.no_grad()
+    def validate(self) -> dict[str, float] | None:
+        """Mean loss terms over the validation split (all processes), or None without validation data."""
+        if self.val_loader is None:
+            return None
+        self.model.eval()
+        sums = torch.zeros(len(self.term_names) + 1, device=self.accelerator.device)
+        for step, batch in enumerate(self.val_loader):
+            if self.config.max_val_steps is not None and step >= self.config.max_val_steps:
+                break
+            terms = self._loss(batch, self.val_bank)
+            sums += self._terms_vector(terms, int(batch["goal"].shape[0]))
+        return self._reduce_means(sums)
+
+    # ------------------------------------------------------------------ checkpoints
+    def _save(self, directory: Path, with_state: bool) -> None:
+        model = self._unwrapped()
+
+        def write(tmp: Path) -> None:
+            model.save_checkpoint(tmp)
+            with open(tmp / "train_config.json", "w", encoding="utf-8") as f:
+                json.dump(self.config.to_dict(), f, indent=2)
+            if with_state:
+                torch.save(
+                    dict(self.state, optimizer=self.optimizer.state_dict(), scheduler=self.scheduler.state_dict(),
+                         rng=self._rng_state()),
+                    tmp / TRAINER_STATE_FILE,
+                )
+
+        atomic_write_dir(directory, write)
+
+    # ------------------------------------------------------------------ main loop
+    def fit(self) -> TrainResult:
+        """Train until ``config.epochs`` epochs are done or early stopping; returns a :class:`TrainResult`."""
+        cfg = self.config
+        stopped_early = False
+        samples_per_s = 0.0
+        if self.is_main:
+            self.out_dir.mkdir(parents=True, exist_ok=True)
+        start = self.state["epoch"] + 1
+        for epoch in range(start, cfg.epochs + 1):
+            train = self.train_epoch(epoch)
+            val = self.validate()
+            samples_per_s = train["samples_per_s"]
+            monitored = (val or train)["total"]
+            lr_before = self.lr
+            improved = monitored < self.state["best_val"]
+            if improved:
+                self.state["best_val"] = monitored
+                self.state["bad_epochs"] = 0
+            else:
+                self.state["bad_epochs"] += 1
+            sched_best = self.scheduler.best
+            self.scheduler.step(monitored)
+            # iPlanner's rule: a plateau (the scheduler's patience ran out) that can no longer lower
+            # the learning rate, because it is already at min_lr, ends training.
+            plateau = self.scheduler.best == sched_best and self.scheduler.num_bad_epochs == 0
+            if (plateau and self.lr >= lr_before * (1 - 1e-9)) or (
+                cfg.early_stop_patience is not None and self.state["bad_epochs"] >= cfg.early_stop_patience
+            ):
+                stopped_early = True
+            self.state["epoch"] = epoch
+            row = {"epoch": epoch, "lr": lr_before}
+            row |= {f"train_{k}": train[k] for k in self.term_names}
+            row |= {f"val_{k}": (val[k] if val else float("nan")) for k in self.term_names}
+            row |= {"samples_per_s": samples_per_s, "epoch_time_s": train["time_s"], "train_samples": train["samples"]}
+            if self.is_main:
+                if improved:
+                    self._save(self.best_dir, with_state=False)
+                self._save(self.last_dir, with_state=True)
+                self.metrics.epoch(row)
+                log.info(
+                    "epoch %d: train %.4f, val %s, lr %.2e, %.1f samples/s%s", epoch, train["total"],
+                    f"{val['total']:.4f}" if val else "n/a", lr_before, samples_per_s, " (best)" if improved else "",
+                )
+            self.accelerator.wait_for_everyone()
+            if stopped_early:
+                log.info("early stopping after epoch %d", epoch)
+                break
+        if self.metrics is not None:
+            self.metrics.close()
+        self.accelerator.wait_for_everyone()
+        return TrainResult(self.state["epoch"], self.state["best_val"], stopped_early, samples_per_s,
+                           self.last_dir, self.best_dir)
