@@ -1,0 +1,257 @@
+"""RGB-D pinhole camera by Embree ray casting (embreex) against a :class:`~dearllava.sim.world.World`.
+
+Frames and units: poses are ``T_world_base`` 4x4 (world z up, metres); the camera sits at
+``T_base_camera`` (optical frame: x right, y down, z forward). Depth images are float32 metres along the
+optical z axis (not the ray length), 0 where a ray hits nothing (or drops out under noise).
+
+Speed: the per-pixel ray directions are precomputed with optical z = 1, so Embree's hit parameter
+``tfar`` *is* the optical depth; the static scene is built once; walking people are cast as a second
+small scene, only for the pixels inside their projected bounding box. Everything is vectorised numpy.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from embreex import rtcore_scene
+from embreex.mesh_construction import TriangleMesh
+
+from dearllava.errors import ConfigError
+from dearllava.geometry.camera import IPLANNER_SIM_CAMERA, PinholeCamera
+from dearllava.geometry.frames import camera_mount
+
+DEFAULT_CAMERA_HEIGHT_M = 0.5
+DEFAULT_CAMERA_TILT_RAD = 0.0
+SKY_RGB = (170, 200, 230)
+LIGHT_DIR = np.array([0.4, 0.3, 0.866], dtype=np.float32) / np.linalg.norm([0.4, 0.3, 0.866])
+_SHADE_LEVELS = 32
+_DEPTH_BINS = 128
+_DEPTH_BIN_M = 0.25
+_ORIGIN_BLOCK = 256
+_MISS = np.float32(1e37)  # Embree's tfar for rays that hit nothing
+_MISS_TEST = np.float32(1e30)
+
+
+@dataclass
+class StereoNoise:
+    """Stereo-like depth noise: Gaussian with std ``std_at_1m * z**2`` metres, plus random dropouts.
+
+    Defaults follow a typical active stereo camera (RealSense D435-like: ~5 mm at 1 m, ~12 cm at 5 m).
+    ``dropout`` is the fraction of valid pixels set to 0; ``seed`` seeds the generator.
+    """
+
+    std_at_1m: float = 0.005
+    dropout: float = 0.02
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.std_at_1m < 0 or not 0.0 <= self.dropout < 1.0:
+            raise ConfigError(f"bad StereoNoise: std_at_1m={self.std_at_1m}, dropout={self.dropout}")
+        self._rng = np.random.default_rng(self.seed)
+
+    def apply(self, depth: np.ndarray) -> np.ndarray:
+        """Noisy copy of ``depth`` [H, W] metres (0 stays 0; never negative)."""
+        valid = depth > 0
+        noisy = depth + self._rng.standard_normal(depth.shape).astype(np.float32) * (
+            self.std_at_1m * depth * depth)
+        noisy = np.where(valid, np.maximum(noisy, 1e-3), 0.0).astype(np.float32)
+        if self.dropout > 0:
+            noisy[self._rng.random(depth.shape) < self.dropout] = 0.0
+        return noisy
+
+
+@dataclass
+class Frame:
+    """One rendered view. ``depth`` [H, W] float32 m (optical z, 0 = none); ``rgb`` [H, W, 3] uint8;
+    ``instance`` [H, W] int32 entity id (0 = none); ``class_id`` [H, W] int16 (index into
+    ``world.class_names``, 0 = background). ``rgb``/``instance``/``class_id`` are None when not requested."""
+
+    depth: np.ndarray
+    rgb: np.ndarray | None = None
+    instance: np.ndarray | None = None
+    class_id: np.ndarray | None = None
+
+    def depth_mm(self) -> np.ndarray:
+        """iPlanner's uint16 millimetre depth (0 = none; saturates at 65.535 m)."""
+        return np.clip(np.round(self.depth * 1000.0), 0, 65535).astype(np.uint16)
+
+
+def _face_tables(entity_meshes, class_index):
+    """Per-face lookup arrays of several entities flattened into one triangle list."""
+    tris, inst, cls, col, nrm = [], [np.zeros(0, np.int32)], [np.zeros(0, np.int16)], [np.zeros((0, 3), np.float32)], []
+    for e, mesh in entity_meshes:
+        f = len(mesh.faces)
+        if f == 0:
+            continue
+        tris.append(np.asarray(mesh.vertices, dtype=np.float32)[np.asarray(mesh.faces)])
+        nrm.append(np.asarray(mesh.face_normals, dtype=np.float32))
+        inst.append(np.full(f, e.id, np.int32))
+        cls.append(np.full(f, class_index[e.cls], np.int16))
+        col.append(np.tile(np.asarray(e.color, np.float32), (f, 1)))
+    tri = np.concatenate(tris) if tris else np.zeros((0, 3, 3), np.float32)
+    normals = np.concatenate(nrm) if nrm else np.zeros((0, 3), np.float32)
+    return tri, normals, np.concatenate(inst), np.concatenate(cls), np.concatenate(col)
+
+
+def _scene(triangles):
+    if len(triangles) == 0:
+        return None
+    scene = rtcore_scene.EmbreeScene()
+    TriangleMesh(scene, np.ascontiguousarray(triangles, dtype=np.float32))
+    return scene
+
+
+class Renderer:
+    """Ray-casting RGB-D camera on a robot.
+
+    Args:
+        world: the :class:`~dearllava.sim.world.World` (static scene built once here).
+        camera: intrinsics (default iPlanner's simulated camera, 640x360, f = 205.47).
+        T_base_camera: 4x4 mounting; default ``camera_mount(0.5 m, tilt 0)``.
+        noise: optional :class:`StereoNoise` applied to depth.
+        ambient: RGB shading floor (fraction of the object colour a face turned away from the light keeps).
+        attenuation_m: depth (m) at which the light falls to half (RGB only; depths past 32 m shade as 32 m).
+    """
+
+    def __init__(self, world, camera: PinholeCamera = IPLANNER_SIM_CAMERA, T_base_camera=None,
+                 noise: StereoNoise | None = None, ambient: float = 0.3, attenuation_m: float = 25.0):
+        self.world = world
+        self.camera = camera
+        self.T_base_camera = (camera_mount(DEFAULT_CAMERA_HEIGHT_M, DEFAULT_CAMERA_TILT_RAD)
+                              if T_base_camera is None else np.asarray(T_base_camera, dtype=float))
+        self.noise = noise
+        self.ambient = float(ambient)
+        self.attenuation_m = float(attenuation_m)
+        self._class_index = {c: i for i, c in enumerate(world.class_names)}
+        self._dynamic = world.dynamic_entities
+        s_tri, s_nrm, s_inst, s_cls, s_col = _face_tables([(e, e.mesh) for e in world.static_entities],
+                                                          self._class_index)
+        d_tri, d_nrm, d_inst, d_cls, d_col = _face_tables([(e, e.mesh) for e in self._dynamic],
+                                                          self._class_index)
+        self._scene = _scene(s_tri)
+        self._n_static = len(s_tri)
+        # Lookup tables over [static faces, dynamic faces, "no hit"]: a hit's row is its static primID,
+        # or n_static + its dynamic primID; -1 (no hit) picks the last row.
+        self._instance = np.concatenate([s_inst, d_inst, [0]]).astype(np.int32)
+        self._class_id = np.concatenate([s_cls, d_cls, [0]]).astype(np.int16)
+        colors = np.concatenate([s_col, d_col, np.asarray([SKY_RGB], np.float32)])
+        # RGB by table look-up, which costs a few gathers per pixel instead of float maths:
+        # shade = Lambertian |n . L| of the face normal (fixed light direction, two-sided, plus ambient)
+        # times distance attenuation 1 / (1 + (depth / attenuation_m)^2). The uint8 table is indexed by
+        # [colour, face shade level, depth bin]; each face stores the start row of its block.
+        palette, color_index = np.unique(colors, axis=0, return_inverse=True)
+        self._color_index = color_index.reshape(-1).astype(np.int32)
+        shade_lv = (np.arange(_SHADE_LEVELS, dtype=np.float32) + 0.5) / _SHADE_LEVELS
+        depth_c = (np.arange(_DEPTH_BINS, dtype=np.float32) + 0.5) * _DEPTH_BIN_M
+        att = 1.0 / (1.0 + (depth_c / self.attenuation_m) ** 2)
+        lut = palette[:, None, None, :] * (shade_lv[None, :, None, None] * att[None, None, :, None])
+        lut[color_index.reshape(-1)[-1]] = palette[color_index.reshape(-1)[-1]]  # sky: unshaded
+        self._lut = np.clip(np.round(lut), 0, 255).astype(np.uint8).reshape(-1, 3)
+        self._face_rows = np.empty(len(colors), np.int32)
+        self._n_faces = len(s_tri) + len(d_tri)
+        self._set_face_rows(slice(0, len(s_tri)), s_nrm)
+        self._set_face_rows(slice(len(s_tri), self._n_faces), d_nrm)
+        self._face_rows[-1] = self._color_index[-1] * _SHADE_LEVELS * _DEPTH_BINS
+        rays = camera.pixel_rays().reshape(-1, 3).astype(np.float32)
+        self._rays_cam = rays
+        self._n = rays.shape[0]
+        # Origins: every row is the camera centre. Filled block-wise (a broadcast of a contiguous
+        # 256-row tile), which is ~6x faster than broadcasting a 3-vector over N rows.
+        n_blocks = -(-self._n // _ORIGIN_BLOCK)
+        self._origin_buf = np.empty((n_blocks, _ORIGIN_BLOCK * 3), np.float32)
+        self._origins = self._origin_buf.reshape(-1, 3)[: self._n]
+        self._dirs = np.empty((self._n, 3), np.float32)
+
+    def _set_face_rows(self, sl, normals) -> None:
+        lam = self.ambient + (1.0 - self.ambient) * np.abs(normals @ LIGHT_DIR)
+        q = np.clip((lam * _SHADE_LEVELS).astype(np.int32), 0, _SHADE_LEVELS - 1)
+        self._face_rows[sl] = (self._color_index[sl] * _SHADE_LEVELS + q) * _DEPTH_BINS
+
+    def T_world_camera(self, T_world_base) -> np.ndarray:
+        return np.asarray(T_world_base, dtype=float) @ self.T_base_camera
+
+    def _dynamic_pixels(self, T_wc, meshes):
+        """Flat pixel indices covered by the projected bounding boxes of the dynamic meshes."""
+        H, W = self.camera.height, self.camera.width
+        T_cw = np.linalg.inv(T_wc)
+        sel = []
+        for m in meshes:
+            corners = np.array(np.meshgrid(*m.bounds.T, indexing="ij")).reshape(3, -1).T
+            pc = corners @ T_cw[:3, :3].T + T_cw[:3, 3]
+            if (pc[:, 2] <= 0.05).all():
+                continue
+            if (pc[:, 2] <= 0.05).any():  # straddles the camera plane: cast the whole image
+                return np.arange(self._n)
+            uv, _ = self.camera.project(pc)
+            u0, v0 = np.floor(uv.min(axis=0)).astype(int) - 1
+            u1, v1 = np.ceil(uv.max(axis=0)).astype(int) + 1
+            u0, u1, v0, v1 = max(u0, 0), min(u1, W - 1), max(v0, 0), min(v1, H - 1)
+            if u0 > u1 or v0 > v1:
+                continue
+            vv, uu = np.mgrid[v0:v1 + 1, u0:u1 + 1]
+            sel.append((vv * W + uu).ravel())
+        if not sel:
+            return np.zeros(0, np.int64)
+        return np.unique(np.concatenate(sel))
+
+    def render(self, T_world_base, time_s: float = 0.0, rgb: bool = True, labels: bool = True) -> Frame:
+        """Render the view from the robot pose ``T_world_base`` (4x4, world frame) at ``time_s`` seconds.
+
+        Returns a :class:`Frame`; ``rgb=False`` / ``labels=False`` skip those images (faster).
+        """
+        T_wc = self.T_world_camera(T_world_base)
+        np.matmul(self._rays_cam, T_wc[:3, :3].astype(np.float32).T, out=self._dirs)
+        self._origin_buf[:] = np.tile(T_wc[:3, 3].astype(np.float32), _ORIGIN_BLOCK)
+        depth_only = not (rgb or labels)
+        if self._scene is None:
+            t, row = np.full(self._n, _MISS, np.float32), np.full(self._n, -1, np.int32)
+        elif depth_only:  # Embree's DISTANCE query: tfar only, cheaper than a full hit record
+            t, row = self._scene.run(self._origins, self._dirs, query="DISTANCE"), None
+        else:
+            res = self._scene.run(self._origins, self._dirs, output=1)
+            t, row = res["tfar"], res["primID"]
+        if self._dynamic:
+            t, row = self._cast_dynamic(T_wc, time_s, t, row)
+        H, W = self.camera.height, self.camera.width
+        if depth_only:
+            depth = np.where(t < _MISS_TEST, t, np.float32(0.0)).reshape(H, W)
+            return Frame(depth=self.noise.apply(depth) if self.noise is not None else depth)
+        hit = row >= 0
+        depth = np.where(hit, t, np.float32(0.0)).reshape(H, W)
+        if self.noise is not None:
+            depth = self.noise.apply(depth)
+        frame = Frame(depth=depth)
+        # np.take is several times faster than fancy indexing for these gathers; row -1 = "no hit".
+        if labels:
+            frame.instance = np.take(self._instance, row).reshape(H, W)
+            frame.class_id = np.take(self._class_id, row).reshape(H, W)
+        if rgb:
+            depth_bin = (np.minimum(t, np.float32(_DEPTH_BINS * _DEPTH_BIN_M - 1e-3)) * np.float32(
+                1.0 / _DEPTH_BIN_M)).astype(np.int32)
+            depth_bin += np.take(self._face_rows, row)
+            frame.rgb = np.take(self._lut, depth_bin, axis=0).reshape(H, W, 3)
+        return frame
+
+    def _cast_dynamic(self, T_wc, time_s, t, row):
+        meshes = [e.mesh_at(time_s) for e in self._dynamic]
+        tri = np.concatenate([np.asarray(m.vertices, np.float32)[np.asarray(m.faces)] for m in meshes])
+        self._set_face_rows(slice(self._n_static, self._n_faces),
+                            np.concatenate([np.asarray(m.face_normals, np.float32) for m in meshes]))
+        pix = self._dynamic_pixels(T_wc, meshes)
+        if len(pix) == 0:
+            return t, row
+        scene = _scene(tri)
+        o, d = np.ascontiguousarray(self._origins[pix]), np.ascontiguousarray(self._dirs[pix])
+        if row is None:  # depth only
+            td = scene.run(o, d, query="DISTANCE")
+            t = t.copy()
+            t[pix] = np.minimum(t[pix], td)
+            return t, None
+        r = scene.run(o, d, output=1)
+        closer = (r["primID"] >= 0) & ((row[pix] < 0) | (r["tfar"] < t[pix]))
+        if closer.any():
+            t, row = t.copy(), row.copy()
+            t[pix[closer]] = r["tfar"][closer]
+            row[pix[closer]] = self._n_static + r["primID"][closer]
+        return t, row
