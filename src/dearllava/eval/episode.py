@@ -1,0 +1,334 @@
+"""One closed-loop episode: re-plan every 0.15 m, follow with pure pursuit, check collisions.
+
+Loop (world frame, metres, seconds):
+
+1. At a re-planning point (start, every ``replan_distance`` metres travelled, every
+   ``replan_interval_s`` seconds while turning in place, or when the follower reached the end of its
+   trajectory): render depth/RGB if the planner ``needs_observations``, express the world goal in
+   the current base frame and call ``planner.plan(depth, goal, rgb=..., camera=..., state=...)``.
+2. The trajectory (base frame at planning time) goes to :class:`~dearllava.sim.follower.PurePursuit`.
+3. The robot is integrated with step ``dt``; after every step the whole footprint is checked against
+   static obstacles and pedestrians at the current time.
+
+End reasons: ``success`` (within ``success_radius`` of the goal), ``collision``, ``fear_stop``
+(planner's mu > ``fear_threshold``), ``invalid_plan`` (NaN/inf or malformed output),
+``planner_error`` (the planner raised; message recorded), ``timeout`` (time or plan budget).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import traceback
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from dearllava.errors import ConfigError
+from dearllava.eval.metrics import episode_spl
+from dearllava.planning import Plan
+from dearllava.sim.follower import PurePursuit, PurePursuitConfig
+from dearllava.sim.robot import RobotConfig, RobotState, make_robot
+
+END_REASONS = ("success", "collision", "fear_stop", "invalid_plan", "planner_error", "timeout")
+
+
+@dataclass
+class EpisodeConfig:
+    """Episode rules (metres, seconds).
+
+    Attributes:
+        replan_distance: re-plan after this distance travelled (paper: 0.15 m).
+        replan_interval_s: also re-plan after this long without reaching ``replan_distance``
+            (e.g. while turning in place).
+        success_radius: success when the base origin is within this distance of the goal (xy), 0.8 m.
+        fear_threshold: stop when the planner's collision probability mu exceeds it (paper: 0.5).
+        dt: integration / collision-check step (s); 0.05 s = 5 cm at 1 m/s.
+        time_limit_s: time budget; None: ``time_base_s + time_per_metre_s * p`` (p = shortest path).
+        time_base_s, time_per_metre_s: see ``time_limit_s``.
+        max_plans: planner-call budget.
+        camera_height, camera_tilt: camera mount (m, rad; tilt > 0 looks down) for rendering.
+        record_plans_every: keep every k-th planned trajectory (world frame) for plots.
+        follower: pure-pursuit settings.
+    """
+
+    replan_distance: float = 0.15
+    replan_interval_s: float = 1.0
+    success_radius: float = 0.8
+    fear_threshold: float = 0.5
+    dt: float = 0.05
+    time_limit_s: float | None = None
+    time_base_s: float = 30.0
+    time_per_metre_s: float = 3.0
+    max_plans: int = 5000
+    camera_height: float = 0.5
+    camera_tilt: float = 0.0
+    record_plans_every: int = 3
+    follower: PurePursuitConfig = field(default_factory=PurePursuitConfig)
+
+    def __post_init__(self) -> None:
+        if isinstance(self.follower, dict):
+            self.follower = PurePursuitConfig(**self.follower)
+        for name in ("replan_distance", "success_radius", "dt", "replan_interval_s"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ConfigError(f"EpisodeConfig.{name} must be positive, got {v!r}")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass
+class PlannerState:
+    """Privileged simulator information passed to planners as ``state=`` (the oracle uses it).
+
+    Attributes:
+        pose: robot pose (world frame).
+        goal_world: goal ``[3]`` (world frame, m).
+        time_s: episode time (s).
+        env: the :class:`~dearllava.eval.evalworld.EvalWorld`.
+        robot: the robot config.
+        seed: the episode's seed (for stochastic planners).
+    """
+
+    pose: RobotState
+    goal_world: np.ndarray
+    time_s: float
+    env: object
+    robot: RobotConfig
+    seed: int = 0
+
+
+@dataclass
+class EpisodeResult:
+    """Outcome of one episode (world frame, metres, seconds).
+
+    ``driven_path [N, 2]`` is the base origin every step; ``plans`` the recorded planned trajectories
+    ``[M, 2]`` in the world frame; ``latencies_s`` the planner wall time per call.
+    """
+
+    success: bool
+    reason: str
+    message: str
+    shortest_m: float
+    driven_m: float
+    spl: float
+    time_s: float
+    num_plans: int
+    latencies_s: list[float]
+    fear_max: float
+    driven_path: np.ndarray
+    plans: list[np.ndarray]
+    final_pose: tuple[float, float, float]
+    frames: list = field(default_factory=list)
+
+    def to_dict(self, decimals: int = 3) -> dict:
+        """JSON-ready dict (paths rounded to ``decimals``)."""
+        lat = self.latencies_s
+        return {
+            "success": bool(self.success),
+            "reason": self.reason,
+            "message": self.message,
+            "spl": float(self.spl),
+            "shortest_m": float(self.shortest_m),
+            "driven_m": float(self.driven_m),
+            "path_ratio": float(self.driven_m / self.shortest_m) if self.shortest_m > 0 else float("nan"),
+            "collision": self.reason == "collision",
+            "fear_stop": self.reason == "fear_stop",
+            "time_s": float(self.time_s),
+            "num_plans": int(self.num_plans),
+            "latency_mean_s": float(np.mean(lat)) if lat else 0.0,
+            "latency_max_s": float(np.max(lat)) if lat else 0.0,
+            "fear_max": float(self.fear_max),
+            "final_pose": [round(float(v), 4) for v in self.final_pose],
+            "driven_path": _decimate(self.driven_path, 0.05).round(decimals).tolist(),
+            "plans": [np.asarray(p).round(decimals).tolist() for p in self.plans],
+        }
+
+
+def _decimate(path: np.ndarray, min_step: float) -> np.ndarray:
+    """Keep points at least ``min_step`` apart (first and last kept)."""
+    if len(path) < 3:
+        return np.asarray(path)
+    keep = [0]
+    last = path[0]
+    for i in range(1, len(path) - 1):
+        if np.hypot(*(path[i] - last)) >= min_step:
+            keep.append(i)
+            last = path[i]
+    keep.append(len(path) - 1)
+    return np.asarray(path)[keep]
+
+
+def _check_plan(plan) -> str | None:
+    """Why ``plan`` is unusable, or None."""
+    if not isinstance(plan, Plan):
+        return f"planner returned {type(plan).__name__}, not a Plan"
+    if not plan.is_finite:
+        return "plan contains NaN or inf"
+    t = plan.trajectory
+    if t.ndim != 3 or t.shape[0] < 1 or t.shape[1] < 1 or t.shape[2] < 2:
+        return f"trajectory must be [B, M, 3], got shape {list(t.shape)}"
+    if plan.fear.size < 1:
+        return "plan has no fear value"
+    return None
+
+
+class ObservationSource:
+    """Renders camera frames for planners that need them (built lazily: rendering is optional)."""
+
+    def __init__(self, env, config: EpisodeConfig) -> None:
+        from dearllava.geometry.camera import IPLANNER_SIM_CAMERA
+        from dearllava.geometry.frames import camera_mount
+        from dearllava.sim.camera import Renderer
+
+        self.camera = IPLANNER_SIM_CAMERA
+        self.renderer = Renderer(env.world, self.camera, camera_mount(config.camera_height, config.camera_tilt))
+
+    def render(self, pose: RobotState, time_s: float):
+        """``Frame`` (depth m, rgb uint8, ...) seen from ``pose`` (world) at ``time_s``."""
+        return self.renderer.render(pose.matrix(), time_s)
+
+
+def run_episode(
+    env,
+    start: RobotState | tuple,
+    goal,
+    planner,
+    robot: RobotConfig,
+    config: EpisodeConfig | None = None,
+    shortest_m: float | None = None,
+    observations: ObservationSource | None = None,
+    seed: int = 0,
+    record_frames: bool = False,
+) -> EpisodeResult:
+    """Drive one episode closed loop and return its :class:`EpisodeResult`.
+
+    Args:
+        env: :class:`~dearllava.eval.evalworld.EvalWorld` (maps, collision checker, world).
+        start: world pose ``(x, y, yaw)``.
+        goal: world point ``[3]`` (m).
+        planner: a :class:`dearllava.planning.Planner`; ``needs_observations`` False skips rendering.
+        robot: robot config (``HunterSEConfig`` / ``PointRobotConfig``).
+        config: :class:`EpisodeConfig`.
+        shortest_m: geodesic p (m); computed here if None.
+        observations: renderer (built on first need if None and the planner needs observations).
+        seed: episode seed, passed to the planner in ``state``.
+        record_frames: render at every re-planning point even for planners without observations and
+            keep ``(frame, pose, index into driven_path)`` in ``result.frames`` (for GIFs).
+    """
+    config = config or EpisodeConfig()
+    start = start if isinstance(start, RobotState) else RobotState(*map(float, start))
+    goal = np.asarray(goal, dtype=np.float64).reshape(-1)
+    if goal.shape[0] == 2:
+        goal = np.append(goal, 0.0)
+    if shortest_m is None:
+        shortest_m = env.shortest_path(start.as_array()[:2], goal[:2], robot.geodesic_radius)
+    time_limit = config.time_limit_s
+    if time_limit is None:
+        time_limit = config.time_base_s + config.time_per_metre_s * shortest_m
+    needs_obs = bool(getattr(planner, "needs_observations", True))
+    render = needs_obs or record_frames
+    if render and observations is None:
+        observations = ObservationSource(env, config)
+    if hasattr(planner, "reset"):
+        planner.reset()
+
+    bot = make_robot(robot, RobotState(start.x, start.y, start.yaw))
+    follower = PurePursuit(robot, config.follower)
+    footprint = robot.footprint
+    t = 0.0
+    driven = 0.0
+    since_plan_m = math.inf
+    since_plan_s = math.inf
+    path = [np.array([start.x, start.y])]
+    plans: list[np.ndarray] = []
+    frames: list = []
+    latencies: list[float] = []
+    fear_max = 0.0
+    reason, message = "timeout", ""
+
+    def near_goal(s: RobotState) -> bool:
+        return math.hypot(s.x - goal[0], s.y - goal[1]) <= config.success_radius
+
+    if near_goal(bot.state):
+        reason = "success"
+    else:
+        while True:
+            if t > time_limit:
+                reason, message = "timeout", f"time budget {time_limit:.1f} s used up"
+                break
+            s = bot.state
+            if since_plan_m >= config.replan_distance or since_plan_s >= config.replan_interval_s or follower.finished:
+                if len(latencies) >= config.max_plans:
+                    reason, message = "timeout", f"plan budget {config.max_plans} used up"
+                    break
+                goal_base = s.to_base(goal[None])[0].astype(np.float32)
+                kwargs = {"state": PlannerState(s, goal.copy(), t, env, robot, seed)}
+                depth = None
+                if render:
+                    frame = observations.render(s, t)
+                    depth = frame.depth
+                    kwargs.update(rgb=frame.rgb, camera=observations.camera)
+                    if record_frames:
+                        frames.append((frame, RobotState(s.x, s.y, s.yaw), len(path) - 1))
+                tic = time.perf_counter()
+                try:
+                    plan = planner.plan(depth, goal_base, **kwargs)
+                except Exception as exc:  # any planner failure ends this episode only
+                    latencies.append(time.perf_counter() - tic)
+                    reason = "planner_error"
+                    message = f"{type(exc).__name__}: {exc}"
+                    last = traceback.extract_tb(exc.__traceback__)[-1:]
+                    if last:
+                        message += f" (at {last[0].filename}:{last[0].lineno})"
+                    break
+                latencies.append(time.perf_counter() - tic)
+                problem = _check_plan(plan)
+                if problem:
+                    reason, message = "invalid_plan", problem
+                    break
+                fear = float(plan.fear[0])
+                fear_max = max(fear_max, fear)
+                if fear > config.fear_threshold:
+                    reason, message = "fear_stop", f"collision probability {fear:.2f} > {config.fear_threshold}"
+                    break
+                traj = plan.trajectory[0]
+                follower.set_trajectory(traj, s)
+                if (len(latencies) - 1) % max(config.record_plans_every, 1) == 0:
+                    plans.append(follower.path.copy())
+                since_plan_m, since_plan_s = 0.0, 0.0
+            cmd = follower.command(bot.state, goal[:2])
+            prev = bot.state
+            new = bot.step(cmd, config.dt)
+            t += config.dt
+            since_plan_s += config.dt
+            ds = math.hypot(new.x - prev.x, new.y - prev.y)
+            driven += ds
+            since_plan_m += ds
+            path.append(np.array([new.x, new.y]))
+            if env.checker.collides(new, footprint, t):
+                reason, message = "collision", f"footprint hit an obstacle at ({new.x:.2f}, {new.y:.2f})"
+                break
+            if near_goal(new):
+                reason = "success"
+                break
+
+    success = reason == "success"
+    final = bot.state
+    return EpisodeResult(
+        success=success,
+        reason=reason,
+        message=message,
+        shortest_m=float(shortest_m),
+        driven_m=float(driven),
+        spl=episode_spl(success, float(shortest_m), float(driven)) if shortest_m > 0 else float(success),
+        time_s=float(t),
+        num_plans=len(latencies),
+        latencies_s=latencies,
+        fear_max=fear_max,
+        driven_path=np.asarray(path),
+        plans=plans,
+        final_pose=(final.x, final.y, final.yaw),
+        frames=frames,
+    )

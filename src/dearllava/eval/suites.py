@@ -1,0 +1,78 @@
+"""Named evaluation suites: a registry ``name -> factory() -> list[Scenario]``.
+
+Built-in suite ``paper`` (the paper's protocol, Sec. "Simulation"): 4 scenarios, 2 in ``indoor`` and 2
+in ``forest`` worlds, 42 goals each (168 in total), sampled deterministically from traversable floor
+with a geodesic start-goal distance of 4-15 m (see :func:`dearllava.eval.scenario.sample_episodes`).
+
+Seed convention: **world seeds >= 1000 are reserved for evaluation**; training data collection uses
+seeds < 1000, so no evaluation world is ever seen in training. The ``paper`` suite uses world seeds
+1000 and 1001 of each family and the same number as the episode-sampling seed.
+
+Add a suite with :func:`register_suite` (e.g. a ``realworld`` suite from recorded scenario files).
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+from dearllava.errors import ConfigError
+from dearllava.eval.scenario import Scenario
+
+EVAL_SEED_MIN = 1000
+"""World seeds from here on are reserved for evaluation (training collection uses seeds below it)."""
+
+SuiteFactory = Callable[[], list[Scenario]]
+
+SUITES: dict[str, SuiteFactory] = {}
+
+
+def register_suite(name: str, factory: SuiteFactory) -> None:
+    """Make ``--scenario NAME`` resolve to ``factory()`` (a list of :class:`Scenario`)."""
+    SUITES[name] = factory
+
+
+def get_suite(name: str) -> list[Scenario]:
+    """Scenarios of a registered suite."""
+    if name not in SUITES:
+        raise ConfigError(f"unknown evaluation suite {name!r} (known: {', '.join(sorted(SUITES))})")
+    return SUITES[name]()
+
+
+PAPER_WORLDS: tuple[tuple[str, int], ...] = (("indoor", 1000), ("indoor", 1001), ("forest", 1000), ("forest", 1001))
+PAPER_EPISODES_PER_SCENARIO = 42
+PAPER_DISTANCE_RANGE_M = (4.0, 15.0)
+
+
+def sampled_scenario(world: str, num_episodes: int, seed: int, min_distance: float = 4.0,
+                     max_distance: float = 15.0, name: str | None = None, world_config=None) -> Scenario:
+    """A scenario of ``num_episodes`` episodes sampled in ``world`` (``"<family>:<seed>"`` or folder).
+
+    The built :class:`~dearllava.eval.evalworld.EvalWorld` is kept on the scenario (``scenario.env``)
+    so that preparing it does not rebuild the world.
+    """
+    from dearllava.eval.evalworld import EvalWorld, open_world
+    from dearllava.eval.scenario import sample_episodes
+
+    env = EvalWorld(open_world(world), spec=world, config=world_config)
+    episodes = sample_episodes(env, num_episodes, seed, min_distance, max_distance)
+    scenario = Scenario(
+        name=name or world.replace(":", "-"),
+        world=world,
+        episodes=episodes,
+        meta={"sampling": {"seed": seed, "min_distance_m": min_distance, "max_distance_m": max_distance}},
+    )
+    scenario.world_object = env.world
+    scenario.env = env
+    return scenario
+
+
+def paper_suite() -> list[Scenario]:
+    """The ``paper`` suite (see module doc): indoor:1000, indoor:1001, forest:1000, forest:1001."""
+    lo, hi = PAPER_DISTANCE_RANGE_M
+    return [
+        sampled_scenario(f"{family}:{seed}", PAPER_EPISODES_PER_SCENARIO, seed, lo, hi, name=f"{family}-{seed}")
+        for family, seed in PAPER_WORLDS
+    ]
+
+
+register_suite("paper", paper_suite)
