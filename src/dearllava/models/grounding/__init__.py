@@ -3,6 +3,14 @@
 * :mod:`.answer`: the answer text format (``"[x1, y1, x2, y2]"`` or ``"not found"``) and a parser
   that never raises.
 * :mod:`.projection`: box centroid + median window depth -> goal in the world frame.
+* :mod:`.prompt`: prompt = the user's query in the LLaVA conversation format; labels on the answer only.
+* :mod:`.adapter`: :class:`GroundingAdapterConfig`, :func:`add_grounding_adapter` (peft LoRA next to ``planning``).
+* :mod:`.train`: :func:`train_grounding` (answer-token cross-entropy).
+* :mod:`.inference`: :class:`Grounder` (greedy ``generate`` + parse).
+* :mod:`.metrics`: accuracy at IoU >= 0.5, "not found" precision / recall.
+* :mod:`.checkpoint`: save / load the adapter with a ``config.json``.
+
+Torch/peft-heavy modules are imported lazily by their users; this package imports only the light ones.
 """
 
 from dearllava.models.grounding.answer import NOT_FOUND, Box, GroundingAnswer, format_answer, iou, parse_answer

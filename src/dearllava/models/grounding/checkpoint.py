@@ -1,0 +1,63 @@
+"""Grounding checkpoints: ``config.json`` + the peft adapter files of the ``grounding`` adapter.
+
+Layout of ``<dir>``::
+
+    config.json                {"planner": "grounding", "backbone": "tiny", "adapter": {...}, ...}
+    adapter_config.json        peft LoraConfig of the adapter
+    adapter_model.safetensors  LoRA (and, with train_projector, the projector copy) weights
+    metrics.json               held-out metrics of the training run (optional)
+
+The backbone is not stored: ``config.json["backbone"]`` names it for
+``dearllava.models.vlm.backbone.build_backbone``.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from dearllava.errors import CheckpointError
+from dearllava.models.grounding.adapter import GROUNDING_ADAPTER
+
+CONFIG_FILE = "config.json"
+
+
+def save_grounding_checkpoint(backbone, out_dir, extra: dict | None = None, adapter: str = GROUNDING_ADAPTER) -> Path:
+    """Write ``adapter`` of the VLMBackbone and a ``config.json`` naming the backbone into ``out_dir``."""
+    out = Path(out_dir)
+    backbone.save_lora(adapter, out)
+    cfg = {"planner": "grounding", "adapter_name": adapter, "backbone": backbone.name, **(extra or {})}
+    (out / CONFIG_FILE).write_text(json.dumps(cfg, indent=2) + "\n")
+    return out
+
+
+def read_grounding_config(ckpt_dir) -> dict:
+    """``config.json`` of a grounding checkpoint; :class:`CheckpointError` naming the adapter otherwise."""
+    ckpt = Path(ckpt_dir)
+    path = ckpt / CONFIG_FILE
+    if not path.is_file():
+        raise CheckpointError(
+            f"{ckpt}: adapter 'grounding' missing (no {CONFIG_FILE}; train one with `dearllava train --planner grounding`)"
+        )
+    try:
+        cfg = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise CheckpointError(f"{path}: invalid JSON ({exc.msg})") from None
+    if cfg.get("planner") != "grounding":
+        raise CheckpointError(f"{path}: adapter 'grounding' missing (checkpoint is {cfg.get('planner')!r})")
+    if not (ckpt / "adapter_config.json").is_file() or not (ckpt / "adapter_model.safetensors").is_file():
+        raise CheckpointError(f"{ckpt}: adapter 'grounding' missing (adapter_config.json / adapter_model.safetensors)")
+    return cfg
+
+
+def load_grounding_checkpoint(backbone, ckpt_dir, adapter: str = GROUNDING_ADAPTER) -> dict:
+    """Load the checkpoint's adapter into the VLMBackbone as ``adapter``; returns its config.json.
+
+    Raises :class:`CheckpointError` if the checkpoint's backbone differs from ``backbone.name``.
+    """
+    cfg = read_grounding_config(ckpt_dir)
+    want = cfg.get("backbone")
+    if want is not None and want != backbone.name:
+        raise CheckpointError(f"{ckpt_dir}: grounding adapter trained on backbone {want!r}, not {backbone.name!r}")
+    backbone.load_lora(adapter, ckpt_dir)
+    return cfg

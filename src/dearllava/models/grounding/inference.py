@@ -1,0 +1,75 @@
+"""Grounding inference: RGB image + query -> parsed box (greedy ``model.generate``)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from dearllava.models.grounding.adapter import GROUNDING_ADAPTER
+from dearllava.models.grounding.answer import GroundingAnswer, parse_answer
+from dearllava.models.grounding.prompt import clean_query, encode_prompts
+
+
+@dataclass
+class GenerationConfig:
+    """Greedy decoding of the answer. ``max_new_tokens`` 12 fits ``[a, b, c, d]</s>`` (10 tokens)."""
+
+    max_new_tokens: int = 12
+
+
+@torch.no_grad()
+def generate_answers(model, processor, rgbs, queries, config: GenerationConfig = GenerationConfig()) -> list[str]:
+    """Raw generated texts (special tokens removed) for a batch.
+
+    ``model`` is the transformers model (LoRA layers injected in place): whatever adapter is active
+    is used. ``rgbs`` are uint8 ``[H, W, 3]`` images, ``queries`` the user's words.
+    """
+    enc = encode_prompts(processor, rgbs, queries)
+    device = next(model.parameters()).device
+    enc = {k: v.to(device) for k, v in enc.items()}
+    tok = processor.tokenizer
+    out = model.generate(
+        **enc,
+        max_new_tokens=config.max_new_tokens,
+        do_sample=False,
+        num_beams=1,
+        pad_token_id=tok.pad_token_id,
+        eos_token_id=tok.eos_token_id,
+    )
+    new = out[:, enc["input_ids"].shape[1]:]
+    return [tok.decode(row, skip_special_tokens=True).strip() for row in new]
+
+
+class Grounder:
+    """Ground a query in an RGB image with the ``grounding`` adapter of a shared VLMBackbone.
+
+    ``ground`` activates the adapter (``backbone.use``, peft ``set_adapter``; skipped when already
+    active) and leaves it active; the agent switches back to ``planning`` itself.
+    """
+
+    def __init__(self, backbone, adapter: str = GROUNDING_ADAPTER, generation: GenerationConfig = GenerationConfig()):
+        self.backbone = backbone
+        self.adapter = adapter
+        self.generation = generation
+
+    def ground(self, rgb: np.ndarray, query: str) -> GroundingAnswer:
+        """``rgb`` uint8 ``[H, W, 3]``; returns the parsed answer (never raises on bad generations).
+
+        Raises :class:`dearllava.errors.GroundingError` for an empty/whitespace query.
+        """
+        return self.ground_batch([rgb], [query])[0]
+
+    def ground_batch(self, rgbs, queries) -> list[GroundingAnswer]:
+        queries = [clean_query(q) for q in queries]
+        if self.backbone.active != self.adapter:
+            self.backbone.use(self.adapter)
+        model = self.backbone.model
+        was_training = model.training
+        model.eval()
+        try:
+            texts = generate_answers(model, self.backbone.processor, rgbs, queries, self.generation)
+        finally:
+            model.train(was_training)
+        return [parse_answer(t) for t in texts]
