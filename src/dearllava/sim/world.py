@@ -300,23 +300,19 @@ class World:
         return grid
 
     def costmap(self, config=None, padding: float = 1.0):
-        """Static ESDF cost map of this world through ``dearllava.costmap.costmap_from_occupancy``.
+        """Static ESDF cost map (world frame) via ``dearllava.costmap.costmap_from_occupancy``.
 
-        Uses ``config.resolution`` and the config's height band when it has one
-        (``z_min``/``z_max`` attributes), else the occupancy defaults.
+        Obstacles are the static meshes between ``config.ground_z + config.obstacle_z_min`` and
+        ``ground_z + obstacle_z_max`` (iPlanner's band), at ``config.resolution``; the grid spans
+        ``bounds`` grown by ``padding`` m.
         """
         from dearllava.costmap import CostMapConfig, costmap_from_occupancy
 
         config = config or CostMapConfig()
-        z_min = getattr(config, "z_min", None)
-        z_max = getattr(config, "z_max", None)
-        kw = {}
-        if z_min is not None:
-            kw["z_min"] = float(z_min)
-        if z_max is not None:
-            kw["z_max"] = float(z_max)
-        grid = self.occupancy(resolution=config.resolution, padding=padding, **kw)
-        return costmap_from_occupancy(grid.occupied, grid.origin, grid.resolution, config)
+        grid = self.occupancy(resolution=config.resolution, padding=padding,
+                              z_min=config.ground_z + config.obstacle_z_min,
+                              z_max=config.ground_z + config.obstacle_z_max)
+        return costmap_from_occupancy(grid.occupied, tuple(grid.origin), grid.resolution, config)
 
 
 class WorldBuilder:
