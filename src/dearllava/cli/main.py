@@ -16,6 +16,7 @@ import sys
 SUBCOMMAND_MODULES = [
     "dearllava.cli.demo",
     "dearllava.cli.navigate",
+    "dearllava.cli.grounding",
     "dearllava.cli.data",
     "dearllava.cli.collect",
     "dearllava.cli.world",

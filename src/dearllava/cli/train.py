@@ -27,6 +27,9 @@ PLANNER_ARGUMENTS = {
     "iplanner": _add_iplanner_arguments,
     # The VLM planner adds its options (backbone, LoRA rank, ...) here; keep that module light to import.
     "vlm": "dearllava.models.vlm.cli:add_train_arguments",
+    # The grounding adapter is trained on grounding sample folders (not iPlanner env folders) by
+    # its own supervised loop; see dearllava.cli.grounding.
+    "grounding": "dearllava.cli.grounding:add_train_arguments",
 }
 
 DEFAULT_MODALITY = {"iplanner": "depth", "vlm": "both"}
@@ -38,7 +41,7 @@ def register(subparsers) -> None:
         help="train a planner on iPlanner-format folders",
         description="Train a planner with the imperative loss. Runs on CPU, one GPU, or many via accelerate launch.",
     )
-    p.add_argument("--planner", default="iplanner", help="planner to train: iplanner (PlannerNet) or vlm")
+    p.add_argument("--planner", default="iplanner", help="planner to train: iplanner (PlannerNet), vlm, or grounding (the VLM's grounding adapter)")
     p.add_argument("--data", nargs="+", type=Path, required=True, help="iPlanner env folders (each with its cost map)")
     p.add_argument("--out", type=Path, required=True, help="output folder (last/, best/, metrics.csv, tb/)")
     g = p.add_argument_group("training")
@@ -80,6 +83,10 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.planner == "grounding":
+        from dearllava.cli.grounding import run_train
+
+        return run_train(args)
     from accelerate.utils import set_seed
 
     from dearllava.data.dataset import DatasetConfig, PlannerDataset

@@ -1,0 +1,109 @@
+"""``dearllava grounding collect|eval`` and the ``--planner grounding`` branch of ``dearllava train``.
+
+* ``dearllava grounding collect --worlds office:0 campus:0 ... --out DIR [--val-worlds ...]``:
+  render grounding samples (images + JSONL) from built-in worlds into ``DIR/train`` (and ``DIR/val``).
+* ``dearllava train --planner grounding --data DIR/train --val-data DIR/val --out CKPT``: train the
+  ``grounding`` LoRA; prints and writes held-out accuracy at IoU >= 0.5 and "not found"
+  precision/recall (``CKPT/metrics.json``). Shared options used: ``--epochs --batch-size --lr
+  --weight-decay --patience --max-steps --seed`` and the VLM group's ``--backbone --lora-r
+  --lora-alpha --lora-dropout --lora-targets`` (recommended on the tiny backbone:
+  ``--batch-size 8 --lr 1e-3 --epochs 20``).
+* ``dearllava grounding eval --checkpoint CKPT --data DIR``: the same metrics for a saved adapter.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+
+def add_train_arguments(group) -> None:
+    """Options of ``dearllava train --planner grounding`` (others are shared with the planners)."""
+    group.add_argument("--val-data", nargs="+", type=Path, default=None,
+                       help="held-out grounding sample folders (metrics are computed on them)")
+    group.add_argument("--no-train-projector", action="store_true",
+                       help="grounding: LoRA only, keep the multimodal projector frozen (use with a pretrained backbone)")
+    group.add_argument("--no-train-output-head", action="store_true",
+                       help="grounding: keep lm_head frozen (use with a pretrained backbone)")
+    group.add_argument("--eval-limit", type=int, default=None, help="grounding: evaluate on the first N held-out samples")
+
+
+def run_train(args: argparse.Namespace) -> int:
+    from dearllava.models.grounding.adapter import GroundingAdapterConfig
+    from dearllava.models.grounding.pipeline import train_from_folders
+    from dearllava.models.grounding.train import GroundingTrainConfig
+
+    a = {}
+    for key, field in (("lora_r", "r"), ("lora_alpha", "alpha"), ("lora_dropout", "dropout")):
+        if getattr(args, key, None) is not None:
+            a[field] = getattr(args, key)
+    if getattr(args, "lora_targets", None):
+        a["targets"] = tuple(t.strip() for t in str(args.lora_targets).split(",") if t.strip())
+    adapter = GroundingAdapterConfig(train_projector=not args.no_train_projector,
+                                     train_output_head=not args.no_train_output_head, **a)
+    train = GroundingTrainConfig(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
+                                 weight_decay=args.weight_decay, patience=args.patience,
+                                 max_steps=args.max_steps, seed=args.seed)
+    device = "cuda" if not getattr(args, "cpu", False) and _cuda() else "cpu"
+    result = train_from_folders(args.data, args.val_data, args.out, getattr(args, "backbone", None) or "tiny",
+                                adapter, train, args.eval_limit, device)
+    h = result["history"]
+    print(f"grounding: {result['train_samples']} training samples, {h['steps']} steps in "
+          f"{result['train_seconds']:.0f} s; answer-token loss {h['train_loss'][0]:.3f} -> {h['train_loss'][-1]:.3f}")
+    if result["heldout"]:
+        from dearllava.models.grounding.metrics import GroundingMetrics
+
+        print(GroundingMetrics(**result["heldout"]).summary())
+    print(f"checkpoint and metrics.json in {args.out}")
+    return 0
+
+
+def _cuda() -> bool:
+    import torch
+
+    return torch.cuda.is_available()
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("grounding", help="grounding samples from the simulator; evaluate a grounding adapter")
+    sub = p.add_subparsers(dest="grounding_command", metavar="ACTION")
+    c = sub.add_parser("collect", help="render grounding samples (RGB + query + box) from built-in worlds")
+    c.add_argument("--worlds", nargs="+", required=True, help="training worlds, e.g. office:0 campus:0 indoor:1")
+    c.add_argument("--val-worlds", nargs="*", default=[], help="held-out worlds (written to OUT/val)")
+    c.add_argument("--out", type=Path, required=True, help="output folder (OUT/train, OUT/val)")
+    c.add_argument("--views", type=int, default=60, help="views per world (60)")
+    c.add_argument("--size", nargs=2, type=int, metavar=("W", "H"), default=(640, 360), help="render size (640 360)")
+    c.add_argument("--seed", type=int, default=0)
+    c.set_defaults(func=_collect)
+    e = sub.add_parser("eval", help="held-out accuracy at IoU >= 0.5 and 'not found' precision/recall")
+    e.add_argument("--checkpoint", type=Path, required=True, help="grounding checkpoint folder")
+    e.add_argument("--data", nargs="+", type=Path, required=True, help="grounding sample folders")
+    e.add_argument("--limit", type=int, default=None)
+    e.add_argument("--out", type=Path, default=None, help="write metrics JSON here")
+    e.set_defaults(func=_eval)
+    p.set_defaults(func=lambda args: (p.print_help(), 1)[1])
+
+
+def _collect(args) -> int:
+    from dearllava.sim.grounding_samples import GroundingCollectConfig, collect_grounding_samples
+
+    cfg = GroundingCollectConfig(views_per_world=args.views, width=args.size[0], height=args.size[1])
+    for split, worlds, seed in (("train", args.worlds, args.seed), ("val", args.val_worlds, args.seed + 1)):
+        if not worlds:
+            continue
+        meta = collect_grounding_samples(worlds, args.out / split, seed, cfg)
+        n = sum(v["positives"] + v["negatives"] for v in meta["worlds"].values())
+        print(f"{split}: {n} samples from {len(worlds)} world(s) in {args.out / split}")
+    return 0
+
+
+def _eval(args) -> int:
+    from dearllava.models.grounding.pipeline import evaluate_checkpoint
+
+    metrics, _ = evaluate_checkpoint(args.checkpoint, args.data, args.limit)
+    print(metrics.summary())
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps(metrics.to_dict(), indent=2) + "\n")
+    return 0

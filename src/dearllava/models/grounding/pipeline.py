@@ -1,0 +1,115 @@
+"""End-to-end grounding runs on sample folders: train the adapter, evaluate held-out metrics, save.
+
+Used by ``dearllava train --planner grounding`` and ``dearllava grounding eval``.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from pathlib import Path
+
+from dearllava.models.grounding.adapter import GROUNDING_ADAPTER, GroundingAdapterConfig, add_grounding_adapter
+from dearllava.models.grounding.checkpoint import load_grounding_checkpoint, save_grounding_checkpoint
+from dearllava.models.grounding.inference import GenerationConfig, Grounder
+from dearllava.models.grounding.metrics import GroundingMetrics, grounding_metrics
+from dearllava.models.grounding.train import GroundingTrainConfig, train_grounding
+
+log = logging.getLogger(__name__)
+
+
+def grounding_backbone(name: str = "tiny", device: str = "cpu"):
+    """A :class:`VLMBackbone` prepared like the planner's: Any-Resolution grid and ``<goal>`` token.
+
+    The planner adds ``<goal>`` to the tokenizer (resizing the embeddings and ``lm_head`` of the tiny
+    backbone by one row); doing the same here keeps the vocabulary, and so the grounding adapter's
+    ``lm_head`` copy, identical whichever adapter is loaded first.
+    """
+    import torch
+
+    from dearllava.models.vlm.backbone import VLMBackbone
+    from dearllava.models.vlm.prompt import ensure_goal_token
+
+    dev = torch.device(device)
+    bb = VLMBackbone.from_name(name, device_map={"": dev} if dev.type == "cuda" else None)
+    ensure_goal_token(bb.processor.tokenizer, bb.model)
+    for p in bb.model.parameters():
+        p.requires_grad_(False)
+    return bb
+
+
+def evaluate_grounder(grounder: Grounder, dataset, limit: int | None = None) -> tuple[GroundingMetrics, list[dict]]:
+    """Greedy answers on ``dataset`` (first ``limit`` samples) -> metrics and per-sample records."""
+    n = len(dataset) if limit is None else min(limit, len(dataset))
+    answers, targets, levels, records = [], [], [], []
+    for i in range(n):
+        item = dataset[i]
+        ans = grounder.ground(item["rgb"], item["query"])
+        answers.append(ans)
+        targets.append(item["box"])
+        levels.append(int(item.get("level", 1)))
+        records.append({"query": item["query"], "target": item["box"], "status": ans.status,
+                        "box": ans.box.as_list() if ans.box else None, "raw": ans.raw})
+    return grounding_metrics(answers, targets, levels), records
+
+
+def train_from_folders(train_dirs, val_dirs, out_dir, backbone: str = "tiny",
+                       adapter_config: GroundingAdapterConfig = GroundingAdapterConfig(),
+                       train_config: GroundingTrainConfig = GroundingTrainConfig(),
+                       eval_limit: int | None = None, device: str = "cpu") -> dict:
+    """Train a grounding adapter on sample folders, evaluate on ``val_dirs``, write the checkpoint.
+
+    Writes into ``out_dir``: the checkpoint (``config.json``, adapter files), ``metrics.json``
+    (held-out accuracy at IoU >= 0.5, "not found" precision/recall, losses) and
+    ``predictions.jsonl``. Returns the metrics dict.
+    """
+    import torch
+
+    from dearllava.data.grounding import GroundingDataset
+
+    torch.manual_seed(train_config.seed)
+    train_set = GroundingDataset(train_dirs)
+    val_set = GroundingDataset(val_dirs) if val_dirs else None
+    bb = grounding_backbone(backbone, device)
+    add_grounding_adapter(bb, adapter_config)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    extra = {"adapter": adapter_config.to_dict(), "train": train_config.__dict__.copy(),
+             "vocab_size": int(bb.model.get_input_embeddings().num_embeddings),
+             "train_data": [str(d) for d in train_dirs], "val_data": [str(d) for d in (val_dirs or [])]}
+
+    def on_epoch(epoch, hist):
+        save_grounding_checkpoint(bb, out, {**extra, "epoch": epoch, "history": hist.to_dict()})
+
+    t0 = time.perf_counter()
+    hist = train_grounding(bb, train_set, val_set, train_config, on_epoch=on_epoch)
+    save_grounding_checkpoint(bb, out, {**extra, "history": hist.to_dict()})
+    metrics, records = (None, [])
+    if val_set is not None:
+        metrics, records = evaluate_grounder(Grounder(bb), val_set, eval_limit)
+    result = {
+        "train_samples": len(train_set),
+        "val_samples": len(val_set) if val_set is not None else 0,
+        "history": hist.to_dict(),
+        "train_seconds": time.perf_counter() - t0,
+        "heldout": metrics.to_dict() if metrics else None,
+    }
+    (out / "metrics.json").write_text(json.dumps(result, indent=2) + "\n")
+    with (out / "predictions.jsonl").open("w") as fh:
+        for r in records:
+            fh.write(json.dumps(r) + "\n")
+    return result
+
+
+def evaluate_checkpoint(ckpt_dir, data_dirs, limit: int | None = None, device: str = "cpu",
+                        generation: GenerationConfig = GenerationConfig()) -> tuple[GroundingMetrics, list[dict]]:
+    """Load a grounding checkpoint on its backbone and evaluate it on sample folders."""
+    from dearllava.data.grounding import GroundingDataset
+    from dearllava.models.grounding.checkpoint import read_grounding_config
+
+    cfg = read_grounding_config(ckpt_dir)
+    bb = grounding_backbone(cfg.get("backbone", "tiny"), device)
+    load_grounding_checkpoint(bb, ckpt_dir)
+    bb.model.eval()
+    return evaluate_grounder(Grounder(bb, GROUNDING_ADAPTER, generation), GroundingDataset(data_dirs), limit)
