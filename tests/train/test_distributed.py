@@ -33,7 +33,7 @@ def launch(env_dir, out, epochs, resume=False):
         "--batch-size", "2", "--max-steps", "2", "--max-val-steps", "1", "--num-workers", "0", "--no-progress", "--cpu",
     ] + (["--resume"] if resume else [])
     env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1", TOKENIZERS_PARALLELISM="false")
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=env)
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=env, check=False)
     assert proc.returncode == 0, f"accelerate launch failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-5000:]}"
     return proc
 

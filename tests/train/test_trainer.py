@@ -59,7 +59,7 @@ def rows(path):
 
 
 def cfg(**kw):
-    base = dict(epochs=1, batch_size=8, num_workers=0, progress=False, cpu=True, lr=1e-2)
+    base = {"epochs": 1, "batch_size": 8, "num_workers": 0, "progress": False, "cpu": True, "lr": 1e-2}
     return TrainConfig(**(base | kw))
 
 

@@ -107,7 +107,7 @@ def goals_for_folder(odom: np.ndarray, aheads: Sequence[int]) -> np.ndarray:
 def split_images(num_images: int, val_fraction: float, seed: int) -> tuple[list[int], list[int]]:
     """Seeded split of image indices into (train, val); val has ``round(val_fraction * N)`` images,
     at least 1 and at most N - 1 when ``val_fraction > 0`` and N >= 2."""
-    n_val = int(round(val_fraction * num_images))
+    n_val = round(val_fraction * num_images)
     if val_fraction > 0 and num_images >= 2:
         n_val = min(max(n_val, 1), num_images - 1)
     else:

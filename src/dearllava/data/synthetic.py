@@ -79,7 +79,7 @@ def write_synthetic_env(
 
     # Cost map: the wall plus a 0.6 m pillar at (4, 1.5), on a grid covering the arc.
     origin = np.array([-2.0, -4.0])
-    nx, ny = int(round((wall_x + 3.0) / resolution)), int(round(10.0 / resolution))
+    nx, ny = round((wall_x + 3.0) / resolution), round(10.0 / resolution)
     occ = np.zeros((nx, ny), dtype=bool)
     cx = (np.arange(nx) + 0.5) * resolution + origin[0]
     cy = (np.arange(ny) + 0.5) * resolution + origin[1]

@@ -145,12 +145,12 @@ class Trainer:
         self.scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(
             optimizer, mode="min", factor=self.config.lr_factor, patience=self.config.patience, min_lr=self.config.min_lr
         )
-        loader_kw = dict(
-            batch_size=self.config.batch_size,
-            num_workers=self.config.num_workers,
-            collate_fn=collate_fn,
-            persistent_workers=self.config.num_workers > 0,
-        )
+        loader_kw = {
+            "batch_size": self.config.batch_size,
+            "num_workers": self.config.num_workers,
+            "collate_fn": collate_fn,
+            "persistent_workers": self.config.num_workers > 0,
+        }
         train_loader = DataLoader(train_set, shuffle=True, **loader_kw)
         val_loader = DataLoader(val_set, shuffle=False, **loader_kw) if self.has_val else None
         if val_loader is not None:
