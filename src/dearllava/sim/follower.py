@@ -41,6 +41,9 @@ class PurePursuitConfig:
         turn_in_place_angle: a point robot rotates in place when the pursuit point is more than this
             angle (rad) off its heading.
         yaw_gain: proportional turn rate (1/s) while rotating in place.
+        reverse_speed: an Ackermann robot whose pursuit point is behind it or needs more curvature
+            than its steering allows backs up at this speed (m/s) with opposite lock (a multi-point
+            turn) until the point is reachable; 0 disables reversing.
     """
 
     lookahead: float = 0.5
@@ -53,6 +56,7 @@ class PurePursuitConfig:
     end_tolerance: float = 0.05
     turn_in_place_angle: float = 0.35
     yaw_gain: float = 2.5
+    reverse_speed: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("lookahead", "max_speed", "min_speed", "max_lateral_accel", "end_tolerance"):
@@ -84,6 +88,7 @@ class PurePursuit:
         self.path = np.zeros((0, 2))
         self._s = np.zeros(0)
         self._progress = 0.0
+        self._reversing = False
 
     # ------------------------------------------------------------------ path
     def set_trajectory(self, trajectory_base: np.ndarray, pose_at_plan: RobotState) -> None:
@@ -205,8 +210,17 @@ class PurePursuit:
                 w = math.copysign(self.robot.max_yaw_rate, w)
             return (v, w)
         if isinstance(self.robot, HunterSEConfig):
-            if lx <= 0.0:  # target behind: full lock towards it
-                steer = math.copysign(self.robot.max_steer, ly if abs(ly) > 1e-9 else 1.0)
+            k_reach = 1.0 / self.robot.min_turning_radius
+            side = ly if abs(ly) > 1e-9 else 1.0
+            if cfg.reverse_speed > 0:
+                if lx <= 0.0 or abs(kappa) > 1.05 * k_reach:
+                    self._reversing = True
+                elif self._reversing and lx > 0.0 and abs(kappa) < 0.6 * k_reach:
+                    self._reversing = False
+                if self._reversing:  # back up with opposite lock: the nose swings towards the target
+                    return (-min(cfg.reverse_speed, self.robot.max_reverse_speed), -math.copysign(self.robot.max_steer, side))
+            if lx <= 0.0:  # target behind and no reversing: full lock towards it
+                steer = math.copysign(self.robot.max_steer, side)
             else:
                 steer = ackermann_steer_for_curvature(kappa, self.robot.wheelbase)
             steer = max(-self.robot.max_steer, min(self.robot.max_steer, steer))

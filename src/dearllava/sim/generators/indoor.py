@@ -37,7 +37,7 @@ def furnish_room(b: WorldBuilder, placer: Placer, rng, x0, y0, x1, y1, door_xy, 
             fc = (x, y + chair_dir * 0.5)
             if placer.try_place(fc, foot, 0.0, margin=0.1):
                 near_window = k == 0
-                rel = "by the window" if near_window else f"in the {label}"
+                rel = "by the window" if near_window else f"in {label}"
                 desk_color = pick(rng, ("brown", "white", "grey", "beige"))
                 desk = b.add_mesh("desk", prim.table((x, y), (L, D, 0.75)), color=desk_color,
                                   description=f"the {desk_color} desk {rel}",
@@ -67,7 +67,7 @@ def furnish_room(b: WorldBuilder, placer: Placer, rng, x0, y0, x1, y1, door_xy, 
             if placer.try_place((x, y), (D, L), 0.0, margin=0.05):
                 col = pick(rng, OBJECT_COLORS)
                 b.add_mesh("shelf", prim.shelf((x, y), (L, D, H), yaw), color=col,
-                           description=f"the {col} shelf in the {label}", attributes={"room": label})
+                           description=f"the {col} shelf in {label}", attributes={"room": label})
                 break
     # boxes
     for _ in range(int(rng.integers(1, 4))):
@@ -78,14 +78,14 @@ def furnish_room(b: WorldBuilder, placer: Placer, rng, x0, y0, x1, y1, door_xy, 
             if placer.try_place((x, y), (s, s), yaw, margin=0.1):
                 col = pick(rng, OBJECT_COLORS)
                 b.add_box("box", (x, y), (s, s, rng.uniform(0.3, 0.8)), yaw=yaw, color=col,
-                          description=f"the {col} box in the {label}", attributes={"room": label})
+                          description=f"the {col} box in {label}", attributes={"room": label})
                 break
 
 
 @register("indoor")
 def indoor(seed: int) -> World:
     rng = np.random.default_rng(seed)
-    n_rooms = int(rng.integers(3, 5))  # per side
+    n_rooms = int(rng.integers(4, 6))  # per side
     room_w = rng.uniform(5.0, 6.5, size=(2, n_rooms))
     room_d = rng.uniform(4.5, 6.0, size=2)
     W = float(max(room_w[0].sum(), room_w[1].sum()))

@@ -99,7 +99,9 @@ def campus(seed: int) -> World:
             wy = y + (-(sy / 2 + 0.01) if side == "north" else 0) if along_x else y + t * sy
             b.add_box("window", (wx, wy), (1.2, 0.04, 1.4) if along_x else (0.04, 1.2, 1.4), z0=1.2,
                       color="cyan", description=f"a window of the {side} building")
-    # round towers (curved geometry) and a cylindrical rotunda
+    ly = S * 0.2  # the walker's loop (added last) stays clear of furniture
+    placer.mark(((7.0 + S - 7.0) / 2, ly + 0.5), (S - 12.0, 3.0), reserve=True)
+    # round towers (curved geometry)
     for k in range(int(rng.integers(1, 3))):
         for _ in range(30):
             r = float(rng.uniform(1.5, 3.0))
@@ -151,7 +153,6 @@ def campus(seed: int) -> World:
         if placer.try_place((x, y), (2.0, 2.0)):
             b.add_box("box", (x, y), (0.6, 0.6, 0.6), color=col, description=f"the {col} box")
     _scatter_trees(b, placer, rng, 0.01, spacing=3.0, margin=2.0, bounds=bounds)
-    ly = S * 0.2
     b.add_person((0, 0), color="purple", description="the person walking across the square",
                  motion=WaypointLoop([(7.0, ly), (S - 7.0, ly), (S - 7.0, ly + 1.0), (7.0, ly + 1.0)],
                                      speed=float(rng.uniform(0.8, 1.3))),

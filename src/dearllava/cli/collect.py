@@ -1,0 +1,39 @@
+"""``dearllava collect``: drive random routes in a simulator world and write an iPlanner env folder."""
+
+from __future__ import annotations
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("collect", help="collect iPlanner training data in a simulator world")
+    p.add_argument("--world", required=True, help="NAME[:SEED] built-in world, a world folder or a mesh file")
+    p.add_argument("--seed", type=int, default=None,
+                   help="world seed when --world is a bare NAME; also seeds the routes (default 0)")
+    p.add_argument("--route-seed", type=int, default=None, help="seed of routes/noise (default: --seed or 0)")
+    p.add_argument("--frames", type=int, default=500)
+    p.add_argument("--out", required=True, help="output env folder")
+    p.add_argument("--image-scale", type=float, default=1.0, help="0.25 renders 160x90 with scaled intrinsics")
+    p.add_argument("--spacing", type=float, default=0.4, help="metres driven between frames")
+    p.add_argument("--camera-height", type=float, default=0.5)
+    p.add_argument("--camera-tilt", type=float, default=0.0, help="radians, > 0 looks down")
+    p.add_argument("--noise", action="store_true", help="add stereo depth noise")
+    p.add_argument("--no-rgb", action="store_true", help="write depth only")
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=_run)
+
+
+def _run(args) -> int:
+    from pathlib import Path
+
+    from dearllava.sim.collect import CollectConfig, collect
+    from dearllava.sim.worldio import get_world
+
+    is_path = Path(args.world).exists()
+    world = get_world(args.world, None if is_path or ":" in args.world else (args.seed or 0))
+    route_seed = args.route_seed if args.route_seed is not None else (args.seed or 0)
+    cfg = CollectConfig(frames=args.frames, seed=route_seed, image_scale=args.image_scale,
+                        frame_spacing_m=args.spacing, camera_height_m=args.camera_height,
+                        camera_tilt_rad=args.camera_tilt, noise=args.noise, rgb=not args.no_rgb)
+    s = collect(world, args.out, cfg, progress=not args.no_progress)
+    print(f"wrote {s['frames']} frames of {s['world']} to {s['path']} "
+          f"({s['seconds']:.1f} s, {s['fps']:.1f} frames/s, {s['route_m']:.0f} m driven)")
+    return 0
