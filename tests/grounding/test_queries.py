@@ -61,3 +61,12 @@ def test_query_spec_matching_rules():
 
 def test_normalise_query():
     assert normalise_query("  The Injured   person. ") == "injured person"
+
+
+def test_relation_short_forms_and_no_doubled_pose():
+    f = EntityFacts(8, "person", pose="sitting", relation="at the lab desk")
+    t = texts(queries_for(f))
+    assert {"person sitting at the lab desk", "person sitting at the desk", "person at the desk"} <= t
+    g = EntityFacts(9, "person", pose="lying", injured=True, relation="lying in the aisle")
+    t = texts(queries_for(g))
+    assert "person lying in the aisle" in t and not any("lying lying" in x for x in t)

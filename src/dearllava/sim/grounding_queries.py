@@ -120,6 +120,17 @@ def _strip_article(text: str) -> str:
     return text
 
 
+def relation_variants(relation: str) -> list[str]:
+    """The relation and its short form without adjectives: "at the lab desk" -> ["at the lab desk", "at the desk"]."""
+    words = relation.split()
+    out = [relation]
+    if "the" in words:
+        i = words.index("the")
+        if len(words) - i > 2:
+            out.append(" ".join(words[: i + 1] + words[-1:]))
+    return out
+
+
 def queries_for(facts: EntityFacts) -> list[QuerySpec]:
     """Every query this generator can write that the entity satisfies (empty for non-targets)."""
     if not facts.targetable:
@@ -138,12 +149,13 @@ def queries_for(facts: EntityFacts) -> list[QuerySpec]:
             out.append(QuerySpec(f"person in {facts.color}", 1, "person", color=facts.color))
         if facts.relation:
             rel = facts.relation
-            out.append(QuerySpec(f"person {rel}", 1, "person", relation=rel))
-            if facts.pose:
-                lvl = 2 if facts.pose == "lying" else 1
-                out.append(QuerySpec(f"person {facts.pose} {rel}", lvl, "person", pose=facts.pose, relation=rel))
-                if facts.pose == "lying":
-                    out.append(QuerySpec(f"the person lying {rel}", 2, "person", pose="lying", relation=rel))
+            for text in relation_variants(rel):
+                out.append(QuerySpec(f"person {text}", 1, "person", relation=rel))
+                if facts.pose and not text.startswith(facts.pose):
+                    lvl = 2 if facts.pose == "lying" else 1
+                    out.append(QuerySpec(f"person {facts.pose} {text}", lvl, "person", pose=facts.pose, relation=rel))
+                    if facts.pose == "lying":
+                        out.append(QuerySpec(f"the person lying {text}", 2, "person", pose="lying", relation=rel))
         if facts.injured:
             for p in INJURED_PHRASES:
                 out.append(QuerySpec(p, 2, "person", injured=True))

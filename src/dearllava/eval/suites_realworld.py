@@ -1,0 +1,203 @@
+"""Suite ``realworld``: the paper's real-world trials (Table "Summary of Real-World Experiments") in simulation.
+
+* Scenario A, last-mile delivery: ``office`` worlds (obstacle density ~0.45, static clutter), a
+  person sitting at a desk, query ``"person sitting at the desk"`` (level 1), 20 trials.
+* Scenario B, first-aid response: ``campus`` worlds, the injured person lying next to a bench among
+  standing and walking bystanders, query ``"injured person"`` (level 2), 15 trials.
+
+World seeds are >= 1000 (reserved for evaluation, see :mod:`dearllava.eval.suites`). Every start
+is a free pose (footprint clear of obstacles and people) from which the target is clearly visible
+in the robot camera (:func:`start_facing`), 2.5-8 m away.
+
+:func:`realworld_trials` lists the trials; :func:`realworld_suite` (registered as ``realworld``)
+turns them into plain :class:`~dearllava.eval.scenario.Scenario` objects whose goal is the target's
+true position (for planner-only runs with ``dearllava eval``); :func:`run_realworld` runs the
+two-phase :class:`dearllava.agent.Agent` on them and writes the table (raw counts, Markdown + JSON).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from dearllava.errors import WorldError
+from dearllava.eval.scenario import EpisodeSpec, Scenario
+from dearllava.eval.suites import EVAL_SEED_MIN, register_suite
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class UseCase:
+    """One row of the table: ``trials`` trials in ``family`` worlds, target chosen by ``select``."""
+
+    name: str
+    family: str
+    query: str
+    trials: int
+    level: int
+
+
+DELIVERY = UseCase("Last-Mile Delivery", "office", "person sitting at the desk", 20, 1)
+FIRST_AID = UseCase("First-Aid Response", "campus", "injured person", 15, 2)
+USE_CASES = (DELIVERY, FIRST_AID)
+
+
+@dataclass
+class RealWorldTrial:
+    """One trial: world spec, query, true target id, start pose ``(x, y, yaw)`` (world, m, rad)."""
+
+    use_case: str
+    world: str
+    query: str
+    target_id: int
+    start: tuple[float, float, float]
+    level: int
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+
+def start_facing(env, target, seed: int, min_distance: float = 2.5, max_distance: float = 8.0):
+    """A start ``(x, y, yaw)`` from which ``target`` is clearly visible in the episode camera and the
+    Hunter SE footprint is collision-free. Raises :class:`WorldError` when none is found."""
+    from dearllava.geometry.camera import IPLANNER_SIM_CAMERA
+    from dearllava.geometry.frames import matrix_to_se2
+    from dearllava.sim.grounding_samples import ViewSampler, ViewSampling
+    from dearllava.sim.robot import HunterSEConfig, RobotState
+
+    sampler = ViewSampler(env.world, IPLANNER_SIM_CAMERA,
+                          ViewSampling(min_distance=min_distance, max_distance=max_distance, yaw_jitter_frac=0.3,
+                                       clearance=0.65, tries=40))
+    rng = np.random.default_rng(seed)
+    robot = HunterSEConfig()
+    for _ in range(5):
+        got = sampler.sample(target, rng, 0.0)
+        if got is None:
+            continue
+        x, y, yaw = matrix_to_se2(got[0])
+        s = RobotState(float(x), float(y), float(yaw))
+        if not env.start_collides(s, robot):
+            return (float(x), float(y), float(yaw))
+    raise WorldError(f"no start that sees {target.description or target.cls!r} in {env.spec}")
+
+
+def _targets(world, case: UseCase) -> list:
+    from dearllava.agent.indicators import resolve_target
+
+    return resolve_target(world, case.query)
+
+
+def realworld_trials(cases=USE_CASES, max_worlds: int = 60) -> list[RealWorldTrial]:
+    """Deterministic trial list: worlds ``family:1000, 1001, ...``; each world contributes its targets
+    that the query names uniquely (one per world for first aid, up to two for delivery)."""
+    from dearllava.eval.evalworld import EvalWorld, open_world
+
+    trials: list[RealWorldTrial] = []
+    for case in cases:
+        got = 0
+        for k in range(max_worlds):
+            if got >= case.trials:
+                break
+            spec = f"{case.family}:{EVAL_SEED_MIN + k}"
+            world = open_world(spec)
+            targets = _targets(world, case)
+            if not targets:
+                continue
+            env = EvalWorld(world, spec=spec)
+            # the query must name one entity: with two sitting people pick each in turn, the other is
+            # then a distractor the start view must not confuse (grounding checks the box IoU)
+            for t in targets[:2]:
+                if got >= case.trials:
+                    break
+                try:
+                    start = start_facing(env, t, seed=EVAL_SEED_MIN + k * 7 + t.id)
+                except WorldError as exc:
+                    log.info("skipping %s target %d: %s", spec, t.id, exc)
+                    continue
+                trials.append(RealWorldTrial(case.name, spec, case.query, int(t.id), start, case.level))
+                got += 1
+        if got < case.trials:
+            raise WorldError(f"realworld suite: only {got} of {case.trials} '{case.name}' trials found")
+    return trials
+
+
+def realworld_suite() -> list[Scenario]:
+    """The trials as scenarios (one per use case and world; goal = true target position)."""
+    from dearllava.eval.evalworld import open_world
+
+    by_key: dict[tuple[str, str], Scenario] = {}
+    for tr in realworld_trials():
+        key = (tr.use_case, tr.world)
+        if key not in by_key:
+            sc = Scenario(name=f"{tr.use_case.split()[0].lower()}-{tr.world.replace(':', '-')}", world=tr.world,
+                          episodes=[], meta={"use_case": tr.use_case, "trials": []})
+            sc.world_object = open_world(tr.world)
+            by_key[key] = sc
+        sc = by_key[key]
+        goal = sc.world_object.entity(tr.target_id).position_at(0.0)
+        sc.episodes.append(EpisodeSpec(tr.start, tuple(float(v) for v in goal)))
+        sc.meta["trials"].append(tr.to_json())
+    return list(by_key.values())
+
+
+register_suite("realworld", realworld_suite)
+
+
+def summary_table(rows: list[dict]) -> dict:
+    """Per use case raw counts of I, R, S, SR plus the total row (SR also as a rate)."""
+    table = {}
+    for case in dict.fromkeys(r["use_case"] for r in rows):
+        rs = [r for r in rows if r["use_case"] == case]
+        table[case] = {"trials": len(rs), **{k: sum(bool(r[k]) for r in rs) for k in ("I", "R", "S", "SR")}}
+    tot = {"trials": sum(v["trials"] for v in table.values())}
+    for k in ("I", "R", "S", "SR"):
+        tot[k] = sum(v[k] for v in table.values())
+    tot["SR_rate"] = tot["SR"] / tot["trials"] if tot["trials"] else 0.0
+    return {"use_cases": table, "total": tot}
+
+
+def table_markdown(summary: dict, title: str = "Real-world-style trials in simulation") -> str:
+    lines = [f"### {title}", "", "| Use Case | Trials | I | R | S | SR |", "|---|---:|---:|---:|---:|---:|"]
+    for case, v in summary["use_cases"].items():
+        lines.append(f"| {case} | {v['trials']} | {v['I']} | {v['R']} | {v['S']} | {v['SR']} |")
+    t = summary["total"]
+    lines.append(f"| **Total / Avg.** | **{t['trials']}** | **{t['I']}** | **{t['R']}** | **{t['S']}** | "
+                 f"**{100 * t['SR_rate']:.1f}%** |")
+    lines += ["", "I: target grounded (IoU >= 0.5 and projected within 1.0 m), R: stopped within 0.8 m of the "
+              "goal, S: no footprint contact with obstacles or people, SR = I and R and S."]
+    return "\n".join(lines) + "\n"
+
+
+def run_realworld(agent, out_dir, trials: list[RealWorldTrial] | None = None, traces: bool = False) -> dict:
+    """Run the agent on every trial; write ``realworld.json`` (per trial + table) and ``realworld.md``."""
+    from dearllava.agent.indicators import trial_indicators
+    from dearllava.eval.episode import EpisodeConfig
+    from dearllava.eval.evalworld import EvalWorld, open_world
+    from dearllava.sim.robot import HunterSEConfig
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    trials = trials if trials is not None else realworld_trials()
+    rows, envs = [], {}
+    for i, tr in enumerate(trials):
+        if tr.world not in envs:
+            envs[tr.world] = EvalWorld(open_world(tr.world), spec=tr.world)
+        env = envs[tr.world]
+        target = env.world.entity(tr.target_id)
+        res = agent.run(env, tr.start, tr.query, HunterSEConfig(), EpisodeConfig(), seed=i, record_frames=traces)
+        ind = trial_indicators(res, target)
+        rows.append({**tr.to_json(), **ind, "reason": res.status, "message": res.message})
+        log.info("trial %d %s %s: %s", i, tr.world, tr.query, {k: ind[k] for k in ("I", "R", "S", "SR")})
+        if traces:
+            from dearllava.agent.trace import write_trace
+
+            write_trace(res, env, out / f"trial_{i:02d}", ind, target, tr.start)
+    summary = summary_table(rows)
+    (out / "realworld.json").write_text(json.dumps({"summary": summary, "trials": rows}, indent=1, default=float) + "\n")
+    (out / "realworld.md").write_text(table_markdown(summary))
+    return summary
