@@ -2,6 +2,9 @@
 
 Grounds the query with the ``grounding`` adapter, then drives to the grounded goal with the
 ``planning`` adapter in the simulator, and writes a trace (see :mod:`dearllava.agent.trace`).
+
+``dearllava navigate --suite realworld --out DIR`` runs the agent on the ``realworld`` suite's 35
+trials instead and writes the I/R/S/SR table (``realworld.md`` / ``realworld.json``).
 """
 
 from __future__ import annotations
@@ -24,8 +27,11 @@ def _start(text: str):
 def register(subparsers) -> None:
     p = subparsers.add_parser("navigate", help="find a named target in a simulated world and drive to it",
                               description=__doc__.split("\n\n")[1])
-    p.add_argument("--world", required=True, help="built-in NAME:SEED (e.g. campus:1000) or a world folder")
-    p.add_argument("--query", required=True, help='the target in words, e.g. "injured person"')
+    p.add_argument("--world", help="built-in NAME:SEED (e.g. campus:1000) or a world folder")
+    p.add_argument("--query", help='the target in words, e.g. "injured person"')
+    p.add_argument("--suite", choices=("realworld",), default=None,
+                   help="run the agent on a whole suite instead of one --world/--query")
+    p.add_argument("--traces", action="store_true", help="with --suite: write a trace per trial")
     p.add_argument("--start", type=_start, default=None,
                    help="start pose X,Y,YAW (world frame); default: a free pose that sees the target")
     p.add_argument("--checkpoint", type=Path, default=None,
@@ -49,8 +55,18 @@ def run(args) -> int:
     from dearllava.models.grounding.prompt import clean_query
     from dearllava.sim.robot import HunterSEConfig, PointRobotConfig
 
-    query = clean_query(args.query)
     planning_dir, grounding_dir = resolve_checkpoints(args.checkpoint)
+    if args.suite:
+        from dearllava.eval.suites_realworld import run_realworld, table_markdown
+
+        agent = Agent.from_checkpoints(planning_dir, grounding_dir, args.device,
+                                       AgentConfig(reground_every_m=args.reground_every))
+        summary = run_realworld(agent, args.out, traces=args.traces)
+        print(table_markdown(summary))
+        return 0
+    if not args.world or args.query is None:
+        raise ConfigError("navigate needs --world and --query (or --suite realworld)")
+    query = clean_query(args.query)
     env = EvalWorld(open_world(args.world), spec=args.world)
     targets = resolve_target(env.world, query)
     target = targets[0] if len(targets) == 1 else None
