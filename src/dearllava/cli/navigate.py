@@ -55,6 +55,8 @@ def run(args) -> int:
     from dearllava.models.grounding.prompt import clean_query
     from dearllava.sim.robot import HunterSEConfig, PointRobotConfig
 
+    if args.query is not None:
+        clean_query(args.query)  # an empty query is an error before anything is loaded
     planning_dir, grounding_dir = resolve_checkpoints(args.checkpoint)
     if args.suite:
         from dearllava.eval.suites_realworld import run_realworld, table_markdown
