@@ -103,13 +103,44 @@ class EvalWorld:
         """Geodesic distance field (m) to ``goal_xy`` (world) on the free space inflated by ``radius``."""
         return geodesic_field(self.free(radius), self.origin, self.resolution, goal_xy, max_distance)
 
+    def field_covering(self, start_xy, goal_xy, radius: float) -> GeodesicField:
+        """Field to ``goal_xy`` that is exact at ``start_xy`` (and along the shortest path).
+
+        Speed-up (fast marching costs ~0.3 s on a 40 x 40 m map at 5 cm): any path of length <= L
+        from start to goal lies inside the ellipse with foci start and goal and major axis L, so the
+        march first runs on that ellipse's bounding box with ``L = 1.4 d + 4 m`` (d: straight
+        distance). A start value <= L is then exact; otherwise the full map is marched, so the answer
+        never depends on the crop.
+        """
+        s = np.asarray(start_xy, float)[:2]
+        g = np.asarray(goal_xy, float)[:2]
+        d = float(np.hypot(*(s - g)))
+        L = 1.4 * d + 4.0
+        a = L / 2
+        b = math.sqrt(max(a * a - (d / 2) ** 2, 0.0))
+        c, sn = ((s - g) / d) if d > 1e-9 else (1.0, 0.0)
+        half = np.array([math.hypot(a * c, b * sn), math.hypot(a * sn, b * c)]) + 2 * self.resolution
+        centre = (s + g) / 2
+        free = self.free(radius)
+        lo = np.maximum(np.floor((centre - half - self.origin) / self.resolution).astype(int), 0)
+        hi = np.minimum(np.ceil((centre + half - self.origin) / self.resolution).astype(int), free.shape)
+        if np.all(hi - lo >= 2) and np.prod(hi - lo) < 0.8 * free.size:
+            try:
+                sub = geodesic_field(free[lo[0]:hi[0], lo[1]:hi[1]], self.origin + lo * self.resolution,
+                                     self.resolution, g)
+                if sub.distance_at(s) <= L:
+                    return sub
+            except UnreachableGoalError:
+                pass
+        return self.field(goal_xy, radius)
+
     def shortest_path(self, start_xy, goal_xy, radius: float) -> float:
         """Geodesic length p (m) from start to goal (world xy) for a robot of ``radius`` metres.
 
         Raises:
             UnreachableGoalError: goal inside an obstacle or not connected to the start.
         """
-        d = self.field(goal_xy, radius).distance_at(start_xy)
+        d = self.field_covering(start_xy, goal_xy, radius).distance_at(start_xy)
         if not math.isfinite(d):
             raise UnreachableGoalError(
                 f"goal {np.round(np.asarray(goal_xy, float)[:2], 3).tolist()} is unreachable from start "

@@ -103,18 +103,44 @@ class GeodesicField:
             out[k] = g[i0, j0] * w[0] + g[i0 + 1, j0] * w[1] + g[i0, j0 + 1] * w[2] + g[i0 + 1, j0 + 1] * w[3]
         return out
 
-    def path_from(self, start_xy, step: float | None = None) -> np.ndarray:
+    def nearest_reachable(self, xy, radius: float) -> np.ndarray | None:
+        """Centre (world, m) of the reachable cell closest to ``xy`` within ``radius`` metres, or None."""
+        p = np.asarray(xy, dtype=np.float64)[:2]
+        r = int(math.ceil(radius / self.resolution)) + 1
+        c = np.floor((p - self.origin) / self.resolution).astype(int)
+        nx, ny = self.distance.shape
+        i0, i1 = max(c[0] - r, 0), min(c[0] + r + 1, nx)
+        j0, j1 = max(c[1] - r, 0), min(c[1] + r + 1, ny)
+        if i0 >= i1 or j0 >= j1:
+            return None
+        ii, jj = np.nonzero(np.isfinite(self.distance[i0:i1, j0:j1]))
+        if ii.size == 0:
+            return None
+        centres = self.origin + (np.stack([ii + i0, jj + j0], axis=1) + 0.5) * self.resolution
+        d = np.hypot(*(centres - p).T)
+        k = int(np.argmin(d))
+        return centres[k] if d[k] <= radius else None
+
+    def path_from(self, start_xy, step: float | None = None, snap_radius: float = 0.0) -> np.ndarray:
         """Shortest path ``[N, 2]`` (world, metres) from ``start_xy`` to the goal by gradient descent.
 
-        ``step`` (m) defaults to half a cell. Raises :class:`UnreachableGoalError` when the start has
-        no finite distance.
+        ``step`` (m) defaults to half a cell. A start outside the reachable free space is first joined
+        straight to the nearest reachable cell within ``snap_radius`` metres. Raises
+        :class:`UnreachableGoalError` when there is none.
         """
         start = np.asarray(start_xy, dtype=np.float64)[:2]
         d0 = self.distance_at(start)
-        if not math.isfinite(d0):
-            raise UnreachableGoalError(f"no free path from {start.tolist()} to goal {self.goal.tolist()}")
-        h = float(step or 0.5 * self.resolution)
         pts = [start]
+        if not math.isfinite(d0) and snap_radius > 0:
+            snapped = self.nearest_reachable(start, snap_radius)
+            if snapped is not None:
+                start = snapped
+                d0 = self.distance_at(start)
+        if not math.isfinite(d0):
+            raise UnreachableGoalError(f"no free path from {pts[0].tolist()} to goal {self.goal.tolist()}")
+        h = float(step or 0.5 * self.resolution)
+        if np.hypot(*(start - pts[0])) > 0:
+            pts.append(start)
         p = start.copy()
         max_iter = int(3.0 * d0 / h) + 200
         for _ in range(max_iter):

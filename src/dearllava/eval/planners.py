@@ -67,14 +67,14 @@ class OraclePlanner:
     """Privileged planner: follows the geodesic shortest path to the goal (SPL close to 1).
 
     On the first call of an episode (or when the goal changes) it computes a fast-marching field to
-    the goal on the free space inflated by the robot's geodesic radius plus ``margin`` (so tracking
-    errors do not touch walls) and descends it from the robot. Each call returns the next
+    the goal on the free space inflated by the footprint's circumscribed radius plus ``margin`` (so
+    neither turning nor tracking errors touch walls; narrower inflations are tried in turn when the
+    goal is not reachable with it, down to the robot's geodesic radius) and descends it from the robot. Each call returns the next
     ``horizon`` metres of that path in the current base frame; if the robot has drifted more than
     ``replan_deviation`` from the path, the path is re-extracted from the current position.
 
     Args:
-        margin: extra clearance (m) beyond the robot's inflation radius; falls back to 0 if the goal
-            is not reachable with it.
+        margin: extra clearance (m) beyond the footprint's circumscribed radius.
         horizon: trajectory length returned per call (m).
         num_keypoints: keypoints per plan (evenly along the trajectory).
         step: trajectory sampling (m).
@@ -109,9 +109,12 @@ class OraclePlanner:
             return
         pos = np.array([state.pose.x, state.pose.y])
         field = None
-        for extra in (self.margin, self.margin / 2, 0.0):
+        outer = robot.footprint.circumscribed_radius
+        radii = sorted({outer + self.margin, outer, robot.geodesic_radius + self.margin, robot.geodesic_radius},
+                       reverse=True)
+        for radius in radii:
             try:
-                f = env.field(goal, robot.geodesic_radius + extra)
+                f = env.field_covering(pos, goal, radius)
             except UnreachableGoalError:
                 continue
             if math.isfinite(f.distance_at(pos)):
@@ -141,7 +144,7 @@ class OraclePlanner:
         d = np.linalg.norm(window - pos, axis=1)
         k = int(np.argmin(d))
         if d[k] > self.replan_deviation:
-            self._set_path(self._field.path_from(pos))
+            self._set_path(self._field.path_from(pos, snap_radius=1.0))
             lo, k = 0, 0
         self._progress = float(self._s[lo + k])
         end = int(np.searchsorted(self._s, self._progress + self.horizon, side="right"))

@@ -100,11 +100,11 @@ def plot_bev(prepared, records: list[dict], path: str | Path, title: str = "") -
     aspect = (extent[3] - extent[2]) / max(extent[1] - extent[0], 1e-6)
     fig, ax = plt.subplots(figsize=(9, max(3.0, 9 * aspect)))
     ax.imshow(occ.T, origin="lower", extent=extent, cmap="Greys", vmin=0, vmax=1.6, interpolation="nearest")
-    for rec in records:
-        for plan in rec.get("plans", []):
-            p = np.asarray(plan)
-            if p.ndim == 2 and len(p) > 1:
-                ax.plot(p[:, 0], p[:, 1], color="0.55", lw=0.4, alpha=0.5)
+    from matplotlib.collections import LineCollection
+
+    segments = [np.asarray(plan)[:, :2] for rec in records for plan in rec.get("plans", []) if len(plan) > 1]
+    if segments:
+        ax.add_collection(LineCollection(segments, colors="0.55", linewidths=0.4, alpha=0.5))
     for rec in records:
         d = np.asarray(rec.get("driven_path", []))
         c = REASON_COLORS.get(rec["reason"], "k")
@@ -180,3 +180,24 @@ def write_episode_gif(env, result, path: str | Path, fps: int = 6) -> Path:
     path = Path(path)
     imageio.mimsave(path, images, duration=1.0 / fps, loop=0)
     return path
+
+
+def episode_gif(run, key: str, planner, options, out_dir: str | Path) -> Path:
+    """Re-run episode ``key`` (``"<scenario>/<index>"``) of an evaluation with rendering and write
+    ``episode_<scenario>_<index>.gif`` into ``out_dir``."""
+    from dearllava.errors import ConfigError
+    from dearllava.eval.episode import run_episode
+    from dearllava.eval.planners import make_planner
+    from dearllava.eval.runner import episode_seed
+
+    name, _, idx = str(key).rpartition("/")
+    prepared = {p.scenario.name: p for p in run.prepared}
+    if name not in prepared or not idx.isdigit() or int(idx) >= len(prepared[name].scenario.episodes):
+        raise ConfigError(f"--gif {key!r}: expected SCENARIO/INDEX with scenario in {sorted(prepared)}")
+    p, i = prepared[name], int(idx)
+    ep = p.scenario.episodes[i]
+    plan = make_planner(planner, options.device) if isinstance(planner, str) else planner
+    result = run_episode(p.env, ep.start, ep.goal, plan, run.robot, options.episode, shortest_m=p.shortest[i],
+                         seed=episode_seed(f"{name}/{i}"), record_frames=True)
+    safe = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in name)
+    return write_episode_gif(p.env, result, Path(out_dir) / f"episode_{safe}_{i}.gif")

@@ -5,6 +5,7 @@ File layout (JSON)::
     {"format": "dearllava-scenario/1",
      "name": "indoor-1000",                    # optional, default: file stem
      "world": "indoor:1000",                   # "<family>:<seed>" or a world folder / mesh (relative to the file)
+     "pedestrians": true,                      # optional (default true): false removes walking people
      "episodes": [{"start": [x, y, yaw], "goal": [x, y, z]}, ...]}
 
 Frames and units: ``start`` is the robot pose in the world frame (metres, yaw radians), ``goal`` a
@@ -55,6 +56,8 @@ class Scenario:
         world_object: an in-memory :class:`dearllava.sim.world.World` that replaces building ``world``
             (tests, user code); not saved.
         meta: free-form info (sampling parameters of built-in suites).
+        pedestrians: keep the world's walking people (dynamic obstacles); False evaluates the static
+            world only (the paper's test worlds are static).
         env: an already built :class:`~dearllava.eval.evalworld.EvalWorld` of this world (in memory,
             not saved), reused by :func:`prepare_scenario`.
     """
@@ -65,10 +68,11 @@ class Scenario:
     source: str | None = None
     world_object: object | None = None
     meta: dict = field(default_factory=dict)
+    pedestrians: bool = True
     env: object | None = field(default=None, repr=False)
 
     def to_json(self) -> dict:
-        out = {"format": SCENARIO_FORMAT, "name": self.name, "world": self.world}
+        out = {"format": SCENARIO_FORMAT, "name": self.name, "world": self.world, "pedestrians": self.pedestrians}
         if self.meta:
             out["meta"] = self.meta
         out["episodes"] = [e.to_json() for e in self.episodes]
@@ -115,8 +119,12 @@ def scenario_from_json(data, source: str = "<scenario>") -> Scenario:
     meta = data.get("meta", {})
     if not isinstance(meta, dict):
         raise DataFormatError(f"{source}: \"meta\" must be an object")
+    pedestrians = data.get("pedestrians", True)
+    if not isinstance(pedestrians, bool):
+        raise DataFormatError(f"{source}: \"pedestrians\" must be true or false, got {pedestrians!r}")
     default_name = Path(source).stem if source and not source.startswith("<") else "scenario"
-    return Scenario(name=name or default_name, world=world, episodes=specs, source=source, meta=meta)
+    return Scenario(name=name or default_name, world=world, episodes=specs, source=source, meta=meta,
+                    pedestrians=pedestrians)
 
 
 def load_scenario(path: str | os.PathLike) -> Scenario:
@@ -175,7 +183,11 @@ def prepare_scenario(scenario: Scenario, robot: RobotConfig, env=None, world_con
         else:
             base = Path(scenario.source).parent if scenario.source and not scenario.source.startswith("<") else None
             world = open_world(scenario.world, base_dir=base)
+        if not scenario.pedestrians:
+            world = static_world(world)
         env = EvalWorld(world, spec=scenario.world, config=world_config)
+    elif not scenario.pedestrians and env.world.dynamic_entities:
+        raise DataFormatError(f"{source}: scenario says pedestrians=false but its prepared world has walking people")
     shortest = []
     radius = robot.geodesic_radius
     fields: dict[tuple, object] = {}
@@ -186,9 +198,10 @@ def prepare_scenario(scenario: Scenario, robot: RobotConfig, env=None, world_con
             )
         key = tuple(np.round(ep.goal[:2], 9))
         try:
-            if key not in fields:
-                fields[key] = env.field(ep.goal[:2], radius)
-            d = fields[key].distance_at(ep.start[:2])
+            d = fields[key].distance_at(ep.start[:2]) if key in fields else math.inf
+            if not math.isfinite(d):
+                fields[key] = env.field_covering(ep.start[:2], ep.goal[:2], radius)
+                d = fields[key].distance_at(ep.start[:2])
         except UnreachableGoalError as exc:
             raise UnreachableGoalError(f"{source}: episodes[{k}]: {exc}") from None
         if not math.isfinite(d):
@@ -198,6 +211,16 @@ def prepare_scenario(scenario: Scenario, robot: RobotConfig, env=None, world_con
             )
         shortest.append(float(d))
     return PreparedScenario(scenario, env, shortest)
+
+
+def static_world(world):
+    """The same :class:`~dearllava.sim.world.World` without its dynamic entities (walking people)."""
+    from dearllava.sim.world import World
+
+    if not world.dynamic_entities:
+        return world
+    return World(world.name, world.static_entities, bounds=world.bounds, class_names=world.class_names,
+                 meta=world.meta)
 
 
 def sample_episodes(
@@ -216,7 +239,8 @@ def sample_episodes(
     the Hunter SE, half diagonal 0.6 m, and the point robot fit there at any yaw). Each start is
     drawn among those cells whose geodesic distance to its goal, on the free space inflated by
     ``path_radius`` (0.435 m, the Hunter SE's half width: a path both robots can drive), lies in
-    ``[min_distance, max_distance]`` metres; start yaw is uniform. Goal z is 0 (floor).
+    ``[min_distance, max_distance]`` metres; start yaw is uniform. Goal z is 0 (floor). Starts and
+    goals where a pedestrian stands at t = 0 are skipped.
 
     Raises:
         UnreachableGoalError: the world has no free space, or no start/goal pair in the distance range
@@ -228,14 +252,25 @@ def sample_episodes(
     if cells.size == 0:
         raise UnreachableGoalError(f"world {env.spec}: no floor cell with {clearance} m clearance to sample from")
     res, origin = env.resolution, env.origin
+    from dearllava.sim.robot import DiscFootprint
+
+    disc = DiscFootprint(clearance)
+
+    def person_at(xy) -> bool:
+        return env.checker.dynamic_collision(RobotState(float(xy[0]), float(xy[1]), 0.0), disc, 0.0)
+
     episodes: list[EpisodeSpec] = []
     while len(episodes) < num_episodes:
         for _ in range(max_tries):
             goal = origin + (cells[rng.integers(len(cells))] + 0.5) * res
+            if person_at(goal):
+                continue
             field = env.field(goal, path_radius, max_distance=max_distance + 1.0)
             ok = np.argwhere(free & (field.distance >= min_distance) & (field.distance <= max_distance))
             if ok.size:
                 start = origin + (ok[rng.integers(len(ok))] + 0.5) * res
+                if person_at(start):
+                    continue
                 yaw = float(rng.uniform(-math.pi, math.pi))
                 episodes.append(EpisodeSpec((float(start[0]), float(start[1]), yaw), (float(goal[0]), float(goal[1]), 0.0)))
                 break

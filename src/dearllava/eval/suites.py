@@ -6,7 +6,8 @@ with a geodesic start-goal distance of 4-15 m (see :func:`dearllava.eval.scenari
 
 Seed convention: **world seeds >= 1000 are reserved for evaluation**; training data collection uses
 seeds < 1000, so no evaluation world is ever seen in training. The ``paper`` suite uses world seeds
-1000 and 1001 of each family and the same number as the episode-sampling seed.
+1000 and 1001 of each family and the same number as the episode-sampling seed. Its worlds are
+evaluated without walking people (the paper's test worlds hold static furniture and trees only).
 
 Add a suite with :func:`register_suite` (e.g. a ``realworld`` suite from recorded scenario files).
 """
@@ -44,22 +45,28 @@ PAPER_DISTANCE_RANGE_M = (4.0, 15.0)
 
 
 def sampled_scenario(world: str, num_episodes: int, seed: int, min_distance: float = 4.0,
-                     max_distance: float = 15.0, name: str | None = None, world_config=None) -> Scenario:
-    """A scenario of ``num_episodes`` episodes sampled in ``world`` (``"<family>:<seed>"`` or folder).
+                     max_distance: float = 15.0, name: str | None = None, world_config=None,
+                     pedestrians: bool = True) -> Scenario:
+    """A scenario of ``num_episodes`` episodes sampled in ``world`` (``"<family>:<seed>"`` or folder);
+    ``pedestrians=False`` removes the world's walking people.
 
     The built :class:`~dearllava.eval.evalworld.EvalWorld` is kept on the scenario (``scenario.env``)
     so that preparing it does not rebuild the world.
     """
     from dearllava.eval.evalworld import EvalWorld, open_world
-    from dearllava.eval.scenario import sample_episodes
+    from dearllava.eval.scenario import sample_episodes, static_world
 
-    env = EvalWorld(open_world(world), spec=world, config=world_config)
+    w = open_world(world)
+    if not pedestrians:
+        w = static_world(w)
+    env = EvalWorld(w, spec=world, config=world_config)
     episodes = sample_episodes(env, num_episodes, seed, min_distance, max_distance)
     scenario = Scenario(
         name=name or world.replace(":", "-"),
         world=world,
         episodes=episodes,
         meta={"sampling": {"seed": seed, "min_distance_m": min_distance, "max_distance_m": max_distance}},
+        pedestrians=pedestrians,
     )
     scenario.world_object = env.world
     scenario.env = env
@@ -70,7 +77,8 @@ def paper_suite() -> list[Scenario]:
     """The ``paper`` suite (see module doc): indoor:1000, indoor:1001, forest:1000, forest:1001."""
     lo, hi = PAPER_DISTANCE_RANGE_M
     return [
-        sampled_scenario(f"{family}:{seed}", PAPER_EPISODES_PER_SCENARIO, seed, lo, hi, name=f"{family}-{seed}")
+        sampled_scenario(f"{family}:{seed}", PAPER_EPISODES_PER_SCENARIO, seed, lo, hi, name=f"{family}-{seed}",
+                         pedestrians=False)
         for family, seed in PAPER_WORLDS
     ]
 

@@ -1,0 +1,78 @@
+"""``dearllava eval``: closed-loop SPL evaluation of a planner on scenario files or suites."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "eval",
+        help="closed-loop evaluation (SPL) of a planner",
+        description="Evaluate a planner closed loop. Examples: `dearllava eval --planner oracle --scenario paper "
+        "--out outputs/eval_oracle`; `dearllava eval --planner iplanner:ckpt --world indoor:1005 --episodes 10 "
+        "--seed 0 --out outputs/ev`.",
+    )
+    p.add_argument("--planner", required=True, help="oracle | straight | iplanner:CKPT | vlm:CKPT")
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--scenario", action="append", help="scenario file or suite name (repeatable); suites: paper")
+    src.add_argument("--world", help="sample episodes in this world ('<family>:<seed>' or a world folder)")
+    p.add_argument("--episodes", type=int, default=10, help="episodes to sample with --world (default 10)")
+    p.add_argument("--seed", type=int, default=0, help="episode sampling seed with --world (default 0)")
+    p.add_argument("--min-distance", type=float, default=4.0, help="--world: min geodesic start-goal distance (m)")
+    p.add_argument("--max-distance", type=float, default=15.0, help="--world: max geodesic start-goal distance (m)")
+    p.add_argument("--no-pedestrians", action="store_true", help="--world: remove walking people")
+    p.add_argument("--save-scenario", type=Path, help="--world: also write the sampled scenario file here")
+    p.add_argument("--out", required=True, type=Path, help="output folder (resumes a matching earlier run)")
+    p.add_argument("--workers", type=int, default=1, help="worker processes (results do not depend on it)")
+    p.add_argument("--robot", default="point", help="point | point:RADIUS | hunter (default point, radius 0.3 m)")
+    p.add_argument("--limit", type=int, help="only the first K episodes of each scenario")
+    p.add_argument("--device", default="cpu", help="torch device for checkpoint planners")
+    p.add_argument("--fresh", action="store_true", help="discard results already in --out")
+    p.add_argument("--gif", metavar="SCENARIO/INDEX", help="also write a camera + top-view GIF of this episode")
+    p.set_defaults(func=run)
+
+
+def resolve_scenarios(args):
+    """Scenarios from ``--scenario`` (files or suite names) or ``--world`` sampling."""
+    from dearllava.eval.scenario import load_scenario, save_scenario
+    from dearllava.eval.suites import SUITES, get_suite, sampled_scenario
+
+    if args.world:
+        sc = sampled_scenario(args.world, args.episodes, args.seed, args.min_distance, args.max_distance,
+                              pedestrians=not args.no_pedestrians)
+        if args.save_scenario:
+            save_scenario(sc, args.save_scenario)
+            print(f"scenario written to {args.save_scenario}")
+        return [sc]
+    scenarios = []
+    for item in args.scenario:
+        if item in SUITES and not Path(item).exists():
+            scenarios.extend(get_suite(item))
+        else:
+            scenarios.append(load_scenario(item))
+    return scenarios
+
+
+def run(args) -> int:
+    from dearllava.errors import ConfigError
+    from dearllava.eval.runner import EvalOptions, evaluate
+
+    if args.limit is not None and args.limit < 1:
+        raise ConfigError("--limit must be >= 1")
+    scenarios = resolve_scenarios(args)
+    options = EvalOptions(robot=args.robot, workers=args.workers, limit=args.limit, device=args.device,
+                          fresh=args.fresh, progress=True)
+    run_ = evaluate(scenarios, args.planner, args.out, options)
+    results = json.loads((args.out / "results.json").read_text(encoding="utf-8"))
+    print((args.out / "results.md").read_text(encoding="utf-8"))
+    s = results["summary"]
+    print(f"SPL {s['spl']:.3f} over {s['episodes']} episodes ({run_.ran} run, {run_.skipped} resumed) "
+          f"in {run_.wall_s:.1f} s; results in {args.out}")
+    if args.gif:
+        from dearllava.eval.report import episode_gif
+
+        path = episode_gif(run_, args.gif, args.planner, options, args.out)
+        print(f"GIF written to {path}")
+    return 0
