@@ -14,7 +14,6 @@ def stable(records):
     return [{k: r[k] for k in STABLE_KEYS} for r in records]
 
 
-@pytest.mark.slow
 def test_results_do_not_depend_on_worker_count(tmp_path, small_scenario):
     one = evaluate([small_scenario], "oracle", tmp_path / "w1", EvalOptions(workers=1))
     two = evaluate([small_scenario], "oracle", tmp_path / "w2", EvalOptions(workers=2))
