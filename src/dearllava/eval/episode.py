@@ -175,14 +175,18 @@ def _check_plan(plan) -> str | None:
 
 
 class ObservationSource:
-    """Renders camera frames for planners that need them (built lazily: rendering is optional)."""
+    """Renders camera frames for planners that need them (built lazily: rendering is optional).
 
-    def __init__(self, env, config: EpisodeConfig) -> None:
+    ``camera``: :class:`dearllava.geometry.camera.PinholeCamera` (default iPlanner's 640x360), mounted
+    at ``config.camera_height`` / ``config.camera_tilt``.
+    """
+
+    def __init__(self, env, config: EpisodeConfig, camera=None) -> None:
         from dearllava.geometry.camera import IPLANNER_SIM_CAMERA
         from dearllava.geometry.frames import camera_mount
         from dearllava.sim.camera import Renderer
 
-        self.camera = IPLANNER_SIM_CAMERA
+        self.camera = camera or IPLANNER_SIM_CAMERA
         self.renderer = Renderer(env.world, self.camera, camera_mount(config.camera_height, config.camera_tilt))
 
     def render(self, pose: RobotState, time_s: float):
