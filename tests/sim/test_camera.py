@@ -49,7 +49,7 @@ def test_tilted_camera_plane_depth():
 
 
 def test_rgb_differs_between_colours_at_same_depth_and_sky_has_no_depth():
-    world, left, right = wall_world(("red", "blue"))
+    world, _, _ = wall_world(("red", "blue"))
     frame = Renderer(world).render(se2_to_matrix(0.0, 0.0, 0.0))
     a, b = frame.rgb[150, 100].astype(int), frame.rgb[150, 540].astype(int)
     assert abs(frame.depth[150, 100] - frame.depth[150, 540]) < 1e-4

@@ -76,7 +76,7 @@ def test_registry_and_bad_specs():
 @pytest.mark.parametrize("family", FAMILIES)
 def test_generator_deterministic_connected_and_semantic(family):
     a, a2, b = build_world(f"{family}:1"), build_world(f"{family}:1"), build_world(f"{family}:2")
-    sig = lambda w: [(e.cls, e.description, tuple(np.round(e.mesh.bounds.ravel(), 6))) for e in w.entities]  # noqa
+    sig = lambda w: [(e.cls, e.description, tuple(np.round(e.mesh.bounds.ravel(), 6))) for e in w.entities]
     assert sig(a) == sig(a2)
     assert sig(a) != sig(b)
     size = a.bounds[1] - a.bounds[0]

@@ -29,6 +29,7 @@ _SHADE_LEVELS = 32
 _DEPTH_BINS = 128
 _DEPTH_BIN_M = 0.25
 _ORIGIN_BLOCK = 256
+_PER_FACE_LUT_BYTES = 32 * 2**20
 _MISS = np.float32(1e37)  # Embree's tfar for rays that hit nothing
 _MISS_TEST = np.float32(1e30)
 
@@ -153,8 +154,19 @@ class Renderer:
         self._set_face_rows(slice(0, len(s_tri)), s_nrm)
         self._set_face_rows(slice(len(s_tri), self._n_faces), d_nrm)
         self._face_rows[-1] = self._color_index[-1] * _SHADE_LEVELS * _DEPTH_BINS
+        # With moderate face counts, expand the table per face ([faces + 1, depth bins] rows, <= 32 MB)
+        # so a pixel's row is just prim * bins + bin (no per-pixel gather of the face's block).
+        self._per_face = (self._n_faces + 1) * _DEPTH_BINS * 3 <= _PER_FACE_LUT_BYTES
+        if self._per_face:
+            self._face_lut = self._lut.reshape(-1, _DEPTH_BINS, 3)[self._face_rows // _DEPTH_BINS].reshape(-1, 3)
         rays = camera.pixel_rays().reshape(-1, 3).astype(np.float32)
         self._rays_cam = rays
+        grid = rays.reshape(camera.height, camera.width, 3)
+        self._col_u = np.ascontiguousarray(grid[0, :, 0])  # [W] optical x / z per image column
+        self._row_v = np.ascontiguousarray(grid[:, 0, 1])  # [H] optical y / z per image row
+        self._tmp = np.empty(len(rays), np.float32)
+        self._lut_row = np.empty(len(rays), np.int32)
+        self._lut_row2 = np.empty(len(rays), np.int32)
         self._n = rays.shape[0]
         # Origins: every row is the camera centre. Filled block-wise (a broadcast of a contiguous
         # 256-row tile), which is ~6x faster than broadcasting a 3-vector over N rows.
@@ -201,7 +213,13 @@ class Renderer:
         Returns a :class:`Frame`; ``rgb=False`` / ``labels=False`` skip those images (faster).
         """
         T_wc = self.T_world_camera(T_world_base)
-        np.matmul(self._rays_cam, T_wc[:3, :3].astype(np.float32).T, out=self._dirs)
+        # dirs = R @ [u, v, 1] per pixel. u depends only on the image column and v only on the row, so
+        # each output component is an outer sum a[w] + b[h]: one broadcast add per component. (np.matmul
+        # goes through multi-threaded BLAS, ~100x slower when the CPU is shared with other processes.)
+        R = T_wc[:3, :3].astype(np.float32)
+        d3 = self._dirs.reshape(self.camera.height, self.camera.width, 3)
+        for k in range(3):
+            np.add((self._row_v * R[k, 1] + R[k, 2])[:, None], (self._col_u * R[k, 0])[None, :], out=d3[:, :, k])
         self._origin_buf[:] = np.tile(T_wc[:3, 3].astype(np.float32), _ORIGIN_BLOCK)
         depth_only = not (rgb or labels)
         if self._scene is None:
@@ -215,10 +233,11 @@ class Renderer:
             t, row = self._cast_dynamic(T_wc, time_s, t, row)
         H, W = self.camera.height, self.camera.width
         if depth_only:
-            depth = np.where(t < _MISS_TEST, t, np.float32(0.0)).reshape(H, W)
+            t[t >= _MISS_TEST] = 0.0  # in place: Embree returns a fresh array (dynamic casts copy)
+            depth = t.reshape(H, W)
             return Frame(depth=self.noise.apply(depth) if self.noise is not None else depth)
-        hit = row >= 0
-        depth = np.where(hit, t, np.float32(0.0)).reshape(H, W)
+        t[row < 0] = 0.0  # in place: Embree returns a fresh array (dynamic casts copy)
+        depth = t.reshape(H, W)
         if self.noise is not None:
             depth = self.noise.apply(depth)
         frame = Frame(depth=depth)
@@ -227,17 +246,27 @@ class Renderer:
             frame.instance = np.take(self._instance, row).reshape(H, W)
             frame.class_id = np.take(self._class_id, row).reshape(H, W)
         if rgb:
-            depth_bin = (np.minimum(t, np.float32(_DEPTH_BINS * _DEPTH_BIN_M - 1e-3)) * np.float32(
-                1.0 / _DEPTH_BIN_M)).astype(np.int32)
-            depth_bin += np.take(self._face_rows, row)
-            frame.rgb = np.take(self._lut, depth_bin, axis=0).reshape(H, W, 3)
+            # LUT row = face block start + depth bin; scratch buffers avoid per-frame temporaries.
+            np.minimum(t, np.float32(_DEPTH_BINS * _DEPTH_BIN_M - 1e-3), out=self._tmp)
+            np.multiply(self._tmp, np.float32(1.0 / _DEPTH_BIN_M), out=self._lut_row, casting="unsafe")
+            if self._per_face:  # row -1 (no hit) wraps to the last block = sky
+                np.multiply(row, _DEPTH_BINS, out=self._lut_row2)
+                self._lut_row += self._lut_row2
+                frame.rgb = np.take(self._face_lut, self._lut_row, axis=0).reshape(H, W, 3)
+            else:
+                np.take(self._face_rows, row, out=self._lut_row2)
+                self._lut_row += self._lut_row2
+                frame.rgb = np.take(self._lut, self._lut_row, axis=0).reshape(H, W, 3)
         return frame
 
     def _cast_dynamic(self, T_wc, time_s, t, row):
         meshes = [e.mesh_at(time_s) for e in self._dynamic]
         tri = np.concatenate([np.asarray(m.vertices, np.float32)[np.asarray(m.faces)] for m in meshes])
-        self._set_face_rows(slice(self._n_static, self._n_faces),
-                            np.concatenate([np.asarray(m.face_normals, np.float32) for m in meshes]))
+        sl = slice(self._n_static, self._n_faces)
+        self._set_face_rows(sl, np.concatenate([np.asarray(m.face_normals, np.float32) for m in meshes]))
+        if self._per_face:
+            blocks = self._lut.reshape(-1, _DEPTH_BINS, 3)[self._face_rows[sl] // _DEPTH_BINS]
+            self._face_lut.reshape(-1, _DEPTH_BINS, 3)[sl] = blocks
         pix = self._dynamic_pixels(T_wc, meshes)
         if len(pix) == 0:
             return t, row

@@ -117,8 +117,8 @@ def collect(world: World, out_dir, config: CollectConfig | None = None, progress
     rng = np.random.default_rng(config.seed)
     cam = IPLANNER_SIM_CAMERA
     if config.image_scale != 1.0:
-        cam = cam.resized(max(int(round(cam.width * config.image_scale)), 1),
-                          max(int(round(cam.height * config.image_scale)), 1))
+        cam = cam.resized(max(round(cam.width * config.image_scale), 1),
+                          max(round(cam.height * config.image_scale), 1))
     T_bc = camera_mount(config.camera_height_m, config.camera_tilt_rad)
     noise = StereoNoise(seed=config.seed) if config.noise else None
     renderer = Renderer(world, cam, T_bc, noise=noise)

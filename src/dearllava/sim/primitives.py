@@ -26,8 +26,7 @@ def box(center, size, yaw: float = 0.0) -> trimesh.Trimesh:
 
 def box_on_floor(xy, size, yaw: float = 0.0, z0: float = 0.0) -> trimesh.Trimesh:
     """Box standing on height ``z0`` (bottom face at z0), centred at ``xy`` [2]."""
-    sx, sy, sz = size
-    return box((xy[0], xy[1], z0 + sz / 2.0), size, yaw)
+    return box((xy[0], xy[1], z0 + size[2] / 2.0), size, yaw)
 
 
 def cylinder(xy, radius: float, height: float, z0: float = 0.0, sections: int = 16) -> trimesh.Trimesh:

@@ -6,7 +6,7 @@ per seed. Families: indoor, forest, office, campus, warehouse, maze.
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 from dearllava.errors import WorldError
 from dearllava.sim.world import World

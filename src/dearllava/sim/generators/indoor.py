@@ -93,7 +93,7 @@ def indoor(seed: int) -> World:
     bounds = ((0.0, 0.0), (W, H))
     b = WorldBuilder("indoor", bounds, floor_color="light grey")
     placer = Placer(bounds)
-    wall = dict(thickness=WALL_T, height=WALL_H, color="beige")
+    wall = {"thickness": WALL_T, "height": WALL_H, "color": "beige"}
     # outer walls
     for p0, p1 in (((0, 0), (W, 0)), ((W, 0), (W, H)), ((W, H), (0, H)), ((0, H), (0, 0))):
         b.add_wall(p0, p1, description="an outer wall", **wall)
@@ -124,7 +124,7 @@ def indoor(seed: int) -> World:
             placer.mark((door_x + DOOR_W / 2 + 0.02, wall_y + (0.45 if side else -0.45)), (0.2, 1.0))
             placer.mark(((x0 + x1) / 2, wall_y), (x1 - x0, 0.4))
             if k > 0:
-                b.add_wall((x0, ry0), (x0, ry1), description=f"the wall between rooms", **wall)
+                b.add_wall((x0, ry0), (x0, ry1), description="the wall between rooms", **wall)
                 placer.mark((x0, (ry0 + ry1) / 2), (0.4, ry1 - ry0))
             window_side = "south" if side == 0 else "north"
             wy = 0.0 if side == 0 else H

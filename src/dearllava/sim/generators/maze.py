@@ -40,7 +40,7 @@ def maze(seed: int) -> World:
     east[rng.random((n, m)) < 0.1] = False
     north[rng.random((n, m)) < 0.1] = False
     colors = ("beige", "white", "light grey")
-    wall = dict(thickness=0.2, height=2.2)
+    wall = {"thickness": 0.2, "height": 2.2}
     for p0, p1 in (((0, 0), (W, 0)), ((W, 0), (W, H)), ((W, H), (0, H)), ((0, H), (0, 0))):
         b.add_wall(p0, p1, color="grey", description="an outer wall of the maze", **wall)
     for i in range(n):
