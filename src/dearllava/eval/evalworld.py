@@ -103,6 +103,39 @@ class EvalWorld:
         """Geodesic distance field (m) to ``goal_xy`` (world) on the free space inflated by ``radius``."""
         return geodesic_field(self.free(radius), self.origin, self.resolution, goal_xy, max_distance)
 
+    def _ellipse_box(self, s: np.ndarray, g: np.ndarray, L: float) -> tuple[np.ndarray, np.ndarray]:
+        """Cell index range ``[lo, hi)`` of the bounding box of the ellipse with foci s, g and major axis L."""
+        d = float(np.hypot(*(s - g)))
+        a = L / 2
+        b = math.sqrt(max(a * a - (d / 2) ** 2, 0.0))
+        c, sn = ((s - g) / d) if d > 1e-9 else (1.0, 0.0)
+        half = np.array([math.hypot(a * c, b * sn), math.hypot(a * sn, b * c)]) + 2 * self.resolution
+        centre = (s + g) / 2
+        shape = self.checker.clearance.shape
+        lo = np.maximum(np.floor((centre - half - self.origin) / self.resolution).astype(int), 0)
+        hi = np.minimum(np.ceil((centre + half - self.origin) / self.resolution).astype(int), shape)
+        return lo, hi
+
+    def clearance_field(self, start_xy, goal_xy, radius: float, margin: float) -> GeodesicField:
+        """Travel-time field to ``goal_xy`` on the free space inflated by ``radius`` with speed rising
+        linearly from 5 % at the inflated border to 100 % at ``margin`` metres further away: its
+        descent paths keep clear of obstacles and run through the middle of doors (for the oracle;
+        values are times, not path lengths). Cropped like :meth:`field_covering`, full map if needed."""
+        s = np.asarray(start_xy, float)[:2]
+        g = np.asarray(goal_xy, float)[:2]
+        free = self.free(radius)
+        speed = np.clip((self.checker.clearance - radius) / max(margin, 1e-6), 0.05, 1.0)
+        lo, hi = self._ellipse_box(s, g, 1.6 * float(np.hypot(*(s - g))) + 6.0)
+        if np.all(hi - lo >= 2) and np.prod(hi - lo) < 0.8 * free.size:
+            try:
+                sub = geodesic_field(free[lo[0]:hi[0], lo[1]:hi[1]], self.origin + lo * self.resolution,
+                                     self.resolution, g, speed=speed[lo[0]:hi[0], lo[1]:hi[1]])
+                if math.isfinite(sub.distance_at(s)):
+                    return sub
+            except UnreachableGoalError:
+                pass
+        return geodesic_field(free, self.origin, self.resolution, g, speed=speed)
+
     def field_covering(self, start_xy, goal_xy, radius: float) -> GeodesicField:
         """Field to ``goal_xy`` that is exact at ``start_xy`` (and along the shortest path).
 
@@ -114,16 +147,9 @@ class EvalWorld:
         """
         s = np.asarray(start_xy, float)[:2]
         g = np.asarray(goal_xy, float)[:2]
-        d = float(np.hypot(*(s - g)))
-        L = 1.4 * d + 4.0
-        a = L / 2
-        b = math.sqrt(max(a * a - (d / 2) ** 2, 0.0))
-        c, sn = ((s - g) / d) if d > 1e-9 else (1.0, 0.0)
-        half = np.array([math.hypot(a * c, b * sn), math.hypot(a * sn, b * c)]) + 2 * self.resolution
-        centre = (s + g) / 2
+        L = 1.4 * float(np.hypot(*(s - g))) + 4.0
         free = self.free(radius)
-        lo = np.maximum(np.floor((centre - half - self.origin) / self.resolution).astype(int), 0)
-        hi = np.minimum(np.ceil((centre + half - self.origin) / self.resolution).astype(int), free.shape)
+        lo, hi = self._ellipse_box(s, g, L)
         if np.all(hi - lo >= 2) and np.prod(hi - lo) < 0.8 * free.size:
             try:
                 sub = geodesic_field(free[lo[0]:hi[0], lo[1]:hi[1]], self.origin + lo * self.resolution,

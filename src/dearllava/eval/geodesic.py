@@ -162,6 +162,7 @@ def geodesic_field(
     resolution: float,
     goal_xy,
     max_distance: float | None = None,
+    speed: np.ndarray | None = None,
 ) -> GeodesicField:
     """Fast-marching distance field (m) to ``goal_xy`` over the ``free [num_x, num_y]`` cells.
 
@@ -171,6 +172,9 @@ def geodesic_field(
         resolution: metres per cell.
         goal_xy: world xy (m); must lie in a free cell.
         max_distance: stop marching beyond this distance (m, faster); cells further away read inf.
+        speed: optional ``[num_x, num_y]`` positive speeds; the field is then the travel time
+            (``|grad T| = 1 / speed``, units m / speed) instead of the distance, e.g. to make paths keep
+            away from obstacles. Not a path length: use it for path extraction only.
 
     Raises:
         UnreachableGoalError: the goal lies outside the grid or in a non-free cell.
@@ -192,7 +196,12 @@ def geodesic_field(
     phi = np.hypot(xs[:, None] - goal[0], ys[None, :] - goal[1]) - r0
     phi[gi, gj] = min(phi[gi, gj], -1e-6)
     kwargs = {} if max_distance is None else {"narrow": float(max_distance)}
-    d = skfmm.distance(np.ma.MaskedArray(phi, mask=~free), dx=float(resolution), order=2, **kwargs)
+    masked = np.ma.MaskedArray(phi, mask=~free)
+    if speed is None:
+        d = skfmm.distance(masked, dx=float(resolution), order=2, **kwargs)
+    else:
+        d = skfmm.travel_time(masked, np.maximum(np.asarray(speed, dtype=np.float64), 1e-3),
+                              dx=float(resolution), order=2, **kwargs)
     dist = np.ma.filled(np.ma.asarray(d, dtype=np.float64), np.inf) + r0
     dist = np.where(free, np.maximum(dist, 0.0), np.inf)
     # cells inside the seed circle: exact Euclidean distance

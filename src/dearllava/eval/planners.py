@@ -66,15 +66,17 @@ class StraightPlanner:
 class OraclePlanner:
     """Privileged planner: follows the geodesic shortest path to the goal (SPL close to 1).
 
-    On the first call of an episode (or when the goal changes) it computes a fast-marching field to
-    the goal on the free space inflated by the footprint's circumscribed radius plus ``margin`` (so
-    neither turning nor tracking errors touch walls; narrower inflations are tried in turn when the
-    goal is not reachable with it, down to the robot's geodesic radius) and descends it from the robot. Each call returns the next
+    On the first call of an episode (or when the goal changes) it computes a fast-marching
+    travel-time field to the goal on the free space inflated by the footprint's circumscribed radius
+    (the robot's geodesic radius if the goal is not reachable so), with speed growing with the
+    clearance up to ``margin`` metres beyond it (:meth:`EvalWorld.clearance_field`): the path is
+    near-shortest but keeps clear of walls and goes through the middle of doors. It descends that
+    field from the robot. Each call returns the next
     ``horizon`` metres of that path in the current base frame; if the robot has drifted more than
     ``replan_deviation`` from the path, the path is re-extracted from the current position.
 
     Args:
-        margin: extra clearance (m) beyond the footprint's circumscribed radius.
+        margin: clearance (m) beyond the inflation radius at which the path runs at full speed.
         horizon: trajectory length returned per call (m).
         num_keypoints: keypoints per plan (evenly along the trajectory).
         step: trajectory sampling (m).
@@ -83,7 +85,7 @@ class OraclePlanner:
 
     needs_observations = False
 
-    def __init__(self, margin: float = 0.12, horizon: float = 4.0, num_keypoints: int = 5, step: float = 0.1,
+    def __init__(self, margin: float = 0.3, horizon: float = 4.0, num_keypoints: int = 5, step: float = 0.1,
                  replan_deviation: float = 0.3) -> None:
         self.name = "oracle"
         self.margin = margin
@@ -110,11 +112,10 @@ class OraclePlanner:
         pos = np.array([state.pose.x, state.pose.y])
         field = None
         outer = robot.footprint.circumscribed_radius
-        radii = sorted({outer + self.margin, outer, robot.geodesic_radius + self.margin, robot.geodesic_radius},
-                       reverse=True)
-        for radius in radii:
+        field = None
+        for radius in (outer, robot.geodesic_radius):
             try:
-                f = env.field_covering(pos, goal, radius)
+                f = env.clearance_field(pos, goal, radius, self.margin)
             except UnreachableGoalError:
                 continue
             if math.isfinite(f.distance_at(pos)):
