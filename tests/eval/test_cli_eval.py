@@ -1,9 +1,9 @@
 import json
 
+from conftest import small_world
+
 from dearllava.cli.main import main
 from dearllava.sim.worldio import export_world
-
-from conftest import small_world
 
 
 def test_cli_eval_samples_episodes_in_a_world_folder(tmp_path, capsys):

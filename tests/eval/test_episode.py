@@ -1,11 +1,10 @@
 import numpy as np
 import pytest
+from eval_test_planners import FearfulPlanner, NaNPlanner, RaisingPlanner
 
 from dearllava.eval.episode import EpisodeConfig, run_episode
 from dearllava.eval.planners import OraclePlanner, StraightPlanner, make_planner
 from dearllava.sim.robot import HunterSEConfig, PointRobotConfig
-
-from eval_test_planners import FearfulPlanner, NaNPlanner, RaisingPlanner
 
 
 def test_oracle_episode_succeeds_with_high_spl(small_env):

@@ -1,11 +1,10 @@
 import numpy as np
+from conftest import EPISODES
 from gymnasium.utils.env_checker import check_env
 
 from dearllava.eval.gym_env import NavigationEnv
 from dearllava.geometry.camera import IPLANNER_SIM_CAMERA
 from dearllava.sim.robot import HunterSEConfig
-
-from conftest import EPISODES
 
 CAMERA = IPLANNER_SIM_CAMERA.resized(64, 36)
 
@@ -30,7 +29,7 @@ def test_progress_reward_and_termination(small_env):
     while not terminated and steps < 200:
         goal = obs["goal"]
         keypoints = np.linspace(0, 1, 6)[1:, None] * goal[None]
-        obs, reward, terminated, truncated, info = env.step(keypoints.astype(np.float32))
+        obs, reward, terminated, _, info = env.step(keypoints.astype(np.float32))
         total += reward
         steps += 1
     assert terminated and info["collision"] and not info["success"]

@@ -1,11 +1,10 @@
 import json
 
 import pytest
+from eval_test_planners import InterruptAfter, RaisingPlanner
 
 from dearllava.errors import ConfigError
 from dearllava.eval.runner import EPISODES_FILE, EvalOptions, evaluate
-
-from eval_test_planners import InterruptAfter, RaisingPlanner
 
 STABLE_KEYS = ("key", "reason", "spl", "shortest_m", "driven_m", "num_plans", "time_s", "final_pose", "driven_path")
 

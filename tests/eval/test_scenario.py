@@ -11,7 +11,7 @@ from dearllava.eval.scenario import (
     sample_episodes,
     save_scenario,
 )
-from dearllava.eval.suites import SUITES, get_suite, register_suite
+from dearllava.eval.suites import SUITES, get_suite, register_suite, suite_names
 from dearllava.sim.robot import HunterSEConfig, PointRobotConfig
 
 
@@ -83,7 +83,7 @@ def test_sampling_is_deterministic_and_in_range(small_env):
 
 
 def test_suite_registry_is_extensible(small_scenario):
-    assert "paper" in SUITES
+    assert "paper" in suite_names()
     register_suite("tiny-test", lambda: [small_scenario])
     try:
         assert get_suite("tiny-test")[0].name == "small"

@@ -90,5 +90,5 @@ def test_ackermann_command_respects_steering_limit():
     cfg = HunterSEConfig()
     f = PurePursuit(cfg)
     f.set_path_world(np.array([[0.0, 0.0], [0.0, 1.0], [-1.0, 1.0]]))
-    v, steer = f.command(RobotState(0.0, 0.0, 0.0))
+    _, steer = f.command(RobotState(0.0, 0.0, 0.0))
     assert abs(steer) <= cfg.max_steer + 1e-12 and steer > 0

@@ -51,7 +51,7 @@ def test_hunter_full_lock_circle_radius():
     pts = np.array(pts)
     # least-squares circle fit: x^2 + y^2 = 2ax + 2by + c
     A = np.column_stack([2 * pts, np.ones(len(pts))])
-    a, b, k = np.linalg.lstsq(A, (pts**2).sum(1), rcond=None)[0]
+    a, b, _ = np.linalg.lstsq(A, (pts**2).sum(1), rcond=None)[0]
     radius = np.linalg.norm(pts - [a, b], axis=1)
     # body-centre radius = hypot(rear-axle radius L / tan(steer), L / 2)
     expected = math.hypot(c.wheelbase / math.tan(c.max_steer), c.wheelbase / 2)

@@ -16,7 +16,7 @@ def register(subparsers) -> None:
     )
     p.add_argument("--planner", required=True, help="oracle | straight | iplanner:CKPT | vlm:CKPT")
     src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--scenario", action="append", help="scenario file or suite name (repeatable); suites: paper")
+    src.add_argument("--scenario", action="append", help="scenario file or suite name (repeatable); suites: paper, realworld")
     src.add_argument("--world", help="sample episodes in this world ('<family>:<seed>' or a world folder)")
     p.add_argument("--episodes", type=int, default=10, help="episodes to sample with --world (default 10)")
     p.add_argument("--seed", type=int, default=0, help="episode sampling seed with --world (default 0)")
@@ -37,7 +37,7 @@ def register(subparsers) -> None:
 def resolve_scenarios(args):
     """Scenarios from ``--scenario`` (files or suite names) or ``--world`` sampling."""
     from dearllava.eval.scenario import load_scenario, save_scenario
-    from dearllava.eval.suites import SUITES, get_suite, sampled_scenario
+    from dearllava.eval.suites import get_suite, sampled_scenario, suite_names
 
     if args.world:
         sc = sampled_scenario(args.world, args.episodes, args.seed, args.min_distance, args.max_distance,
@@ -47,8 +47,9 @@ def resolve_scenarios(args):
             print(f"scenario written to {args.save_scenario}")
         return [sc]
     scenarios = []
+    suites = suite_names()
     for item in args.scenario:
-        if item in SUITES and not Path(item).exists():
+        if item in suites and not Path(item).exists():
             scenarios.extend(get_suite(item))
         else:
             scenarios.append(load_scenario(item))

@@ -279,7 +279,7 @@ def run_episode(
                 tic = time.perf_counter()
                 try:
                     plan = planner.plan(depth, goal_base, **kwargs)
-                except Exception as exc:  # any planner failure ends this episode only
+                except Exception as exc:  # noqa: BLE001 - any planner failure ends this episode only
                     latencies.append(time.perf_counter() - tic)
                     reason = "planner_error"
                     message = f"{type(exc).__name__}: {exc}"

@@ -58,7 +58,7 @@ class GeodesicField:
         if float(np.hypot(*(p - self.goal))) < 1e-9:
             return 0.0
         f = (p - self.origin) / self.resolution - 0.5
-        i0, j0 = int(math.floor(f[0])), int(math.floor(f[1]))
+        i0, j0 = math.floor(f[0]), math.floor(f[1])
         tx, ty = f[0] - i0, f[1] - j0
         nx, ny = self.distance.shape
         if 0 <= i0 and i0 + 1 < nx and 0 <= j0 and j0 + 1 < ny:
@@ -67,7 +67,7 @@ class GeodesicField:
                 return float(
                     q[0, 0] * (1 - tx) * (1 - ty) + q[1, 0] * tx * (1 - ty) + q[0, 1] * (1 - tx) * ty + q[1, 1] * tx * ty
                 )
-        ci, cj = int(math.floor(f[0] + 0.5)), int(math.floor(f[1] + 0.5))
+        ci, cj = math.floor(f[0] + 0.5), math.floor(f[1] + 0.5)
         best = math.inf
         for i in range(ci - 1, ci + 2):
             for j in range(cj - 1, cj + 2):
@@ -93,8 +93,8 @@ class GeodesicField:
         gx, gy = self._gradient()
         f = (p - self.origin) / self.resolution - 0.5
         nx, ny = gx.shape
-        i0 = min(max(int(math.floor(f[0])), 0), nx - 2)
-        j0 = min(max(int(math.floor(f[1])), 0), ny - 2)
+        i0 = min(max(math.floor(f[0]), 0), nx - 2)
+        j0 = min(max(math.floor(f[1]), 0), ny - 2)
         tx = min(max(f[0] - i0, 0.0), 1.0)
         ty = min(max(f[1] - j0, 0.0), 1.0)
         w = np.array([(1 - tx) * (1 - ty), tx * (1 - ty), (1 - tx) * ty, tx * ty])

@@ -7,7 +7,7 @@ shortest-path length and ``l_i`` the driven length (both metres); SPL is the mea
 from __future__ import annotations
 
 import math
-from typing import Iterable, Mapping
+from collections.abc import Iterable, Mapping
 
 import numpy as np
 

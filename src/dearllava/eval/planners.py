@@ -10,7 +10,7 @@ evaluating them never ray-casts.
 from __future__ import annotations
 
 import math
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 

@@ -14,7 +14,7 @@ Add a suite with :func:`register_suite` (e.g. a ``realworld`` suite from recorde
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 from dearllava.errors import ConfigError
 from dearllava.eval.scenario import Scenario
@@ -32,8 +32,32 @@ def register_suite(name: str, factory: SuiteFactory) -> None:
     SUITES[name] = factory
 
 
+# Modules that register further suites when imported (loaded on first lookup, so that importing this
+# module stays cheap and circular imports are avoided).
+SUITE_MODULES: list[str] = ["dearllava.eval.suites_realworld"]
+
+
+def _load_suite_modules() -> None:
+    import importlib
+
+    while SUITE_MODULES:
+        name = SUITE_MODULES.pop(0)
+        try:
+            importlib.import_module(name)
+        except ModuleNotFoundError as exc:
+            if exc.name != name:
+                raise
+
+
+def suite_names() -> list[str]:
+    """Names of all registered suites (after loading :data:`SUITE_MODULES`)."""
+    _load_suite_modules()
+    return sorted(SUITES)
+
+
 def get_suite(name: str) -> list[Scenario]:
     """Scenarios of a registered suite."""
+    _load_suite_modules()
     if name not in SUITES:
         raise ConfigError(f"unknown evaluation suite {name!r} (known: {', '.join(sorted(SUITES))})")
     return SUITES[name]()

@@ -20,7 +20,7 @@ occupied cell squares around it (separating-axis test of rectangle vs. square, o
 from __future__ import annotations
 
 import math
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 from scipy import ndimage
@@ -56,7 +56,7 @@ class CollisionChecker:
     """
 
     @classmethod
-    def for_world(cls, world, resolution: float = 0.05, z_min: float = 0.1, z_max: float = 1.5) -> "CollisionChecker":
+    def for_world(cls, world, resolution: float = 0.05, z_min: float = 0.1, z_max: float = 1.5) -> CollisionChecker:
         """Checker of a :class:`dearllava.sim.world.World`: static occupancy of the height band
         ``[z_min, z_max]`` (m) at ``resolution`` (m) plus the world's walking pedestrians."""
         grid = world.occupancy(resolution=resolution, z_min=z_min, z_max=z_max)
