@@ -32,7 +32,7 @@ PLANNER_ARGUMENTS = {
     "grounding": "dearllava.cli.grounding:add_train_arguments",
 }
 
-DEFAULT_MODALITY = {"iplanner": "depth", "vlm": "both"}
+DEFAULT_MODALITY = {"iplanner": "depth", "vlm": "depth"}
 
 
 def register(subparsers) -> None:

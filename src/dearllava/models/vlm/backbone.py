@@ -1,0 +1,361 @@
+"""Vision-language backbones through transformers, and the LoRA-adapter wrapper around them.
+
+:func:`build_backbone` loads ``(model, processor)`` for
+
+* ``"tiny"``: the built-in random-init LLaVA-NeXT shipped as package data (:mod:`.tiny`);
+* an alias from :data:`BACKBONE_ALIASES` (``"llava-v1.6-vicuna-7b"`` ->
+  ``llava-hf/llava-v1.6-vicuna-7b-hf``, the paper's backbone);
+* any Hugging Face model name or local folder of an image-text-to-text model.
+
+Tested here (CPU, random weights): the ``tiny`` LLaVA-NeXT (CLIP + Llama). The 7B architecture
+is built on the meta device for parameter counts (:mod:`.params`). Other LLaVA-NeXT checkpoints
+(``llava-hf/llava-v1.6-mistral-7b-hf``, ``llava-hf/llava-v1.6-34b-hf``) go through the same class
+and are expected to work but are untested here (no weights offline). Other families are loaded with
+``AutoModelForImageTextToText``; :class:`VLMBackbone` only relies on ``model.model(inputs_embeds=...,
+pixel_values=..., attention_mask=...)`` returning ``last_hidden_state`` and on a language model
+sub-module named ``language_model``/``text_model``, but nothing outside LLaVA-NeXT is tested.
+
+:class:`VLMBackbone` owns the frozen base model and one ``peft.PeftModel`` holding named LoRA
+adapters (``planning`` here, ``grounding`` from the grounding adapter) on the same weights.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import logging
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Sequence
+
+import torch
+from torch import nn
+
+from dearllava.errors import CheckpointError, ConfigError
+
+log = logging.getLogger(__name__)
+
+TINY = "tiny"
+
+#: Short names accepted wherever a backbone is named (CLI ``--backbone``, checkpoint configs).
+BACKBONE_ALIASES: dict[str, str] = {
+    "llava-v1.6-vicuna-7b": "llava-hf/llava-v1.6-vicuna-7b-hf",
+    "llava-v1.6-vicuna-13b": "llava-hf/llava-v1.6-vicuna-13b-hf",
+    "llava-v1.6-mistral-7b": "llava-hf/llava-v1.6-mistral-7b-hf",
+}
+
+#: Short names of LoRA target projections -> module names in Llama-style decoders.
+LORA_TARGET_NAMES: dict[str, str] = {
+    "q": "q_proj",
+    "k": "k_proj",
+    "v": "v_proj",
+    "o": "o_proj",
+    "gate": "gate_proj",
+    "up": "up_proj",
+    "down": "down_proj",
+}
+
+_DTYPES = {"float32": torch.float32, "bfloat16": torch.bfloat16, "float16": torch.float16}
+
+
+def resolve_dtype(dtype: str | torch.dtype) -> torch.dtype:
+    """``"float32" | "bfloat16" | "float16"`` (or a torch dtype) -> torch dtype."""
+    if isinstance(dtype, torch.dtype):
+        return dtype
+    if dtype not in _DTYPES:
+        raise ConfigError(f"dtype must be one of {sorted(_DTYPES)}, got {dtype!r}")
+    return _DTYPES[dtype]
+
+
+def resolve_backbone(name_or_path: str) -> str:
+    """Backbone name -> what ``from_pretrained`` gets: the tiny asset folder, an alias target, or as is."""
+    if name_or_path == TINY:
+        from dearllava.models.vlm.tiny import tiny_asset_dir
+
+        path = tiny_asset_dir()
+        if not (path / "config.json").is_file():
+            raise CheckpointError(
+                f"the tiny backbone is missing at {path}; regenerate it with "
+                f"`dearllava model build-tiny --out {path}`"
+            )
+        return str(path)
+    return BACKBONE_ALIASES.get(name_or_path, name_or_path)
+
+
+def _quantization_config(quantization: str | None, dtype: torch.dtype):
+    if quantization is None:
+        return None
+    if quantization not in ("4bit", "8bit"):
+        raise ConfigError(f"quantization must be None, '4bit' or '8bit', got {quantization!r}")
+    if importlib.util.find_spec("bitsandbytes") is None:
+        raise ConfigError(
+            f"{quantization} quantization needs bitsandbytes (and a CUDA GPU): pip install 'dearllava[quant]'"
+        )
+    from transformers import BitsAndBytesConfig
+
+    # The vision tower and projector stay unquantised: they are small and kept bit-identical.
+    skip = ["vision_tower", "multi_modal_projector", "lm_head"]
+    if quantization == "4bit":
+        return BitsAndBytesConfig(
+            load_in_4bit=True,
+            bnb_4bit_quant_type="nf4",
+            bnb_4bit_compute_dtype=dtype,
+            bnb_4bit_use_double_quant=True,
+            llm_int8_skip_modules=skip,
+        )
+    return BitsAndBytesConfig(load_in_8bit=True, llm_int8_skip_modules=skip)
+
+
+def build_backbone(
+    name_or_path: str,
+    dtype: str | torch.dtype = "float32",
+    device_map: str | dict | None = None,
+    quantization: str | None = None,
+):
+    """Load a vision-language backbone and its processor through transformers.
+
+    Args:
+        name_or_path: ``"tiny"``, an alias of :data:`BACKBONE_ALIASES`, a Hugging Face name or a folder.
+        dtype: weight dtype of the backbone (``"bfloat16"`` on GPU for 7B models).
+        device_map: passed to ``from_pretrained`` (``"auto"``, ``{"": 0}``, ...); None = CPU.
+        quantization: None, ``"4bit"`` (NF4, bitsandbytes) or ``"8bit"``; needs bitsandbytes.
+
+    Returns:
+        ``(model, processor)``: a ``LlavaNextForConditionalGeneration`` (or the model class of
+        ``AutoModelForImageTextToText`` for other families) in eval mode, and its ``AutoProcessor``.
+    """
+    from transformers import AutoConfig, AutoModelForImageTextToText, AutoProcessor, LlavaNextForConditionalGeneration
+
+    torch_dtype = resolve_dtype(dtype)
+    source = resolve_backbone(name_or_path)
+    try:
+        config = AutoConfig.from_pretrained(source)
+    except OSError as exc:
+        raise CheckpointError(f"cannot load backbone {name_or_path!r} ({source}): {exc}") from exc
+    kwargs = {"dtype": torch_dtype}
+    if device_map is not None:
+        kwargs["device_map"] = device_map
+    qconfig = _quantization_config(quantization, torch_dtype)
+    if qconfig is not None:
+        kwargs["quantization_config"] = qconfig
+    cls = LlavaNextForConditionalGeneration if config.model_type == "llava_next" else AutoModelForImageTextToText
+    model = cls.from_pretrained(source, **kwargs)
+    processor = AutoProcessor.from_pretrained(source)
+    model.eval()
+    return model, processor
+
+
+def language_model_prefix(model: nn.Module) -> str:
+    """Dotted module name of the language model inside an image-text-to-text model.
+
+    ``"model.language_model"`` for LLaVA-NeXT in transformers 5. Used to restrict LoRA targets.
+    """
+    inner = getattr(model, "model", model)
+    for attr in ("language_model", "text_model"):
+        lm = getattr(inner, attr, None)
+        if isinstance(lm, nn.Module):
+            for name, module in model.named_modules():
+                if module is lm:
+                    return name
+    raise ConfigError(f"cannot find the language model inside {type(model).__name__}")
+
+
+def vision_tower_prefix(model: nn.Module) -> str:
+    """Dotted module name of the vision tower (``"model.vision_tower"`` for LLaVA-NeXT)."""
+    inner = getattr(model, "model", model)
+    for attr in ("vision_tower", "vision_model", "visual"):
+        vt = getattr(inner, attr, None)
+        if isinstance(vt, nn.Module):
+            for name, module in model.named_modules():
+                if module is vt:
+                    return name
+    raise ConfigError(f"cannot find the vision tower inside {type(model).__name__}")
+
+
+def lora_target_regex(model: nn.Module, targets: Sequence[str]) -> str:
+    """peft ``target_modules`` regex matching only the language model's projections in ``targets``.
+
+    ``targets`` are short names (``q, k, v, o, gate, up, down``) or full module names (``q_proj``).
+    peft full-matches the regex against module names, so the CLIP tower (whose attention also has
+    ``q_proj``/``k_proj``/``v_proj``) is excluded by the language-model prefix.
+    """
+    if not targets:
+        raise ConfigError("LoRA needs at least one target projection")
+    names = []
+    for t in targets:
+        t = t.strip()
+        names.append(LORA_TARGET_NAMES.get(t, t))
+    prefix = re.escape(language_model_prefix(model))
+    return rf"(.*\.)?{prefix}\..*\.({'|'.join(re.escape(n) for n in names)})"
+
+
+@dataclass
+class LoraSpec:
+    """A LoRA adapter (defaults: the paper's planning adapter).
+
+    Attributes:
+        r: rank (16). alpha: scaling numerator, scale = alpha / r (32). dropout: on the adapter input (0.05).
+        targets: projections of the language model (``("q", "k", "v")``; options ``o``, ``gate``,
+            ``up``, ``down``). vision: also adapt the vision tower (False; the planner never does).
+    """
+
+    r: int = 16
+    alpha: int = 32
+    dropout: float = 0.05
+    targets: tuple[str, ...] = ("q", "k", "v")
+    extra_regex: str | None = None
+    extra: dict = field(default_factory=dict)
+
+    def to_peft(self, model: nn.Module):
+        from peft import LoraConfig
+
+        if self.r < 1:
+            raise ConfigError(f"LoRA rank must be >= 1, got {self.r}")
+        regex = lora_target_regex(model, self.targets)
+        if self.extra_regex:
+            regex = f"(?:{regex})|(?:{self.extra_regex})"
+        return LoraConfig(
+            r=self.r, lora_alpha=self.alpha, lora_dropout=self.dropout, target_modules=regex, bias="none", **self.extra
+        )
+
+
+class VLMBackbone(nn.Module):
+    """A frozen vision-language model with named LoRA adapters (one ``peft.PeftModel``).
+
+    * :meth:`add_lora` / :meth:`load_lora` add an adapter (the first one wraps the model in a
+      ``PeftModel``, later ones call ``add_adapter``/``load_adapter`` on it);
+    * :meth:`use` activates one adapter (``set_adapter``), makes only its language-model weights
+      trainable and switches off any adapter layer inside the vision tower;
+    * :meth:`hidden_states` runs one multimodal forward pass and returns the last hidden states.
+
+    Base weights never require grad. ``model`` is always the underlying transformers model.
+    """
+
+    def __init__(self, model: nn.Module, processor, name: str):
+        super().__init__()
+        self.name = name
+        self.processor = processor
+        for p in model.parameters():
+            p.requires_grad_(False)
+        self.model = model  # the transformers model (LoRA layers are injected into it in place)
+        self.peft = None  # peft.PeftModel once an adapter exists (not registered twice as a submodule)
+        self.active: str | None = None
+        self._vision_prefix = vision_tower_prefix(model)
+
+    @classmethod
+    def from_name(cls, name_or_path: str, dtype="float32", device_map=None, quantization=None) -> "VLMBackbone":
+        """:func:`build_backbone` + wrap."""
+        model, processor = build_backbone(name_or_path, dtype=dtype, device_map=device_map, quantization=quantization)
+        return cls(model, processor, name_or_path)
+
+    # ------------------------------------------------------------------ adapters
+    @property
+    def adapters(self) -> list[str]:
+        return [] if self.peft is None else list(self.peft.peft_config)
+
+    def add_lora(self, name: str, spec: LoraSpec | None = None, peft_config=None) -> None:
+        """Add a new LoRA adapter ``name`` (``spec`` or a ready ``peft.LoraConfig``) and activate it."""
+        from peft import get_peft_model
+
+        if name in self.adapters:
+            raise ConfigError(f"adapter {name!r} already exists on this backbone")
+        cfg = peft_config if peft_config is not None else (spec or LoraSpec()).to_peft(self.model)
+        if self.peft is None:
+            object.__setattr__(self, "peft", get_peft_model(self.model, cfg, adapter_name=name))
+        else:
+            self.peft.add_adapter(name, cfg)
+        self.use(name)
+
+    def load_lora(self, name: str, path: str | Path) -> None:
+        """Load a saved adapter (``save_pretrained`` folder) as ``name`` and activate it."""
+        from peft import PeftModel
+
+        path = Path(path)
+        if not (path / "adapter_config.json").is_file():
+            raise CheckpointError(f"no peft adapter at {path} (adapter_config.json missing)")
+        if name in self.adapters:
+            raise ConfigError(f"adapter {name!r} already exists on this backbone")
+        if self.peft is None:
+            object.__setattr__(self, "peft", PeftModel.from_pretrained(self.model, str(path), adapter_name=name))
+        else:
+            self.peft.load_adapter(str(path), adapter_name=name)
+        self.use(name)
+
+    def save_lora(self, name: str, path: str | Path) -> None:
+        """Write adapter ``name`` in peft's ``save_pretrained`` layout (safetensors) directly into ``path``."""
+        if name not in self.adapters:
+            raise CheckpointError(f"no adapter {name!r} on this backbone (have {self.adapters})")
+        from peft.utils import get_peft_model_state_dict
+        from safetensors.torch import save_file
+
+        path = Path(path)
+        path.mkdir(parents=True, exist_ok=True)
+        # Written by hand rather than PeftModel.save_pretrained so that a named adapter lands in
+        # `path` itself (peft puts non-default names in a sub-folder) -- same files, same keys.
+        state = get_peft_model_state_dict(self.peft, adapter_name=name)
+        save_file({k: v.detach().cpu().contiguous() for k, v in state.items()}, str(path / "adapter_model.safetensors"))
+        self.peft.peft_config[name].save_pretrained(str(path))
+
+    def use(self, name: str, vision_adapters: bool = False) -> None:
+        """Activate adapter ``name``: only its language-model LoRA weights require grad.
+
+        Adapter layers inside the vision tower (if a user adapter put any there) are disabled unless
+        ``vision_adapters`` is True, so the visual features are those of the frozen base model.
+        """
+        from peft.tuners.tuners_utils import BaseTunerLayer
+
+        if name not in self.adapters:
+            raise ConfigError(f"no adapter {name!r} on this backbone (have {self.adapters})")
+        self.peft.set_adapter(name)
+        self.active = name
+        for mod_name, module in self.model.named_modules():
+            if not isinstance(module, BaseTunerLayer):
+                continue
+            in_vision = mod_name == self._vision_prefix or mod_name.startswith(self._vision_prefix + ".")
+            if in_vision:
+                module.enable_adapters(vision_adapters)
+            for key, p in module.named_parameters():
+                if "lora_" in key:
+                    p.requires_grad_(name in key.split(".") and not (in_vision and not vision_adapters))
+
+    # ------------------------------------------------------------------ forward
+    def input_embeddings(self) -> nn.Embedding:
+        return self.model.get_input_embeddings()
+
+    def hidden_states(
+        self,
+        input_ids: torch.Tensor,
+        attention_mask: torch.Tensor,
+        pixel_values: torch.Tensor,
+        image_sizes: torch.Tensor,
+        replace_mask: torch.Tensor | None = None,
+        replace_values: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        """One multimodal forward pass (no generation) -> last hidden states ``[B, T, d]``.
+
+        ``replace_values`` (``[n, d]``) are written into the input embeddings where ``replace_mask``
+        (``[B, T]`` bool, ``n`` True entries) is set: the ``<goal>`` token's learned embedding.
+        The image placeholders are filled by the model itself (it finds them in ``inputs_embeds``).
+        """
+        embeds = self.input_embeddings()(input_ids)
+        if replace_mask is not None:
+            embeds = embeds.masked_scatter(replace_mask.unsqueeze(-1), replace_values.to(embeds.dtype))
+        inner = self.model.model
+        out = inner(
+            inputs_embeds=embeds,
+            attention_mask=attention_mask,
+            pixel_values=pixel_values.to(embeds.dtype),
+            image_sizes=image_sizes,
+            use_cache=False,
+            return_dict=True,
+        )
+        return out.last_hidden_state
+
+    def vision_state(self) -> dict[str, torch.Tensor]:
+        """Copy of every vision-tower tensor (for the "frozen, bit-identical" check)."""
+        vt = self.model.get_submodule(self._vision_prefix)
+        return {k: v.detach().clone() for k, v in vt.state_dict().items()}
+
+    def enable_gradient_checkpointing(self) -> None:
+        """Activation checkpointing in the backbone (non-reentrant: works with frozen embeddings)."""
+        self.model.gradient_checkpointing_enable(gradient_checkpointing_kwargs={"use_reentrant": False})

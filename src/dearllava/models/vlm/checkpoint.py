@@ -1,0 +1,144 @@
+"""VLM planner checkpoints: only what was trained, plus a config naming the base model.
+
+Folder layout (``save_vlm_checkpoint``)::
+
+    config.json              {"planner": "vlm", "format": 1, "backbone": "tiny" | HF name | path,
+                              "config": VLMPlannerConfig fields, "hidden_size", "goal_token",
+                              "goal_token_id", "parameter_counts", ...}
+    adapter/                 the "planning" LoRA in peft's save_pretrained layout
+                             (adapter_config.json + adapter_model.safetensors)
+    head.safetensors         trajectory head
+    goal.safetensors         <goal> token embedding (+ goal projection for goal_encoding=embedding)
+
+Loading (:func:`load_vlm_planner`) = base backbone from its name + ``<goal>`` token + adapter + head.
+A tiny checkpoint is ~3 MB (mostly the head); a 7B one ~70 MB (12.6 M LoRA + 4.9 M head parameters in float32).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import torch
+
+from dearllava.errors import CheckpointError
+
+FORMAT_VERSION = 1
+ADAPTER_DIR = "adapter"
+HEAD_FILE = "head.safetensors"
+GOAL_FILE = "goal.safetensors"
+
+
+def _cpu(state: dict) -> dict:
+    return {k: v.detach().to("cpu", torch.float32).contiguous() for k, v in state.items()}
+
+
+def save_vlm_checkpoint(planner, directory: str | Path) -> Path:
+    """Write ``planner``'s trained parts into ``directory`` (created); returns it."""
+    from safetensors.torch import save_file
+
+    from dearllava.models.vlm.planner import PLANNING_ADAPTER
+    from dearllava.models.vlm.prompt import GOAL_TOKEN
+
+    out = Path(directory)
+    out.mkdir(parents=True, exist_ok=True)
+    planner.backbone.save_lora(PLANNING_ADAPTER, out / ADAPTER_DIR)
+    save_file(_cpu(planner.head.state_dict()), str(out / HEAD_FILE))
+    save_file(_cpu(planner.goal_encoder.state_dict()), str(out / GOAL_FILE))
+    cfg = {
+        "planner": "vlm",
+        "format": FORMAT_VERSION,
+        "backbone": planner.config.backbone,
+        "config": planner.config.to_dict(),
+        "hidden_size": planner.hidden_size,
+        "goal_token": GOAL_TOKEN,
+        "goal_token_id": int(planner.goal_token_id),
+        "adapter": PLANNING_ADAPTER,
+        "parameter_counts": planner.parameter_counts(),
+    }
+    (out / "config.json").write_text(json.dumps(cfg, indent=2) + "\n")
+    return out
+
+
+def read_vlm_config(directory: str | Path) -> dict:
+    """``config.json`` of a VLM checkpoint (checked: planner name, format, files present)."""
+    d = Path(directory)
+    path = d / "config.json"
+    if not path.is_file():
+        raise CheckpointError(f"{path}: missing (not a VLM planner checkpoint)")
+    try:
+        cfg = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise CheckpointError(f"{path}: invalid JSON ({exc})") from None
+    if cfg.get("planner") != "vlm":
+        raise CheckpointError(f"{path}: planner is {cfg.get('planner')!r}, not 'vlm'")
+    if cfg.get("format") != FORMAT_VERSION:
+        raise CheckpointError(f"{path}: unsupported VLM checkpoint format {cfg.get('format')!r}")
+    for name in (HEAD_FILE, GOAL_FILE, f"{ADAPTER_DIR}/adapter_model.safetensors"):
+        if not (d / name).is_file():
+            raise CheckpointError(f"{d / name}: missing from the VLM checkpoint")
+    return cfg
+
+
+def _load_module(module, path: Path) -> None:
+    from safetensors.torch import load_file
+
+    state = load_file(str(path))
+    ref = module.state_dict()
+    if set(state) != set(ref):
+        raise CheckpointError(f"{path}: tensors {sorted(state)} do not match the model's {sorted(ref)}")
+    for k, v in state.items():
+        if v.shape != ref[k].shape:
+            raise CheckpointError(f"{path}: {k} has shape {tuple(v.shape)}, the model expects {tuple(ref[k].shape)}")
+    module.load_state_dict({k: v.to(ref[k].dtype) for k, v in state.items()})
+
+
+def _check_goal_token(planner, cfg: dict, directory: Path) -> None:
+    if int(cfg.get("goal_token_id", planner.goal_token_id)) != int(planner.goal_token_id):
+        raise CheckpointError(
+            f"{directory}: <goal> was token {cfg.get('goal_token_id')} when trained, "
+            f"{planner.goal_token_id} in this backbone's tokenizer"
+        )
+
+
+def load_vlm_weights(planner, directory: str | Path) -> None:
+    """Load a checkpoint's adapter, head and goal encoder into an existing ``planner`` (same config)."""
+    from peft import set_peft_model_state_dict
+    from safetensors.torch import load_file
+
+    from dearllava.models.vlm.planner import PLANNING_ADAPTER
+
+    d = Path(directory)
+    cfg = read_vlm_config(d)
+    _check_goal_token(planner, cfg, d)
+    state = load_file(str(d / ADAPTER_DIR / "adapter_model.safetensors"))
+    result = set_peft_model_state_dict(planner.backbone.peft, state, adapter_name=PLANNING_ADAPTER)
+    unexpected = getattr(result, "unexpected_keys", [])
+    if unexpected:
+        raise CheckpointError(f"{d / ADAPTER_DIR}: adapter tensors not in the model: {unexpected[:3]}...")
+    _load_module(planner.head, d / HEAD_FILE)
+    _load_module(planner.goal_encoder, d / GOAL_FILE)
+
+
+def load_vlm_planner(directory: str | Path, device: str | torch.device = "cpu", backbone=None):
+    """Rebuild a :class:`~dearllava.models.vlm.planner.VLMPlanner` from a checkpoint folder.
+
+    The base backbone is loaded by the name in ``config.json`` (``"tiny"`` from package data), then
+    the saved ``planning`` adapter, the head and the goal encoder. ``backbone``: an existing
+    :class:`~dearllava.models.vlm.backbone.VLMBackbone` to add the adapter to (shared with grounding).
+    Registered as the ``vlm`` loader of :func:`dearllava.models.registry.load_planner`.
+    """
+    from dearllava.models.vlm.planner import PLANNING_ADAPTER, VLMPlanner, VLMPlannerConfig
+
+    d = Path(directory)
+    cfg = read_vlm_config(d)
+    config = VLMPlannerConfig.from_dict(cfg["config"])
+    device = torch.device(device)
+    device_map = {"": device} if device.type == "cuda" else None
+    planner = VLMPlanner(config, backbone=backbone, new_adapter=False, device_map=device_map)
+    _check_goal_token(planner, cfg, d)
+    planner.backbone.load_lora(PLANNING_ADAPTER, d / ADAPTER_DIR)
+    _load_module(planner.head, d / HEAD_FILE)
+    _load_module(planner.goal_encoder, d / GOAL_FILE)
+    planner.to(device)
+    return planner.eval()

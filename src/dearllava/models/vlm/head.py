@@ -1,0 +1,127 @@
+"""Trajectory prediction head: pool the multimodal hidden states, then an MLP to keypoints and fear.
+
+Sizes (defaults: the paper's head on a hidden size ``d``)::
+
+    h [B, T, d] --pool--> h_bar [B, d] --fc1--> 1024 --fc2--> 512 --fc3--> K x 3 keypoints
+                                          \\--fear1--> 128 --fear2--> 1 --sigmoid--> mu
+
+(ReLU between layers; the fear branch leaves from the 1024-wide layer, as iPlanner's decoder.)
+With ``d = 4096`` and attention pooling this is 4,863,249 parameters (the paper: "about 4.9 M").
+
+The head always runs in float32 (hidden states of a bf16 backbone are cast up first).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from dearllava.errors import ConfigError
+
+POOLINGS = ("attention", "mean")
+
+
+class AttentionPooling(nn.Module):
+    """A learned score per token, softmax over the (unpadded) sequence, weighted sum of the states."""
+
+    def __init__(self, hidden: int):
+        super().__init__()
+        self.score = nn.Linear(hidden, 1)
+        nn.init.zeros_(self.score.weight)  # start as the masked mean; the scores are learned
+        nn.init.zeros_(self.score.bias)
+
+    @torch.no_grad()
+    def anchor(self, h: torch.Tensor, index: int, weight: float = 0.5) -> float:
+        """Initialise the scores so that token ``index`` of the sequence ``h [T, d]`` gets ``weight``.
+
+        The score vector is set along ``h[index] - mean(other tokens)`` with the length that gives
+        token ``index`` the softmax weight ``weight`` on ``h`` (found by bisection); the bias is 0.
+        Used to start the pooling on the ``<goal>`` token (see ``VLMPlannerConfig.pool_init``):
+        with uniform scores a single token holds 1/T of the pooled vector, and the head needs
+        hundreds of steps to find it. Returns the scale used.
+        """
+        h = h.float()
+        others = torch.cat([h[:index], h[index + 1 :]])
+        u = h[index] - others.mean(0)
+        u = u / u.norm().clamp_min(1e-12)
+        proj = h @ u
+
+        def w_at(c: float) -> float:
+            return float(torch.softmax(c * proj, dim=0)[index])
+
+        lo, hi = 0.0, 1.0
+        while w_at(hi) < weight and hi < 1e6:
+            hi *= 2.0
+        for _ in range(50):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if w_at(mid) < weight else (lo, mid)
+        self.score.weight.copy_((hi * u).to(self.score.weight).unsqueeze(0))
+        self.score.bias.zero_()
+        return hi
+
+    def forward(self, h: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        """``h [B, T, d]``, ``mask [B, T]`` (1 = real token) -> ``[B, d]``."""
+        scores = self.score(h).squeeze(-1).masked_fill(~mask.bool(), float("-inf"))
+        weights = torch.softmax(scores, dim=-1)
+        return torch.einsum("bt,btd->bd", weights, h)
+
+
+class MeanPooling(nn.Module):
+    """Masked mean over the sequence (the paper's ablation); no parameters."""
+
+    def forward(self, h: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        m = mask.to(h.dtype).unsqueeze(-1)
+        return (h * m).sum(dim=1) / m.sum(dim=1).clamp_min(1.0)
+
+
+@dataclass
+class HeadConfig:
+    """Trajectory head sizes.
+
+    Attributes:
+        hidden: backbone hidden size ``d`` (4096 for Vicuna-7B, 128 for ``tiny``).
+        pooling: ``"attention"`` (the paper) or ``"mean"`` (ablation).
+        num_keypoints: K (5). widths: MLP widths (1024, 512). fear_width: fear branch width (128).
+    """
+
+    hidden: int
+    pooling: str = "attention"
+    num_keypoints: int = 5
+    widths: tuple[int, int] = (1024, 512)
+    fear_width: int = 128
+
+    def __post_init__(self) -> None:
+        if self.pooling not in POOLINGS:
+            raise ConfigError(f"pooling must be one of {POOLINGS}, got {self.pooling!r}")
+        if self.hidden < 1 or self.num_keypoints < 1:
+            raise ConfigError(f"bad head sizes hidden={self.hidden}, num_keypoints={self.num_keypoints}")
+        self.widths = tuple(int(w) for w in self.widths)
+
+
+class TrajectoryHead(nn.Module):
+    """Pooled hidden state -> ``keypoints [B, K, 3]`` (robot base frame, metres) and ``fear [B]`` in [0, 1]."""
+
+    def __init__(self, config: HeadConfig):
+        super().__init__()
+        self.config = config
+        d = config.hidden
+        w1, w2 = config.widths
+        self.pool = AttentionPooling(d) if config.pooling == "attention" else MeanPooling()
+        self.fc1 = nn.Linear(d, w1)
+        self.fc2 = nn.Linear(w1, w2)
+        self.fc3 = nn.Linear(w2, config.num_keypoints * 3)
+        self.fear1 = nn.Linear(w1, config.fear_width)
+        self.fear2 = nn.Linear(config.fear_width, 1)
+        self.act = nn.ReLU()
+
+    def forward(self, hidden: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``hidden [B, T, d]`` (any dtype), ``mask [B, T]`` -> ``(keypoints [B, K, 3], fear [B])`` float32."""
+        h = hidden.float()
+        with torch.autocast(device_type=h.device.type, enabled=False):
+            pooled = self.pool(h, mask)
+            x = self.act(self.fc1(pooled))
+            fear = torch.sigmoid(self.fear2(self.act(self.fear1(x)))).squeeze(-1)
+            keypoints = self.fc3(self.act(self.fc2(x))).view(-1, self.config.num_keypoints, 3)
+        return keypoints, fear

@@ -1,0 +1,312 @@
+"""The VLM planner: LLaVA-NeXT backbone + ``planning`` LoRA + ``<goal>`` embedding + trajectory head.
+
+``forward(batch) -> PlannerOutput`` in one multimodal forward pass (no text generation):
+
+1. ``batch["depth"] [B, 1, H, W]`` metres (or ``batch["rgb"] [B, 3, H, W]`` 0..1 for the RGB
+   ablation) -> 3-channel image -> Any-Resolution tiles ``[B, 1 + rows*cols, 3, tile, tile]``;
+2. ``batch["goal"] [B, 3]`` (robot base frame, metres) -> planning prompt with ``<goal>``
+   (coordinates as text, or as a learned embedding);
+3. backbone with the ``planning`` adapter active (vision tower frozen, its adapters off) -> last
+   hidden states ``[B, T, d]``;
+4. trajectory head (float32): pooling -> MLP -> ``keypoints [B, 5, 3]`` and ``fear [B]``;
+5. keypoints -> :func:`dearllava.geometry.spline.spline_trajectory` -> ``trajectory [B, M, 3]``.
+
+Only the LoRA weights, the head and the goal encoder are trainable; see :mod:`.checkpoint` for
+what is saved.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from dearllava.errors import ConfigError
+from dearllava.models.outputs import PlannerOutput
+from dearllava.models.vlm.backbone import LoraSpec, VLMBackbone, resolve_dtype
+from dearllava.models.vlm.goal import GoalEncoder
+from dearllava.models.vlm.head import HeadConfig, TrajectoryHead
+from dearllava.models.vlm.inputs import MODALITIES, AnyResSplitter, PromptEncoder, batch_images
+from dearllava.models.vlm.prompt import DEFAULT_TEMPLATE, GOAL_ENCODINGS, ensure_goal_token
+
+log = logging.getLogger(__name__)
+
+PLANNING_ADAPTER = "planning"
+
+
+@dataclass
+class VLMPlannerConfig:
+    """Everything that defines a VLM planner (stored in its checkpoint's ``config.json``).
+
+    Attributes:
+        backbone: ``"tiny"``, an alias (``"llava-v1.6-vicuna-7b"``), a HF name or a folder.
+        modality: ``"depth"`` (the paper's planner) or ``"rgb"`` (the ablation).
+        goal_encoding: ``"text"`` (the paper) or ``"embedding"``.
+        pooling: ``"attention"`` (the paper) or ``"mean"``.
+        pool_init: start of the attention-pooling scores: ``"goal"`` (default: one forward pass on
+            a blank sample at construction sets the score vector so the ``<goal>`` token holds
+            ``pool_init_weight`` of the pooled vector, the rest is the sequence mean) or
+            ``"uniform"`` (zero scores = the masked mean). Ignored for mean pooling and when
+            weights are loaded from a checkpoint.
+        pool_init_weight: the ``<goal>`` token's initial pooling weight (0.5).
+        max_depth: depth clip in metres; depth/max_depth is the image intensity (10.0, iPlanner's).
+        image_size: ``(H, W)`` the input image is resized to before the Any-Resolution split, or
+            None to use the batch's size (the dataset already resizes).
+        grid: ``(rows, cols)`` of the sub-patch grid; sets the grid pinpoint to
+            ``[rows * tile, cols * tile]`` on the model and processor ((2, 2): global view + 4 tiles,
+            the paper's ``5 x 3 x 336 x 336``). None keeps the backbone's own pinpoints.
+        lora_r / lora_alpha / lora_dropout / lora_targets: the planning adapter (16, 32, 0.05,
+            ``("q", "k", "v")``; options ``o``, ``gate``, ``up``, ``down``).
+        num_keypoints: K (5). head_widths: (1024, 512). fear_width: 128.
+        spline_step: keypoint-index step of the trajectory samples (0.1, iPlanner's).
+        dtype: backbone weight dtype (``"float32"``; ``"bfloat16"`` for 7B on GPU). The head is float32.
+        quantization: None or ``"4bit"``/``"8bit"`` (bitsandbytes) for the frozen base.
+        gradient_checkpointing: activation checkpointing in the backbone (False).
+        template: prompt template (``{image}``, ``{goal}``).
+    """
+
+    backbone: str = "tiny"
+    modality: str = "depth"
+    goal_encoding: str = "text"
+    pooling: str = "attention"
+    pool_init: str = "goal"
+    pool_init_weight: float = 0.5
+    max_depth: float = 10.0
+    image_size: tuple[int, int] | None = None
+    grid: tuple[int, int] | None = (2, 2)
+    lora_r: int = 16
+    lora_alpha: int = 32
+    lora_dropout: float = 0.05
+    lora_targets: tuple[str, ...] = ("q", "k", "v")
+    num_keypoints: int = 5
+    head_widths: tuple[int, int] = (1024, 512)
+    fear_width: int = 128
+    spline_step: float = 0.1
+    dtype: str = "float32"
+    quantization: str | None = None
+    gradient_checkpointing: bool = False
+    template: str = DEFAULT_TEMPLATE
+    extra: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.modality not in MODALITIES:
+            raise ConfigError(f"modality must be one of {MODALITIES}, got {self.modality!r}")
+        if self.goal_encoding not in GOAL_ENCODINGS:
+            raise ConfigError(f"goal encoding must be one of {GOAL_ENCODINGS}, got {self.goal_encoding!r}")
+        if self.max_depth <= 0:
+            raise ConfigError(f"max_depth must be positive, got {self.max_depth}")
+        if isinstance(self.lora_targets, str):
+            self.lora_targets = tuple(t for t in self.lora_targets.split(",") if t.strip())
+        self.lora_targets = tuple(t.strip() for t in self.lora_targets)
+        self.head_widths = tuple(int(w) for w in self.head_widths)
+        if self.image_size is not None:
+            self.image_size = (int(self.image_size[0]), int(self.image_size[1]))
+        if self.grid is not None:
+            self.grid = (int(self.grid[0]), int(self.grid[1]))
+            if min(self.grid) < 1:
+                raise ConfigError(f"grid must be >= (1, 1), got {self.grid}")
+        if self.pool_init not in ("goal", "uniform"):
+            raise ConfigError(f"pool_init must be 'goal' or 'uniform', got {self.pool_init!r}")
+        if not 0.0 < self.pool_init_weight < 1.0:
+            raise ConfigError(f"pool_init_weight must be in (0, 1), got {self.pool_init_weight}")
+        resolve_dtype(self.dtype)
+        HeadConfig(hidden=1, pooling=self.pooling)  # validates pooling
+
+    def lora_spec(self) -> LoraSpec:
+        return LoraSpec(r=self.lora_r, alpha=self.lora_alpha, dropout=self.lora_dropout, targets=self.lora_targets)
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        for k, v in d.items():
+            if isinstance(v, tuple):
+                d[k] = list(v)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "VLMPlannerConfig":
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(d) - names
+        if unknown:
+            log.warning("ignoring unknown VLM planner config keys: %s", sorted(unknown))
+        kw = {k: v for k, v in d.items() if k in names}
+        for k in ("image_size", "grid", "lora_targets", "head_widths"):
+            if kw.get(k) is not None:
+                kw[k] = tuple(kw[k])
+        return cls(**kw)
+
+
+def set_anyres_grid(model, processor, rows: int, cols: int) -> None:
+    """Use exactly one grid pinpoint ``[rows * tile, cols * tile]`` in the model and its processor."""
+    ip = processor.image_processor
+    crop = getattr(ip, "crop_size", None)
+    tile = (crop.get("height") if isinstance(crop, dict) else getattr(crop, "height", None)) or model.config.vision_config.image_size
+    pinpoints = [[rows * int(tile), cols * int(tile)]]
+    model.config.image_grid_pinpoints = pinpoints
+    inner = getattr(model, "model", None)
+    if inner is not None and getattr(inner, "config", None) is not None:
+        inner.config.image_grid_pinpoints = pinpoints
+    ip.image_grid_pinpoints = pinpoints
+
+
+class VLMPlanner(nn.Module):
+    """The trainable VLM planner (see module doc). ``forward(batch) -> PlannerOutput``.
+
+    Args:
+        config: :class:`VLMPlannerConfig`.
+        backbone: an existing :class:`VLMBackbone` to share (e.g. with the grounding adapter); built
+            from ``config.backbone`` when None.
+        new_adapter: add a freshly initialised ``planning`` adapter (False when the caller loads a
+            saved one, see :func:`dearllava.models.vlm.checkpoint.load_vlm_planner`).
+        device_map: passed to ``from_pretrained`` when the backbone is built here.
+    """
+
+    def __init__(
+        self,
+        config: VLMPlannerConfig | None = None,
+        backbone: VLMBackbone | None = None,
+        new_adapter: bool = True,
+        device_map=None,
+    ):
+        super().__init__()
+        self.config = config = config or VLMPlannerConfig()
+        if backbone is None:
+            backbone = VLMBackbone.from_name(
+                config.backbone, dtype=config.dtype, device_map=device_map, quantization=config.quantization
+            )
+        model, processor = backbone.model, backbone.processor
+        if config.grid is not None:
+            set_anyres_grid(model, processor, *config.grid)
+        self.goal_token_id = ensure_goal_token(processor.tokenizer, model)
+        for name, p in model.named_parameters():  # resizing may have made new (trainable) embeddings
+            if "lora_" not in name:
+                p.requires_grad_(False)
+        self.backbone = backbone
+        if new_adapter:
+            backbone.add_lora(PLANNING_ADAPTER, config.lora_spec())
+        if config.gradient_checkpointing:
+            backbone.enable_gradient_checkpointing()
+
+        hidden = int(model.config.text_config.hidden_size)
+        emb = model.get_input_embeddings().weight.detach()
+        n_base = min(emb.shape[0], self.goal_token_id)  # rows of the original vocabulary
+        base_rows = emb[:n_base].float()
+        self.goal_encoder = GoalEncoder(hidden, config.goal_encoding, embedding_std=float(base_rows.std()))
+        self.head = TrajectoryHead(
+            HeadConfig(
+                hidden=hidden,
+                pooling=config.pooling,
+                num_keypoints=config.num_keypoints,
+                widths=config.head_widths,
+                fear_width=config.fear_width,
+            )
+        )
+        dev = emb.device
+        self.goal_encoder.to(dev)
+        self.head.to(dev)
+        self.splitter = AnyResSplitter(processor.image_processor)
+        self.prompts = PromptEncoder(processor, config.goal_encoding, config.template)
+        if new_adapter and config.pooling == "attention" and config.pool_init == "goal":
+            self.anchor_pooling_on_goal()
+
+    @torch.no_grad()
+    def anchor_pooling_on_goal(self) -> None:
+        """Set the attention-pooling scores so ``<goal>`` starts with ``config.pool_init_weight``
+        of the pooled vector (one forward pass on a blank depth image with the goal (2, 0, 0) m)."""
+        h, w = self.config.image_size or (72, 128)
+        batch = {
+            "depth": torch.zeros(1, 1, h, w),
+            "rgb": torch.zeros(1, 3, h, w),
+            "goal": torch.tensor([[2.0, 0.0, 0.0]]),
+        }
+        was_training = self.training
+        self.eval()
+        try:
+            pixels, sizes, tok = self.encode_inputs(batch)
+            dev = pixels.device
+            goal_vec = self.goal_encoder(batch["goal"].to(dev))
+            hidden = self.backbone.hidden_states(
+                tok.input_ids.to(dev), tok.attention_mask.to(dev), pixels, sizes, tok.goal_mask.to(dev), goal_vec
+            )
+        finally:
+            self.train(was_training)
+        n = int(tok.attention_mask[0].sum())
+        index = int(tok.goal_mask[0].nonzero()[0, 0])
+        self.head.pool.anchor(hidden[0, :n], index, self.config.pool_init_weight)
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def image_size(self) -> tuple[int, int] | None:
+        """Input size the :class:`~dearllava.models.inference.ModulePlanner` resizes depth to (or None)."""
+        return self.config.image_size
+
+    @property
+    def hidden_size(self) -> int:
+        return self.head.config.hidden
+
+    def trainable_named_parameters(self) -> dict[str, nn.Parameter]:
+        return {n: p for n, p in self.named_parameters() if p.requires_grad}
+
+    def parameter_counts(self) -> dict[str, int]:
+        """Parameter counts: ``lora`` (planning adapter), ``head``, ``goal`` (encoder), ``trainable``
+        (their sum), ``backbone`` (base model without adapters)."""
+        lora = sum(p.numel() for n, p in self.backbone.model.named_parameters() if f".{PLANNING_ADAPTER}." in n)
+        adapters = sum(p.numel() for n, p in self.backbone.model.named_parameters() if "lora_" in n)
+        base = sum(p.numel() for p in self.backbone.model.parameters()) - adapters
+        head = sum(p.numel() for p in self.head.parameters())
+        goal = sum(p.numel() for p in self.goal_encoder.parameters())
+        return {"lora": lora, "head": head, "goal": goal, "trainable": lora + head + goal, "backbone": base}
+
+    # ------------------------------------------------------------------ forward
+    def encode_inputs(self, batch: dict):
+        """Batch -> (pixel_values, image_sizes, TokenizedPrompts) on the backbone's device."""
+        images = batch_images(batch, self.config.modality, self.config.max_depth)
+        if self.config.image_size is not None and tuple(images.shape[-2:]) != self.config.image_size:
+            images = F.interpolate(images, size=self.config.image_size, mode="bilinear", antialias=True, align_corners=False)
+        device = self.backbone.input_embeddings().weight.device
+        pixels, sizes = self.splitter(images.to(device))
+        h, w = images.shape[-2:]
+        tok = self.prompts(batch["goal"], int(h), int(w))
+        return pixels, sizes, tok
+
+    def forward(self, batch: dict) -> PlannerOutput:
+        """``batch`` (see :class:`dearllava.data.dataset.PlannerDataset`) -> :class:`PlannerOutput`
+        (``keypoints [B, K, 3]``, ``trajectory [B, M, 3]`` robot base frame metres, ``fear [B]``)."""
+        from dearllava.geometry.spline import spline_trajectory
+
+        if self.backbone.active != PLANNING_ADAPTER:
+            self.backbone.use(PLANNING_ADAPTER)
+        pixels, sizes, tok = self.encode_inputs(batch)
+        device = pixels.device
+        ids = tok.input_ids.to(device)
+        mask = tok.attention_mask.to(device)
+        goal_mask = tok.goal_mask.to(device)
+        goal_vec = self.goal_encoder(batch["goal"].to(device))
+        hidden = self.backbone.hidden_states(ids, mask, pixels, sizes, goal_mask, goal_vec)
+        keypoints, fear = self.head(hidden, mask)
+        trajectory = spline_trajectory(keypoints, step=self.config.spline_step)
+        return PlannerOutput(keypoints=keypoints, trajectory=trajectory, fear=fear)
+
+    def token_counts(self, height: int, width: int) -> dict[str, int]:
+        """Sequence length of one planning prompt for an ``H x W`` image: ``image``, ``text``, ``total``."""
+        import numpy as np
+
+        n_img = self.prompts.num_image_tokens(height, width)
+        tok = self.prompts(torch.tensor(np.array([[3.2, -1.05, 0.0]], np.float32)), height, width)
+        total = int(tok.attention_mask.sum())
+        return {"image": n_img, "text": total - n_img, "total": total}
+
+    # ------------------------------------------------------------------ checkpoints
+    def save_checkpoint(self, directory: str | Path) -> Path:
+        from dearllava.models.vlm.checkpoint import save_vlm_checkpoint
+
+        return save_vlm_checkpoint(self, directory)
+
+    def load_weights(self, directory: str | Path) -> None:
+        from dearllava.models.vlm.checkpoint import load_vlm_weights
+
+        load_vlm_weights(self, directory)

@@ -1,0 +1,46 @@
+"""Trajectory head: pooling with padding masked, sizes, float32."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from dearllava.errors import ConfigError
+from dearllava.models.vlm.head import AttentionPooling, HeadConfig, MeanPooling, TrajectoryHead
+
+
+def test_paper_head_size_at_4096():
+    head = TrajectoryHead(HeadConfig(hidden=4096))
+    n = sum(p.numel() for p in head.parameters())
+    assert n == 4_863_249
+    assert abs(n - 4.9e6) / 4.9e6 < 0.05
+    # mean pooling has no parameters: 4097 fewer
+    assert sum(p.numel() for p in TrajectoryHead(HeadConfig(hidden=4096, pooling="mean")).parameters()) == n - 4097
+
+
+@pytest.mark.parametrize("pool", [AttentionPooling(16), MeanPooling()])
+def test_padding_is_ignored(pool):
+    torch.manual_seed(0)
+    if isinstance(pool, AttentionPooling):
+        torch.nn.init.normal_(pool.score.weight)
+    h = torch.randn(2, 6, 16)
+    mask = torch.tensor([[1, 1, 1, 1, 0, 0], [1, 1, 1, 1, 1, 1]])
+    a = pool(h, mask)
+    h2 = h.clone()
+    h2[0, 4:] = 1e3  # garbage in the padded positions of sample 0
+    b = pool(h2, mask)
+    assert torch.allclose(a, b)
+    if isinstance(pool, MeanPooling):
+        assert torch.allclose(a[0], h[0, :4].mean(0))
+
+
+def test_head_outputs_float32_for_bf16_states():
+    head = TrajectoryHead(HeadConfig(hidden=32, num_keypoints=5))
+    kp, fear = head(torch.randn(3, 7, 32, dtype=torch.bfloat16), torch.ones(3, 7))
+    assert kp.shape == (3, 5, 3) and kp.dtype == torch.float32
+    assert fear.shape == (3,) and bool(((fear > 0) & (fear < 1)).all())
+
+
+def test_bad_pooling():
+    with pytest.raises(ConfigError):
+        HeadConfig(hidden=8, pooling="max")

@@ -1,0 +1,46 @@
+"""The tiny backbone: local tokenizer, save/reload, reproducible shipped weights."""
+
+from __future__ import annotations
+
+import torch
+from safetensors.torch import load_file
+
+from dearllava.models.vlm.backbone import build_backbone
+from dearllava.models.vlm.prompt import GOAL_TOKEN, ensure_goal_token
+from dearllava.models.vlm.tiny import IMAGE_TOKEN, build_tiny_backbone, build_tiny_tokenizer, tiny_asset_dir
+
+
+def test_tokenizer_numbers_digits_and_specials():
+    tok = build_tiny_tokenizer()
+    pieces = tok.convert_ids_to_tokens(tok("[0.12, 0.99] x=3.20 y=-10.05", add_special_tokens=False)["input_ids"])
+    # box numbers are one token each; other numbers are split into digits like Llama's tokenizer
+    assert pieces == ["[", "0.12", ",", "0.99", "]", "x", "=", "3", ".", "2", "0", "y", "=", "-", "1", "0", ".", "0", "5"]
+    ids = tok(f"look {IMAGE_TOKEN}{IMAGE_TOKEN} now", add_special_tokens=False)["input_ids"]
+    assert ids.count(tok.convert_tokens_to_ids(IMAGE_TOKEN)) == 2
+    assert tok.unk_token_id not in tok("an unusual zebra crossing", add_special_tokens=False)["input_ids"]
+    assert tok("a")["input_ids"][0] == tok.bos_token_id
+
+
+def test_shipped_backbone_loads_and_goal_is_one_token():
+    model, processor = build_backbone("tiny")
+    assert type(model).__name__ == "LlavaNextForConditionalGeneration"
+    assert model.config.vision_config.num_hidden_layers == 2 and model.config.vision_config.hidden_size == 64
+    assert model.config.text_config.num_hidden_layers == 2 and model.config.text_config.hidden_size == 128
+    assert model.config.image_grid_pinpoints == [[224, 224]]
+    rows = model.get_input_embeddings().num_embeddings
+    goal_id = ensure_goal_token(processor.tokenizer, model)
+    assert goal_id == rows  # new id, embeddings resized by one row
+    assert model.get_input_embeddings().num_embeddings == rows + 1
+    ids = processor.tokenizer(f"the goal {GOAL_TOKEN} x=1.00", add_special_tokens=False)["input_ids"]
+    assert ids.count(goal_id) == 1
+    assert ensure_goal_token(processor.tokenizer, model) == goal_id  # idempotent
+
+
+def test_build_tiny_reproduces_shipped_weights(tmp_path):
+    out = build_tiny_backbone(tmp_path / "tiny")
+    new = load_file(str(out / "model.safetensors"))
+    shipped = load_file(str(tiny_asset_dir() / "model.safetensors"))
+    assert set(new) == set(shipped)
+    assert all(torch.equal(new[k], shipped[k]) for k in new)
+    size = sum(p.stat().st_size for p in tiny_asset_dir().iterdir())
+    assert size < 5e6  # package data stays a few MB
