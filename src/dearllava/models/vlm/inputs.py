@@ -40,7 +40,9 @@ def depth_to_image(depth: torch.Tensor, max_depth: float) -> torch.Tensor:
     """Depth ``[B, 1, H, W]`` (or ``[B, H, W]``) metres -> ``[B, 3, H, W]`` in ``[0, 1]``.
 
     Non-finite values become 0 (no return); values are clipped to ``[0, max_depth]`` and scaled by
-    ``1 / max_depth``; the single channel is replicated for the RGB-trained CLIP tower.
+    ``1 / max_depth``; the single channel is replicated for the RGB-trained CLIP tower. (The data
+    pipeline and ``ModulePlanner`` already turn returns beyond ``max_depth`` into 0, iPlanner's
+    convention, so the clip only matters for direct callers.)
     """
     if depth.dim() == 3:
         depth = depth.unsqueeze(1)

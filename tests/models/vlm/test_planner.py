@@ -1,0 +1,146 @@
+"""The VLM planner module: forward contract, variants, adapters, save/load, frozen vision tower."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from dearllava.models.vlm.backbone import LoraSpec
+from dearllava.models.vlm.planner import PLANNING_ADAPTER, VLMPlanner, VLMPlannerConfig
+from dearllava.planning import Plan
+
+
+def _planner(**kw) -> VLMPlanner:
+    torch.manual_seed(0)
+    return VLMPlanner(VLMPlannerConfig(**kw)).eval()
+
+
+def test_forward_contract(tiny_planner, make_batch):
+    batch = make_batch(3)
+    with torch.no_grad():
+        out = tiny_planner(batch)
+    assert out.keypoints.shape == (3, 5, 3) and out.keypoints.dtype == torch.float32
+    assert out.trajectory.shape == (3, 51, 3)  # spline step 0.1 over 5 keypoints
+    assert torch.allclose(out.trajectory[:, 0], torch.zeros(3, 3), atol=1e-6)  # starts at the robot
+    assert torch.allclose(out.trajectory[:, -1], out.keypoints[:, -1], atol=1e-5)
+    assert out.fear.shape == (3,) and bool(((out.fear > 0) & (out.fear < 1)).all())
+    # batched = one by one (padding of the text encoding is masked)
+    with torch.no_grad():
+        single = tiny_planner({k: v[1:2] for k, v in batch.items()})
+    assert torch.allclose(single.keypoints, out.keypoints[1:2], atol=1e-5)
+
+
+def test_only_adapter_head_and_goal_are_trainable(tiny_planner):
+    names = [n for n, p in tiny_planner.named_parameters() if p.requires_grad]
+    assert names and all(
+        (f".{PLANNING_ADAPTER}." in n and "language_model" in n) or n.startswith(("head.", "goal_encoder.")) for n in names
+    )
+    counts = tiny_planner.parameter_counts()
+    assert counts["trainable"] == sum(p.numel() for p in tiny_planner.parameters() if p.requires_grad)
+    # q, k, v of 2 layers, r = 16, in and out width 128
+    assert counts["lora"] == 2 * 3 * 16 * (128 + 128)
+
+
+def test_variants_run_and_differ(make_batch):
+    batch = make_batch(2, rgb=True)
+    outs = {}
+    for name, kw in {
+        "text": {},
+        "embedding": {"goal_encoding": "embedding"},
+        "mean": {"pooling": "mean"},
+        "rgb": {"modality": "rgb"},
+    }.items():
+        with torch.no_grad():
+            outs[name] = _planner(**kw)(batch).keypoints
+        assert torch.isfinite(outs[name]).all()
+    for other in ("embedding", "mean", "rgb"):
+        assert not torch.allclose(outs["text"], outs[other], atol=1e-4), other
+    # the goal reaches the output in both encodings
+    moved = {k: v.clone() for k, v in batch.items()}
+    moved["goal"] = moved["goal"] + torch.tensor([3.0, -2.0, 0.0])
+    for enc in ("text", "embedding"):
+        p = _planner(goal_encoding=enc)
+        with torch.no_grad():
+            assert not torch.allclose(p(batch).keypoints, p(moved).keypoints, atol=1e-5), enc
+
+
+def test_pooling_starts_on_goal_token(tiny_planner, make_batch):
+    batch = make_batch(1)
+    pixels, sizes, tok = tiny_planner.encode_inputs(batch)
+    with torch.no_grad():
+        h = tiny_planner.backbone.hidden_states(
+            tok.input_ids, tok.attention_mask, pixels, sizes, tok.goal_mask, tiny_planner.goal_encoder(batch["goal"])
+        )
+        w = torch.softmax(tiny_planner.head.pool.score(h).squeeze(-1), dim=-1)[0]
+    # 0.5 on the blank sample it was set on; far above the uniform 1 / T on a real one
+    assert 0.3 < float(w[tok.goal_mask[0]]) < 0.9 and 1.0 / tok.attention_mask.sum() < 0.01
+
+
+def test_save_load_round_trip_through_registry(tmp_path, make_batch):
+    from dearllava.models.registry import load_planner, load_planner_module
+
+    p = _planner(goal_encoding="embedding")
+    with torch.no_grad():  # make the adapter non-trivial (LoRA B starts at zero)
+        for n, q in p.named_parameters():
+            if "lora_B" in n:
+                q.normal_(std=0.05)
+    batch = make_batch(2)
+    with torch.no_grad():
+        ref = p(batch)
+    p.save_checkpoint(tmp_path / "ckpt")
+    files = sorted(str(f.relative_to(tmp_path / "ckpt")) for f in (tmp_path / "ckpt").rglob("*") if f.is_file())
+    assert files == ["adapter/adapter_config.json", "adapter/adapter_model.safetensors", "config.json",
+                     "goal.safetensors", "head.safetensors"]
+    size = sum((tmp_path / "ckpt" / f).stat().st_size for f in files)
+    assert size < 5e6  # only what was trained, no base weights
+
+    module = load_planner_module(f"vlm:{tmp_path / 'ckpt'}")
+    with torch.no_grad():
+        again = module(batch)
+    assert torch.equal(again.keypoints, ref.keypoints) and torch.equal(again.fear, ref.fear)
+
+    planner = load_planner(f"vlm:{tmp_path / 'ckpt'}")
+    plan = planner.plan(batch["depth"][:, 0].numpy(), batch["goal"].numpy())
+    assert isinstance(plan, Plan) and plan.keypoints.shape == (2, 5, 3)
+    np.testing.assert_allclose(plan.keypoints, ref.keypoints.numpy(), atol=1e-5)
+
+
+def test_vision_tower_stays_bit_identical_while_training(make_batch):
+    p = _planner()
+    p.train()
+    before = p.backbone.vision_state()
+    lora_before = {n: q.detach().clone() for n, q in p.named_parameters() if "lora_B" in n}
+    opt = torch.optim.AdamW([q for q in p.parameters() if q.requires_grad], lr=1e-2)
+    for seed in range(2):
+        out = p(make_batch(2, seed=seed))
+        (out.trajectory.pow(2).mean() + out.fear.mean()).backward()
+        opt.step()
+        opt.zero_grad()
+    after = p.backbone.vision_state()
+    assert all(torch.equal(before[k], after[k]) for k in before)
+    assert any(not torch.equal(lora_before[n], q) for n, q in p.named_parameters() if "lora_B" in n)
+
+
+def test_second_adapter_on_the_same_backbone_and_vision_adapters_off(make_batch):
+    p = _planner()
+    batch = make_batch(2)
+    with torch.no_grad():
+        ref = p(batch).keypoints
+    bb = p.backbone
+    # a grounding-style adapter that also touches the vision tower's projections
+    bb.add_lora("grounding", LoraSpec(targets=("q", "v"), extra_regex=r".*vision_tower.*\.(q_proj|v_proj)"))
+    assert bb.adapters == [PLANNING_ADAPTER, "grounding"] and bb.active == "grounding"
+    with torch.no_grad():
+        for n, q in bb.model.named_parameters():
+            if ".grounding." in n and "lora_B" in n:
+                q.normal_(std=0.5)
+    vision_lora = [n for n, _ in bb.model.named_parameters() if "vision_tower" in n and ".grounding." in n]
+    assert vision_lora  # it really sits on the vision tower
+    with torch.no_grad():
+        again = p(batch).keypoints  # forward switches back to planning
+    assert bb.active == PLANNING_ADAPTER
+    assert torch.allclose(again, ref, atol=1e-6)
+    assert not any(q.requires_grad for n, q in bb.model.named_parameters() if ".grounding." in n)
+    with pytest.raises(Exception, match="already exists"):
+        bb.add_lora("grounding")
