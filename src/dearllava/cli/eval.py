@@ -30,6 +30,8 @@ def register(subparsers) -> None:
     p.add_argument("--limit", type=int, help="only the first K episodes of each scenario")
     p.add_argument("--device", default="cpu", help="torch device for checkpoint planners")
     p.add_argument("--fresh", action="store_true", help="discard results already in --out")
+    p.add_argument("--image-scale", type=float, default=1.0,
+                   help="render at this fraction of the 640x360 camera; match the training data (e.g. 0.5)")
     p.add_argument("--gif", metavar="SCENARIO/INDEX", help="also write a camera + top-view GIF of this episode")
     p.set_defaults(func=run)
 
@@ -58,13 +60,14 @@ def resolve_scenarios(args):
 
 def run(args) -> int:
     from dearllava.errors import ConfigError
+    from dearllava.eval.episode import EpisodeConfig
     from dearllava.eval.runner import EvalOptions, evaluate
 
     if args.limit is not None and args.limit < 1:
         raise ConfigError("--limit must be >= 1")
     scenarios = resolve_scenarios(args)
     options = EvalOptions(robot=args.robot, workers=args.workers, limit=args.limit, device=args.device,
-                          fresh=args.fresh, progress=True)
+                          fresh=args.fresh, progress=True, episode=EpisodeConfig(image_scale=args.image_scale))
     run_ = evaluate(scenarios, args.planner, args.out, options)
     results = json.loads((args.out / "results.json").read_text(encoding="utf-8"))
     print((args.out / "results.md").read_text(encoding="utf-8"))

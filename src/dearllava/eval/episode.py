@@ -48,6 +48,8 @@ class EpisodeConfig:
         time_base_s, time_per_metre_s: see ``time_limit_s``.
         max_plans: planner-call budget.
         camera_height, camera_tilt: camera mount (m, rad; tilt > 0 looks down) for rendering.
+        image_scale: render at this fraction of iPlanner's 640x360 camera (same field of view, scaled
+            intrinsics); use the scale the planner's training data was collected at (e.g. 0.5).
         record_plans_every: keep every k-th planned trajectory (world frame) for plots.
         follower: pure-pursuit settings.
     """
@@ -63,13 +65,14 @@ class EpisodeConfig:
     max_plans: int = 5000
     camera_height: float = 0.5
     camera_tilt: float = 0.0
+    image_scale: float = 1.0
     record_plans_every: int = 3
     follower: PurePursuitConfig = field(default_factory=PurePursuitConfig)
 
     def __post_init__(self) -> None:
         if isinstance(self.follower, dict):
             self.follower = PurePursuitConfig(**self.follower)
-        for name in ("replan_distance", "success_radius", "dt", "replan_interval_s"):
+        for name in ("replan_distance", "success_radius", "dt", "replan_interval_s", "image_scale"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ConfigError(f"EpisodeConfig.{name} must be positive, got {v!r}")
@@ -186,7 +189,12 @@ class ObservationSource:
         from dearllava.geometry.frames import camera_mount
         from dearllava.sim.camera import Renderer
 
-        self.camera = camera or IPLANNER_SIM_CAMERA
+        if camera is None:
+            camera = IPLANNER_SIM_CAMERA
+            if config.image_scale != 1.0:
+                camera = camera.resized(max(round(camera.width * config.image_scale), 1),
+                                        max(round(camera.height * config.image_scale), 1))
+        self.camera = camera
         self.renderer = Renderer(env.world, self.camera, camera_mount(config.camera_height, config.camera_tilt))
 
     def render(self, pose: RobotState, time_s: float):
