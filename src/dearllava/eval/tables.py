@@ -1,0 +1,250 @@
+"""Results tables of the reproduction (``docs/RESULTS.md``), generated from saved run outputs only.
+
+Expected layout of a runs folder (what ``scripts/reproduce_cpu.sh`` writes)::
+
+    RUNS/data/<world>/                      iPlanner env folders (training set)
+    RUNS/train/<label>/metrics.csv          one row per epoch (dearllava train)
+    RUNS/eval/paper/<label>/results.json    dearllava eval --scenario paper
+    RUNS/eval/realworld/realworld.json      dearllava navigate --suite realworld
+
+Labels: ``iplanner`` (PlannerNet), ``vlm`` (attention pooling, depth), ``vlm-mean`` (mean pooling),
+``vlm-rgb`` (attention pooling, RGB input), and the references ``oracle`` and ``straight``.
+Nothing here edits numbers: every figure is read from those files, and a missing run is shown as
+"not run" rather than left out.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+
+from dearllava.errors import DataFormatError
+
+# Paper suite scenarios in the order of the paper's table (Indoors S1, S2; Forest S3, S4).
+PAPER_SCENARIOS = ("indoor-1000", "indoor-1001", "forest-1000", "forest-1001")
+PAPER_COLUMNS = ("Indoors S1", "Indoors S2", "Forest S3", "Forest S4")
+
+ROW_NAMES = {
+    "iplanner": "iPlanner (PlannerNet)",
+    "vlm": "Ours (attention pooling, depth)",
+    "vlm-mean": "Ours* (mean pooling)",
+    "vlm-rgb": "Ours (RGB)",
+    "oracle": "oracle (geodesic, upper reference)",
+    "straight": "straight (lower reference)",
+}
+
+# The paper's figures, for side-by-side reading (Tables "SPL" and "RGB vs depth", real-world summary).
+PAPER_SPL = {
+    "iplanner": (0.9748, 0.9763, 0.9827, 0.9505),
+    "vlm": (0.9546, 0.9567, 0.9631, 0.9223),
+    "vlm-mean": (0.9250, 0.9076, 0.8064, 0.6363),
+}
+PAPER_RGB = {"vlm-rgb": (0.8565, 0.8816, 0.0, 0.6362), "vlm": (0.9367, 0.9226, 0.9353, 0.8935)}
+PAPER_REALWORLD_SR = 0.657
+
+
+@dataclass
+class PaperRun:
+    """SPL per paper-suite scenario of one planner, read from ``results.json``."""
+
+    label: str
+    spl: dict[str, float]
+    summary: dict
+
+    @property
+    def mean_spl(self) -> float:
+        return float(self.summary["spl"])
+
+
+def _read_json(path: Path) -> dict:
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as exc:
+        raise DataFormatError(f"{path}:{exc.lineno}: not valid JSON ({exc.msg})") from exc
+
+
+def load_paper_run(path: Path, label: str) -> PaperRun:
+    """Read ``results.json`` of a ``paper``-suite evaluation."""
+    data = _read_json(path)
+    try:
+        spl = {name: float(sc["summary"]["spl"]) for name, sc in data["scenarios"].items()}
+        summary = data["summary"]
+    except (KeyError, TypeError) as exc:
+        raise DataFormatError(f"{path}: not a dearllava eval results file (missing {exc})") from exc
+    return PaperRun(label, spl, summary)
+
+
+def load_paper_runs(runs: Path) -> dict[str, PaperRun]:
+    out = {}
+    for label in ROW_NAMES:
+        path = runs / "eval" / "paper" / label / "results.json"
+        if path.is_file():
+            out[label] = load_paper_run(path, label)
+    return out
+
+
+def training_summary(metrics_csv: Path) -> dict:
+    """Epochs, samples seen, wall time and first/best validation loss from a trainer's ``metrics.csv``."""
+    with metrics_csv.open(newline="", encoding="utf-8") as f:
+        rows = list(csv.DictReader(f))
+    if not rows:
+        raise DataFormatError(f"{metrics_csv}: no epochs logged")
+    try:
+        val = [float(r["val_total"]) for r in rows]
+        samples = sum(float(r.get("train_samples") or 0) for r in rows)
+        wall = sum(float(r.get("epoch_time_s") or 0) for r in rows)
+    except (KeyError, ValueError) as exc:
+        raise DataFormatError(f"{metrics_csv}: unexpected columns ({exc})") from exc
+    return {
+        "epochs": len(rows),
+        "samples": int(samples),
+        "wall_min": wall / 60.0,
+        "samples_per_s": samples / wall if wall > 0 else float("nan"),
+        "val_first": val[0],
+        "val_best": min(val),
+        "val_drop": 1.0 - min(val) / val[0] if val[0] else float("nan"),
+    }
+
+
+def _fmt(x: float | None, digits: int = 4) -> str:
+    return "not run" if x is None else f"{x:.{digits}f}"
+
+
+def spl_table(runs: dict[str, PaperRun], labels: tuple[str, ...], paper: dict | None = None) -> str:
+    """Markdown SPL table: one row per label, the 4 paper scenarios and the mean; paper values beside."""
+    head = "| model | " + " | ".join(PAPER_COLUMNS) + " | mean | episodes |"
+    lines = [head, "|---|" + "---:|" * (len(PAPER_COLUMNS) + 2)]
+    for label in labels:
+        run = runs.get(label)
+        cells = [_fmt(run.spl.get(s) if run else None) for s in PAPER_SCENARIOS]
+        cells.append(_fmt(run.mean_spl if run else None))
+        cells.append(str(run.summary.get("episodes", "?")) if run else "-")
+        lines.append(f"| {ROW_NAMES[label]} | " + " | ".join(cells) + " |")
+    if paper:
+        for label, vals in paper.items():
+            mean = sum(vals) / len(vals)
+            lines.append(f"| *paper: {ROW_NAMES[label]}* | " + " | ".join(f"*{v:.4f}*" for v in vals)
+                         + f" | *{mean:.4f}* | *168* |")
+    return "\n".join(lines)
+
+
+def ratio_to_iplanner(runs: dict[str, PaperRun], label: str) -> dict[str, float] | None:
+    """Per-scenario SPL of ``label`` divided by iPlanner's (None when either run is missing)."""
+    if label not in runs or "iplanner" not in runs:
+        return None
+    ref, run = runs["iplanner"], runs[label]
+    return {s: (run.spl[s] / ref.spl[s] if ref.spl.get(s) else float("nan")) for s in PAPER_SCENARIOS}
+
+
+def load_realworld(runs: Path) -> dict | None:
+    path = runs / "eval" / "realworld" / "realworld.json"
+    return _read_json(path) if path.is_file() else None
+
+
+def realworld_table(data: dict) -> str:
+    """Trials / I / R / S / SR table with raw counts (the paper's real-world summary layout)."""
+    from dearllava.eval.suites_realworld import table_markdown
+
+    return table_markdown(data["summary"])
+
+
+def _target(ok: bool | None) -> str:
+    return "not measured" if ok is None else ("met" if ok else "**missed**")
+
+
+def targets_section(runs: dict[str, PaperRun], realworld: dict | None) -> str:
+    """Every issue target next to the measured figure."""
+    lines = ["| target | measured | status |", "|---|---|---|"]
+    oracle = runs.get("oracle")
+    lines.append(f"| oracle SPL >= 0.98 on `paper` | {_fmt(oracle.mean_spl if oracle else None)} | "
+                 f"{_target(None if oracle is None else oracle.mean_spl >= 0.98)} |")
+    ratio = ratio_to_iplanner(runs, "vlm")
+    if ratio is None:
+        lines.append("| VLM >= 97% of iPlanner's SPL on every scenario | not run | not measured |")
+    else:
+        txt = ", ".join(f"{c} {100 * ratio[s]:.1f}%" for c, s in zip(PAPER_COLUMNS, PAPER_SCENARIOS))
+        lines.append(f"| VLM >= 97% of iPlanner's SPL on every scenario | {txt} | "
+                     f"{_target(all(v >= 0.97 for v in ratio.values()))} |")
+    for a, b, what in (("vlm", "vlm-mean", "attention pooling beats mean pooling"),
+                       ("vlm", "vlm-rgb", "depth beats RGB")):
+        if a in runs and b in runs:
+            lines.append(f"| {what} (mean SPL) | {runs[a].mean_spl:.4f} vs {runs[b].mean_spl:.4f} | "
+                         f"{_target(runs[a].mean_spl > runs[b].mean_spl)} |")
+        else:
+            lines.append(f"| {what} (mean SPL) | not run | not measured |")
+    if realworld is None:
+        lines.append("| `realworld` SR >= 80% | not run | not measured |")
+    else:
+        tot = realworld["summary"]["total"]
+        sr = tot["SR"] / max(tot["trials"], 1)
+        lines.append(f"| `realworld` SR >= 80% | {100 * sr:.1f}% ({tot['SR']}/{tot['trials']}) | "
+                     f"{_target(sr >= 0.8)} |")
+    return "\n".join(lines)
+
+
+def copy_figures(runs: Path, figures: Path, doc_dir: Path) -> list[str]:
+    """Copy the bird's-eye PNGs of every paper-suite run into ``figures``; return Markdown image links."""
+    links = []
+    for label in ROW_NAMES:
+        src = runs / "eval" / "paper" / label
+        for png in sorted(src.glob("bev_*.png")):
+            dst = figures / label / png.name
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(png, dst)
+            rel = dst.relative_to(doc_dir) if dst.is_relative_to(doc_dir) else dst
+            links.append(f"![{label} {png.stem}]({rel.as_posix()})")
+    return links
+
+
+def write_results(runs: Path, out_md: Path, figures: Path | None = None, command: str = "") -> str:
+    """Write ``out_md`` (and copy figures) from the run outputs in ``runs``; return the Markdown text."""
+    runs = Path(runs)
+    if not runs.is_dir():
+        raise FileNotFoundError(f"runs folder {runs} does not exist")
+    paper = load_paper_runs(runs)
+    realworld = load_realworld(runs)
+    parts = ["# Results (CPU scale)", "",
+             f"Generated by `{command or 'dearllava results'}` from the run outputs in `{runs}`; "
+             "do not edit by hand. How the runs were made: `docs/REPRODUCE.md`.", ""]
+    parts += ["## Targets", "", targets_section(paper, realworld), ""]
+    parts += ["## SPL on the `paper` suite (168 episodes: 2 indoor + 2 forest scenarios, 42 goals each)", "",
+              spl_table(paper, ("iplanner", "vlm", "vlm-mean", "oracle", "straight"),
+                        {k: PAPER_SPL[k] for k in ("iplanner", "vlm", "vlm-mean")}), "",
+              "Paper rows (italic) are the paper's figures on its own simulator and 7B model, for reading only.", ""]
+    ratio = ratio_to_iplanner(paper, "vlm")
+    if ratio:
+        parts += ["VLM SPL as a share of iPlanner's: "
+                  + ", ".join(f"{c} {100 * ratio[s]:.1f}%" for c, s in zip(PAPER_COLUMNS, PAPER_SCENARIOS)), ""]
+    parts += ["## Depth vs RGB input (SPL)", "", spl_table(paper, ("vlm-rgb", "vlm"), PAPER_RGB), ""]
+    parts += ["## `realworld` suite (the paper's real-world trials, in simulation)", ""]
+    parts += [realworld_table(realworld) if realworld else "not run", ""]
+    if realworld:
+        parts += [f"Paper (real robot): SR {100 * PAPER_REALWORLD_SR:.1f}% (23/35).", ""]
+    rows = []
+    for metrics in sorted((runs / "train").glob("*/metrics.csv")):
+        t = training_summary(metrics)
+        rows.append(f"| {metrics.parent.name} | {t['epochs']} | {t['samples']} | {t['wall_min']:.1f} | "
+                    f"{t['samples_per_s']:.1f} | {t['val_first']:.3f} | {t['val_best']:.3f} | "
+                    f"{100 * t['val_drop']:.0f}% |")
+    if rows:
+        parts += ["## Training runs", "",
+                  "| run | epochs | samples seen | wall (min) | samples/s | val loss (epoch 1) | best val loss | drop |",
+                  "|---|---:|---:|---:|---:|---:|---:|---:|", *rows, ""]
+    for label, run in paper.items():
+        s = run.summary
+        parts.append(f"- `{label}`: success {100 * s['success_rate']:.1f}%, collision "
+                     f"{100 * s['collision_rate']:.1f}%, fear stops {100 * s['fear_stop_rate']:.1f}%, "
+                     f"timeouts {100 * s['timeout_rate']:.1f}%, planner latency "
+                     f"{1000 * s['latency_mean_s']:.1f} ms mean")
+    parts.append("")
+    if figures is not None:
+        links = copy_figures(runs, Path(figures), out_md.parent)
+        if links:
+            parts += ["## Bird's-eye plots", "", *links, ""]
+    text = "\n".join(parts)
+    out_md.parent.mkdir(parents=True, exist_ok=True)
+    out_md.write_text(text, encoding="utf-8")
+    return text

@@ -1,0 +1,41 @@
+"""docs/RESULTS.md generation from saved run outputs (real files written by the test)."""
+
+import json
+
+import pytest
+
+from dearllava.errors import DataFormatError
+from dearllava.eval.tables import PAPER_SCENARIOS, load_paper_runs, ratio_to_iplanner, write_results
+
+
+def _results(path, spls, episodes=42):
+    scen = {s: {"world": s.replace("-", ":"), "summary": {"spl": v, "episodes": episodes}} for s, v in zip(PAPER_SCENARIOS, spls)}
+    summary = {"episodes": episodes * 4, "spl": sum(spls) / 4, "success_rate": 1.0, "collision_rate": 0.0,
+               "fear_stop_rate": 0.0, "timeout_rate": 0.0, "latency_mean_s": 0.01}
+    path.mkdir(parents=True)
+    (path / "results.json").write_text(json.dumps({"format": "x", "scenarios": scen, "summary": summary}))
+
+
+def test_tables_ratios_and_targets(tmp_path):
+    _results(tmp_path / "eval/paper/iplanner", [0.9, 0.8, 1.0, 0.5])
+    _results(tmp_path / "eval/paper/vlm", [0.9, 0.78, 0.95, 0.6])
+    _results(tmp_path / "eval/paper/vlm-mean", [0.5, 0.5, 0.5, 0.5])
+    runs = load_paper_runs(tmp_path)
+    ratio = ratio_to_iplanner(runs, "vlm")
+    assert ratio["indoor-1001"] == pytest.approx(0.975)
+    assert ratio["forest-1000"] == pytest.approx(0.95)
+    text = write_results(tmp_path, tmp_path / "RESULTS.md")
+    assert "| Ours (attention pooling, depth) | 0.9000 | 0.7800 | 0.9500 | 0.6000 | 0.8075 | 168 |" in text
+    # forest S3 is at 95% < 97%: the target is reported as missed, not hidden
+    assert "| VLM >= 97% of iPlanner's SPL on every scenario |" in text and "**missed**" in text
+    assert "attention pooling beats mean pooling (mean SPL) | 0.8075 vs 0.5000 | met |" in text
+    assert "depth beats RGB (mean SPL) | not run | not measured |" in text
+    assert (tmp_path / "RESULTS.md").read_text() == text
+
+
+def test_malformed_results_names_file(tmp_path):
+    bad = tmp_path / "eval/paper/vlm"
+    bad.mkdir(parents=True)
+    (bad / "results.json").write_text("{not json")
+    with pytest.raises(DataFormatError, match="results.json:1"):
+        load_paper_runs(tmp_path)
