@@ -1,7 +1,7 @@
 """``dearllava model``: the VLM backbone's parameter counts and token counts; rebuild the tiny backbone.
 
-    dearllava model info --backbone llava-v1.6-vicuna-7b|tiny [--json] [--height 360 --width 640]
-    dearllava model build-tiny --out DIR [--seed 0]
+dearllava model info --backbone llava-v1.6-vicuna-7b|tiny [--json] [--height 360 --width 640]
+dearllava model build-tiny --out DIR [--seed 0]
 """
 
 from __future__ import annotations
@@ -11,12 +11,18 @@ import json
 
 
 def register(subparsers) -> None:
-    parser = subparsers.add_parser("model", help="VLM backbone info (parameter/token counts), build the tiny backbone")
+    parser = subparsers.add_parser(
+        "model", help="VLM backbone info (parameter/token counts), build the tiny backbone"
+    )
     sub = parser.add_subparsers(dest="model_command", metavar="ACTION")
 
-    info = sub.add_parser("info", help="parameter counts (meta device, no weights) and planning-prompt token counts")
+    info = sub.add_parser(
+        "info", help="parameter counts (meta device, no weights) and planning-prompt token counts"
+    )
     info.add_argument("--backbone", default="llava-v1.6-vicuna-7b", help="llava-v1.6-vicuna-7b or tiny")
-    info.add_argument("--lora-targets", default="q,k,v", help="comma-separated projections (q,k,v,o,gate,up,down)")
+    info.add_argument(
+        "--lora-targets", default="q,k,v", help="comma-separated projections (q,k,v,o,gate,up,down)"
+    )
     info.add_argument("--lora-r", type=int, default=16)
     info.add_argument("--lora-alpha", type=int, default=32)
     info.add_argument("--pooling", choices=("attention", "mean"), default="attention")
@@ -54,10 +60,14 @@ def run_info(args: argparse.Namespace) -> int:
     t = info["tokens"]
     print(f"backbone        {info['backbone']}")
     print(f"base model      {c['backbone'] / 1e9:8.3f} B parameters (frozen)")
-    print(f"planning LoRA   {c['lora'] / 1e6:8.3f} M  (r={args.lora_r}, alpha={args.lora_alpha}, {args.lora_targets})")
+    print(
+        f"planning LoRA   {c['lora'] / 1e6:8.3f} M  (r={args.lora_r}, alpha={args.lora_alpha}, {args.lora_targets})"
+    )
     print(f"trajectory head {c['head'] / 1e6:8.3f} M  ({args.pooling} pooling)")
     print(f"<goal> encoder  {c['goal'] / 1e6:8.3f} M  ({args.goal_encoding})")
-    print(f"trainable       {c['trainable'] / 1e6:8.3f} M  = {100 * c['trainable_fraction']:.3f} % of the base")
+    print(
+        f"trainable       {c['trainable'] / 1e6:8.3f} M  = {100 * c['trainable_fraction']:.3f} % of the base"
+    )
     print(f"input           {args.height} x {args.width} -> {t['tiles']} tiles of {t['tile']} px")
     text = "n/a (tokenizer not available offline)" if t["text_tokens"] is None else t["text_tokens"]
     print(f"tokens          image {t['image_tokens']}, text {text}")

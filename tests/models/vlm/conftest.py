@@ -21,7 +21,9 @@ def _one_thread():
 def _make_batch(b: int = 2, h: int = 72, w: int = 128, seed: int = 0, rgb: bool = False) -> dict:
     """A planner batch: depth metres [B,1,H,W] (some zeros = no return), goals in the base frame."""
     g = torch.Generator().manual_seed(seed)
-    depth = torch.rand(b, 1, h, w, generator=g) * 9.5  # <= max_depth (the data pipeline zeroes farther returns)
+    depth = (
+        torch.rand(b, 1, h, w, generator=g) * 9.5
+    )  # <= max_depth (the data pipeline zeroes farther returns)
     depth[:, :, :4] = 0.0
     goal = torch.stack([torch.linspace(2.0, 8.0, b), torch.linspace(-1.5, 1.5, b), torch.zeros(b)], dim=1)
     batch = {"depth": depth, "goal": goal}

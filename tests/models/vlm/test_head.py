@@ -15,7 +15,10 @@ def test_paper_head_size_at_4096():
     assert n == 4_863_249
     assert abs(n - 4.9e6) / 4.9e6 < 0.05
     # mean pooling has no parameters: 4097 fewer
-    assert sum(p.numel() for p in TrajectoryHead(HeadConfig(hidden=4096, pooling="mean")).parameters()) == n - 4097
+    assert (
+        sum(p.numel() for p in TrajectoryHead(HeadConfig(hidden=4096, pooling="mean")).parameters())
+        == n - 4097
+    )
 
 
 @pytest.mark.parametrize("pool", [AttentionPooling(16), MeanPooling()])

@@ -25,7 +25,9 @@ def test_splitter_matches_the_backbone_processor():
 
     proc = AutoProcessor.from_pretrained(resolve_backbone("tiny"))
     g = torch.Generator().manual_seed(0)
-    depth = torch.nn.functional.interpolate(torch.rand(2, 1, 9, 16, generator=g) * 10, size=(90, 160), mode="bilinear")
+    depth = torch.nn.functional.interpolate(
+        torch.rand(2, 1, 9, 16, generator=g) * 10, size=(90, 160), mode="bilinear"
+    )
     img = depth_to_image(depth, 10.0)
     ours, sizes = AnyResSplitter(proc.image_processor)(img)
     ref = proc.image_processor(
@@ -42,7 +44,9 @@ def test_7b_layout_is_5_tiles_of_336():
     from transformers.models.llava_next.image_processing_pil_llava_next import LlavaNextImageProcessorPil
 
     ip = LlavaNextImageProcessorPil(
-        size={"shortest_edge": 336}, crop_size={"height": 336, "width": 336}, image_grid_pinpoints=[[672, 672]]
+        size={"shortest_edge": 336},
+        crop_size={"height": 336, "width": 336},
+        image_grid_pinpoints=[[672, 672]],
     )
     pixels, _ = AnyResSplitter(ip)(torch.rand(1, 3, 360, 640))
     assert pixels.shape == (1, 5, 3, 336, 336)

@@ -34,7 +34,8 @@ def test_forward_contract(tiny_planner, make_batch):
 def test_only_adapter_head_and_goal_are_trainable(tiny_planner):
     names = [n for n, p in tiny_planner.named_parameters() if p.requires_grad]
     assert names and all(
-        (f".{PLANNING_ADAPTER}." in n and "language_model" in n) or n.startswith(("head.", "goal_encoder.")) for n in names
+        (f".{PLANNING_ADAPTER}." in n and "language_model" in n) or n.startswith(("head.", "goal_encoder."))
+        for n in names
     )
     counts = tiny_planner.parameter_counts()
     assert counts["trainable"] == sum(p.numel() for p in tiny_planner.parameters() if p.requires_grad)
@@ -70,7 +71,12 @@ def test_pooling_starts_on_goal_token(tiny_planner, make_batch):
     pixels, sizes, tok = tiny_planner.encode_inputs(batch)
     with torch.no_grad():
         h = tiny_planner.backbone.hidden_states(
-            tok.input_ids, tok.attention_mask, pixels, sizes, tok.goal_mask, tiny_planner.goal_encoder(batch["goal"])
+            tok.input_ids,
+            tok.attention_mask,
+            pixels,
+            sizes,
+            tok.goal_mask,
+            tiny_planner.goal_encoder(batch["goal"]),
         )
         w = torch.softmax(tiny_planner.head.pool.score(h).squeeze(-1), dim=-1)[0]
     # 0.5 on the blank sample it was set on; far above the uniform 1 / T on a real one
@@ -89,9 +95,16 @@ def test_save_load_round_trip_through_registry(tmp_path, make_batch):
     with torch.no_grad():
         ref = p(batch)
     p.save_checkpoint(tmp_path / "ckpt")
-    files = sorted(str(f.relative_to(tmp_path / "ckpt")) for f in (tmp_path / "ckpt").rglob("*") if f.is_file())
-    assert files == ["adapter/adapter_config.json", "adapter/adapter_model.safetensors", "config.json",
-                     "goal.safetensors", "head.safetensors"]
+    files = sorted(
+        str(f.relative_to(tmp_path / "ckpt")) for f in (tmp_path / "ckpt").rglob("*") if f.is_file()
+    )
+    assert files == [
+        "adapter/adapter_config.json",
+        "adapter/adapter_model.safetensors",
+        "config.json",
+        "goal.safetensors",
+        "head.safetensors",
+    ]
     size = sum((tmp_path / "ckpt" / f).stat().st_size for f in files)
     assert size < 5e6  # only what was trained, no base weights
 

@@ -12,9 +12,31 @@ from dearllava.models.vlm.tiny import IMAGE_TOKEN, build_tiny_backbone, build_ti
 
 def test_tokenizer_numbers_digits_and_specials():
     tok = build_tiny_tokenizer()
-    pieces = tok.convert_ids_to_tokens(tok("[0.12, 0.99] x=3.20 y=-10.05", add_special_tokens=False)["input_ids"])
+    pieces = tok.convert_ids_to_tokens(
+        tok("[0.12, 0.99] x=3.20 y=-10.05", add_special_tokens=False)["input_ids"]
+    )
     # box numbers are one token each; other numbers are split into digits like Llama's tokenizer
-    assert pieces == ["[", "0.12", ",", "0.99", "]", "x", "=", "3", ".", "2", "0", "y", "=", "-", "1", "0", ".", "0", "5"]
+    assert pieces == [
+        "[",
+        "0.12",
+        ",",
+        "0.99",
+        "]",
+        "x",
+        "=",
+        "3",
+        ".",
+        "2",
+        "0",
+        "y",
+        "=",
+        "-",
+        "1",
+        "0",
+        ".",
+        "0",
+        "5",
+    ]
     ids = tok(f"look {IMAGE_TOKEN}{IMAGE_TOKEN} now", add_special_tokens=False)["input_ids"]
     assert ids.count(tok.convert_tokens_to_ids(IMAGE_TOKEN)) == 2
     assert tok.unk_token_id not in tok("an unusual zebra crossing", add_special_tokens=False)["input_ids"]

@@ -33,11 +33,37 @@ def test_train_cli_and_load(iplanner_env_dir, tmp_path):
     from dearllava.models.registry import load_planner
 
     out = tmp_path / "cli_run"
-    rc = main([
-        "train", "--planner", "vlm", "--backbone", "tiny", "--data", str(iplanner_env_dir), "--out", str(out),
-        "--epochs", "1", "--max-steps", "2", "--batch-size", "2", "--num-workers", "0", "--no-progress",
-        "--image-size", "72", "128", "--pooling", "mean", "--goal-encoding", "embedding", "--lora-targets", "q,v,o",
-    ])
+    rc = main(
+        [
+            "train",
+            "--planner",
+            "vlm",
+            "--backbone",
+            "tiny",
+            "--data",
+            str(iplanner_env_dir),
+            "--out",
+            str(out),
+            "--epochs",
+            "1",
+            "--max-steps",
+            "2",
+            "--batch-size",
+            "2",
+            "--num-workers",
+            "0",
+            "--no-progress",
+            "--image-size",
+            "72",
+            "128",
+            "--pooling",
+            "mean",
+            "--goal-encoding",
+            "embedding",
+            "--lora-targets",
+            "q,v,o",
+        ]
+    )
     assert rc == 0
     planner = load_planner(f"vlm:{out / 'last'}")
     assert planner.module.config.pooling == "mean" and planner.module.config.lora_targets == ("q", "v", "o")

@@ -14,7 +14,8 @@ Importing this package does not import transformers; the submodules do.
 
 from __future__ import annotations
 
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 #: CLI option name -> VLMPlannerConfig field (``dearllava train --planner vlm``).
 _OPTION_FIELDS = {
@@ -58,7 +59,9 @@ def build_vlm_planner(options: Mapping[str, Any], dataset=None):
     from dearllava.models.vlm.planner import VLMPlanner
 
     config = vlm_config_from_options(options)
-    size = options.get("image_size") or (getattr(dataset, "image_size", None) if dataset is not None else None)
+    size = options.get("image_size") or (
+        getattr(dataset, "image_size", None) if dataset is not None else None
+    )
     if size is not None:
         config.image_size = (int(size[0]), int(size[1]))  # the planner resizes any input to this at inference
     seed = options.get("seed")
@@ -68,5 +71,5 @@ def build_vlm_planner(options: Mapping[str, Any], dataset=None):
     if torch.cuda.is_available() and not options.get("cpu"):
         import os
 
-        device_map = {"": int(os.environ.get("LOCAL_RANK", 0))}
+        device_map = {"": int(os.environ.get("LOCAL_RANK", "0"))}
     return VLMPlanner(config, device_map=device_map)

@@ -24,9 +24,9 @@ from __future__ import annotations
 import importlib.util
 import logging
 import re
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Sequence
 
 import torch
 from torch import nn
@@ -124,7 +124,12 @@ def build_backbone(
         ``(model, processor)``: a ``LlavaNextForConditionalGeneration`` (or the model class of
         ``AutoModelForImageTextToText`` for other families) in eval mode, and its ``AutoProcessor``.
     """
-    from transformers import AutoConfig, AutoModelForImageTextToText, AutoProcessor, LlavaNextForConditionalGeneration
+    from transformers import (
+        AutoConfig,
+        AutoModelForImageTextToText,
+        AutoProcessor,
+        LlavaNextForConditionalGeneration,
+    )
 
     torch_dtype = resolve_dtype(dtype)
     source = resolve_backbone(name_or_path)
@@ -138,7 +143,11 @@ def build_backbone(
     qconfig = _quantization_config(quantization, torch_dtype)
     if qconfig is not None:
         kwargs["quantization_config"] = qconfig
-    cls = LlavaNextForConditionalGeneration if config.model_type == "llava_next" else AutoModelForImageTextToText
+    cls = (
+        LlavaNextForConditionalGeneration
+        if config.model_type == "llava_next"
+        else AutoModelForImageTextToText
+    )
     model = cls.from_pretrained(source, **kwargs)
     processor = AutoProcessor.from_pretrained(source)
     model.eval()
@@ -215,7 +224,12 @@ class LoraSpec:
         if self.extra_regex:
             regex = f"(?:{regex})|(?:{self.extra_regex})"
         return LoraConfig(
-            r=self.r, lora_alpha=self.alpha, lora_dropout=self.dropout, target_modules=regex, bias="none", **self.extra
+            r=self.r,
+            lora_alpha=self.alpha,
+            lora_dropout=self.dropout,
+            target_modules=regex,
+            bias="none",
+            **self.extra,
         )
 
 
@@ -243,9 +257,11 @@ class VLMBackbone(nn.Module):
         self._vision_prefix = vision_tower_prefix(model)
 
     @classmethod
-    def from_name(cls, name_or_path: str, dtype="float32", device_map=None, quantization=None) -> "VLMBackbone":
+    def from_name(cls, name_or_path: str, dtype="float32", device_map=None, quantization=None) -> VLMBackbone:
         """:func:`build_backbone` + wrap."""
-        model, processor = build_backbone(name_or_path, dtype=dtype, device_map=device_map, quantization=quantization)
+        model, processor = build_backbone(
+            name_or_path, dtype=dtype, device_map=device_map, quantization=quantization
+        )
         return cls(model, processor, name_or_path)
 
     # ------------------------------------------------------------------ adapters
@@ -276,7 +292,9 @@ class VLMBackbone(nn.Module):
         if name in self.adapters:
             raise ConfigError(f"adapter {name!r} already exists on this backbone")
         if self.peft is None:
-            object.__setattr__(self, "peft", PeftModel.from_pretrained(self.model, str(path), adapter_name=name))
+            object.__setattr__(
+                self, "peft", PeftModel.from_pretrained(self.model, str(path), adapter_name=name)
+            )
         else:
             self.peft.load_adapter(str(path), adapter_name=name)
         self.use(name)
@@ -293,7 +311,10 @@ class VLMBackbone(nn.Module):
         # Written by hand rather than PeftModel.save_pretrained so that a named adapter lands in
         # `path` itself (peft puts non-default names in a sub-folder) -- same files, same keys.
         state = get_peft_model_state_dict(self.peft, adapter_name=name)
-        save_file({k: v.detach().cpu().contiguous() for k, v in state.items()}, str(path / "adapter_model.safetensors"))
+        save_file(
+            {k: v.detach().cpu().contiguous() for k, v in state.items()},
+            str(path / "adapter_model.safetensors"),
+        )
         self.peft.peft_config[name].save_pretrained(str(path))
 
     def use(self, name: str, vision_adapters: bool = False) -> None:

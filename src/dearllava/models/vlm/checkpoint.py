@@ -89,7 +89,9 @@ def _load_module(module, path: Path) -> None:
         raise CheckpointError(f"{path}: tensors {sorted(state)} do not match the model's {sorted(ref)}")
     for k, v in state.items():
         if v.shape != ref[k].shape:
-            raise CheckpointError(f"{path}: {k} has shape {tuple(v.shape)}, the model expects {tuple(ref[k].shape)}")
+            raise CheckpointError(
+                f"{path}: {k} has shape {tuple(v.shape)}, the model expects {tuple(ref[k].shape)}"
+            )
     module.load_state_dict({k: v.to(ref[k].dtype) for k, v in state.items()})
 
 

@@ -17,21 +17,51 @@ def add_train_arguments(group) -> None:
     The data option ``--modality`` also selects the VLM input: ``rgb`` feeds RGB, ``depth`` (and
     ``both``) feed depth. ``--num-keypoints`` and ``--max-depth`` are shared with the other planners.
     """
-    group.add_argument("--backbone", default=None,
-                       help="tiny (built-in, default), llava-v1.6-vicuna-7b, a HF name or a local folder")
-    group.add_argument("--pooling", choices=("attention", "mean"), default=None, help="head pooling (attention)")
-    group.add_argument("--goal-encoding", choices=("text", "embedding"), default=None,
-                       help="goal written as text after <goal> (text, the paper) or a learned embedding")
-    group.add_argument("--lora-targets", default=None,
-                       help="comma-separated LM projections: q,k,v (default), o, gate, up, down")
+    group.add_argument(
+        "--backbone",
+        default=None,
+        help="tiny (built-in, default), llava-v1.6-vicuna-7b, a HF name or a local folder",
+    )
+    group.add_argument(
+        "--pooling", choices=("attention", "mean"), default=None, help="head pooling (attention)"
+    )
+    group.add_argument(
+        "--goal-encoding",
+        choices=("text", "embedding"),
+        default=None,
+        help="goal written as text after <goal> (text, the paper) or a learned embedding",
+    )
+    group.add_argument(
+        "--lora-targets",
+        default=None,
+        help="comma-separated LM projections: q,k,v (default), o, gate, up, down",
+    )
     group.add_argument("--lora-r", type=int, default=None, help="LoRA rank (16)")
     group.add_argument("--lora-alpha", type=int, default=None, help="LoRA alpha (32)")
     group.add_argument("--lora-dropout", type=float, default=None, help="LoRA dropout (0.05)")
-    group.add_argument("--grid", nargs=2, type=int, metavar=("ROWS", "COLS"), default=None,
-                       help="Any-Resolution sub-patch grid (2 2: global view + 4 tiles)")
-    group.add_argument("--dtype", choices=("float32", "bfloat16", "float16"), default=None,
-                       help="backbone weight dtype (float32; bfloat16 for 7B on GPU)")
-    group.add_argument("--quantization", choices=("4bit", "8bit"), default=None,
-                       help="quantise the frozen base with bitsandbytes (GPU; pip install 'dearllava[quant]')")
-    group.add_argument("--gradient-checkpointing", action="store_true", default=None,
-                       help="activation checkpointing in the backbone")
+    group.add_argument(
+        "--grid",
+        nargs=2,
+        type=int,
+        metavar=("ROWS", "COLS"),
+        default=None,
+        help="Any-Resolution sub-patch grid (2 2: global view + 4 tiles)",
+    )
+    group.add_argument(
+        "--dtype",
+        choices=("float32", "bfloat16", "float16"),
+        default=None,
+        help="backbone weight dtype (float32; bfloat16 for 7B on GPU)",
+    )
+    group.add_argument(
+        "--quantization",
+        choices=("4bit", "8bit"),
+        default=None,
+        help="quantise the frozen base with bitsandbytes (GPU; pip install 'dearllava[quant]')",
+    )
+    group.add_argument(
+        "--gradient-checkpointing",
+        action="store_true",
+        default=None,
+        help="activation checkpointing in the backbone",
+    )

@@ -4,8 +4,9 @@
 ``embedding``: ``e_goal = t + W g + b`` with ``g = (x, y, z)`` the goal in the robot base frame
 (metres) scaled by ``1 / goal_scale``; ``W`` starts at a quarter of the token embedding scale.
 
-``t`` starts as a random vector at the scale of the base input embeddings (like a fresh token row). Kept in float32 and cast to
-the backbone dtype when written into the input embeddings; the base embedding matrix is not trained.
+``t`` starts as a random vector at the scale of the base input embeddings (like a fresh token
+row). Kept in float32 and cast to the backbone dtype when written into the input embeddings; the
+base embedding matrix is not trained.
 """
 
 from __future__ import annotations

@@ -46,7 +46,11 @@ def model_info(
     if height < 1 or width < 1:
         raise ConfigError(f"image size must be positive, got {height} x {width}")
     counts = planner_parameter_counts(
-        backbone, lora_targets=lora_targets, lora_r=lora_r, lora_alpha=lora_alpha, pooling=pooling,
+        backbone,
+        lora_targets=lora_targets,
+        lora_r=lora_r,
+        lora_alpha=lora_alpha,
+        pooling=pooling,
         goal_encoding=goal_encoding,
     )
     if backbone == VICUNA_7B:
@@ -80,4 +84,9 @@ def model_info(
         }
     if tokens["text_tokens"] is not None:
         tokens["total_tokens"] = tokens["image_tokens"] + tokens["text_tokens"]
-    return {"backbone": backbone, "parameters": counts.to_dict(), "tokens": tokens, "image_size": [height, width]}
+    return {
+        "backbone": backbone,
+        "parameters": counts.to_dict(),
+        "tokens": tokens,
+        "image_size": [height, width],
+    }

@@ -63,7 +63,9 @@ def batch_images(batch: dict, modality: str, max_depth: float) -> torch.Tensor:
         return depth_to_image(batch["depth"], max_depth)
     rgb = batch.get("rgb")
     if rgb is None:
-        raise ConfigError("the batch has no 'rgb' (needed by an RGB-modality VLM planner; load RGB in the dataset)")
+        raise ConfigError(
+            "the batch has no 'rgb' (needed by an RGB-modality VLM planner; load RGB in the dataset)"
+        )
     rgb = rgb.float()
     if rgb.dim() != 4 or rgb.shape[1] != 3:
         raise ConfigError(f"rgb must be [B, 3, H, W] in 0..1, got shape {tuple(rgb.shape)}")
@@ -220,5 +222,7 @@ class PromptEncoder:
         goal_mask = ids == self.goal_id
         counts = goal_mask.sum(dim=1)
         if not bool((counts == 1).all()):
-            raise ConfigError(f"every prompt needs exactly one {GOAL_TOKEN} token, got counts {counts.tolist()}")
+            raise ConfigError(
+                f"every prompt needs exactly one {GOAL_TOKEN} token, got counts {counts.tolist()}"
+            )
         return TokenizedPrompts(ids, enc["attention_mask"], goal_mask)

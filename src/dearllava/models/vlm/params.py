@@ -20,8 +20,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import torch
-
 from dearllava.errors import ConfigError
 
 VICUNA_7B = "llava-v1.6-vicuna-7b"
@@ -154,7 +152,9 @@ def planner_parameter_counts(backbone: str = VICUNA_7B, **kwargs) -> ParameterCo
         from dearllava.models.vlm.backbone import resolve_backbone
 
         return meta_parameter_counts(AutoConfig.from_pretrained(resolve_backbone("tiny")), **kwargs)
-    raise ConfigError(f"parameter counts without weights are known for {VICUNA_7B!r} and 'tiny', not {backbone!r}")
+    raise ConfigError(
+        f"parameter counts without weights are known for {VICUNA_7B!r} and 'tiny', not {backbone!r}"
+    )
 
 
 def vicuna_7b_image_tokens(height: int, width: int, grid: tuple[int, int] | None = (2, 2)) -> dict:
@@ -175,8 +175,11 @@ def vicuna_7b_image_tokens(height: int, width: int, grid: tuple[int, int] | None
         size={"shortest_edge": 336}, crop_size={"height": 336, "width": 336}, image_grid_pinpoints=pinpoints
     )
     proc = LlavaNextProcessor(
-        image_processor=ip, tokenizer=build_tiny_tokenizer(), patch_size=14,
-        vision_feature_select_strategy="default", num_additional_image_tokens=1,
+        image_processor=ip,
+        tokenizer=build_tiny_tokenizer(),
+        patch_size=14,
+        vision_feature_select_strategy="default",
+        num_additional_image_tokens=1,
     )
     tokens = int(proc._get_num_multimodal_tokens(image_sizes=[(height, width)]).num_image_tokens[0])
     geo = AnyResSplitter(ip).geometry(height, width)

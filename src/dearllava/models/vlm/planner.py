@@ -118,7 +118,9 @@ class VLMPlannerConfig:
         HeadConfig(hidden=1, pooling=self.pooling)  # validates pooling
 
     def lora_spec(self) -> LoraSpec:
-        return LoraSpec(r=self.lora_r, alpha=self.lora_alpha, dropout=self.lora_dropout, targets=self.lora_targets)
+        return LoraSpec(
+            r=self.lora_r, alpha=self.lora_alpha, dropout=self.lora_dropout, targets=self.lora_targets
+        )
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -128,7 +130,7 @@ class VLMPlannerConfig:
         return d
 
     @classmethod
-    def from_dict(cls, d: dict) -> "VLMPlannerConfig":
+    def from_dict(cls, d: dict) -> VLMPlannerConfig:
         names = {f.name for f in dataclasses.fields(cls)}
         unknown = set(d) - names
         if unknown:
@@ -144,7 +146,9 @@ def set_anyres_grid(model, processor, rows: int, cols: int) -> None:
     """Use exactly one grid pinpoint ``[rows * tile, cols * tile]`` in the model and its processor."""
     ip = processor.image_processor
     crop = getattr(ip, "crop_size", None)
-    tile = (crop.get("height") if isinstance(crop, dict) else getattr(crop, "height", None)) or model.config.vision_config.image_size
+    tile = (
+        crop.get("height") if isinstance(crop, dict) else getattr(crop, "height", None)
+    ) or model.config.vision_config.image_size
     pinpoints = [[rows * int(tile), cols * int(tile)]]
     model.config.image_grid_pinpoints = pinpoints
     inner = getattr(model, "model", None)
@@ -230,7 +234,12 @@ class VLMPlanner(nn.Module):
             dev = pixels.device
             goal_vec = self.goal_encoder(batch["goal"].to(dev))
             hidden = self.backbone.hidden_states(
-                tok.input_ids.to(dev), tok.attention_mask.to(dev), pixels, sizes, tok.goal_mask.to(dev), goal_vec
+                tok.input_ids.to(dev),
+                tok.attention_mask.to(dev),
+                pixels,
+                sizes,
+                tok.goal_mask.to(dev),
+                goal_vec,
             )
         finally:
             self.train(was_training)
@@ -254,7 +263,9 @@ class VLMPlanner(nn.Module):
     def parameter_counts(self) -> dict[str, int]:
         """Parameter counts: ``lora`` (planning adapter), ``head``, ``goal`` (encoder), ``trainable``
         (their sum), ``backbone`` (base model without adapters)."""
-        lora = sum(p.numel() for n, p in self.backbone.model.named_parameters() if f".{PLANNING_ADAPTER}." in n)
+        lora = sum(
+            p.numel() for n, p in self.backbone.model.named_parameters() if f".{PLANNING_ADAPTER}." in n
+        )
         adapters = sum(p.numel() for n, p in self.backbone.model.named_parameters() if "lora_" in n)
         base = sum(p.numel() for p in self.backbone.model.parameters()) - adapters
         head = sum(p.numel() for p in self.head.parameters())
@@ -266,7 +277,9 @@ class VLMPlanner(nn.Module):
         """Batch -> (pixel_values, image_sizes, TokenizedPrompts) on the backbone's device."""
         images = batch_images(batch, self.config.modality, self.config.max_depth)
         if self.config.image_size is not None and tuple(images.shape[-2:]) != self.config.image_size:
-            images = F.interpolate(images, size=self.config.image_size, mode="bilinear", antialias=True, align_corners=False)
+            images = F.interpolate(
+                images, size=self.config.image_size, mode="bilinear", antialias=True, align_corners=False
+            )
         device = self.backbone.input_embeddings().weight.device
         pixels, sizes = self.splitter(images.to(device))
         h, w = images.shape[-2:]

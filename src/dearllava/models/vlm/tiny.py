@@ -166,9 +166,11 @@ class TinyBackboneConfig:
     extra: dict = field(default_factory=dict)
 
 
-def tiny_llava_config(tokenizer, cfg: TinyBackboneConfig = TinyBackboneConfig()):
+def tiny_llava_config(tokenizer, cfg: TinyBackboneConfig | None = None):
     """The ``LlavaNextConfig`` of the tiny backbone for ``tokenizer`` (vocab size = ``len(tokenizer)``)."""
     from transformers import CLIPVisionConfig, LlamaConfig, LlavaNextConfig
+
+    cfg = cfg or TinyBackboneConfig()
 
     vision = CLIPVisionConfig(
         hidden_size=cfg.vision_hidden,
@@ -207,11 +209,12 @@ def tiny_llava_config(tokenizer, cfg: TinyBackboneConfig = TinyBackboneConfig())
     )
 
 
-def tiny_processor(tokenizer, cfg: TinyBackboneConfig = TinyBackboneConfig()):
+def tiny_processor(tokenizer, cfg: TinyBackboneConfig | None = None):
     """``LlavaNextProcessor`` for the tiny backbone (CLIP mean/std, bicubic, ``tile`` px tiles)."""
     from transformers import LlavaNextProcessor
     from transformers.models.llava_next.image_processing_pil_llava_next import LlavaNextImageProcessorPil
 
+    cfg = cfg or TinyBackboneConfig()
     rows, cols = cfg.grid
     image_processor = LlavaNextImageProcessorPil(
         size={"shortest_edge": cfg.tile},
@@ -228,7 +231,7 @@ def tiny_processor(tokenizer, cfg: TinyBackboneConfig = TinyBackboneConfig()):
     )
 
 
-def build_tiny_backbone(out_dir: str | Path, cfg: TinyBackboneConfig = TinyBackboneConfig()) -> Path:
+def build_tiny_backbone(out_dir: str | Path, cfg: TinyBackboneConfig | None = None) -> Path:
     """Build the tiny backbone (random init, ``cfg.seed``) and ``save_pretrained`` model + processor.
 
     Writes ``model.safetensors``, ``config.json``, the tokenizer and processor files and
@@ -236,6 +239,7 @@ def build_tiny_backbone(out_dir: str | Path, cfg: TinyBackboneConfig = TinyBackb
     """
     from transformers import LlavaNextForConditionalGeneration
 
+    cfg = cfg or TinyBackboneConfig()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     tokenizer = build_tiny_tokenizer()
