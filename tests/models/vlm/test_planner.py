@@ -157,3 +157,24 @@ def test_second_adapter_on_the_same_backbone_and_vision_adapters_off(make_batch)
     assert not any(q.requires_grad for n, q in bb.model.named_parameters() if ".grounding." in n)
     with pytest.raises(Exception, match="already exists"):
         bb.add_lora("grounding")
+
+
+def test_gradient_checkpointing_trains(make_batch):
+    p = _planner(gradient_checkpointing=True)
+    p.train()
+    out = p(make_batch(2))
+    out.trajectory.pow(2).mean().backward()
+    grads = [q.grad for n, q in p.named_parameters() if "lora_A" in n]
+    assert grads and all(g is not None and torch.isfinite(g).all() for g in grads)
+
+
+def test_quantization_without_bitsandbytes_is_a_clear_error():
+    import importlib.util
+
+    from dearllava.errors import ConfigError
+    from dearllava.models.vlm.backbone import build_backbone
+
+    if importlib.util.find_spec("bitsandbytes") is not None:
+        pytest.skip("bitsandbytes is installed here")
+    with pytest.raises(ConfigError, match="bitsandbytes"):
+        build_backbone("tiny", quantization="4bit")

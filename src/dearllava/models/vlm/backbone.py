@@ -379,4 +379,8 @@ class VLMBackbone(nn.Module):
 
     def enable_gradient_checkpointing(self) -> None:
         """Activation checkpointing in the backbone (non-reentrant: works with frozen embeddings)."""
-        self.model.gradient_checkpointing_enable(gradient_checkpointing_kwargs={"use_reentrant": False})
+        kwargs = {"use_reentrant": False}
+        if hasattr(self.model, "activation_checkpointing_enable"):  # transformers >= 5.x name
+            self.model.activation_checkpointing_enable(activation_checkpointing_kwargs=kwargs)
+        else:
+            self.model.gradient_checkpointing_enable(gradient_checkpointing_kwargs=kwargs)
