@@ -1,0 +1,71 @@
+#!/usr/bin/env bash
+# CPU-scale reproduction of the paper's experiments; docs/REPRODUCE.md explains every step.
+#   bash scripts/reproduce_cpu.sh                 # all steps, in order
+#   bash scripts/reproduce_cpu.sh train_vlm eval  # some steps
+# Outputs go to $RUNS (default runs/cpu). Steps skip work whose outputs exist; training resumes.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+RUNS="${RUNS:-runs/cpu}"
+DL="${DL:-.venv/bin/dearllava}"
+export OMP_NUM_THREADS="${OMP_NUM_THREADS:-1}"   # one thread per job: 2-core machine, jobs run side by side
+
+# Training set: 13 worlds from 6 families, seeds < 1000 (seeds >= 1000 are the evaluation suites').
+TRAIN_WORLDS="indoor:1 indoor:2 indoor:3 forest:1 forest:2 office:1 office:2 campus:1 campus:2 warehouse:1 warehouse:2 maze:1 maze:2"
+FRAMES=250          # frames per world -> 1250 image-goal pairs per world
+SCALE=0.5           # 320x180 camera (iPlanner's 640x360 intrinsics scaled; same field of view)
+# One budget for every planner: 5 epochs x 150 steps x batch 16 = 12,000 training samples.
+BUDGET=(--epochs 5 --max-steps 150 --batch-size 16 --max-val-steps 20 --num-workers 0 --seed 0)
+
+data_dirs() { for w in $TRAIN_WORLDS; do printf '%s ' "$RUNS/data/${w/:/_}"; done; }
+
+collect() {
+  for w in $TRAIN_WORLDS; do
+    out="$RUNS/data/${w/:/_}"
+    [ -f "$out/odom_ground_truth.txt" ] || "$DL" collect --world "$w" --frames "$FRAMES" --image-scale "$SCALE" --out "$out"
+  done
+  "$DL" data info "$RUNS/data" --json > "$RUNS/data_info.json"
+}
+
+train_one() {  # label, extra args...
+  local label=$1; shift
+  local out="$RUNS/train/$label" resume=()
+  [ -f "$out/metrics.csv" ] && [ -d "$out/best" ] && { echo "[train] $label: done"; return; }
+  [ -d "$out/last" ] && resume=(--resume)
+  "$DL" train "$@" --data $(data_dirs) --out "$out" "${BUDGET[@]}" "${resume[@]}"
+}
+
+train_iplanner()  { train_one iplanner --planner iplanner --image-size 144 256 --lr 1e-4; }
+train_vlm()       { train_one vlm      --planner vlm --backbone tiny --pooling attention --goal-encoding embedding --modality depth --lr 1e-3; }
+train_vlm_mean()  { train_one vlm-mean --planner vlm --backbone tiny --pooling mean      --goal-encoding embedding --modality depth --lr 1e-3; }
+train_vlm_rgb()   { train_one vlm-rgb  --planner vlm --backbone tiny --pooling attention --goal-encoding embedding --modality rgb   --lr 1e-3; }
+
+grounding() {
+  local data="$RUNS/grounding_data"
+  [ -d "$data/train" ] || "$DL" grounding collect --worlds office:1 office:2 office:3 office:4 campus:1 campus:2 \
+      campus:3 campus:4 indoor:1 indoor:2 indoor:3 warehouse:1 forest:1 maze:1 \
+      --val-worlds office:900 campus:900 indoor:900 --out "$data" --views 100 --size 320 180 --seed 0
+  [ -d "$RUNS/train/grounding/best" ] || "$DL" train --planner grounding --data "$data/train" --val-data "$data/val" \
+      --out "$RUNS/train/grounding" --epochs "${GROUNDING_EPOCHS:-6}" --batch-size 8 --lr 1e-3 --num-workers 0 --seed 0
+}
+
+eval_paper() {
+  for p in oracle straight; do
+    "$DL" eval --planner "$p" --scenario paper --workers 2 --out "$RUNS/eval/paper/$p"
+  done
+  for label in iplanner vlm vlm-mean vlm-rgb; do
+    [ -d "$RUNS/train/$label/best" ] || continue
+    kind=vlm; [ "$label" = iplanner ] && kind=iplanner
+    "$DL" eval --planner "$kind:$RUNS/train/$label/best" --scenario paper --workers 2 --image-scale "$SCALE" \
+        --out "$RUNS/eval/paper/$label"
+  done
+}
+
+eval_realworld() {
+  "$DL" navigate --suite realworld --checkpoint "$RUNS/checkpoints" --out "$RUNS/eval/realworld"
+}
+
+results() { "$DL" results --runs "$RUNS" --out docs/RESULTS.md --figures docs/results; }
+
+steps=("$@")
+[ ${#steps[@]} -gt 0 ] || steps=(collect train_iplanner train_vlm train_vlm_mean train_vlm_rgb grounding eval_paper eval_realworld results)
+for s in "${steps[@]}"; do echo "== $s"; "$s"; done
