@@ -158,3 +158,16 @@ def test_atomic_write_dir_keeps_old_on_failure(tmp_path):
     # An interrupted swap (only last.old left) is still found.
     target.rename(tmp_path / "last.old")
     assert find_checkpoint(target) == tmp_path / "last.old"
+
+
+def test_fixed_val_subset_spans_the_whole_split():
+    """With max_val_steps the validation subset is drawn over the whole split, the same every call."""
+    from dearllava.train.trainer import _fixed_val_subset
+
+    data = list(range(1000))  # e.g. 10 environments of 100 samples, in order
+    sub = _fixed_val_subset(data, 64, seed=0)
+    idx = list(sub.indices)
+    assert len(idx) == 64 and idx == sorted(set(idx))
+    assert len({i // 100 for i in idx}) == 10  # every "environment" is represented
+    assert idx == list(_fixed_val_subset(data, 64, seed=0).indices)
+    assert _fixed_val_subset(data, 5000, seed=0) is data

@@ -152,6 +152,8 @@ class Trainer:
             "persistent_workers": self.config.num_workers > 0,
         }
         train_loader = DataLoader(train_set, shuffle=True, **loader_kw)
+        if self.has_val and self.config.max_val_steps is not None:
+            val_set = _fixed_val_subset(val_set, self.config.max_val_steps * self.config.batch_size, self.config.seed)
         val_loader = DataLoader(val_set, shuffle=False, **loader_kw) if self.has_val else None
         if val_loader is not None:
             self.model, self.optimizer, self.train_loader, self.val_loader = self.accelerator.prepare(
@@ -353,3 +355,20 @@ class Trainer:
         self.accelerator.wait_for_everyone()
         return TrainResult(self.state["epoch"], self.state["best_val"], stopped_early, samples_per_s,
                            self.last_dir, self.best_dir)
+
+
+def _fixed_val_subset(val_set, size: int, seed: int):
+    """A seeded random subset of ``size`` validation samples, the same every epoch.
+
+    With ``max_val_steps`` the validation is cut short; taking the first batches of an unshuffled
+    multi-environment set would validate on the first environment only, so the subset is drawn
+    uniformly over the whole split instead.
+    """
+    from torch.utils.data import Subset
+
+    n = len(val_set)
+    if size >= n:
+        return val_set
+    idx = torch.randperm(n, generator=torch.Generator().manual_seed(seed))[:size].sort().values
+    return Subset(val_set, idx.tolist())
+
