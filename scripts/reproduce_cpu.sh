@@ -53,9 +53,9 @@ eval_paper() {
     "$DL" eval --planner "$p" --scenario paper --workers 2 --out "$RUNS/eval/paper/$p"
   done
   for label in iplanner vlm vlm-mean vlm-rgb; do
-    [ -d "$RUNS/train/$label/best" ] || continue
+    [ -d "$RUNS/train/$label/last" ] || continue
     kind=vlm; [ "$label" = iplanner ] && kind=iplanner
-    "$DL" eval --planner "$kind:$RUNS/train/$label/best" --scenario paper --workers 2 --image-scale "$SCALE" \
+    "$DL" eval --planner "$kind:$RUNS/train/$label/last" --scenario paper --workers 2 --image-scale "$SCALE" \
         --out "$RUNS/eval/paper/$label"
   done
 }

@@ -205,7 +205,7 @@ class Agent:
         return GroundingOutcome("found", answer, goal, "", pose, time_s, lat, sw, *imgs)
 
     def run(self, env, start, query: str, robot, episode_config=None, observations=None, seed: int = 0,
-            record_frames: bool = False) -> AgentResult:
+            record_frames: bool = False, progress: bool = False) -> AgentResult:
         """Ground ``query`` from ``start`` (world ``(x, y, yaw)``) in the EvalWorld ``env``, then drive.
 
         Raises :class:`GroundingError` for an empty query. Returns an :class:`AgentResult` whose
@@ -237,7 +237,8 @@ class Agent:
         planner = GroundedPlanner(self, q, first.goal.goal_world, observations.camera,
                                   observations.renderer.T_base_camera, self.config.reground_every_m)
         episode = run_episode(env, s0, first.goal.goal_world, planner, robot, episode_config,
-                              observations=observations, seed=seed, record_frames=record_frames)
+                              observations=observations, seed=seed, record_frames=record_frames,
+                              progress=progress)
         groundings.extend(planner.regroundings)
         return AgentResult(q, episode.reason, groundings, planner.goal_world, episode, list(self.switch_s),
                            episode.message)

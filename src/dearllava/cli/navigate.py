@@ -40,53 +40,44 @@ def register(subparsers) -> None:
     p.add_argument("--reground-every", type=float, default=None, help="ground again every N metres driven")
     p.add_argument("--seed", type=int, default=0, help="seed of the start sampling")
     p.add_argument("--device", default="cpu")
+    p.add_argument("--image-scale", type=float, default=0.5,
+                   help="camera resolution as a fraction of 640x360 (the shipped adapters: 0.5)")
     p.add_argument("--out", type=Path, required=True, help="trace folder")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
-    from dearllava.agent.agent import Agent, AgentConfig
     from dearllava.agent.checkpoints import resolve_checkpoints
-    from dearllava.agent.indicators import resolve_target, trial_indicators
-    from dearllava.agent.trace import write_trace
     from dearllava.errors import ConfigError
-    from dearllava.eval.episode import EpisodeConfig
-    from dearllava.eval.evalworld import EvalWorld, open_world
     from dearllava.models.grounding.prompt import clean_query
-    from dearllava.sim.robot import HunterSEConfig, PointRobotConfig
 
     if args.query is not None:
         clean_query(args.query)  # an empty query is an error before anything is loaded
-    planning_dir, grounding_dir = resolve_checkpoints(args.checkpoint)
     if args.suite:
+        from dearllava.agent.agent import Agent, AgentConfig
         from dearllava.eval.suites_realworld import run_realworld, table_markdown
 
+        planning_dir, grounding_dir = resolve_checkpoints(args.checkpoint)
         agent = Agent.from_checkpoints(planning_dir, grounding_dir, args.device,
                                        AgentConfig(reground_every_m=args.reground_every))
-        summary = run_realworld(agent, args.out, traces=args.traces)
+        summary = run_realworld(agent, args.out, traces=args.traces, image_scale=args.image_scale)
         print(table_markdown(summary))
         return 0
     if not args.world or args.query is None:
         raise ConfigError("navigate needs --world and --query (or --suite realworld)")
-    query = clean_query(args.query)
-    env = EvalWorld(open_world(args.world), spec=args.world)
-    targets = resolve_target(env.world, query)
-    target = targets[0] if len(targets) == 1 else None
-    start = args.start
-    if start is None:
-        if target is None:
-            raise ConfigError(f"--start is needed: the query {query!r} does not name exactly one entity of "
-                              f"{args.world} (found {len(targets)}), so no start facing it can be chosen")
-        from dearllava.eval.suites_realworld import start_facing
+    from dearllava.agent.navigate import navigate_once
 
-        start = start_facing(env, target, args.seed)
-    robot = HunterSEConfig() if args.robot == "hunter" else PointRobotConfig()
-    agent = Agent.from_checkpoints(planning_dir, grounding_dir, args.device, AgentConfig(reground_every_m=args.reground_every))
-    result = agent.run(env, start, query, robot, EpisodeConfig(), record_frames=True)
-    ind = trial_indicators(result, target)
-    write_trace(result, env, args.out, ind, target, start)
-    print(f"{query!r} in {args.world} from {tuple(round(v, 2) for v in start)}: {result.status}"
-          + (f" ({result.message})" if result.message else ""))
-    print("indicators: " + json.dumps({k: ind[k] for k in ("I", "R", "S", "SR")}))
-    print(f"trace in {args.out}")
-    return 0 if result.status in ("success", "not_found") else 1
+    run_ = navigate_once(args.world, args.query, args.out, start=args.start, checkpoint=args.checkpoint,
+                         robot=args.robot, reground_every_m=args.reground_every, seed=args.seed,
+                         device=args.device, image_scale=args.image_scale, progress=True)
+    print_run(run_, args.world)
+    return 0 if run_.result.status in ("success", "not_found") else 1
+
+
+def print_run(run_, world: str) -> None:
+    """Print the outcome, the I/R/S/SR indicators and where the trace is (shared with ``demo``)."""
+    res = run_.result
+    print(f"{res.query!r} in {world} from {tuple(round(v, 2) for v in run_.start)}: {res.status}"
+          + (f" ({res.message})" if res.message else ""))
+    print("indicators: " + json.dumps({k: run_.indicators[k] for k in ("I", "R", "S", "SR")}))
+    print(f"trace in {run_.out_dir}")

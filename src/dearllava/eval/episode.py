@@ -213,6 +213,7 @@ def run_episode(
     observations: ObservationSource | None = None,
     seed: int = 0,
     record_frames: bool = False,
+    progress: bool = False,
 ) -> EpisodeResult:
     """Drive one episode closed loop and return its :class:`EpisodeResult`.
 
@@ -228,6 +229,7 @@ def run_episode(
         seed: episode seed, passed to the planner in ``state``.
         record_frames: render at every re-planning point even for planners without observations and
             keep ``(frame, pose, index into driven_path)`` in ``result.frames`` (for GIFs).
+        progress: show a tqdm bar of the distance driven (metres) against the shortest path.
     """
     config = config or EpisodeConfig()
     start = start if isinstance(start, RobotState) else RobotState(*map(float, start))
@@ -259,6 +261,12 @@ def run_episode(
     latencies: list[float] = []
     fear_max = 0.0
     reason, message = "timeout", ""
+
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=round(shortest_m, 1), unit="m", desc="driving", bar_format="{l_bar}{bar}| {n:.1f}/{total} m")
 
     def near_goal(s: RobotState) -> bool:
         return math.hypot(s.x - goal[0], s.y - goal[1]) <= config.success_radius
@@ -319,6 +327,8 @@ def run_episode(
             driven += ds
             since_plan_m += ds
             path.append(np.array([new.x, new.y]))
+            if bar is not None:
+                bar.update(ds)
             if env.checker.collides(new, footprint, t):
                 reason, message = "collision", f"footprint hit an obstacle at ({new.x:.2f}, {new.y:.2f})"
                 break
@@ -326,6 +336,9 @@ def run_episode(
                 reason = "success"
                 break
 
+    if bar is not None:
+        bar.set_postfix_str(reason)
+        bar.close()
     success = reason == "success"
     final = bot.state
     return EpisodeResult(

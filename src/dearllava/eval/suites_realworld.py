@@ -173,7 +173,8 @@ def table_markdown(summary: dict, title: str = "Real-world-style trials in simul
     return "\n".join(lines) + "\n"
 
 
-def run_realworld(agent, out_dir, trials: list[RealWorldTrial] | None = None, traces: bool = False) -> dict:
+def run_realworld(agent, out_dir, trials: list[RealWorldTrial] | None = None, traces: bool = False,
+                  image_scale: float = 0.5) -> dict:
     """Run the agent on every trial; write ``realworld.json`` (per trial + table) and ``realworld.md``."""
     from dearllava.agent.indicators import trial_indicators
     from dearllava.eval.episode import EpisodeConfig
@@ -189,7 +190,8 @@ def run_realworld(agent, out_dir, trials: list[RealWorldTrial] | None = None, tr
             envs[tr.world] = EvalWorld(open_world(tr.world), spec=tr.world)
         env = envs[tr.world]
         target = env.world.entity(tr.target_id)
-        res = agent.run(env, tr.start, tr.query, HunterSEConfig(), EpisodeConfig(), seed=i, record_frames=traces)
+        res = agent.run(env, tr.start, tr.query, HunterSEConfig(), EpisodeConfig(image_scale=image_scale), seed=i,
+                        record_frames=traces)
         ind = trial_indicators(res, target)
         rows.append({**tr.to_json(), **ind, "reason": res.status, "message": res.message})
         log.info("trial %d %s %s: %s", i, tr.world, tr.query, {k: ind[k] for k in ("I", "R", "S", "SR")})

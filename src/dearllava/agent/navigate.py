@@ -1,0 +1,65 @@
+"""One navigation run of the agent in the simulator: world + query -> grounding -> driving -> trace.
+
+Shared by ``dearllava navigate`` and ``dearllava demo`` (the CLI commands only parse and print).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from dearllava.errors import ConfigError
+
+
+@dataclass
+class NavigationRun:
+    """What one run produced: the agent's result, the I/R/S/SR indicators and the start used."""
+
+    result: object
+    indicators: dict
+    start: tuple[float, float, float]
+    out_dir: Path
+
+
+def navigate_once(world: str, query: str, out_dir, start=None, checkpoint=None, robot: str = "hunter",
+                  reground_every_m: float | None = None, seed: int = 0, device: str = "cpu",
+                  image_scale: float = 0.5, progress: bool = False) -> NavigationRun:
+    """Ground ``query`` in ``world`` (built-in ``name:seed`` or a folder) and drive there; write a trace.
+
+    Args:
+        start: world-frame ``(x, y, yaw)`` (m, rad); None picks a free pose that sees the target
+            (needs the query to name exactly one entity of the world).
+        checkpoint: folder with ``planning/`` and ``grounding/`` (None: the shipped checkpoints).
+        robot: ``"hunter"`` (Hunter SE, Ackermann) or ``"point"``.
+        image_scale: camera resolution as a fraction of 640x360 (the shipped adapters were trained at 0.5).
+    """
+    from dearllava.agent.agent import Agent, AgentConfig
+    from dearllava.agent.checkpoints import resolve_checkpoints
+    from dearllava.agent.indicators import resolve_target, trial_indicators
+    from dearllava.agent.trace import write_trace
+    from dearllava.eval.episode import EpisodeConfig
+    from dearllava.eval.evalworld import EvalWorld, open_world
+    from dearllava.models.grounding.prompt import clean_query
+    from dearllava.sim.robot import HunterSEConfig, PointRobotConfig
+
+    query = clean_query(query)  # an empty query fails before anything is loaded
+    if robot not in ("hunter", "point"):
+        raise ConfigError(f"robot must be 'hunter' or 'point', got {robot!r}")
+    planning_dir, grounding_dir = resolve_checkpoints(checkpoint)
+    env = EvalWorld(open_world(world), spec=world)
+    targets = resolve_target(env.world, query)
+    target = targets[0] if len(targets) == 1 else None
+    if start is None:
+        if target is None:
+            raise ConfigError(f"a start pose is needed: the query {query!r} does not name exactly one entity of "
+                              f"{world} (found {len(targets)}), so no start facing it can be chosen")
+        from dearllava.eval.suites_realworld import start_facing
+
+        start = start_facing(env, target, seed)
+    robot_config = HunterSEConfig() if robot == "hunter" else PointRobotConfig()
+    agent = Agent.from_checkpoints(planning_dir, grounding_dir, device, AgentConfig(reground_every_m=reground_every_m))
+    result = agent.run(env, start, query, robot_config, EpisodeConfig(image_scale=image_scale),
+                       record_frames=True, progress=progress)
+    indicators = trial_indicators(result, target)
+    write_trace(result, env, out_dir, indicators, target, start)
+    return NavigationRun(result, indicators, tuple(float(v) for v in start), Path(out_dir))

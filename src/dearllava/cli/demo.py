@@ -1,0 +1,44 @@
+"""``dearllava demo``: the main job — one natural-language navigation run with the shipped checkpoints.
+
+Builds a built-in world, loads the shipped tiny adapters (package data, no network), grounds the
+query in the robot's RGB image, projects the box to a 3D goal with the depth map, drives there in
+closed loop with the planning adapter, prints the I/R/S/SR indicators and writes the trace images.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+DEMO_WORLD = "campus:1000"
+DEMO_QUERY = "injured person"
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("demo", help="ground a query and drive there with the shipped checkpoints",
+                              description=__doc__.split("\n\n")[1])
+    p.add_argument("--world", default=DEMO_WORLD, help=f"built-in NAME:SEED or a world folder ({DEMO_WORLD})")
+    p.add_argument("--query", default=DEMO_QUERY, help=f'the target in words ("{DEMO_QUERY}")')
+    p.add_argument("--robot", choices=("hunter", "point"), default="hunter", help="robot model (Hunter SE)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the start pose")
+    p.add_argument("--checkpoint", type=Path, default=None, help="planning/ + grounding/ folder (shipped)")
+    p.add_argument("--out", type=Path, default=Path("outputs/demo"), help="trace folder (outputs/demo)")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from dearllava.agent.navigate import navigate_once
+    from dearllava.cli.navigate import print_run
+
+    tic = time.perf_counter()
+    print(f"[demo] world {args.world}, query {args.query!r}: loading the backbone and both adapters ...", flush=True)
+    run_ = navigate_once(args.world, args.query, args.out, checkpoint=args.checkpoint, robot=args.robot,
+                         seed=args.seed, progress=True)
+    g = run_.result.groundings[0] if run_.result.groundings else None
+    if g is not None:
+        print(f"[demo] grounding answer: {g.answer.raw!r} -> {g.status}", flush=True)
+    print_run(run_, args.world)
+    print(f"[demo] done in {time.perf_counter() - tic:.1f} s; camera frames with the box and the top view are in "
+          f"{args.out}")
+    return 0
