@@ -171,3 +171,11 @@ def test_fixed_val_subset_spans_the_whole_split():
     assert len({i // 100 for i in idx}) == 10  # every "environment" is represented
     assert idx == list(_fixed_val_subset(data, 64, seed=0).indices)
     assert _fixed_val_subset(data, 5000, seed=0) is data
+
+
+def test_capped_validation_runs_on_the_seeded_subset(iplanner_env_dir, tmp_path):
+    train, val = small_sets(iplanner_env_dir)
+    torch.manual_seed(0)
+    res = Trainer(GoalScaler(), train, val, tmp_path / "run", cfg(max_val_steps=1, batch_size=2)).fit()
+    assert res.epochs_done == 1
+    assert len(Trainer(GoalScaler(), train, val, tmp_path / "r2", cfg(max_val_steps=1, batch_size=2)).val_loader) == 1

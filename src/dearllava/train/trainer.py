@@ -152,9 +152,10 @@ class Trainer:
             "persistent_workers": self.config.num_workers > 0,
         }
         train_loader = DataLoader(train_set, shuffle=True, **loader_kw)
+        val_items = val_set
         if self.has_val and self.config.max_val_steps is not None:
-            val_set = _fixed_val_subset(val_set, self.config.max_val_steps * self.config.batch_size, self.config.seed)
-        val_loader = DataLoader(val_set, shuffle=False, **loader_kw) if self.has_val else None
+            val_items = _fixed_val_subset(val_set, self.config.max_val_steps * self.config.batch_size, self.config.seed)
+        val_loader = DataLoader(val_items, shuffle=False, **loader_kw) if self.has_val else None
         if val_loader is not None:
             self.model, self.optimizer, self.train_loader, self.val_loader = self.accelerator.prepare(
                 model, optimizer, train_loader, val_loader
