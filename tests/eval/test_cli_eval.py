@@ -1,6 +1,6 @@
 import json
 
-from conftest import small_world
+from eval_world_data import small_world
 
 from dearllava.cli.main import main
 from dearllava.sim.worldio import export_world

@@ -1,5 +1,5 @@
 import numpy as np
-from conftest import EPISODES
+from eval_world_data import EPISODES
 from gymnasium.utils.env_checker import check_env
 
 from dearllava.eval.gym_env import NavigationEnv
