@@ -49,7 +49,6 @@ def test_switching_adapters_changes_outputs_and_restores_them_exactly(tiny_backb
     bb = tiny_backbone
     rgb = _image()
     bb.add_lora("planning", LoraSpec())
-    bb.model.eval()  # peft adds LoRA dropout modules in train mode
     _perturb(bb, "planning")
     planning_alone = _logits(bb, rgb)
     add_grounding_adapter(bb, GroundingAdapterConfig(train_projector=True))

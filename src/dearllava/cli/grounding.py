@@ -2,12 +2,14 @@
 
 * ``dearllava grounding collect --worlds office:0 campus:0 ... --out DIR [--val-worlds ...]``:
   render grounding samples (images + JSONL) from built-in worlds into ``DIR/train`` (and ``DIR/val``).
-* ``dearllava train --planner grounding --data DIR/train --val-data DIR/val --out CKPT``: train the
-  ``grounding`` LoRA; prints and writes held-out accuracy at IoU >= 0.5 and "not found"
-  precision/recall (``CKPT/metrics.json``). Shared options used: ``--epochs --batch-size --lr
-  --weight-decay --patience --max-steps --seed`` and the VLM group's ``--backbone --lora-r
-  --lora-alpha --lora-dropout --lora-targets`` (recommended on the tiny backbone:
-  ``--batch-size 8 --lr 1e-3 --epochs 20``).
+* ``dearllava train --planner grounding --data DIR/train --val-data DIR/val --out RUN``: train the
+  ``grounding`` LoRA into ``RUN/last`` (every epoch) and ``RUN/best``; prints and writes held-out
+  accuracy at IoU >= 0.5 and "not found" precision/recall (``RUN/best/metrics.json``). Shared
+  options used: ``--epochs --batch-size --lr --weight-decay --patience --max-steps --seed`` and the
+  VLM group's ``--backbone --lora-r --lora-alpha --lora-dropout --lora-targets``. The tiny-scale
+  options (vision LoRA, soft coordinate targets, vision lr factor, level-1 curriculum) default
+  on for the ``tiny`` backbone and off otherwise; see docs/grounding.md (recommended on the tiny
+  backbone: ``--batch-size 8 --lr 1e-3``).
 * ``dearllava grounding eval --checkpoint CKPT --data DIR``: the same metrics for a saved adapter.
 """
 
@@ -18,6 +20,13 @@ import json
 from pathlib import Path
 
 
+#: Defaults of the tiny-scale options on the ``tiny`` backbone (off / neutral on any other backbone).
+TINY_DEFAULTS = {"vision_lora": True, "coord_sigma": 2.0, "vision_lr_scale": 3.0, "curriculum_epochs": 1,
+                 "lr_patience": 1}
+NEUTRAL_DEFAULTS = {"vision_lora": False, "coord_sigma": 0.0, "vision_lr_scale": 1.0, "curriculum_epochs": 0,
+                    "lr_patience": None}
+
+
 def add_train_arguments(group) -> None:
     """Options of ``dearllava train --planner grounding`` (others are shared with the planners)."""
     group.add_argument("--val-data", nargs="+", type=Path, default=None,
@@ -26,7 +35,30 @@ def add_train_arguments(group) -> None:
                        help="grounding: LoRA only, keep the multimodal projector frozen (use with a pretrained backbone)")
     group.add_argument("--no-train-output-head", action="store_true",
                        help="grounding: keep lm_head frozen (use with a pretrained backbone)")
-    group.add_argument("--eval-limit", type=int, default=None, help="grounding: evaluate on the first N held-out samples")
+    group.add_argument("--vision-lora", action=argparse.BooleanOptionalAction, default=None,
+                       help="grounding: LoRA also on the vision tower (q/k/v/out, fc1/fc2) and a per-adapter copy of "
+                            "its position embedding; off while planning (default: on for the tiny backbone)")
+    group.add_argument("--coord-sigma", type=float, default=None,
+                       help="grounding: Gaussian target width over coordinate tokens, in steps of 0.01; 0 = one-hot "
+                            "(default: 2 for the tiny backbone, else 0)")
+    group.add_argument("--vision-lr-scale", type=float, default=None,
+                       help="grounding: lr factor of the vision LoRA / projector (default: 3 for the tiny backbone, else 1)")
+    group.add_argument("--curriculum-epochs", type=int, default=None,
+                       help="grounding: first N epochs on level-1 queries only (default: 1 for the tiny backbone, else 0)")
+    group.add_argument("--lr-patience", type=int, default=None,
+                       help="grounding: epochs without val improvement before lr x 0.3, floor --min-lr "
+                            "(default: 1 for the tiny backbone, else constant lr)")
+    group.add_argument("--max-minutes", type=float, default=None,
+                       help="grounding: wall-clock limit of training; the running epoch ends, is validated and saved")
+    group.add_argument("--eval-limit", type=int, default=None,
+                       help="grounding: evaluate on N evenly spaced held-out samples (default: all)")
+
+
+def grounding_options(args: argparse.Namespace) -> dict:
+    """The tiny-scale options of ``args`` with backbone-dependent defaults filled in."""
+    backbone = getattr(args, "backbone", None) or "tiny"
+    defaults = TINY_DEFAULTS if backbone == "tiny" else NEUTRAL_DEFAULTS
+    return {k: (getattr(args, k, None) if getattr(args, k, None) is not None else v) for k, v in defaults.items()}
 
 
 def run_train(args: argparse.Namespace) -> int:
@@ -34,6 +66,7 @@ def run_train(args: argparse.Namespace) -> int:
     from dearllava.models.grounding.pipeline import train_from_folders
     from dearllava.models.grounding.train import GroundingTrainConfig
 
+    opts = grounding_options(args)
     a = {}
     for key, field in (("lora_r", "r"), ("lora_alpha", "alpha"), ("lora_dropout", "dropout")):
         if getattr(args, key, None) is not None:
@@ -41,11 +74,16 @@ def run_train(args: argparse.Namespace) -> int:
     if getattr(args, "lora_targets", None):
         a["targets"] = tuple(t.strip() for t in str(args.lora_targets).split(",") if t.strip())
     adapter = GroundingAdapterConfig(train_projector=not args.no_train_projector,
-                                     train_output_head=not args.no_train_output_head, **a)
+                                     train_output_head=not args.no_train_output_head,
+                                     vision_lora=opts["vision_lora"], train_vision_positions=opts["vision_lora"], **a)
     train = GroundingTrainConfig(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
                                  weight_decay=args.weight_decay, patience=args.patience,
-                                 max_steps=args.max_steps, seed=args.seed)
+                                 max_steps=args.max_steps, seed=args.seed, coord_sigma=opts["coord_sigma"],
+                                 vision_lr_scale=opts["vision_lr_scale"], curriculum_epochs=opts["curriculum_epochs"],
+                                 lr_patience=opts["lr_patience"], min_lr=args.min_lr,
+                                 max_seconds=None if args.max_minutes is None else 60.0 * args.max_minutes)
     device = "cuda" if not getattr(args, "cpu", False) and _cuda() else "cpu"
+    print(f"grounding adapter: {adapter}\ntraining: {train}")
     result = train_from_folders(args.data, args.val_data, args.out, getattr(args, "backbone", None) or "tiny",
                                 adapter, train, args.eval_limit, device)
     h = result["history"]
@@ -54,8 +92,8 @@ def run_train(args: argparse.Namespace) -> int:
     if result["heldout"]:
         from dearllava.models.grounding.metrics import GroundingMetrics
 
-        print(GroundingMetrics(**result["heldout"]).summary())
-    print(f"checkpoint and metrics.json in {args.out}")
+        print(f"held-out ({result['eval_samples']} samples): " + GroundingMetrics(**result["heldout"]).summary())
+    print(f"checkpoints in {args.out}/best and {args.out}/last, metrics.json in {args.out}/best")
     return 0
 
 
@@ -79,7 +117,8 @@ def register(subparsers) -> None:
     e = sub.add_parser("eval", help="held-out accuracy at IoU >= 0.5 and 'not found' precision/recall")
     e.add_argument("--checkpoint", type=Path, required=True, help="grounding checkpoint folder")
     e.add_argument("--data", nargs="+", type=Path, required=True, help="grounding sample folders")
-    e.add_argument("--limit", type=int, default=None)
+    e.add_argument("--limit", type=int, default=None, help="evaluate N evenly spaced samples (default: all)")
+    e.add_argument("--predictions", type=Path, default=None, help="write per-sample answers (JSONL) here")
     e.add_argument("--out", type=Path, default=None, help="write metrics JSON here")
     e.set_defaults(func=_eval)
     p.set_defaults(func=lambda args: (p.print_help(), 1)[1])
@@ -101,8 +140,11 @@ def _collect(args) -> int:
 def _eval(args) -> int:
     from dearllava.models.grounding.pipeline import evaluate_checkpoint
 
-    metrics, _ = evaluate_checkpoint(args.checkpoint, args.data, args.limit)
-    print(metrics.summary())
+    metrics, records = evaluate_checkpoint(args.checkpoint, args.data, args.limit)
+    print(f"{len(records)} samples: " + metrics.summary())
+    if args.predictions:
+        args.predictions.parent.mkdir(parents=True, exist_ok=True)
+        args.predictions.write_text("".join(json.dumps(r) + "\n" for r in records))
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps(metrics.to_dict(), indent=2) + "\n")

@@ -2,33 +2,88 @@
 
 Both adapters (``planning`` and ``grounding``) live in the backbone's one ``peft.PeftModel`` over
 one set of base weights; switching task is ``backbone.use(name)`` (peft ``set_adapter``): no weights
-are copied or reloaded.
+are copied or reloaded. peft only runs the *active* adapter's layers (a layer that holds no
+``planning`` weights adds nothing while ``planning`` is active), and ``VLMBackbone.use`` also
+switches every vision-tower adapter layer off for an adapter that owns none, so the planner sees
+the base vision tower bit for bit (tested).
 
-``train_projector`` (default True for the tiny backbone): the multimodal projector is also trained,
-as a peft ``modules_to_save`` copy owned by the ``grounding`` adapter. Why: at tiny scale the frozen
-vision tower is random (no pretrained VLM offline), so its features are not aligned with the
-language model and LoRA inside the language model alone barely learns to read them. With the option
-on, peft keeps the original projector for every other adapter (``planning`` sees the untouched
-projector) and swaps in the grounding copy only while ``grounding`` is active, so adapter switching
-stays exact. For a pretrained backbone (aligned projector) turn it off to match the paper (LoRA on
-the language model only). The vision tower is never adapted.
+Options for the random tiny backbone (all default on; for a pretrained backbone turn them off to
+match the paper's LoRA on the language model only):
 
-``train_output_head`` (default True for the tiny backbone): likewise a per-adapter copy of the
-language-model output layer (``lm_head``). Why: the tiny backbone's frozen, randomly initialised
-``lm_head`` (std 0.02 on a 128-wide, RMS-normalised hidden state) can only produce logits a few
-units apart, which caps how confident *any* answer can be (the answer-token loss plateaus near
-5.3 nats whatever the LoRA does). A pretrained LLM head has no such limit: turn it off there.
-Planning never uses ``lm_head`` (its trajectory head reads hidden states), so this copy only
-affects text generation with the grounding adapter active.
+``vision_lora``: LoRA also on the CLIP vision tower (attention ``q/k/v/out`` and MLP ``fc1/fc2``,
+same rank as the language model). Why: the tiny tower is random and frozen, so its features carry
+little usable class or position information and LoRA inside the language model alone cannot put it
+back (the first 30-minute run without it scored 0/99 at IoU >= 0.5). The paper keeps the vision
+encoder frozen *for planning* "with any existing LoRA weights explicitly deactivated", which is what
+``VLMBackbone.use("planning")`` does. At 64 wide, r = 16 is a quarter of full rank (fc1/fc2: of
+min(64, 256) = 64), close to fine-tuning those matrices, which is fine: the tower is only 2 layers.
+Only the layers that feed the selected features are adapted (``vision_feature_layer = -2`` of a
+2-layer tower reads layer 0's output; LoRA on layer 1 would never get a gradient).
+
+``train_vision_positions``: a per-adapter (peft ``modules_to_save``) copy of the CLIP position
+embedding. Why: the random position embedding has std 0.02 against patch embeddings of std ~0.5, so
+where a patch lies in its tile is nearly invisible in the features; a box needs exactly that.
+
+``train_projector``: the multimodal projector as a per-adapter copy (the random projector is not
+aligned with the language model). ``train_output_head``: likewise ``lm_head``. Why: the tiny
+backbone's frozen, randomly initialised ``lm_head`` (std 0.02 on a 128-wide, RMS-normalised hidden
+state) can only produce logits a few units apart, which caps how confident *any* answer can be.
+Planning never uses ``lm_head`` (its trajectory head reads hidden states). With every copy, peft
+keeps the original module for every other adapter and swaps the copy in only while ``grounding``
+is active.
 """
 
 from __future__ import annotations
 
+import re
 from dataclasses import asdict, dataclass
 
 from dearllava.errors import ConfigError
 
 GROUNDING_ADAPTER = "grounding"
+
+#: Short names of vision-tower LoRA targets -> module paths inside a CLIP encoder layer.
+VISION_TARGET_NAMES: dict[str, str] = {
+    "q": "self_attn.q_proj",
+    "k": "self_attn.k_proj",
+    "v": "self_attn.v_proj",
+    "out": "self_attn.out_proj",
+    "fc1": "mlp.fc1",
+    "fc2": "mlp.fc2",
+}
+
+
+def vision_feature_layers(model) -> list[int]:
+    """Indices of the vision encoder layers whose output reaches the projector.
+
+    LLaVA-NeXT reads ``hidden_states[vision_feature_layer]`` of the tower (index 0 = embeddings,
+    ``i`` = output of layer ``i - 1``; negative from the end, or a list of such indices).
+    """
+    cfg = model.config
+    n = int(cfg.vision_config.num_hidden_layers)
+    sel = cfg.vision_feature_layer
+    sel = [sel] if isinstance(sel, int) else list(sel)
+    deepest = max(s if s >= 0 else n + 1 + s for s in sel)
+    return list(range(deepest))
+
+
+def vision_lora_regex(model, targets) -> str:
+    """peft regex for the vision-tower LoRA: ``targets`` (keys of :data:`VISION_TARGET_NAMES`) in the
+    encoder layers that feed the selected features. Raises :class:`ConfigError` if nothing matches."""
+    from dearllava.models.vlm.backbone import vision_tower_prefix
+
+    unknown = [t for t in targets if t not in VISION_TARGET_NAMES]
+    if unknown or not targets:
+        raise ConfigError(f"vision LoRA targets must be among {sorted(VISION_TARGET_NAMES)}, got {list(targets)}")
+    layers = vision_feature_layers(model)
+    if not layers:
+        raise ConfigError("the vision features are the raw embeddings: no encoder layer to adapt")
+    prefix = re.escape(vision_tower_prefix(model))
+    paths = "|".join(re.escape(VISION_TARGET_NAMES[t]) for t in targets)
+    regex = rf"(.*\.)?{prefix}\.(.*\.)?layers\.({'|'.join(map(str, layers))})\.({paths})"
+    if not any(re.fullmatch(regex, name) for name, _ in model.named_modules()):
+        raise ConfigError(f"no vision-tower module matches {regex!r} (not a CLIP-style tower?)")
+    return regex
 
 
 @dataclass
@@ -36,49 +91,66 @@ class GroundingAdapterConfig:
     """LoRA of the grounding adapter (paper: r = 16, alpha = 32 on the language model).
 
     Attributes:
-        r / alpha / dropout: LoRA rank, scaling numerator, dropout (16, 32, 0.05).
+        r / alpha / dropout: LoRA rank, scaling numerator, dropout (16, 32, 0.05); the vision LoRA
+            uses the same values.
         targets: language-model projections (short names of ``dearllava.models.vlm.backbone.
             LORA_TARGET_NAMES``); default all attention and MLP projections.
-        train_projector: also train the multimodal projector as a per-adapter copy (see module docs).
-        train_output_head: also train ``lm_head`` as a per-adapter copy (see module docs).
+        vision_lora: also LoRA on the vision tower (see module docs; True for the tiny backbone).
+        vision_targets: its projections (keys of :data:`VISION_TARGET_NAMES`; all six).
+        train_vision_positions: per-adapter copy of the vision position embedding (True).
+        train_projector: also train the multimodal projector as a per-adapter copy (True).
+        train_output_head: also train ``lm_head`` as a per-adapter copy (True).
     """
 
     r: int = 16
     alpha: int = 32
     dropout: float = 0.05
     targets: tuple[str, ...] = ("q", "k", "v", "o", "gate", "up", "down")
+    vision_lora: bool = True
+    vision_targets: tuple[str, ...] = ("q", "k", "v", "out", "fc1", "fc2")
+    train_vision_positions: bool = True
     train_projector: bool = True
     train_output_head: bool = True
 
     def __post_init__(self) -> None:
         self.targets = tuple(self.targets)
+        self.vision_targets = tuple(self.vision_targets)
         if self.r < 1 or self.alpha <= 0 or not (0.0 <= self.dropout < 1.0) or not self.targets:
             raise ConfigError(f"invalid GroundingAdapterConfig: {self}")
+        if self.vision_lora and any(t not in VISION_TARGET_NAMES for t in self.vision_targets):
+            raise ConfigError(f"vision_targets must be among {sorted(VISION_TARGET_NAMES)}, got {self.vision_targets}")
 
     def lora_config(self, model):
-        """peft ``LoraConfig`` for the transformers ``model`` (targets restricted to its language model)."""
+        """peft ``LoraConfig`` for the transformers ``model`` (language model, and the vision tower
+        with ``vision_lora``)."""
         from peft import LoraConfig
 
         from dearllava.models.vlm.backbone import lora_target_regex
 
+        regex = lora_target_regex(model, self.targets)
+        if self.vision_lora:
+            regex = f"(?:{regex})|(?:{vision_lora_regex(model, self.vision_targets)})"
         return LoraConfig(
             r=self.r,
             lora_alpha=self.alpha,
             lora_dropout=self.dropout,
-            target_modules=lora_target_regex(model, self.targets),
+            target_modules=regex,
             modules_to_save=self.modules_to_save() or None,
             bias="none",
         )
 
     def modules_to_save(self) -> list[str]:
-        """Modules copied per adapter (peft ``modules_to_save``)."""
-        return (["multi_modal_projector"] if self.train_projector else []) + (
-            ["lm_head"] if self.train_output_head else []
+        """Modules copied per adapter (peft ``modules_to_save``, matched by name suffix)."""
+        return (
+            (["position_embedding"] if self.train_vision_positions else [])
+            + (["multi_modal_projector"] if self.train_projector else [])
+            + (["lm_head"] if self.train_output_head else [])
         )
 
     def to_dict(self) -> dict:
         d = asdict(self)
         d["targets"] = list(self.targets)
+        d["vision_targets"] = list(self.vision_targets)
         return d
 
     @classmethod
@@ -89,11 +161,6 @@ class GroundingAdapterConfig:
 
 def add_grounding_adapter(backbone, config: GroundingAdapterConfig = GroundingAdapterConfig(),
                           name: str = GROUNDING_ADAPTER) -> None:
-    """Add a fresh ``name`` LoRA to ``backbone`` (a VLMBackbone) and activate it.
-
-    peft creates the new LoRA/dropout modules in training mode even inside an eval-mode model; the
-    model's previous mode is re-applied to every sub-module so inference stays deterministic.
-    """
-    was_training = backbone.model.training
+    """Add a fresh ``name`` LoRA to ``backbone`` (a VLMBackbone) and activate it (vision LoRA on
+    while it is active, if configured). The model keeps its train/eval mode (``VLMBackbone.add_lora``)."""
     backbone.add_lora(name, peft_config=config.lora_config(backbone.model))
-    backbone.model.train(was_training)

@@ -8,7 +8,8 @@ Layout of ``<dir>``::
     metrics.json               held-out metrics of the training run (optional)
 
 The backbone is not stored: ``config.json["backbone"]`` names it for
-``dearllava.models.vlm.backbone.build_backbone``.
+``dearllava.models.vlm.backbone.build_backbone``. A training run folder (holding ``best/``
+and ``last/``) may be given in place of its ``best/``.
 """
 
 from __future__ import annotations
@@ -31,9 +32,17 @@ def save_grounding_checkpoint(backbone, out_dir, extra: dict | None = None, adap
     return out
 
 
+def resolve_grounding_dir(ckpt_dir) -> Path:
+    """``ckpt_dir`` itself, or ``ckpt_dir/best`` when given a training run folder without a config.json."""
+    ckpt = Path(ckpt_dir)
+    if not (ckpt / CONFIG_FILE).is_file() and (ckpt / "best" / CONFIG_FILE).is_file():
+        return ckpt / "best"
+    return ckpt
+
+
 def read_grounding_config(ckpt_dir) -> dict:
     """``config.json`` of a grounding checkpoint; :class:`CheckpointError` naming the adapter otherwise."""
-    ckpt = Path(ckpt_dir)
+    ckpt = resolve_grounding_dir(ckpt_dir)
     path = ckpt / CONFIG_FILE
     if not path.is_file():
         raise CheckpointError(
@@ -55,6 +64,7 @@ def load_grounding_checkpoint(backbone, ckpt_dir, adapter: str = GROUNDING_ADAPT
 
     Raises :class:`CheckpointError` if the checkpoint's backbone differs from ``backbone.name``.
     """
+    ckpt_dir = resolve_grounding_dir(ckpt_dir)
     cfg = read_grounding_config(ckpt_dir)
     want = cfg.get("backbone")
     if want is not None and want != backbone.name:

@@ -8,7 +8,12 @@ from __future__ import annotations
 import json
 import logging
 import time
+from dataclasses import asdict
 from pathlib import Path
+
+import numpy as np
+
+from dearllava.errors import ConfigError
 
 from dearllava.models.grounding.adapter import GROUNDING_ADAPTER, GroundingAdapterConfig, add_grounding_adapter
 from dearllava.models.grounding.checkpoint import load_grounding_checkpoint, save_grounding_checkpoint
@@ -17,6 +22,9 @@ from dearllava.models.grounding.metrics import GroundingMetrics, grounding_metri
 from dearllava.models.grounding.train import GroundingTrainConfig, train_grounding
 
 log = logging.getLogger(__name__)
+
+#: Sub-folders of a training run (as the planners' trainer writes them).
+LAST_DIR, BEST_DIR = "last", "best"
 
 
 def grounding_backbone(name: str = "tiny", device: str = "cpu"):
@@ -39,18 +47,27 @@ def grounding_backbone(name: str = "tiny", device: str = "cpu"):
     return bb
 
 
+def eval_indices(n: int, limit: int | None) -> list[int]:
+    """Indices of the evaluated samples: all, or ``limit`` evenly spaced ones (a fixed subset that
+    covers every world of a folder; sample files are grouped by world)."""
+    if limit is None or limit >= n:
+        return list(range(n))
+    if limit < 1:
+        raise ConfigError(f"the evaluation limit must be >= 1, got {limit}")
+    return sorted({int(round(v)) for v in np.linspace(0, n - 1, limit)})
+
+
 def evaluate_grounder(grounder: Grounder, dataset, limit: int | None = None) -> tuple[GroundingMetrics, list[dict]]:
-    """Greedy answers on ``dataset`` (first ``limit`` samples) -> metrics and per-sample records."""
-    n = len(dataset) if limit is None else min(limit, len(dataset))
+    """Greedy answers on ``dataset`` (all samples, or ``limit`` evenly spaced) -> metrics and records."""
     answers, targets, levels, records = [], [], [], []
-    for i in range(n):
+    for i in eval_indices(len(dataset), limit):
         item = dataset[i]
         ans = grounder.ground(item["rgb"], item["query"])
         answers.append(ans)
         targets.append(item["box"])
         levels.append(int(item.get("level", 1)))
-        records.append({"query": item["query"], "target": item["box"], "status": ans.status,
-                        "box": ans.box.as_list() if ans.box else None, "raw": ans.raw})
+        records.append({"index": i, "query": item["query"], "level": levels[-1], "target": item["box"],
+                        "status": ans.status, "box": ans.box.as_list() if ans.box else None, "raw": ans.raw})
     return grounding_metrics(answers, targets, levels), records
 
 
@@ -58,11 +75,12 @@ def train_from_folders(train_dirs, val_dirs, out_dir, backbone: str = "tiny",
                        adapter_config: GroundingAdapterConfig = GroundingAdapterConfig(),
                        train_config: GroundingTrainConfig = GroundingTrainConfig(),
                        eval_limit: int | None = None, device: str = "cpu") -> dict:
-    """Train a grounding adapter on sample folders, evaluate on ``val_dirs``, write the checkpoint.
+    """Train a grounding adapter on sample folders, evaluate on ``val_dirs``, write the checkpoints.
 
-    Writes into ``out_dir``: the checkpoint (``config.json``, adapter files), ``metrics.json``
-    (held-out accuracy at IoU >= 0.5, "not found" precision/recall, losses) and
-    ``predictions.jsonl``. Returns the metrics dict.
+    Writes into ``out_dir``: ``last/`` (the adapter after every epoch) and ``best/`` (lowest held-out
+    answer-token loss; after training it also holds ``metrics.json``: held-out accuracy at
+    IoU >= 0.5, "not found" precision/recall, losses), ``metrics.json`` (same) and
+    ``predictions.jsonl`` (greedy answers of the evaluated held-out samples). Returns the metrics dict.
     """
     import torch
 
@@ -75,27 +93,36 @@ def train_from_folders(train_dirs, val_dirs, out_dir, backbone: str = "tiny",
     add_grounding_adapter(bb, adapter_config)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    extra = {"adapter": adapter_config.to_dict(), "train": train_config.__dict__.copy(),
+    extra = {"adapter": adapter_config.to_dict(), "train": asdict(train_config),
              "vocab_size": int(bb.model.get_input_embeddings().num_embeddings),
              "train_data": [str(d) for d in train_dirs], "val_data": [str(d) for d in (val_dirs or [])]}
 
-    def on_epoch(epoch, hist):
-        save_grounding_checkpoint(bb, out, {**extra, "epoch": epoch, "history": hist.to_dict()})
+    def on_epoch(epoch, hist, is_best):
+        info = {**extra, "epoch": epoch, "history": hist.to_dict()}
+        save_grounding_checkpoint(bb, out / LAST_DIR, info)
+        if is_best:
+            save_grounding_checkpoint(bb, out / BEST_DIR, info)
 
     t0 = time.perf_counter()
     hist = train_grounding(bb, train_set, val_set, train_config, on_epoch=on_epoch)
-    save_grounding_checkpoint(bb, out, {**extra, "history": hist.to_dict()})
+    train_seconds = time.perf_counter() - t0
+    # train_grounding restored the best epoch's weights: that is what best/ holds and what is evaluated
+    save_grounding_checkpoint(bb, out / BEST_DIR, {**extra, "epoch": hist.best_epoch, "history": hist.to_dict()})
     metrics, records = (None, [])
+    t1 = time.perf_counter()
     if val_set is not None:
         metrics, records = evaluate_grounder(Grounder(bb), val_set, eval_limit)
     result = {
         "train_samples": len(train_set),
         "val_samples": len(val_set) if val_set is not None else 0,
+        "eval_samples": len(records),
         "history": hist.to_dict(),
-        "train_seconds": time.perf_counter() - t0,
+        "train_seconds": train_seconds,
+        "eval_seconds": time.perf_counter() - t1,
         "heldout": metrics.to_dict() if metrics else None,
     }
-    (out / "metrics.json").write_text(json.dumps(result, indent=2) + "\n")
+    for d in (out, out / BEST_DIR):
+        (d / "metrics.json").write_text(json.dumps(result, indent=2) + "\n")
     with (out / "predictions.jsonl").open("w") as fh:
         for r in records:
             fh.write(json.dumps(r) + "\n")
@@ -111,5 +138,4 @@ def evaluate_checkpoint(ckpt_dir, data_dirs, limit: int | None = None, device: s
     cfg = read_grounding_config(ckpt_dir)
     bb = grounding_backbone(cfg.get("backbone", "tiny"), device)
     load_grounding_checkpoint(bb, ckpt_dir)
-    bb.model.eval()
     return evaluate_grounder(Grounder(bb, GROUNDING_ADAPTER, generation), GroundingDataset(data_dirs), limit)

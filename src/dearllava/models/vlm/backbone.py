@@ -276,10 +276,14 @@ class VLMBackbone(nn.Module):
         if name in self.adapters:
             raise ConfigError(f"adapter {name!r} already exists on this backbone")
         cfg = peft_config if peft_config is not None else (spec or LoraSpec()).to_peft(self.model)
+        was_training = self.model.training
         if self.peft is None:
             object.__setattr__(self, "peft", get_peft_model(self.model, cfg, adapter_name=name))
         else:
             self.peft.add_adapter(name, cfg)
+        # peft creates the new LoRA dropout modules in training mode even inside an eval-mode model
+        # (random outputs at inference): re-apply the model's mode to every sub-module.
+        self.model.train(was_training)
         self.use(name)
 
     def load_lora(self, name: str, path: str | Path) -> None:
@@ -291,12 +295,14 @@ class VLMBackbone(nn.Module):
             raise CheckpointError(f"no peft adapter at {path} (adapter_config.json missing)")
         if name in self.adapters:
             raise ConfigError(f"adapter {name!r} already exists on this backbone")
+        was_training = self.model.training
         if self.peft is None:
             object.__setattr__(
                 self, "peft", PeftModel.from_pretrained(self.model, str(path), adapter_name=name)
             )
         else:
             self.peft.load_adapter(str(path), adapter_name=name)
+        self.model.train(was_training)  # peft switches the whole model to eval; keep the caller's mode
         self.use(name)
 
     def save_lora(self, name: str, path: str | Path) -> None:
@@ -317,16 +323,31 @@ class VLMBackbone(nn.Module):
         )
         self.peft.peft_config[name].save_pretrained(str(path))
 
-    def use(self, name: str, vision_adapters: bool = False) -> None:
-        """Activate adapter ``name``: only its language-model LoRA weights require grad.
+    def has_vision_lora(self, name: str) -> bool:
+        """True if adapter ``name`` has LoRA layers inside the vision tower (the grounding adapter may)."""
+        from peft.tuners.tuners_utils import BaseTunerLayer
 
-        Adapter layers inside the vision tower (if a user adapter put any there) are disabled unless
-        ``vision_adapters`` is True, so the visual features are those of the frozen base model.
+        for mod_name, module in self.model.named_modules():
+            in_vision = mod_name == self._vision_prefix or mod_name.startswith(self._vision_prefix + ".")
+            if in_vision and isinstance(module, BaseTunerLayer) and name in getattr(module, "lora_A", {}):
+                return True
+        return False
+
+    def use(self, name: str, vision_adapters: bool | None = None) -> None:
+        """Activate adapter ``name``: only its LoRA weights require grad.
+
+        Adapter layers inside the vision tower are switched off unless ``vision_adapters`` is True,
+        so the visual features are those of the frozen base model (the paper: vision encoder frozen
+        for planning, "any existing LoRA weights explicitly deactivated"). None (default) = on
+        exactly when ``name`` itself owns vision-tower LoRA layers (:meth:`has_vision_lora`): the
+        ``planning`` adapter has none, so for it they are off.
         """
         from peft.tuners.tuners_utils import BaseTunerLayer
 
         if name not in self.adapters:
             raise ConfigError(f"no adapter {name!r} on this backbone (have {self.adapters})")
+        if vision_adapters is None:
+            vision_adapters = self.has_vision_lora(name)
         self.peft.set_adapter(name)
         self.active = name
         for mod_name, module in self.model.named_modules():
