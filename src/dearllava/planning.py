@@ -46,7 +46,7 @@ class Plan:
             np.isfinite(self.keypoints).all() and np.isfinite(self.trajectory).all() and np.isfinite(self.fear).all()
         )
 
-    def __getitem__(self, i: int) -> "Plan":
+    def __getitem__(self, i: int) -> Plan:
         return Plan(self.keypoints[i : i + 1], self.trajectory[i : i + 1], self.fear[i : i + 1])
 
 

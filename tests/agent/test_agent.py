@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from dearllava.agent.agent import Agent, AgentConfig, GroundedPlanner
+from dearllava.agent.agent import Agent, GroundedPlanner
 from dearllava.agent.checkpoints import resolve_checkpoints
 from dearllava.agent.indicators import resolve_target, trial_indicators
 from dearllava.errors import CheckpointError, ConfigError, GroundingError

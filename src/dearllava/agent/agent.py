@@ -24,7 +24,6 @@ frame (given to the planner); metres, radians, seconds.
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field
 

@@ -7,7 +7,6 @@ closed loop with the planning adapter, prints the I/R/S/SR indicators and writes
 
 from __future__ import annotations
 
-import argparse
 import time
 from pathlib import Path
 
