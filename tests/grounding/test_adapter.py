@@ -3,7 +3,11 @@ import pytest
 import torch
 
 from dearllava.errors import CheckpointError, GroundingError
-from dearllava.models.grounding.adapter import GROUNDING_ADAPTER, GroundingAdapterConfig, add_grounding_adapter
+from dearllava.models.grounding.adapter import (
+    GROUNDING_ADAPTER,
+    GroundingAdapterConfig,
+    add_grounding_adapter,
+)
 from dearllava.models.grounding.checkpoint import load_grounding_checkpoint, save_grounding_checkpoint
 from dearllava.models.grounding.inference import Grounder
 from dearllava.models.grounding.prompt import IGNORE_INDEX, encode_training_batch

@@ -3,7 +3,7 @@ import pytest
 
 from dearllava.errors import GroundingError
 from dearllava.geometry.camera import PinholeCamera
-from dearllava.geometry.frames import camera_mount, se2_to_matrix, transform_points, invert_transform
+from dearllava.geometry.frames import camera_mount, invert_transform, se2_to_matrix, transform_points
 from dearllava.models.grounding.answer import Box
 from dearllava.models.grounding.projection import ProjectionConfig, project_box, window_median_depth
 

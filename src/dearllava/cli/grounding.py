@@ -19,7 +19,6 @@ import argparse
 import json
 from pathlib import Path
 
-
 #: Defaults of the tiny-scale options on the ``tiny`` backbone (off / neutral on any other backbone).
 TINY_DEFAULTS = {"vision_lora": True, "coord_sigma": 2.0, "vision_lr_scale": 3.0, "curriculum_epochs": 1,
                  "lr_patience": 1}

@@ -13,7 +13,14 @@
 Torch/peft-heavy modules are imported lazily by their users; this package imports only the light ones.
 """
 
-from dearllava.models.grounding.answer import NOT_FOUND, Box, GroundingAnswer, format_answer, iou, parse_answer
+from dearllava.models.grounding.answer import (
+    NOT_FOUND,
+    Box,
+    GroundingAnswer,
+    format_answer,
+    iou,
+    parse_answer,
+)
 from dearllava.models.grounding.projection import ProjectedGoal, ProjectionConfig, project_box
 
 __all__ = [

@@ -154,7 +154,7 @@ class GroundingAdapterConfig:
         return d
 
     @classmethod
-    def from_dict(cls, d: dict) -> "GroundingAdapterConfig":
+    def from_dict(cls, d: dict) -> GroundingAdapterConfig:
         known = set(cls.__dataclass_fields__)
         return cls(**{k: v for k, v in d.items() if k in known})
 

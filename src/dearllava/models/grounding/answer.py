@@ -57,7 +57,7 @@ class Box:
             raise ValueError(f"Box corners must satisfy x1<=x2, y1<=y2, got {vals}")
 
     @classmethod
-    def from_pixels(cls, x1: float, y1: float, x2: float, y2: float, width: int, height: int) -> "Box":
+    def from_pixels(cls, x1: float, y1: float, x2: float, y2: float, width: int, height: int) -> Box:
         """Box from pixel edges: pixel ``k`` spans ``[k, k+1]``, so ``x2 = last column + 1``."""
         return cls(x1 / width, y1 / height, x2 / width, y2 / height)
 

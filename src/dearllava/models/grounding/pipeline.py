@@ -14,8 +14,11 @@ from pathlib import Path
 import numpy as np
 
 from dearllava.errors import ConfigError
-
-from dearllava.models.grounding.adapter import GROUNDING_ADAPTER, GroundingAdapterConfig, add_grounding_adapter
+from dearllava.models.grounding.adapter import (
+    GROUNDING_ADAPTER,
+    GroundingAdapterConfig,
+    add_grounding_adapter,
+)
 from dearllava.models.grounding.checkpoint import load_grounding_checkpoint, save_grounding_checkpoint
 from dearllava.models.grounding.inference import GenerationConfig, Grounder
 from dearllava.models.grounding.metrics import GroundingMetrics, grounding_metrics
