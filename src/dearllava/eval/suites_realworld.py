@@ -72,10 +72,12 @@ def start_facing(env, target, seed: int, min_distance: float = 2.5, max_distance
 
     sampler = ViewSampler(env.world, IPLANNER_SIM_CAMERA,
                           ViewSampling(min_distance=min_distance, max_distance=max_distance, yaw_jitter_frac=0.3,
-                                       clearance=0.65, tries=40))
+                                       clearance=0.5, tries=60))
     rng = np.random.default_rng(seed)
     robot = HunterSEConfig()
-    for _ in range(5):
+    # clearance 0.5 m pre-filters positions (the office's narrow aisles leave few at 0.65 m); the exact
+    # footprint check below rejects the views whose rotated rectangle would touch something.
+    for _ in range(10):
         got = sampler.sample(target, rng, 0.0)
         if got is None:
             continue
