@@ -2,7 +2,9 @@
 
 Prints frames/s of: raw ``scene.run(origins, dirs, output=1)`` (what a full hit record costs), our full
 render (depth + RGB + instance + class ids), depth + ids, and depth only (vs raw ``query="DISTANCE"``),
-with the ratios. Calls are interleaved and the median of ``--reps`` is taken; ratios use per-thread CPU time
+with the ratios. The raw engine also runs in the same ~16k-ray row blocks the renderer casts (``raw embree
+(blocks)``), the stricter baseline: part of the renderer's speed is that block-wise casting is cheaper
+than one whole-image call. Calls are interleaved and the median of ``--reps`` is taken; ratios use per-thread CPU time
 (load-independent on a shared machine), wall-clock fps are printed alongside.
 
     python benchmarks/bench_render.py [--reps 30] [--boxes 200]
@@ -31,13 +33,18 @@ def main() -> None:
     world = boxes_world(boxes, ((0, 0), (30, 30)))
     r = Renderer(world)
     poses = [se2_to_matrix(15.0, 15.0, 2 * np.pi * k / args.reps) for k in range(args.reps)]
-    rays = []
-    for T in poses:  # the raw engine gets the same, precomputed rays
-        r.render(T, rgb=False, labels=False)
-        rays.append((r._origins.copy(), r._dirs.copy()))
+    rays = [r.rays(T) for T in poses]  # the raw engine gets the same, precomputed rays
     scene = r._scene
+    block = r._block_rows * r.camera.width
+
+    def raw_blocks(k):
+        o, d = rays[k]
+        for s in range(0, len(o), block):
+            scene.run(o[s:s + block], d[s:s + block], output=1)
+
     cases = {
         "raw embree (hit record)": lambda k: scene.run(*rays[k], output=1),
+        "raw embree (blocks)": raw_blocks,
         "ours: depth+rgb+ids": lambda k: r.render(poses[k]),
         "ours: depth+ids": lambda k: r.render(poses[k], rgb=False),
         "raw embree (distance)": lambda k: scene.run(*rays[k], query="DISTANCE"),
@@ -60,6 +67,7 @@ def main() -> None:
     for name in cases:
         print(f"  {name:26s} {fps[name]:12.1f} {wall_fps[name]:9.1f}")
     print(f"ratio full render / raw hit record : {fps['ours: depth+rgb+ids'] / fps['raw embree (hit record)']:.3f}")
+    print(f"ratio full render / raw blocks     : {fps['ours: depth+rgb+ids'] / fps['raw embree (blocks)']:.3f}")
     print(f"ratio depth+ids / raw hit record   : {fps['ours: depth+ids'] / fps['raw embree (hit record)']:.3f}")
     print(f"ratio depth only / raw distance    : {fps['ours: depth only'] / fps['raw embree (distance)']:.3f}")
 

@@ -98,3 +98,61 @@ def test_stereo_noise_grows_with_distance_and_is_seeded():
     err_near = np.std((n1 - depth)[:, 0::2][valid[:, 0::2]])
     err_far = np.std((n1 - depth)[:, 1::2][valid[:, 1::2]])
     assert err_near == pytest.approx(0.01, rel=0.15) and err_far == pytest.approx(0.25, rel=0.15)
+
+
+def _reference_frame(r, T):
+    """Straightforward per-pixel reference: one whole-image Embree call on full contiguous rays, fancy
+    indexing into per-face tables, and RGB from the shading formula (float32, same order as the LUT)."""
+    from dearllava.sim.camera import _DEPTH_BIN_M, _DEPTH_BINS, _SHADE_LEVELS, LIGHT_DIR, SKY_RGB
+    T_wc = r.T_world_camera(T)
+    R = T_wc[:3, :3].astype(np.float32)
+    H, W = r.camera.height, r.camera.width
+    v = np.repeat(r._row_v, W)
+    u = np.tile(r._col_u, H)
+    dirs = np.stack([(v * R[k, 1] + R[k, 2]) + u * R[k, 0] for k in range(3)], axis=1)
+    origins = np.tile(T_wc[:3, 3].astype(np.float32), (H * W, 1))
+    res = r._scene.run(origins, dirs, output=1)
+    prim, hit = res["primID"], res["primID"] >= 0
+    depth = np.where(hit, res["tfar"], np.float32(0.0)).astype(np.float32)
+    faces = [(e, f) for e in r.world.static_entities for f in range(len(e.mesh.faces))]
+    inst = np.array([e.id for e, _ in faces], np.int32)
+    cls = np.array([r.world.class_id(e.cls) for e, _ in faces], np.int16)
+    normals = np.concatenate([np.asarray(e.mesh.face_normals, np.float32) for e in r.world.static_entities])
+    colors = np.array([e.color for e, _ in faces], np.float32)
+    lam = r.ambient + (1.0 - r.ambient) * np.abs(normals @ LIGHT_DIR)
+    q = np.clip((lam * _SHADE_LEVELS).astype(np.int32), 0, _SHADE_LEVELS - 1)
+    shade = (q.astype(np.float32) + 0.5) / _SHADE_LEVELS
+    bins = (np.minimum(depth, np.float32(_DEPTH_BINS * _DEPTH_BIN_M - 1e-3)) * np.float32(1 / _DEPTH_BIN_M)).astype(int)
+    depth_c = (bins.astype(np.float32) + 0.5) * _DEPTH_BIN_M
+    att = 1.0 / (1.0 + (depth_c / r.attenuation_m) ** 2)
+    p = np.where(hit, prim, 0)
+    rgb = np.clip(np.round(colors[p] * (shade[p] * att)[:, None]), 0, 255).astype(np.uint8)
+    rgb[~hit] = SKY_RGB
+    return (depth.reshape(H, W), rgb.reshape(H, W, 3), np.where(hit, inst[p], 0).reshape(H, W),
+            np.where(hit, cls[p], 0).astype(np.int16).reshape(H, W))
+
+
+def test_block_wise_render_equals_straightforward_reference_and_keeps_held_frames():
+    b = WorldBuilder("ref", ((-10, -10), (10, 10)))
+    b.add_box("wall", (5.1, 1.0), (0.2, 6.0, 3.0), color="red")
+    b.add_box("box", (2.0, -2.0), (1.0, 1.0, 0.7), color="blue")
+    b.add_box("box", (-3.0, 4.0), (2.0, 0.5, 1.5), color="green")
+    world = b.build()
+    r = Renderer(world)
+    assert r.camera.height % r._block_rows != 0  # several blocks and a partial last one
+    poses = [se2_to_matrix(0.0, 0.0, 0.3), se2_to_matrix(-1.0, 1.0, 2.5)]
+    first = r.render(poses[0])
+    kept = {k: getattr(first, k).copy() for k in ("depth", "rgb", "instance", "class_id")}
+    for T in poses:
+        got = r.render(T)
+        ref = _reference_frame(r, T)
+        for name, want in zip(("depth", "rgb", "instance", "class_id"), ref):
+            arr = getattr(got, name)
+            assert arr.dtype == want.dtype and arr.shape == want.shape, name
+            np.testing.assert_array_equal(arr, want, err_msg=name)
+        np.testing.assert_array_equal(r.render(T, rgb=False, labels=False).depth, ref[0])
+    assert (first.instance > 0).any() and (first.depth == 0).any()  # both hits and sky in view
+    for k, v in kept.items():  # later renders never overwrite a frame the caller still holds
+        np.testing.assert_array_equal(getattr(first, k), v, err_msg=k)
+    o, d = r.rays(poses[1])
+    assert o.shape == d.shape == (r.camera.height * r.camera.width, 3) and o.flags.c_contiguous

@@ -7,15 +7,23 @@ optical z axis (not the ray length), 0 where a ray hits nothing (or drops out un
 Speed: the per-pixel ray directions are precomputed with optical z = 1, so Embree's hit parameter
 ``tfar`` *is* the optical depth; the static scene is built once; walking people are cast as a second
 small scene, only for the pixels inside their projected bounding box. Everything is vectorised numpy.
+
+Per-frame overhead on top of the Embree calls is kept small: the image is cast and shaded in blocks of
+rows (~16k rays, cache-sized); all rays share one origin row (a stride-0 view, nothing to fill); gathers
+use ``np.take(mode="wrap")`` straight into the output images; and those images are recycled between
+frames when the caller no longer holds the previous frame (see :meth:`Renderer._buffer`), which saves
+the page faults of fresh multi-MB allocations. Outputs are bit-identical to a whole-image cast.
 """
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
 
 import numpy as np
 from embreex import rtcore_scene
 from embreex.mesh_construction import TriangleMesh
+from numpy.lib.stride_tricks import as_strided
 
 from dearllava.errors import ConfigError
 from dearllava.geometry.camera import IPLANNER_SIM_CAMERA, PinholeCamera
@@ -28,8 +36,8 @@ LIGHT_DIR = np.array([0.4, 0.3, 0.866], dtype=np.float32) / np.linalg.norm([0.4,
 _SHADE_LEVELS = 32
 _DEPTH_BINS = 128
 _DEPTH_BIN_M = 0.25
-_ORIGIN_BLOCK = 256
 _PER_FACE_LUT_BYTES = 32 * 2**20
+_BLOCK_RAYS = 16384
 _MISS = np.float32(1e37)  # Embree's tfar for rays that hit nothing
 _MISS_TEST = np.float32(1e30)
 
@@ -164,21 +172,44 @@ class Renderer:
         grid = rays.reshape(camera.height, camera.width, 3)
         self._col_u = np.ascontiguousarray(grid[0, :, 0])  # [W] optical x / z per image column
         self._row_v = np.ascontiguousarray(grid[:, 0, 1])  # [H] optical y / z per image row
-        self._tmp = np.empty(len(rays), np.float32)
-        self._lut_row = np.empty(len(rays), np.int32)
-        self._lut_row2 = np.empty(len(rays), np.int32)
         self._n = rays.shape[0]
-        # Origins: every row is the camera centre. Filled block-wise (a broadcast of a contiguous
-        # 256-row tile), which is ~6x faster than broadcasting a 3-vector over N rows.
-        n_blocks = -(-self._n // _ORIGIN_BLOCK)
-        self._origin_buf = np.empty((n_blocks, _ORIGIN_BLOCK * 3), np.float32)
-        self._origins = self._origin_buf.reshape(-1, 3)[: self._n]
-        self._dirs = np.empty((self._n, 3), np.float32)
+        # The image is cast in blocks of whole rows (~16k rays): each block's rays, Embree outputs and
+        # look-ups stay in cache, and Embree's per-call output arrays are small enough to be recycled by
+        # the allocator instead of page-faulted in afresh (one 230k-ray call is ~10% slower than 15 blocks).
+        self._block_rows = max(1, min(camera.height, _BLOCK_RAYS // camera.width))
+        nb = self._block_rows * camera.width
+        self._tmp = np.empty(nb, np.float32)
+        self._lut_row = np.empty(nb, np.int32)
+        self._lut_row2 = np.empty(nb, np.int32)
+        self._miss = np.empty(nb, bool)
+        self._row = np.empty(self._n, np.int32)  # primID per pixel, -1 = no hit (internal scratch)
+        # Origins: every ray starts at the camera centre, so [N, 3] is a stride-0 view of one row (embreex
+        # reads rows through the buffer's strides; it needs a writable buffer, hence as_strided, never
+        # written through).
+        self._origin_row = np.zeros((1, 3), np.float32)
+        self._origins = as_strided(self._origin_row, shape=(self._n, 3), strides=(0, 4), writeable=True)
+        # A block's directions are stored planar ([3, n]: all x, then all y, then all z) so each component
+        # is written in one contiguous pass; embreex reads them through the [n, 3] view's strides.
+        self._dirs_planar = np.empty((3, nb), np.float32)
+        self._buffers: dict[str, np.ndarray] = {}
 
     def _set_face_rows(self, sl, normals) -> None:
         lam = self.ambient + (1.0 - self.ambient) * np.abs(normals @ LIGHT_DIR)
         q = np.clip((lam * _SHADE_LEVELS).astype(np.int32), 0, _SHADE_LEVELS - 1)
         self._face_rows[sl] = (self._color_index[sl] * _SHADE_LEVELS + q) * _DEPTH_BINS
+
+    def _buffer(self, name: str, shape, dtype) -> np.ndarray:
+        """An output array for this frame: last frame's one when nobody else holds it any more, else new.
+
+        A returned image the caller keeps (directly, through a view, or through anything built on its
+        buffer, e.g. ``torch.from_numpy``) holds a reference to the array, so it is never overwritten;
+        when the caller has dropped it, reusing it saves the page faults of a fresh multi-MB allocation.
+        """
+        buf = self._buffers.get(name)
+        # References: the dict entry, the local ``buf`` and getrefcount's argument.
+        if buf is None or sys.getrefcount(buf) > 3:
+            buf = self._buffers[name] = np.empty(shape, dtype)
+        return buf
 
     def T_world_camera(self, T_world_base) -> np.ndarray:
         return np.asarray(T_world_base, dtype=float) @ self.T_base_camera
@@ -207,59 +238,111 @@ class Renderer:
             return np.zeros(0, np.int64)
         return np.unique(np.concatenate(sel))
 
+    def _block_dirs(self, R, h0: int, h1: int) -> np.ndarray:
+        """World-frame ray directions [n, 3] float32 of image rows h0:h1 (optical z = 1), for rotation R."""
+        W = self.camera.width
+        d3 = self._dirs_planar[:, : (h1 - h0) * W].reshape(3, h1 - h0, W)
+        # dirs = R @ [u, v, 1] per pixel. u depends only on the image column and v only on the row, so
+        # each component is an outer sum a[h] + b[w]: one broadcast add per component. (np.matmul goes
+        # through multi-threaded BLAS, ~100x slower when the CPU is shared with other processes.)
+        for k in range(3):
+            np.add((self._row_v[h0:h1] * R[k, 1] + R[k, 2])[:, None], (self._col_u * R[k, 0])[None, :],
+                   out=d3[k])
+        return d3.reshape(3, -1).T
+
+    def _pixel_dirs(self, R, pix) -> np.ndarray:
+        """Contiguous world-frame directions [len(pix), 3] float32 of flat pixel indices ``pix``: the same
+        float32 operations, in the same order, as :meth:`_block_dirs` (so the same bits)."""
+        v, u = self._row_v[pix // self.camera.width], self._col_u[pix % self.camera.width]
+        return np.stack([(v * R[k, 1] + R[k, 2]) + u * R[k, 0] for k in range(3)], axis=1)
+
+    def rays(self, T_world_base) -> tuple[np.ndarray, np.ndarray]:
+        """The rays :meth:`render` casts from the robot pose ``T_world_base``: contiguous float32
+        ``(origins [N, 3], directions [N, 3])`` in the world frame (metres; directions have optical z = 1),
+        pixel order row-major (N = height * width)."""
+        T_wc = self.T_world_camera(T_world_base)
+        R = T_wc[:3, :3].astype(np.float32)
+        dirs = np.concatenate([self._block_dirs(R, h0, min(h0 + self._block_rows, self.camera.height))
+                               for h0 in range(0, self.camera.height, self._block_rows)])
+        return np.ascontiguousarray(np.broadcast_to(T_wc[:3, 3].astype(np.float32), dirs.shape)), dirs
+
     def render(self, T_world_base, time_s: float = 0.0, rgb: bool = True, labels: bool = True) -> Frame:
         """Render the view from the robot pose ``T_world_base`` (4x4, world frame) at ``time_s`` seconds.
 
         Returns a :class:`Frame`; ``rgb=False`` / ``labels=False`` skip those images (faster).
         """
         T_wc = self.T_world_camera(T_world_base)
-        # dirs = R @ [u, v, 1] per pixel. u depends only on the image column and v only on the row, so
-        # each output component is an outer sum a[w] + b[h]: one broadcast add per component. (np.matmul
-        # goes through multi-threaded BLAS, ~100x slower when the CPU is shared with other processes.)
         R = T_wc[:3, :3].astype(np.float32)
-        d3 = self._dirs.reshape(self.camera.height, self.camera.width, 3)
-        for k in range(3):
-            np.add((self._row_v * R[k, 1] + R[k, 2])[:, None], (self._col_u * R[k, 0])[None, :], out=d3[:, :, k])
-        self._origin_buf[:] = np.tile(T_wc[:3, 3].astype(np.float32), _ORIGIN_BLOCK)
-        depth_only = not (rgb or labels)
-        if self._scene is None:
-            t, row = np.full(self._n, _MISS, np.float32), np.full(self._n, -1, np.int32)
-        elif depth_only:  # Embree's DISTANCE query: tfar only, cheaper than a full hit record
-            t, row = self._scene.run(self._origins, self._dirs, query="DISTANCE"), None
-        else:
-            res = self._scene.run(self._origins, self._dirs, output=1)
-            t, row = res["tfar"], res["primID"]
-        if self._dynamic:
-            t, row = self._cast_dynamic(T_wc, time_s, t, row)
+        self._origin_row[0] = T_wc[:3, 3]
         H, W = self.camera.height, self.camera.width
-        if depth_only:
-            t[t >= _MISS_TEST] = 0.0  # in place: Embree returns a fresh array (dynamic casts copy)
-            depth = t.reshape(H, W)
-            return Frame(depth=self.noise.apply(depth) if self.noise is not None else depth)
-        t[row < 0] = 0.0  # in place: Embree returns a fresh array (dynamic casts copy)
-        depth = t.reshape(H, W)
-        if self.noise is not None:
-            depth = self.noise.apply(depth)
-        frame = Frame(depth=depth)
-        # np.take is several times faster than fancy indexing for these gathers; row -1 = "no hit".
+        depth_only = not (rgb or labels)
+        # Embree writes the hit distances into the array passed as ``dists`` (its initial tfar).
+        t = self._buffer("depth", self._n, np.float32)
+        t.fill(_MISS)
+        row = None if depth_only else self._row
+        out = {}
         if labels:
-            frame.instance = np.take(self._instance, row).reshape(H, W)
-            frame.class_id = np.take(self._class_id, row).reshape(H, W)
+            out["instance"] = self._buffer("instance", self._n, np.int32)
+            out["class_id"] = self._buffer("class_id", self._n, np.int16)
         if rgb:
-            # LUT row = face block start + depth bin; scratch buffers avoid per-frame temporaries.
-            np.minimum(t, np.float32(_DEPTH_BINS * _DEPTH_BIN_M - 1e-3), out=self._tmp)
-            np.multiply(self._tmp, np.float32(1.0 / _DEPTH_BIN_M), out=self._lut_row, casting="unsafe")
-            if self._per_face:  # row -1 (no hit) wraps to the last block = sky
-                np.multiply(row, _DEPTH_BINS, out=self._lut_row2)
-                self._lut_row += self._lut_row2
-                frame.rgb = np.take(self._face_lut, self._lut_row, axis=0).reshape(H, W, 3)
-            else:
-                np.take(self._face_rows, row, out=self._lut_row2)
-                self._lut_row += self._lut_row2
-                frame.rgb = np.take(self._lut, self._lut_row, axis=0).reshape(H, W, 3)
+            out["rgb"] = self._buffer("rgb", (self._n, 3), np.uint8)
+        if row is not None and self._scene is None:
+            row.fill(-1)
+        blocks = [slice(h0 * W, min(h0 + self._block_rows, H) * W) for h0 in range(0, H, self._block_rows)]
+        for sl in blocks:
+            if self._scene is not None:
+                o, d = self._origins[sl], self._block_dirs(R, sl.start // W, sl.stop // W)
+                if depth_only:  # Embree's DISTANCE query: tfar only, cheaper than a full hit record
+                    self._scene.run(o, d, dists=t[sl], query="DISTANCE")
+                else:
+                    row[sl] = self._scene.run(o, d, dists=t[sl], output=1)["primID"]
+            if not self._dynamic:  # finish the block while its data is in cache
+                self._shade(sl, t, row, out)
+        if self._dynamic:
+            t, row = self._cast_dynamic(T_wc, R, time_s, t, row)
+            for sl in blocks:
+                self._shade(sl, t, row, out)
+        depth = t.reshape(H, W)
+        frame = Frame(depth=self.noise.apply(depth) if self.noise is not None else depth)
+        if labels:
+            frame.instance, frame.class_id = out["instance"].reshape(H, W), out["class_id"].reshape(H, W)
+        if rgb:
+            frame.rgb = out["rgb"].reshape(H, W, 3)
         return frame
 
-    def _cast_dynamic(self, T_wc, time_s, t, row):
+    def _shade(self, sl: slice, t, row, out: dict) -> None:
+        """For the pixels ``sl``: zero the depth of misses (in place) and fill the requested ``out`` images."""
+        n = sl.stop - sl.start
+        miss, tb = self._miss[:n], t[sl]
+        if row is None:
+            np.greater_equal(tb, _MISS_TEST, out=miss)
+        else:
+            rb = row[sl]
+            np.less(rb, 0, out=miss)
+        np.copyto(tb, np.float32(0.0), where=miss)
+        # np.take is several times faster than fancy indexing for these gathers; row -1 = "no hit" (the
+        # last table row). mode="wrap" maps -1 the same way as the default and lets take write straight
+        # into ``out`` (mode="raise" gathers into a temporary first); rows are always in [-1, table size).
+        if "instance" in out:
+            np.take(self._instance, rb, out=out["instance"][sl], mode="wrap")
+            np.take(self._class_id, rb, out=out["class_id"][sl], mode="wrap")
+        if "rgb" in out:
+            # LUT row = face block start + depth bin; scratch buffers avoid per-frame temporaries.
+            lut_row, lut_row2, tmp = self._lut_row[:n], self._lut_row2[:n], self._tmp[:n]
+            np.minimum(tb, np.float32(_DEPTH_BINS * _DEPTH_BIN_M - 1e-3), out=tmp)
+            np.multiply(tmp, np.float32(1.0 / _DEPTH_BIN_M), out=lut_row, casting="unsafe")
+            if self._per_face:  # row -1 (no hit) wraps to the last block = sky
+                np.multiply(rb, _DEPTH_BINS, out=lut_row2)
+                lut = self._face_lut
+            else:
+                np.take(self._face_rows, rb, out=lut_row2, mode="wrap")
+                lut = self._lut
+            lut_row += lut_row2
+            np.take(lut, lut_row, axis=0, out=out["rgb"][sl], mode="wrap")
+
+    def _cast_dynamic(self, T_wc, R, time_s, t, row):
+        """Cast the walking people (a small scene per frame) for the pixels their boxes cover; merge the
+        closer hits into ``t`` / ``row`` (in place: both are this frame's buffers)."""
         meshes = [e.mesh_at(time_s) for e in self._dynamic]
         tri = np.concatenate([np.asarray(m.vertices, np.float32)[np.asarray(m.faces)] for m in meshes])
         sl = slice(self._n_static, self._n_faces)
@@ -271,16 +354,14 @@ class Renderer:
         if len(pix) == 0:
             return t, row
         scene = _scene(tri)
-        o, d = np.ascontiguousarray(self._origins[pix]), np.ascontiguousarray(self._dirs[pix])
+        o, d = np.ascontiguousarray(self._origins[pix]), self._pixel_dirs(R, pix)
         if row is None:  # depth only
             td = scene.run(o, d, query="DISTANCE")
-            t = t.copy()
             t[pix] = np.minimum(t[pix], td)
             return t, None
         r = scene.run(o, d, output=1)
         closer = (r["primID"] >= 0) & ((row[pix] < 0) | (r["tfar"] < t[pix]))
         if closer.any():
-            t, row = t.copy(), row.copy()
             t[pix[closer]] = r["tfar"][closer]
             row[pix[closer]] = self._n_static + r["primID"][closer]
         return t, row
