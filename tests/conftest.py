@@ -5,6 +5,8 @@
   map) made by :func:`dearllava.data.synthetic.write_synthetic_env`; the odometry is
   :func:`dearllava.data.synthetic.synthetic_odometry` (8).
 * ``iplanner_env_factory(name, **kwargs)``: writes more such folders under the test's tmp dir.
+* ``tiny_backbone_dir`` / ``tiny_backbone``: the shipped tiny LLaVA-NeXT (built into a temp dir if
+  the asset is absent) and a fresh :class:`~dearllava.models.vlm.backbone.VLMBackbone` on it.
 """
 
 from __future__ import annotations
@@ -25,3 +27,25 @@ def iplanner_env_factory(tmp_path):
 @pytest.fixture
 def iplanner_env_dir(iplanner_env_factory):
     return iplanner_env_factory("env0")
+
+
+@pytest.fixture(scope="session")
+def tiny_backbone_dir(tmp_path_factory):
+    from dearllava.models.vlm.tiny import build_tiny_backbone, tiny_asset_dir
+
+    d = tiny_asset_dir()
+    if (d / "config.json").is_file():
+        return d
+    return build_tiny_backbone(tmp_path_factory.mktemp("tiny-llava-next"))
+
+
+@pytest.fixture
+def tiny_backbone(tiny_backbone_dir):
+    """A fresh VLMBackbone on the tiny LLaVA-NeXT (no adapters yet)."""
+    from transformers import AutoProcessor, LlavaNextForConditionalGeneration
+
+    from dearllava.models.vlm.backbone import VLMBackbone
+
+    model = LlavaNextForConditionalGeneration.from_pretrained(tiny_backbone_dir).eval()
+    processor = AutoProcessor.from_pretrained(tiny_backbone_dir)
+    return VLMBackbone(model, processor, "tiny")
