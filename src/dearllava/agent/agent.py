@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from dearllava.errors import ConfigError, GroundingError
+from dearllava.errors import ConfigError, GroundingError, UnreachableGoalError
 from dearllava.models.grounding.adapter import GROUNDING_ADAPTER
 from dearllava.models.grounding.answer import GroundingAnswer
 from dearllava.models.grounding.inference import GenerationConfig, Grounder
@@ -235,7 +235,15 @@ class Agent:
         self.use(PLANNING_ADAPTER)
         planner = GroundedPlanner(self, q, first.goal.goal_world, observations.camera,
                                   observations.renderer.T_base_camera, self.config.reground_every_m)
-        episode = run_episode(env, s0, first.goal.goal_world, planner, robot, episode_config,
+        goal_world = first.goal.goal_world
+        try:
+            shortest_m = env.shortest_path(s0.as_array()[:2], goal_world[:2], robot.geodesic_radius)
+        except UnreachableGoalError:
+            # The grounded goal is the target itself (a person, an object), so it usually lies inside its
+            # own inflated footprint; success is "within 0.8 m of it". The time budget then uses the
+            # straight-line distance (no SPL is reported for agent runs).
+            shortest_m = float(np.hypot(*(np.asarray(goal_world[:2]) - s0.as_array()[:2])))
+        episode = run_episode(env, s0, goal_world, planner, robot, episode_config, shortest_m=shortest_m,
                               observations=observations, seed=seed, record_frames=record_frames,
                               progress=progress)
         groundings.extend(planner.regroundings)
