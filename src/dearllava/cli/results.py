@@ -13,6 +13,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, default=Path("docs/RESULTS.md"), help="Markdown file to write")
     p.add_argument("--figures", type=Path, default=Path("docs/results"),
                    help="folder the bird's-eye PNGs are copied to (default docs/results)")
+    p.add_argument("--notes", type=Path, default=Path("docs/results_notes.md"),
+                   help="hand-written analysis inserted after the targets (default docs/results_notes.md)")
     p.set_defaults(func=run)
 
 
@@ -20,6 +22,6 @@ def run(args) -> int:
     from dearllava.eval.tables import write_results
 
     cmd = f"dearllava results --runs {args.runs} --out {args.out} --figures {args.figures}"
-    write_results(args.runs, args.out, args.figures, command=cmd)
+    write_results(args.runs, args.out, args.figures, command=cmd, notes=args.notes)
     print(f"wrote {args.out}")
     return 0
