@@ -23,7 +23,7 @@ class NavigationRun:
 
 def navigate_once(world: str, query: str, out_dir, start=None, checkpoint=None, robot: str = "hunter",
                   reground_every_m: float | None = None, seed: int = 0, device: str = "cpu",
-                  image_scale: float = 0.5, progress: bool = False) -> NavigationRun:
+                  image_scale: float = 0.5, progress: bool = False, target_id: int | None = None) -> NavigationRun:
     """Ground ``query`` in ``world`` (built-in ``name:seed`` or a folder) and drive there; write a trace.
 
     Args:
@@ -32,6 +32,7 @@ def navigate_once(world: str, query: str, out_dir, start=None, checkpoint=None, 
         checkpoint: folder with ``planning/`` and ``grounding/`` (None: the shipped checkpoints).
         robot: ``"hunter"`` (Hunter SE, Ackermann) or ``"point"``.
         image_scale: camera resolution as a fraction of 640x360 (the shipped adapters were trained at 0.5).
+        target_id: the entity the query means, when the query names several (for the I indicator).
     """
     from dearllava.agent.agent import Agent, AgentConfig
     from dearllava.agent.checkpoints import resolve_checkpoints
@@ -49,6 +50,8 @@ def navigate_once(world: str, query: str, out_dir, start=None, checkpoint=None, 
     env = EvalWorld(open_world(world), spec=world)
     targets = resolve_target(env.world, query)
     target = targets[0] if len(targets) == 1 else None
+    if target_id is not None:
+        target = env.world.entity(int(target_id))
     if start is None:
         if target is None:
             raise ConfigError(f"a start pose is needed: the query {query!r} does not name exactly one entity of "

@@ -10,8 +10,16 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-DEMO_WORLD = "campus:1000"
-DEMO_QUERY = "injured person"
+from dearllava.cli.navigate import _start
+
+# Trial 7 of the `realworld` suite (last-mile delivery): an unseen office world (seed >= 1000) with two
+# people at desks; the start looks at entity 30. With the shipped tiny adapters the agent grounds a box,
+# projects it to a goal and drives there collision-free, but the box misses the person (I is false):
+# grounding is at chance level at tiny scale (docs/RESULTS.md, docs/grounding.md).
+DEMO_WORLD = "office:1005"
+DEMO_QUERY = "person sitting at the desk"
+DEMO_START = (0.8297, 3.7361, 0.9385)  # world frame x, y (m), yaw (rad)
+DEMO_TARGET = 30
 
 
 def register(subparsers) -> None:
@@ -19,6 +27,9 @@ def register(subparsers) -> None:
                               description=__doc__.split("\n\n")[1])
     p.add_argument("--world", default=DEMO_WORLD, help=f"built-in NAME:SEED or a world folder ({DEMO_WORLD})")
     p.add_argument("--query", default=DEMO_QUERY, help=f'the target in words ("{DEMO_QUERY}")')
+    p.add_argument("--start", type=_start, default=None,
+                   help="start pose X,Y,YAW (world frame); default: the demo's own start with the default "
+                        "world and query, otherwise a free pose that sees the target")
     p.add_argument("--robot", choices=("hunter", "point"), default="hunter", help="robot model (Hunter SE)")
     p.add_argument("--seed", type=int, default=0, help="seed of the start pose")
     p.add_argument("--checkpoint", type=Path, default=None, help="planning/ + grounding/ folder (shipped)")
@@ -30,10 +41,16 @@ def run(args) -> int:
     from dearllava.agent.navigate import navigate_once
     from dearllava.cli.navigate import print_run
 
+    start, target_id = args.start, None
+    if args.world == DEMO_WORLD and args.query == DEMO_QUERY:
+        target_id = DEMO_TARGET
+        if start is None:
+            start = DEMO_START
+
     tic = time.perf_counter()
     print(f"[demo] world {args.world}, query {args.query!r}: loading the backbone and both adapters ...", flush=True)
-    run_ = navigate_once(args.world, args.query, args.out, checkpoint=args.checkpoint, robot=args.robot,
-                         seed=args.seed, progress=True)
+    run_ = navigate_once(args.world, args.query, args.out, start=start, checkpoint=args.checkpoint, robot=args.robot,
+                         seed=args.seed, progress=True, target_id=target_id)
     g = run_.result.groundings[0] if run_.result.groundings else None
     if g is not None:
         print(f"[demo] grounding answer: {g.answer.raw!r} -> {g.status}", flush=True)
