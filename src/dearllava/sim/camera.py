@@ -192,6 +192,7 @@ class Renderer:
         # is written in one contiguous pass; embreex reads them through the [n, 3] view's strides.
         self._dirs_planar = np.empty((3, nb), np.float32)
         self._buffers: dict[str, np.ndarray] = {}
+        self._free_refs: int | None = None
 
     def _set_face_rows(self, sl, normals) -> None:
         lam = self.ambient + (1.0 - self.ambient) * np.abs(normals @ LIGHT_DIR)
@@ -204,12 +205,22 @@ class Renderer:
         A returned image the caller keeps (directly, through a view, or through anything built on its
         buffer, e.g. ``torch.from_numpy``) holds a reference to the array, so it is never overwritten;
         when the caller has dropped it, reusing it saves the page faults of a fresh multi-MB allocation.
+        How many references "only this cache" amounts to depends on the interpreter (e.g. how locals
+        and call arguments are counted), so it is calibrated once on a probe array held by the cache
+        alone and measured through the same function (:meth:`_cached_refs`).
         """
+        if self._free_refs is None:
+            self._buffers["_probe"] = np.empty(1)
+            self._free_refs = self._cached_refs("_probe")
+            del self._buffers["_probe"]
         buf = self._buffers.get(name)
-        # References: the dict entry, the local ``buf`` and getrefcount's argument.
-        if buf is None or sys.getrefcount(buf) > 3:
+        if buf is None or self._cached_refs(name) > self._free_refs:
             buf = self._buffers[name] = np.empty(shape, dtype)
         return buf
+
+    def _cached_refs(self, name: str) -> int:
+        buf = self._buffers[name]
+        return sys.getrefcount(buf)
 
     def T_world_camera(self, T_world_base) -> np.ndarray:
         return np.asarray(T_world_base, dtype=float) @ self.T_base_camera
