@@ -45,7 +45,14 @@ grounding() {
       campus:3 campus:4 indoor:1 indoor:2 indoor:3 warehouse:1 forest:1 maze:1 \
       --val-worlds office:900 campus:900 indoor:900 --out "$data" --views 100 --size 320 180 --seed 0
   [ -d "$RUNS/train/grounding/best" ] || "$DL" train --planner grounding --data "$data/train" --val-data "$data/val" \
-      --out "$RUNS/train/grounding" --epochs "${GROUNDING_EPOCHS:-6}" --batch-size 8 --lr 1e-3 --num-workers 0 --seed 0
+      --out "$RUNS/train/grounding" --epochs 40 --batch-size 8 --lr 1e-3 --patience 4 --max-minutes 36 --seed 0 --cpu
+}
+
+checkpoints() {  # the agent's checkpoint root: planning = the VLM run's final weights, grounding = best epoch
+  rm -rf "$RUNS/checkpoints" && mkdir -p "$RUNS/checkpoints"
+  cp -r "$RUNS/train/vlm/last" "$RUNS/checkpoints/planning" && rm -f "$RUNS/checkpoints/planning/trainer_state.pt"
+  cp -r "$RUNS/train/grounding/best" "$RUNS/checkpoints/grounding"
+  echo "[checkpoints] $RUNS/checkpoints (copy to src/dearllava/assets/checkpoints to ship them)"
 }
 
 eval_paper() {
@@ -61,11 +68,11 @@ eval_paper() {
 }
 
 eval_realworld() {
-  "$DL" navigate --suite realworld --checkpoint "$RUNS/checkpoints" --out "$RUNS/eval/realworld"
+  "$DL" navigate --suite realworld --checkpoint "$RUNS/checkpoints" --traces --out "$RUNS/eval/realworld"
 }
 
 results() { "$DL" results --runs "$RUNS" --out docs/RESULTS.md --figures docs/results; }
 
 steps=("$@")
-[ ${#steps[@]} -gt 0 ] || steps=(collect train_iplanner train_vlm train_vlm_mean train_vlm_rgb grounding eval_paper eval_realworld results)
+[ ${#steps[@]} -gt 0 ] || steps=(collect train_iplanner train_vlm train_vlm_mean train_vlm_rgb grounding checkpoints eval_paper eval_realworld results)
 for s in "${steps[@]}"; do echo "== $s"; "$s"; done
