@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # CPU-scale reproduction of the paper's experiments; docs/REPRODUCE.md explains every step.
 #   bash scripts/reproduce_cpu.sh                 # all steps, in order
-#   bash scripts/reproduce_cpu.sh train_vlm eval  # some steps
+#   bash scripts/reproduce_cpu.sh train_vlm eval_paper  # some steps (names: see the last lines)
 # Outputs go to $RUNS (default runs/cpu). Steps skip work whose outputs exist; training resumes.
 set -euo pipefail
 cd "$(dirname "$0")/.."
