@@ -32,6 +32,7 @@ ROW_NAMES = {
     "vlm": "Ours (attention pooling, depth)",
     "vlm-mean": "Ours* (mean pooling)",
     "vlm-rgb": "Ours (RGB)",
+    "vlm-2x": "Ours, twice the budget (24,000 samples; extra)",
     "oracle": "oracle (geodesic, upper reference)",
     "straight": "straight (lower reference)",
 }
@@ -218,7 +219,8 @@ def write_results(runs: Path, out_md: Path, figures: Path | None = None, command
     if notes is not None and Path(notes).is_file():
         parts += [Path(notes).read_text(encoding="utf-8").strip(), ""]
     parts += ["## SPL on the `paper` suite (168 episodes: 2 indoor + 2 forest scenarios, 42 goals each)", "",
-              spl_table(paper, ("iplanner", "vlm", "vlm-mean", "oracle", "straight"),
+              spl_table(paper, ("iplanner", "vlm", "vlm-mean", *(("vlm-2x",) if "vlm-2x" in paper else ()),
+                                "oracle", "straight"),
                         {k: PAPER_SPL[k] for k in ("iplanner", "vlm", "vlm-mean")}), "",
               "Paper rows (italic) are the paper's figures on its own simulator and 7B model, for reading only.", ""]
     ratio = ratio_to_iplanner(paper, "vlm")
