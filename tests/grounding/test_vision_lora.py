@@ -111,10 +111,15 @@ def test_planning_is_bit_identical_after_adding_and_training_grounding_with_visi
     feats_before = _vision_features(bb, rgb)
     weights_before = _vision_base_weights(bb)
 
-    add_grounding_adapter(bb, GroundingAdapterConfig(vision_lora=True, train_vision_positions=True))
+    add_grounding_adapter(bb, GroundingAdapterConfig(vision_lora=True, train_vision_positions=True, position_code=True))
+    from dearllava.models.grounding.position import position_code
+
+    code = position_code(bb, GROUNDING_ADAPTER)  # the image-wide position code is on and trained
+    code_before = code.proj.weight.detach().clone()
     hist = train_grounding(bb, _data(), None, GroundingTrainConfig(epochs=1, batch_size=2, lr=0.05, coord_sigma=2.0,
                                                                    vision_lr_scale=3.0))
     assert hist.steps == 2
+    assert (code.proj.weight - code_before).abs().max() > 1e-3
     feats_grounding = _vision_features(bb, rgb)  # grounding active: its vision LoRA changes the features
     assert (feats_grounding - feats_before).abs().max() > 1e-3
 

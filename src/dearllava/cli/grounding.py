@@ -20,9 +20,9 @@ import json
 from pathlib import Path
 
 #: Defaults of the tiny-scale options on the ``tiny`` backbone (off / neutral on any other backbone).
-TINY_DEFAULTS = {"vision_lora": True, "coord_sigma": 2.0, "vision_lr_scale": 3.0, "curriculum_epochs": 1,
+TINY_DEFAULTS = {"vision_lora": True, "position_code": False, "coord_sigma": 2.0, "vision_lr_scale": 3.0, "curriculum_epochs": 1,
                  "lr_patience": 1}
-NEUTRAL_DEFAULTS = {"vision_lora": False, "coord_sigma": 0.0, "vision_lr_scale": 1.0, "curriculum_epochs": 0,
+NEUTRAL_DEFAULTS = {"vision_lora": False, "position_code": False, "coord_sigma": 0.0, "vision_lr_scale": 1.0, "curriculum_epochs": 0,
                     "lr_patience": None}
 
 
@@ -37,6 +37,9 @@ def add_train_arguments(group) -> None:
     group.add_argument("--vision-lora", action=argparse.BooleanOptionalAction, default=None,
                        help="grounding: LoRA also on the vision tower (q/k/v/out, fc1/fc2) and a per-adapter copy of "
                             "its position embedding; off while planning (default: on for the tiny backbone)")
+    group.add_argument("--position-code", action=argparse.BooleanOptionalAction, default=None,
+                       help="grounding: add a learned image-wide (x, y) position code to the image features, only "
+                            "while grounding is active (default: off; opt-in, it did not help in its one CPU run)")
     group.add_argument("--coord-sigma", type=float, default=None,
                        help="grounding: Gaussian target width over coordinate tokens, in steps of 0.01; 0 = one-hot "
                             "(default: 2 for the tiny backbone, else 0)")
@@ -74,7 +77,8 @@ def run_train(args: argparse.Namespace) -> int:
         a["targets"] = tuple(t.strip() for t in str(args.lora_targets).split(",") if t.strip())
     adapter = GroundingAdapterConfig(train_projector=not args.no_train_projector,
                                      train_output_head=not args.no_train_output_head,
-                                     vision_lora=opts["vision_lora"], train_vision_positions=opts["vision_lora"], **a)
+                                     vision_lora=opts["vision_lora"], train_vision_positions=opts["vision_lora"],
+                                     position_code=opts["position_code"], **a)
     train = GroundingTrainConfig(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
                                  weight_decay=args.weight_decay, patience=args.patience,
                                  max_steps=args.max_steps, seed=args.seed, coord_sigma=opts["coord_sigma"],

@@ -24,6 +24,11 @@ Only the layers that feed the selected features are adapted (``vision_feature_la
 embedding. Why: the random position embedding has std 0.02 against patch embeddings of std ~0.5, so
 where a patch lies in its tile is nearly invisible in the features; a box needs exactly that.
 
+``position_code``: a learned projection of a fixed image-wide (x, y) sin/cos code, added to the
+projector's output for every image token while ``grounding`` is active (:mod:`.position`). Why: the
+grid tiles share one position embedding, so a tile token does not say which tile it comes from.
+Off by default (opt-in ``--position-code``): its one 22-minute CPU run did not localise better.
+
 ``train_projector``: the multimodal projector as a per-adapter copy (the random projector is not
 aligned with the language model). ``train_output_head``: likewise ``lm_head``. Why: the tiny
 backbone's frozen, randomly initialised ``lm_head`` (std 0.02 on a 128-wide, RMS-normalised hidden
@@ -100,6 +105,9 @@ class GroundingAdapterConfig:
         train_vision_positions: per-adapter copy of the vision position embedding (True).
         train_projector: also train the multimodal projector as a per-adapter copy (True).
         train_output_head: also train ``lm_head`` as a per-adapter copy (True).
+        position_code: add the grounding-owned image-wide position code to the image features
+            (:mod:`.position`; False: opt-in, it did not help in its one 22-minute CPU run, see
+            docs/grounding.md). position_freqs: its sin/cos octaves (6).
     """
 
     r: int = 16
@@ -111,6 +119,8 @@ class GroundingAdapterConfig:
     train_vision_positions: bool = True
     train_projector: bool = True
     train_output_head: bool = True
+    position_code: bool = False
+    position_freqs: int = 6
 
     def __post_init__(self) -> None:
         self.targets = tuple(self.targets)
@@ -164,3 +174,7 @@ def add_grounding_adapter(backbone, config: GroundingAdapterConfig = GroundingAd
     """Add a fresh ``name`` LoRA to ``backbone`` (a VLMBackbone) and activate it (vision LoRA on
     while it is active, if configured). The model keeps its train/eval mode (``VLMBackbone.add_lora``)."""
     backbone.add_lora(name, peft_config=config.lora_config(backbone.model))
+    if config.position_code:
+        from dearllava.models.grounding.position import PositionCodeConfig, attach_position_code
+
+        attach_position_code(backbone, name, PositionCodeConfig(config.position_freqs))

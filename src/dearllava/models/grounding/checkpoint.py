@@ -5,6 +5,7 @@ Layout of ``<dir>``::
     config.json                {"planner": "grounding", "backbone": "tiny", "adapter": {...}, ...}
     adapter_config.json        peft LoraConfig of the adapter
     adapter_model.safetensors  LoRA (and, with train_projector, the projector copy) weights
+    position_code.safetensors  the adapter's image-wide position code (optional, :mod:`.position`)
     metrics.json               held-out metrics of the training run (optional)
 
 The backbone is not stored: ``config.json["backbone"]`` names it for
@@ -28,6 +29,16 @@ def save_grounding_checkpoint(backbone, out_dir, extra: dict | None = None, adap
     out = Path(out_dir)
     backbone.save_lora(adapter, out)
     cfg = {"planner": "grounding", "adapter_name": adapter, "backbone": backbone.name, **(extra or {})}
+    from dearllava.models.grounding.position import POSITION_FILE, position_code
+
+    code = position_code(backbone, adapter)
+    if code is not None:
+        from safetensors.torch import save_file
+
+        save_file({k: v.detach().cpu().contiguous() for k, v in code.state_dict().items()}, str(out / POSITION_FILE))
+        cfg["position_code"] = code.config.to_dict()
+    elif (out / POSITION_FILE).exists():
+        (out / POSITION_FILE).unlink()
     (out / CONFIG_FILE).write_text(json.dumps(cfg, indent=2) + "\n")
     return out
 
@@ -70,4 +81,17 @@ def load_grounding_checkpoint(backbone, ckpt_dir, adapter: str = GROUNDING_ADAPT
     if want is not None and want != backbone.name:
         raise CheckpointError(f"{ckpt_dir}: grounding adapter trained on backbone {want!r}, not {backbone.name!r}")
     backbone.load_lora(adapter, ckpt_dir)
+    if "position_code" in cfg:
+        from safetensors.torch import load_file
+
+        from dearllava.models.grounding.position import POSITION_FILE, PositionCodeConfig, attach_position_code
+
+        path = ckpt_dir / POSITION_FILE
+        if not path.is_file():
+            raise CheckpointError(f"{ckpt_dir}: config.json names a position code but {POSITION_FILE} is missing")
+        module = attach_position_code(backbone, adapter, PositionCodeConfig(**cfg["position_code"]))
+        try:
+            module.load_state_dict(load_file(str(path), device=str(next(module.parameters()).device)))
+        except RuntimeError as exc:
+            raise CheckpointError(f"{path}: does not fit the position code ({exc})") from None
     return cfg
