@@ -8,7 +8,6 @@ iPlanner checkpoint never imports transformers). Add one with :func:`register_pl
 
 from __future__ import annotations
 
-import importlib
 import json
 import os
 from collections.abc import Callable
@@ -17,7 +16,8 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from dearllava.errors import CheckpointError, ConfigError
+from dearllava.errors import CheckpointError
+from dearllava.lazy import resolve_registered
 
 Loader = Callable[[Path, str | torch.device], nn.Module]
 
@@ -33,17 +33,7 @@ def register_planner_loader(name: str, loader: str | Loader) -> None:
 
 
 def _resolve(name: str) -> Loader:
-    if name not in PLANNER_LOADERS:
-        raise ConfigError(f"unknown planner {name!r} (known: {', '.join(sorted(PLANNER_LOADERS))})")
-    loader = PLANNER_LOADERS[name]
-    if isinstance(loader, str):
-        module_name, _, func = loader.partition(":")
-        try:
-            loader = getattr(importlib.import_module(module_name), func)
-        except (ImportError, AttributeError) as exc:
-            raise ConfigError(f"planner {name!r}: loader {PLANNER_LOADERS[name]!r} is not available ({exc})") from None
-        PLANNER_LOADERS[name] = loader
-    return loader
+    return resolve_registered(PLANNER_LOADERS, name)
 
 
 def checkpoint_planner_name(directory: str | os.PathLike) -> str:

@@ -9,13 +9,12 @@ image size); it may be None.
 
 from __future__ import annotations
 
-import importlib
 from collections.abc import Callable, Mapping
 from typing import Any
 
 from torch import nn
 
-from dearllava.errors import ConfigError
+from dearllava.lazy import resolve_registered
 
 Builder = Callable[[Mapping[str, Any], Any], nn.Module]
 
@@ -47,14 +46,5 @@ def register_model_builder(name: str, builder: str | Builder) -> None:
 
 def build_planner_model(name: str, options: Mapping[str, Any] | None = None, dataset=None) -> nn.Module:
     """A freshly initialised trainable planner ``name`` (see module doc)."""
-    if name not in MODEL_BUILDERS:
-        raise ConfigError(f"unknown planner {name!r} (known: {', '.join(sorted(MODEL_BUILDERS))})")
-    builder = MODEL_BUILDERS[name]
-    if isinstance(builder, str):
-        module_name, _, func = builder.partition(":")
-        try:
-            builder = getattr(importlib.import_module(module_name), func)
-        except (ImportError, AttributeError) as exc:
-            raise ConfigError(f"planner {name!r} is not available ({exc})") from None
-        MODEL_BUILDERS[name] = builder
+    builder = resolve_registered(MODEL_BUILDERS, name)
     return builder(dict(options or {}), dataset)
