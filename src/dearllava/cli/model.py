@@ -2,6 +2,7 @@
 
 dearllava model info --backbone llava-v1.6-vicuna-7b|tiny [--json] [--height 360 --width 640]
 dearllava model build-tiny --out DIR [--seed 0]
+dearllava model pretrain-tiny --out DIR [--worlds office:1 ...] [--views 200] [--minutes 6]
 """
 
 from __future__ import annotations
@@ -37,7 +38,28 @@ def register(subparsers) -> None:
     build.add_argument("--seed", type=int, default=0, help="torch seed of the random initialisation (0)")
     build.set_defaults(func=run_build_tiny)
 
+    pre = sub.add_parser(
+        "pretrain-tiny",
+        help="pretrain the tiny backbone's vision tower on simulator class/colour labels (a backbone folder)",
+    )
+    pre.add_argument("--out", required=True, help="output backbone folder (use it as --backbone OUT)")
+    pre.add_argument("--backbone", default="tiny", help="backbone to start from (tiny)")
+    pre.add_argument("--worlds", nargs="+", default=list(PRETRAIN_WORLDS),
+                     help="built-in worlds NAME:SEED to render (the grounding training worlds)")
+    pre.add_argument("--views", type=int, default=200, help="labelled views per world (200)")
+    pre.add_argument("--size", type=int, nargs=2, default=(320, 180), metavar=("W", "H"),
+                     help="render size in pixels (320 180)")
+    pre.add_argument("--minutes", type=float, default=6.0, help="training wall-clock budget in minutes (6)")
+    pre.add_argument("--max-steps", type=int, default=None, help="optional step cap")
+    pre.add_argument("--seed", type=int, default=0)
+    pre.set_defaults(func=run_pretrain_tiny)
+
     parser.set_defaults(func=lambda args: (parser.print_help(), 1)[1])
+
+
+#: Default worlds of ``pretrain-tiny``: the grounding training worlds (seeds < 900; evaluation uses >= 900).
+PRETRAIN_WORLDS = ("office:1", "office:2", "office:3", "office:4", "campus:1", "campus:2", "campus:3",
+                   "campus:4", "indoor:1", "indoor:2", "indoor:3", "warehouse:1", "forest:1", "maze:1")
 
 
 def run_info(args: argparse.Namespace) -> int:
@@ -80,4 +102,18 @@ def run_build_tiny(args: argparse.Namespace) -> int:
     out = build_tiny_backbone(args.out, TinyBackboneConfig(seed=args.seed))
     size = sum(p.stat().st_size for p in out.iterdir() if p.is_file())
     print(f"tiny backbone (seed {args.seed}) written to {out} ({size / 1e6:.1f} MB)")
+    return 0
+
+
+def run_pretrain_tiny(args: argparse.Namespace) -> int:
+    from dearllava.models.vlm.vision_pretrain import VisionPretrainConfig, pretrain_tiny_backbone
+
+    cfg = VisionPretrainConfig(max_seconds=args.minutes * 60.0, max_steps=args.max_steps, seed=args.seed)
+    rec = pretrain_tiny_backbone(args.worlds, args.out, backbone=args.backbone, views_per_world=args.views,
+                                 image_hw=(args.size[1], args.size[0]), seed=args.seed, config=cfg)
+    first, last = rec["result"]["history"][0], rec["result"]["final"]
+    print(f"vision tower pretrained on {len(args.worlds) * args.views} views in {rec['result']['seconds']:.0f} s "
+          f"({rec['result']['steps']} steps): held-out token accuracy class {first['class_accuracy']:.3f} -> "
+          f"{last['class_accuracy']:.3f}, colour {first['colour_accuracy']:.3f} -> {last['colour_accuracy']:.3f}")
+    print(f"backbone written to {args.out} (train with --backbone {args.out})")
     return 0

@@ -1,0 +1,79 @@
+"""Vision-tower pretraining on simulator semantic labels: token geometry, labels, a real short run."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+
+@pytest.fixture(scope="module")
+def tiny_config(tiny_backbone_dir):
+    from transformers import AutoConfig
+
+    return AutoConfig.from_pretrained(tiny_backbone_dir)
+
+
+def test_token_centres_match_the_processor_layout(tiny_config):
+    from dearllava.models.vlm.vision_pretrain import token_centres
+
+    xs, ys = token_centres(tiny_config, (180, 320))
+    assert xs.shape == ys.shape == (5, 64)  # global view + 2x2 tiles of 8x8 tokens
+    # global view: the whole image squashed, row-major
+    assert xs[0, 7] == pytest.approx(15 / 16) and ys[0, 7] == pytest.approx(1 / 16)
+    assert ((xs[0] > 0) & (xs[0] < 1) & (ys[0] > 0) & (ys[0] < 1)).all()
+    # tiles: a 16:9 image on a square canvas leaves the top and bottom rows on padding
+    pad = (ys[1:] < 0) | (ys[1:] >= 1)
+    assert 0.3 < pad.mean() < 0.5
+    assert pad[0, :8].all() and not pad[2, :8].any()  # top-left tile's first row is padding
+    assert xs[3, 0] == pytest.approx(1 / 32) and xs[3, 7] == pytest.approx(15 / 32)  # bottom-left tile (crops: global, then tiles row-major)
+
+
+def test_token_labels_sample_the_map_and_skip_padding(tiny_config):
+    from dearllava.models.vlm.vision_pretrain import IGNORE, token_centres, token_labels
+
+    label = np.zeros((180, 320), np.uint8)
+    label[:, 160:] = 7  # right half
+    xs, ys = token_centres(tiny_config, (180, 320))
+    lab = token_labels(label, xs, ys)
+    assert (lab[0].reshape(8, 8)[:, :4] == 0).all() and (lab[0].reshape(8, 8)[:, 4:] == 7).all()
+    assert set(np.unique(lab[1])) == {0, IGNORE} and set(np.unique(lab[2])) == {7, IGNORE}  # top-left, top-right tiles
+
+
+def test_semantic_labels_split_people_by_pose():
+    from dearllava.sim.generators import build_world
+    from dearllava.sim.semantic_views import SEMANTIC_CLASSES, SEMANTIC_COLOURS, label_tables
+
+    world = build_world("office:1")
+    cls, col = label_tables(world)
+    people = [e for e in world.entities if e.cls == "person"]
+    assert people
+    for e in people:
+        name = SEMANTIC_CLASSES[cls[e.id]]
+        want = "walking" if e.dynamic else e.attributes.get("pose", "standing")
+        assert name == f"person_{want}"
+        if "color" in e.attributes:
+            assert SEMANTIC_COLOURS[col[e.id]] == e.attributes["color"]
+    assert cls[0] == 0 and col[0] == 0
+
+
+def test_pretrain_tiny_backbone_learns_and_saves_a_loadable_backbone(tmp_path, tiny_backbone_dir):
+    from safetensors.torch import load_file
+
+    from dearllava.models.vlm.backbone import VLMBackbone
+    from dearllava.models.vlm.vision_pretrain import VisionPretrainConfig, pretrain_tiny_backbone
+
+    cfg = VisionPretrainConfig(max_seconds=120, max_steps=25, batch_size=8, log_every=0, val_fraction=0.25)
+    rec = pretrain_tiny_backbone(["office:1"], tmp_path / "bb", backbone=str(tiny_backbone_dir), views_per_world=12,
+                                 config=cfg, progress=False)
+    first, last = rec["result"]["history"][0], rec["result"]["final"]
+    assert rec["result"]["steps"] == 25
+    assert last["val_loss"] < first["val_loss"]
+    assert last["class_accuracy"] > first["class_accuracy"] + 0.2
+    before = load_file(str(tiny_backbone_dir / "model.safetensors"))
+    after = load_file(str(tmp_path / "bb" / "model.safetensors"))
+    assert before.keys() == after.keys()
+    changed = {k for k in before if not torch.equal(before[k], after[k])}
+    assert changed and all("vision_tower" in k for k in changed)  # projector and language model untouched
+    bb = VLMBackbone.from_name(str(tmp_path / "bb"))
+    assert (tmp_path / "bb" / "vision_pretrain.json").is_file() and bb.model.config.vision_feature_layer == -2
