@@ -20,17 +20,34 @@ def _one_thread():
 
 
 def test_token_positions_follow_the_anyres_canvas_and_its_padding():
-    # 180x320 image on a 2x2 grid of 8x8-token tiles: the 16x16 canvas holds 16 x 9 image rows
-    # (round(180 * 16 / 320) = 9), padded by (16 - 9) // 2 = 3 rows on top
-    x, y = token_positions((180, 320), 2, 2, 8)
+    # 180x320 image on a 2x2 grid of 112 px tiles (8x8 tokens of 14 px): the processor resizes it to
+    # 224x126 and pastes it 49 px (3.5 tokens) from the top of the 224x224 canvas
+    x, y = token_positions((180, 320), 2, 2, 8, 112)
     assert x.shape == y.shape == (4, 64)
     assert x[0, 0] == pytest.approx(0.5 / 16) and x[1, 0] == pytest.approx(8.5 / 16)  # tile (0, 1) is the right half
     assert x[3, 7] == pytest.approx(15.5 / 16)
-    assert y[0, 3 * 8] == pytest.approx(0.5 / 9)  # tile row 0, token row 3 = first image row
-    assert y[2, 0] == pytest.approx((8 + 0.5 - 3) / 9)  # tile (1, 0), token row 0
+    assert y[0, 4 * 8] == pytest.approx((4.5 * 14 - 49) / 126)  # tile row 0, token row 4 = first image row
+    assert y[0, 3 * 8] < 0.01  # token row 3 straddles the image's top edge
+    assert y[2, 0] == pytest.approx((8.5 * 14 - 49) / 126)  # tile (1, 0), token row 0
     # a tall image pads left and right instead
-    x, y = token_positions((320, 180), 2, 2, 8)
-    assert x[0, 3] == pytest.approx(0.5 / 9) and y[2, 0] == pytest.approx(8.5 / 16)
+    x, y = token_positions((320, 180), 2, 2, 8, 112)
+    assert x[0, 4] == pytest.approx((4.5 * 14 - 49) / 126) and y[2, 0] == pytest.approx(8.5 / 16)
+
+
+def test_token_positions_match_the_processor_pixels(tiny_backbone):
+    # paint the image's left third white: tokens whose centre lies there see bright pixels
+    import numpy as np
+
+    rgb = np.zeros((180, 320, 3), np.uint8)
+    rgb[:, :107] = 255
+    rgb[:60] = 255  # and the top third
+    pv = tiny_backbone.processor.image_processor(images=[rgb], return_tensors="pt")["pixel_values"][0, 1:]  # tiles
+    x, y = token_positions((180, 320), 2, 2, 8, 112)
+    centre = pv[:, 0].unfold(1, 14, 14).unfold(2, 14, 14)[..., 7, 7].reshape(4, 64)  # red channel at token centres
+    inside = (y >= 0) & (y < 1)
+    bright = (x < 106 / 320) | (y < 59 / 180)
+    dark = (x > 108 / 320) & (y > 61 / 180) & (y < 1)
+    assert (centre[inside & bright] > 1.0).all() and (centre[dark] < -1.0).all()
 
 
 def _features(bb, rgb):

@@ -62,27 +62,27 @@ def sincos_code(x: torch.Tensor, y: torch.Tensor, is_global: float, n_freqs: int
     return torch.cat([ax.sin(), ax.cos(), ay.sin(), ay.cos(), x[..., None], y[..., None], flag], dim=-1)
 
 
-def token_positions(image_size_hw, n_rows: int, n_cols: int, side: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """Normalised image ``(x, y)`` (each ``[n_rows * n_cols, side * side]``) of the grid tokens.
+def token_positions(image_size_hw, n_rows: int, n_cols: int, side: int, tile_px: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Normalised image ``(x, y)`` (each ``[n_rows * n_cols, side * side]``) of the grid tokens' centres.
 
     Tile order and token order are those of the projector output (tiles row-major, tokens
-    row-major inside a tile). ``image_size_hw``: original image (H, W) in pixels. The canvas
-    (``n_rows * side`` x ``n_cols * side`` tokens) holds the aspect-preserving resize of the image,
-    centred; the padding is computed as in transformers' ``unpad_image``.
+    row-major inside a tile). ``image_size_hw``: original image (H, W) in pixels; ``tile_px``: tile
+    side in pixels (the vision tower's ``image_size``). The geometry is the LLaVA-NeXT processor's:
+    the image is resized with its aspect ratio to fit the ``n_rows * tile_px`` x ``n_cols * tile_px``
+    canvas (the short side rounded up) and pasted centred (offset floored). Values outside ``[0, 1)``
+    are canvas padding.
     """
     h, w = (int(v) for v in image_size_hw)
-    ch, cw = n_rows * side, n_cols * side
-    if w / h > cw / ch:  # wider than the canvas: padded top and bottom
-        new = int(round(h * cw / w, 7))
-        pad = (ch - new) // 2
-        ys = (torch.arange(ch) + 0.5 - pad) / new
-        xs = (torch.arange(cw) + 0.5) / cw
+    ch, cw = n_rows * tile_px, n_cols * tile_px
+    if cw / w < ch / h:  # wider than the canvas: padded top and bottom
+        new_w, new_h = cw, min(math.ceil(h * cw / w), ch)
     else:
-        new = int(round(w * ch / h, 7))
-        pad = (cw - new) // 2
-        xs = (torch.arange(cw) + 0.5 - pad) / new
-        ys = (torch.arange(ch) + 0.5) / ch
-    yy, xx = torch.meshgrid(ys, xs, indexing="ij")  # [ch, cw]
+        new_w, new_h = min(math.ceil(w * ch / h), cw), ch
+    off_x, off_y = (cw - new_w) // 2, (ch - new_h) // 2
+    px = tile_px / side  # pixels per token
+    xs = ((torch.arange(n_cols * side) + 0.5) * px - off_x) / new_w
+    ys = ((torch.arange(n_rows * side) + 0.5) * px - off_y) / new_h
+    yy, xx = torch.meshgrid(ys, xs, indexing="ij")  # [canvas rows, canvas cols]
     # canvas [tile_r, r, tile_c, c] -> [tile_r, tile_c, r, c] -> [tiles, side * side]
     def tiles(t):
         return t.view(n_rows, side, n_cols, side).permute(0, 2, 1, 3).reshape(n_rows * n_cols, side * side)
@@ -117,7 +117,8 @@ class GroundingPositionCode(nn.Module):
             codes = [sincos_code(gx.reshape(1, -1), gy.reshape(1, -1), 1.0, self.config.n_freqs)]
             if feat.shape[0] > 1:
                 rows, cols = get_anyres_image_grid_shape(size, model_config.image_grid_pinpoints, vc.image_size)
-                tx, ty = token_positions(size.tolist() if torch.is_tensor(size) else size, rows, cols, side)
+                tx, ty = token_positions(size.tolist() if torch.is_tensor(size) else size, rows, cols, side,
+                                         vc.image_size)
                 codes.append(sincos_code(tx, ty, 0.0, self.config.n_freqs))
             code = torch.cat(codes, 0).to(device=dev, dtype=self.proj.weight.dtype)
             if code.shape[0] != feat.shape[0]:

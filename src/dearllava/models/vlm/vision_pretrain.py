@@ -92,7 +92,7 @@ def token_centres(model_config, image_hw) -> tuple[np.ndarray, np.ndarray]:
     gy, gx = np.meshgrid(g, g, indexing="ij")
     rows, cols = get_anyres_image_grid_shape(tuple(int(v) for v in image_hw), model_config.image_grid_pinpoints,
                                              vc.image_size)
-    tx, ty = token_positions(image_hw, rows, cols, side)
+    tx, ty = token_positions(image_hw, rows, cols, side, vc.image_size)
     return (np.concatenate([gx.reshape(1, -1), tx.numpy()], 0), np.concatenate([gy.reshape(1, -1), ty.numpy()], 0))
 
 
