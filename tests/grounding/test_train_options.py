@@ -99,7 +99,7 @@ def test_cli_defaults_depend_on_the_backbone():
 
     def ns(**kw):
         base = {"backbone": None, "vision_lora": None, "coord_sigma": None, "vision_lr_scale": None,
-                "curriculum_epochs": None, "lr_patience": None}
+                "curriculum_epochs": None, "lr_patience": None, "position_code": None, "pointer_weight": None}
         return argparse.Namespace(**{**base, **kw})
 
     assert grounding_options(ns()) == TINY_DEFAULTS and TINY_DEFAULTS["vision_lora"] is True

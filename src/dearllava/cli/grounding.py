@@ -20,10 +20,10 @@ import json
 from pathlib import Path
 
 #: Defaults of the tiny-scale options on the ``tiny`` backbone (off / neutral on any other backbone).
-TINY_DEFAULTS = {"vision_lora": True, "position_code": False, "coord_sigma": 2.0, "vision_lr_scale": 3.0, "curriculum_epochs": 1,
-                 "lr_patience": 1}
+TINY_DEFAULTS = {"vision_lora": True, "position_code": True, "coord_sigma": 2.0, "vision_lr_scale": 3.0, "curriculum_epochs": 1,
+                 "lr_patience": 1, "pointer_weight": 1.0}
 NEUTRAL_DEFAULTS = {"vision_lora": False, "position_code": False, "coord_sigma": 0.0, "vision_lr_scale": 1.0, "curriculum_epochs": 0,
-                    "lr_patience": None}
+                    "lr_patience": None, "pointer_weight": 0.0}
 
 
 def add_train_arguments(group) -> None:
@@ -50,6 +50,9 @@ def add_train_arguments(group) -> None:
     group.add_argument("--lr-patience", type=int, default=None,
                        help="grounding: epochs without val improvement before lr x 0.3, floor --min-lr "
                             "(default: 1 for the tiny backbone, else constant lr)")
+    group.add_argument("--pointer-weight", type=float, default=None,
+                       help="grounding: weight of the training-only pointer probe loss (image tokens inside the "
+                            "target box), 0 = answer tokens only (default: 1 for the tiny backbones, else 0)")
     group.add_argument("--max-minutes", type=float, default=None,
                        help="grounding: wall-clock limit of training; the running epoch ends, is validated and saved")
     group.add_argument("--eval-limit", type=int, default=None,
@@ -58,8 +61,10 @@ def add_train_arguments(group) -> None:
 
 def grounding_options(args: argparse.Namespace) -> dict:
     """The tiny-scale options of ``args`` with backbone-dependent defaults filled in."""
+    from dearllava.models.vlm.backbone import is_tiny_backbone
+
     backbone = getattr(args, "backbone", None) or "tiny"
-    defaults = TINY_DEFAULTS if backbone == "tiny" else NEUTRAL_DEFAULTS
+    defaults = TINY_DEFAULTS if is_tiny_backbone(backbone) else NEUTRAL_DEFAULTS
     return {k: (getattr(args, k, None) if getattr(args, k, None) is not None else v) for k, v in defaults.items()}
 
 
@@ -84,6 +89,7 @@ def run_train(args: argparse.Namespace) -> int:
                                  max_steps=args.max_steps, seed=args.seed, coord_sigma=opts["coord_sigma"],
                                  vision_lr_scale=opts["vision_lr_scale"], curriculum_epochs=opts["curriculum_epochs"],
                                  lr_patience=opts["lr_patience"], min_lr=args.min_lr,
+                                 pointer_weight=opts["pointer_weight"],
                                  max_seconds=None if args.max_minutes is None else 60.0 * args.max_minutes)
     device = "cuda" if not getattr(args, "cpu", False) and _cuda() else "cpu"
     print(f"grounding adapter: {adapter}\ntraining: {train}")

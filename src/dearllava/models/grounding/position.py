@@ -164,3 +164,29 @@ def position_code(backbone, adapter: str) -> GroundingPositionCode | None:
     """The position code owned by ``adapter``, or None."""
     holder = getattr(getattr(backbone.model, "model", backbone.model), ATTR, None)
     return holder[adapter] if holder is not None and adapter in holder else None
+
+
+def packed_token_positions(image_size_hw, model_config) -> tuple[torch.Tensor, torch.Tensor]:
+    """Normalised image ``(x, y)`` of every image token *in the language model's sequence*.
+
+    LLaVA-NeXT packs an image as the global view's ``side * side`` tokens, then the grid canvas
+    with its padding rows (or columns) cut off (transformers' ``unpad_image``) and one newline token
+    after each canvas row. Newline tokens get NaN. The global view is the whole image squashed.
+    Returns 1-D tensors whose length is the image's token count in ``input_ids``.
+    """
+    from transformers.models.llava_next.modeling_llava_next import get_anyres_image_grid_shape, unpad_image
+
+    vc = model_config.vision_config
+    side = vc.image_size // vc.patch_size
+    size = [int(v) for v in image_size_hw]
+    g = (torch.arange(side, dtype=torch.float32) + 0.5) / side
+    gy, gx = torch.meshgrid(g, g, indexing="ij")
+    rows, cols = get_anyres_image_grid_shape(size, model_config.image_grid_pinpoints, vc.image_size)
+    tx, ty = token_positions(size, rows, cols, side, vc.image_size)
+    # tiles [rows * cols, side * side] -> canvas [rows * side, cols * side], as pack_image_features does
+    canvas = torch.stack([tx, ty]).view(2, rows, cols, side, side).permute(0, 1, 3, 2, 4).reshape(2, rows * side, cols * side)
+    canvas = unpad_image(canvas, size)
+    canvas = torch.cat([canvas, torch.full((2, canvas.shape[1], 1), float("nan"))], dim=2)  # newline column
+    xs = torch.cat([gx.reshape(-1), canvas[0].reshape(-1)])
+    ys = torch.cat([gy.reshape(-1), canvas[1].reshape(-1)])
+    return xs, ys

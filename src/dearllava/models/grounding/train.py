@@ -16,6 +16,10 @@ Tiny-scale options of :class:`GroundingTrainConfig` (each off at its neutral val
   projector copies (they start from random features, far from where they need to be).
 * ``curriculum_epochs``: the first N epochs use only level-1 (open-vocabulary) queries.
 * ``max_seconds``: wall-clock box; the epoch in progress ends early, is validated and saved.
+* ``pointer_weight``: weight of the training-only pointer probe's loss (:mod:`.pointer`): the
+  language model's hidden state at the answer position must single out the image tokens inside the
+  target box. Added to the answer-token loss for the gradient step only; the held-out loss that
+  selects the best epoch and the reported metrics are the answer-token loss and the answers alone.
 """
 
 from __future__ import annotations
@@ -54,6 +58,9 @@ class GroundingTrainConfig:
         lr_patience: epochs without val improvement before the lr is multiplied by ``lr_factor``
             (torch ``ReduceLROnPlateau``, as the planners' trainer; None = constant lr).
         lr_factor: 0.3. min_lr: floor of the decayed lr (1e-6).
+        pointer_weight: weight of the auxiliary pointer-probe loss (0 = answer tokens only, the
+            paper's recipe). pointer_pos_weight: BCE weight of in-box tokens (5).
+            pointer_layer: language-model layer the probe reads (None = the middle one).
     """
 
     epochs: int = 20
@@ -72,20 +79,25 @@ class GroundingTrainConfig:
     lr_patience: int | None = None
     lr_factor: float = 0.3
     min_lr: float = 1e-6
+    pointer_weight: float = 0.0
+    pointer_pos_weight: float = 5.0
+    pointer_layer: int | None = None
 
     def __post_init__(self) -> None:
         if self.epochs < 1 or self.batch_size < 1 or not (self.lr > 0) or self.patience < 1:
             raise ConfigError(f"invalid GroundingTrainConfig: {self}")
-        if self.coord_sigma < 0 or not (self.vision_lr_scale > 0) or self.curriculum_epochs < 0:
+        if self.coord_sigma < 0 or not (self.vision_lr_scale > 0) or self.curriculum_epochs < 0 or self.pointer_weight < 0:
             raise ConfigError(f"invalid GroundingTrainConfig: {self}")
 
 
 @dataclass
 class GroundingHistory:
-    """Per-epoch mean answer-token losses and the step count."""
+    """Per-epoch mean answer-token losses (train, held-out), the pointer probe's train loss (when
+    used) and the step count."""
 
     train_loss: list[float] = field(default_factory=list)
     val_loss: list[float] = field(default_factory=list)
+    pointer_loss: list[float] = field(default_factory=list)
     steps: int = 0
     best_epoch: int = -1
     seconds: float = 0.0
@@ -139,17 +151,29 @@ def answer_token_loss(logits: torch.Tensor, labels: torch.Tensor, coord_ids: tor
     return nll.mean()
 
 
-def answer_loss(model, processor, rgbs, queries, boxes, coord_ids=None, coord_sigma: float = 0.0) -> torch.Tensor:
+def answer_loss(model, processor, rgbs, queries, boxes, coord_ids=None, coord_sigma: float = 0.0,
+                pointer=None) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
     """Answer-token loss (:func:`answer_token_loss`) of a batch with the active adapter.
 
     ``model`` is the transformers model of the backbone; ``rgbs`` uint8 ``[H, W, 3]`` images,
-    ``boxes`` normalised ``[x1, y1, x2, y2]`` or None.
+    ``boxes`` normalised ``[x1, y1, x2, y2]`` or None. With ``pointer = (probe, layer, pos_weight)``
+    returns ``(answer loss, pointer loss)`` (:func:`dearllava.models.grounding.pointer.pointer_loss`).
     """
     enc = encode_training_batch(processor, rgbs, queries, boxes)
     device = next(model.parameters()).device
     labels = enc.pop("labels").to(device)
     enc = {k: v.to(device) for k, v in enc.items()}
-    return answer_token_loss(model(**enc).logits, labels, coord_ids, coord_sigma)
+    out = model(**enc, output_hidden_states=pointer is not None)
+    loss = answer_token_loss(out.logits, labels, coord_ids, coord_sigma)
+    if pointer is None:
+        return loss
+    from dearllava.models.grounding.pointer import pointer_loss
+
+    probe, layer, pos_weight = pointer
+    config = getattr(model, "config", None)
+    aux = pointer_loss(probe, out.hidden_states[layer], enc["input_ids"], labels, enc["image_sizes"], boxes,
+                       config, pos_weight)
+    return loss, aux
 
 
 @torch.no_grad()
@@ -204,8 +228,17 @@ def train_grounding(backbone, train_set, val_set=None, config: GroundingTrainCon
     backbone.use(adapter)
     model, processor = backbone.model, backbone.processor
     params = trainable_parameters(model, adapter)
-    opt = torch.optim.AdamW(parameter_groups(model, params, config.lr, config.vision_lr_scale),
-                            lr=config.lr, weight_decay=config.weight_decay)
+    groups = parameter_groups(model, params, config.lr, config.vision_lr_scale)
+    pointer = None
+    if config.pointer_weight > 0:
+        from dearllava.models.grounding.pointer import PointerProbe, pointer_layer
+
+        ref = params[0]
+        probe = PointerProbe(model.config.text_config.hidden_size).to(device=ref.device, dtype=ref.dtype)
+        pointer = (probe, pointer_layer(model.config, config.pointer_layer), config.pointer_pos_weight)
+        groups.append({"params": list(probe.parameters()), "lr": config.lr})
+        params = params + list(probe.parameters())
+    opt = torch.optim.AdamW(groups, lr=config.lr, weight_decay=config.weight_decay)
     sched = None
     if config.lr_patience is not None:
         sched = torch.optim.lr_scheduler.ReduceLROnPlateau(opt, factor=config.lr_factor, patience=config.lr_patience,
@@ -227,12 +260,18 @@ def train_grounding(backbone, train_set, val_set=None, config: GroundingTrainCon
         if levels is not None and epoch < config.curriculum_epochs:
             pool = pool[levels == 1]
         order = rng.permutation(pool)
-        losses = []
+        losses, aux_losses = [], []
         for s in range(0, len(order), config.batch_size):
             loss = answer_loss(model, processor, *_batch(train_set, order[s : s + config.batch_size]),
-                               coord_ids, config.coord_sigma)
+                               coord_ids, config.coord_sigma, pointer)
+            if pointer is not None:
+                loss, aux = loss
+                aux_losses.append(float(aux.detach()))
+                total = loss + config.pointer_weight * aux
+            else:
+                total = loss
             opt.zero_grad(set_to_none=True)
-            loss.backward()
+            total.backward()
             torch.nn.utils.clip_grad_norm_(params, config.grad_clip)
             opt.step()
             losses.append(float(loss.detach()))
@@ -247,6 +286,8 @@ def train_grounding(backbone, train_set, val_set=None, config: GroundingTrainCon
                 out_of_time = True
                 break
         hist.train_loss.append(float(np.mean(losses)))
+        if aux_losses:
+            hist.pointer_loss.append(float(np.mean(aux_losses)))
         score = hist.train_loss[-1]
         if val_set is not None and len(val_set):
             hist.val_loss.append(evaluate_loss(model, processor, val_set, config.batch_size, coord_ids,

@@ -36,6 +36,8 @@ from dearllava.errors import CheckpointError, ConfigError
 log = logging.getLogger(__name__)
 
 TINY = "tiny"
+#: The tiny backbone with its vision tower pretrained on simulator labels (``dearllava model pretrain-tiny``).
+TINY_SIM = "tiny-sim"
 
 #: Short names accepted wherever a backbone is named (CLI ``--backbone``, checkpoint configs).
 BACKBONE_ALIASES: dict[str, str] = {
@@ -69,17 +71,26 @@ def resolve_dtype(dtype: str | torch.dtype) -> torch.dtype:
 
 def resolve_backbone(name_or_path: str) -> str:
     """Backbone name -> what ``from_pretrained`` gets: the tiny asset folder, an alias target, or as is."""
-    if name_or_path == TINY:
-        from dearllava.models.vlm.tiny import tiny_asset_dir
+    if name_or_path in (TINY, TINY_SIM):
+        from dearllava.models.vlm.tiny import tiny_asset_dir, tiny_sim_asset_dir
 
-        path = tiny_asset_dir()
+        path = tiny_asset_dir() if name_or_path == TINY else tiny_sim_asset_dir()
         if not (path / "config.json").is_file():
+            how = "build-tiny" if name_or_path == TINY else "pretrain-tiny"
             raise CheckpointError(
-                f"the tiny backbone is missing at {path}; regenerate it with "
-                f"`dearllava model build-tiny --out {path}`"
+                f"the {name_or_path} backbone is missing at {path}; regenerate it with "
+                f"`dearllava model {how} --out {path}`"
             )
         return str(path)
     return BACKBONE_ALIASES.get(name_or_path, name_or_path)
+
+
+def is_tiny_backbone(name_or_path: str) -> bool:
+    """True for the built-in tiny backbones (``tiny``, ``tiny-sim``) and folders built from them
+    (they carry ``tiny_build.json``): the tiny-scale training defaults apply to these."""
+    if name_or_path in (TINY, TINY_SIM):
+        return True
+    return (Path(str(name_or_path)) / "tiny_build.json").is_file()
 
 
 def _quantization_config(quantization: str | None, dtype: torch.dtype):

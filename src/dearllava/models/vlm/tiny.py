@@ -259,3 +259,9 @@ def build_tiny_backbone(out_dir: str | Path, cfg: TinyBackboneConfig | None = No
 def tiny_asset_dir() -> Path:
     """Folder of the shipped tiny backbone (package data ``dearllava/assets/tiny-llava-next``)."""
     return Path(str(resources.files("dearllava") / "assets" / "tiny-llava-next"))
+
+
+def tiny_sim_asset_dir() -> Path:
+    """Folder of the shipped ``tiny-sim`` backbone: the tiny backbone with its vision tower pretrained
+    on simulator labels (package data ``dearllava/assets/tiny-sim-llava-next``)."""
+    return Path(str(resources.files("dearllava") / "assets" / "tiny-sim-llava-next"))

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import logging
+import shutil
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -210,7 +211,7 @@ def pretrain_tiny_backbone(worlds: list[str], out_dir, backbone: str = "tiny", v
     """
     from tqdm.auto import tqdm
 
-    from dearllava.models.vlm.backbone import build_backbone
+    from dearllava.models.vlm.backbone import build_backbone, resolve_backbone
     from dearllava.sim.generators import build_world
     from dearllava.sim.grounding_samples import GroundingCollectConfig
     from dearllava.sim.semantic_views import SEMANTIC_CLASSES, SEMANTIC_COLOURS, semantic_views
@@ -247,4 +248,7 @@ def pretrain_tiny_backbone(worlds: list[str], out_dir, backbone: str = "tiny", v
               "seed": seed, "config": asdict(config), "classes": list(SEMANTIC_CLASSES),
               "colours": list(SEMANTIC_COLOURS), "result": result.to_dict()}
     (out / "vision_pretrain.json").write_text(json.dumps(record, indent=2) + "\n")
+    build = Path(resolve_backbone(backbone)) / "tiny_build.json"
+    if build.is_file():  # still a tiny backbone (its sizes): keep the record
+        shutil.copyfile(build, out / "tiny_build.json")
     return record
