@@ -39,19 +39,30 @@ train_vlm()       { train_one vlm      --planner vlm --backbone tiny --pooling a
 train_vlm_mean()  { train_one vlm-mean --planner vlm --backbone tiny --pooling mean      --goal-encoding embedding --modality depth --lr 1e-3; }
 train_vlm_rgb()   { train_one vlm-rgb  --planner vlm --backbone tiny --pooling attention --goal-encoding embedding --modality rgb   --lr 1e-3; }
 
+# The agent's backbone `tiny-sim`: the tiny backbone with its vision tower pretrained on simulator
+# class/colour labels. It is shipped as package data; this step rebuilds it only when it is missing.
+TINY_SIM=src/dearllava/assets/tiny-sim-llava-next
+pretrain_tiny() {
+  [ -f "$TINY_SIM/vision_pretrain.json" ] || "$DL" model pretrain-tiny --out "$TINY_SIM" --minutes 6
+}
+train_vlm_sim()   { train_one vlm-sim  --planner vlm --backbone tiny-sim --pooling attention --goal-encoding embedding --modality depth --lr 1e-3; }
+
 grounding() {
   local data="$RUNS/grounding_data"
-  [ -d "$data/train" ] || "$DL" grounding collect --worlds office:1 office:2 office:3 office:4 campus:1 campus:2 \
-      campus:3 campus:4 indoor:1 indoor:2 indoor:3 warehouse:1 forest:1 maze:1 \
+  local worlds="office:1 office:2 office:3 office:4 campus:1 campus:2 campus:3 campus:4 indoor:1 indoor:2 indoor:3 warehouse:1 forest:1 maze:1"
+  [ -d "$data/train" ] || "$DL" grounding collect --worlds $worlds \
       --val-worlds office:900 campus:900 indoor:900 --out "$data" --views 100 --size 320 180 --seed 0
-  [ -d "$RUNS/train/grounding/best" ] || "$DL" train --planner grounding --data "$data/train" --val-data "$data/val" \
-      --out "$RUNS/train/grounding" --epochs 40 --batch-size 8 --lr 1e-3 --patience 4 --max-minutes 36 --seed 0 --cpu
+  [ -d "$RUNS/grounding_data_extra/train" ] || "$DL" grounding collect --worlds $worlds \
+      --out "$RUNS/grounding_data_extra" --views 200 --size 320 180 --seed 7
+  [ -d "$RUNS/train/grounding-sim/best" ] || "$DL" train --planner grounding --backbone tiny-sim \
+      --data "$data/train" "$RUNS/grounding_data_extra/train" --val-data "$data/val" \
+      --out "$RUNS/train/grounding-sim" --epochs 40 --batch-size 8 --lr 1e-3 --patience 4 --max-minutes 40 --seed 0 --cpu
 }
 
 checkpoints() {  # the agent's checkpoint root: planning = the VLM run's final weights, grounding = best epoch
   rm -rf "$RUNS/checkpoints" && mkdir -p "$RUNS/checkpoints"
-  cp -r "$RUNS/train/vlm/last" "$RUNS/checkpoints/planning" && rm -f "$RUNS/checkpoints/planning/trainer_state.pt"
-  cp -r "$RUNS/train/grounding/best" "$RUNS/checkpoints/grounding"
+  cp -r "$RUNS/train/vlm-sim/last" "$RUNS/checkpoints/planning" && rm -f "$RUNS/checkpoints/planning/trainer_state.pt"
+  cp -r "$RUNS/train/grounding-sim/best" "$RUNS/checkpoints/grounding"
   echo "[checkpoints] $RUNS/checkpoints (copy to src/dearllava/assets/checkpoints to ship them)"
 }
 
@@ -74,5 +85,5 @@ eval_realworld() {
 results() { "$DL" results --runs "$RUNS" --out docs/RESULTS.md --figures docs/results; }
 
 steps=("$@")
-[ ${#steps[@]} -gt 0 ] || steps=(collect train_iplanner train_vlm train_vlm_mean train_vlm_rgb grounding checkpoints eval_paper eval_realworld results)
+[ ${#steps[@]} -gt 0 ] || steps=(collect train_iplanner train_vlm train_vlm_mean train_vlm_rgb pretrain_tiny train_vlm_sim grounding checkpoints eval_paper eval_realworld results)
 for s in "${steps[@]}"; do echo "== $s"; "$s"; done

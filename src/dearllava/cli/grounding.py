@@ -7,9 +7,9 @@
   accuracy at IoU >= 0.5 and "not found" precision/recall (``RUN/best/metrics.json``). Shared
   options used: ``--epochs --batch-size --lr --weight-decay --patience --max-steps --seed`` and the
   VLM group's ``--backbone --lora-r --lora-alpha --lora-dropout --lora-targets``. The tiny-scale
-  options (vision LoRA, soft coordinate targets, vision lr factor, level-1 curriculum) default
-  on for the ``tiny`` backbone and off otherwise; see docs/grounding.md (recommended on the tiny
-  backbone: ``--batch-size 8 --lr 1e-3``).
+  options (vision LoRA, position code, soft coordinate targets, pointer probe) default on for the
+  tiny backbones (``tiny``, ``tiny-sim``) and off otherwise; see docs/grounding.md (recommended on
+  ``tiny-sim``: ``--batch-size 8 --lr 1e-3``).
 * ``dearllava grounding eval --checkpoint CKPT --data DIR``: the same metrics for a saved adapter.
 """
 
@@ -20,7 +20,7 @@ import json
 from pathlib import Path
 
 #: Defaults of the tiny-scale options on the ``tiny`` backbone (off / neutral on any other backbone).
-TINY_DEFAULTS = {"vision_lora": True, "position_code": True, "coord_sigma": 2.0, "vision_lr_scale": 3.0, "curriculum_epochs": 1,
+TINY_DEFAULTS = {"vision_lora": True, "position_code": True, "coord_sigma": 2.0, "vision_lr_scale": 1.0, "curriculum_epochs": 0,
                  "lr_patience": 1, "pointer_weight": 1.0}
 NEUTRAL_DEFAULTS = {"vision_lora": False, "position_code": False, "coord_sigma": 0.0, "vision_lr_scale": 1.0, "curriculum_epochs": 0,
                     "lr_patience": None, "pointer_weight": 0.0}
@@ -39,14 +39,14 @@ def add_train_arguments(group) -> None:
                             "its position embedding; off while planning (default: on for the tiny backbone)")
     group.add_argument("--position-code", action=argparse.BooleanOptionalAction, default=None,
                        help="grounding: add a learned image-wide (x, y) position code to the image features, only "
-                            "while grounding is active (default: off; opt-in, it did not help in its one CPU run)")
+                            "while grounding is active (default: on for the tiny backbones, else off)")
     group.add_argument("--coord-sigma", type=float, default=None,
                        help="grounding: Gaussian target width over coordinate tokens, in steps of 0.01; 0 = one-hot "
                             "(default: 2 for the tiny backbone, else 0)")
     group.add_argument("--vision-lr-scale", type=float, default=None,
-                       help="grounding: lr factor of the vision LoRA / projector (default: 3 for the tiny backbone, else 1)")
+                       help="grounding: lr factor of the vision LoRA / projector (default 1)")
     group.add_argument("--curriculum-epochs", type=int, default=None,
-                       help="grounding: first N epochs on level-1 queries only (default: 1 for the tiny backbone, else 0)")
+                       help="grounding: first N epochs on level-1 queries only (default 0)")
     group.add_argument("--lr-patience", type=int, default=None,
                        help="grounding: epochs without val improvement before lr x 0.3, floor --min-lr "
                             "(default: 1 for the tiny backbone, else constant lr)")
