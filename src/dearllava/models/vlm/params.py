@@ -143,17 +143,17 @@ def meta_parameter_counts(
 
 
 def planner_parameter_counts(backbone: str = VICUNA_7B, **kwargs) -> ParameterCounts:
-    """Counts for ``backbone`` (``"llava-v1.6-vicuna-7b"`` on the meta device, or ``"tiny"``)."""
+    """Counts for ``backbone`` (``"llava-v1.6-vicuna-7b"`` on the meta device, or a tiny backbone)."""
     if backbone == VICUNA_7B:
         return meta_parameter_counts(llava_v16_vicuna_7b_config(), **kwargs)
-    if backbone == "tiny":
+    from dearllava.models.vlm.backbone import is_tiny_backbone, resolve_backbone
+
+    if is_tiny_backbone(backbone):
         from transformers import AutoConfig
 
-        from dearllava.models.vlm.backbone import resolve_backbone
-
-        return meta_parameter_counts(AutoConfig.from_pretrained(resolve_backbone("tiny")), **kwargs)
+        return meta_parameter_counts(AutoConfig.from_pretrained(resolve_backbone(backbone)), **kwargs)
     raise ConfigError(
-        f"parameter counts without weights are known for {VICUNA_7B!r} and 'tiny', not {backbone!r}"
+        f"parameter counts without weights are known for {VICUNA_7B!r} and the tiny backbones, not {backbone!r}"
     )
 
 
