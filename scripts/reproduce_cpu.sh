@@ -70,7 +70,7 @@ eval_paper() {
   for p in oracle straight; do
     "$DL" eval --planner "$p" --scenario paper --workers 2 --out "$RUNS/eval/paper/$p"
   done
-  for label in iplanner vlm vlm-mean vlm-rgb; do
+  for label in iplanner vlm vlm-mean vlm-rgb vlm-sim; do
     [ -d "$RUNS/train/$label/last" ] || continue
     kind=vlm; [ "$label" = iplanner ] && kind=iplanner
     "$DL" eval --planner "$kind:$RUNS/train/$label/last" --scenario paper --workers 2 --image-scale "$SCALE" \

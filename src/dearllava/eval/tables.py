@@ -33,9 +33,13 @@ ROW_NAMES = {
     "vlm-mean": "Ours* (mean pooling)",
     "vlm-rgb": "Ours (RGB)",
     "vlm-2x": "Ours, twice the budget (24,000 samples; extra)",
+    "vlm-sim": "Ours on `tiny-sim` (vision tower pretrained; the agent's planning adapter)",
     "oracle": "oracle (geodesic, upper reference)",
     "straight": "straight (lower reference)",
 }
+
+# Optional rows of the SPL table, shown when their run exists.
+EXTRA_ROWS = ("vlm-2x", "vlm-sim")
 
 # The paper's figures, for side-by-side reading (Tables "SPL" and "RGB vs depth", real-world summary).
 PAPER_SPL = {
@@ -219,7 +223,7 @@ def write_results(runs: Path, out_md: Path, figures: Path | None = None, command
     if notes is not None and Path(notes).is_file():
         parts += [Path(notes).read_text(encoding="utf-8").strip(), ""]
     parts += ["## SPL on the `paper` suite (168 episodes: 2 indoor + 2 forest scenarios, 42 goals each)", "",
-              spl_table(paper, ("iplanner", "vlm", "vlm-mean", *(("vlm-2x",) if "vlm-2x" in paper else ()),
+              spl_table(paper, ("iplanner", "vlm", "vlm-mean", *(x for x in EXTRA_ROWS if x in paper),
                                 "oracle", "straight"),
                         {k: PAPER_SPL[k] for k in ("iplanner", "vlm", "vlm-mean")}), "",
               "Paper rows (italic) are the paper's figures on its own simulator and 7B model, for reading only.", ""]
