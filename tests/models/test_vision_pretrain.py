@@ -77,3 +77,21 @@ def test_pretrain_tiny_backbone_learns_and_saves_a_loadable_backbone(tmp_path, t
     assert changed and all("vision_tower" in k for k in changed)  # projector and language model untouched
     bb = VLMBackbone.from_name(str(tmp_path / "bb"))
     assert (tmp_path / "bb" / "vision_pretrain.json").is_file() and bb.model.config.vision_feature_layer == -2
+
+
+def test_shipped_tiny_sim_is_tiny_with_a_pretrained_vision_tower():
+    import json
+
+    from safetensors.torch import load_file
+
+    from dearllava.models.vlm.backbone import is_tiny_backbone, resolve_backbone
+    from dearllava.models.vlm.tiny import tiny_asset_dir, tiny_sim_asset_dir
+
+    sim_dir = tiny_sim_asset_dir()
+    assert resolve_backbone("tiny-sim") == str(sim_dir) and is_tiny_backbone("tiny-sim") and is_tiny_backbone(str(sim_dir))
+    base, sim = load_file(str(tiny_asset_dir() / "model.safetensors")), load_file(str(sim_dir / "model.safetensors"))
+    assert base.keys() == sim.keys()
+    changed = {k for k in base if not torch.equal(base[k], sim[k])}
+    assert changed and all("vision_tower" in k for k in changed)
+    record = json.loads((sim_dir / "vision_pretrain.json").read_text())
+    assert record["result"]["final"]["class_accuracy"] > 0.85 and record["result"]["final"]["colour_accuracy"] > 0.95
