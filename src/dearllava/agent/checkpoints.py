@@ -24,7 +24,7 @@ def default_checkpoint_root() -> Path:
     return Path(str(resources.files("dearllava") / "assets" / "checkpoints"))
 
 
-#: The shipped checkpoints (trained on the tiny backbone).
+#: The shipped checkpoints (both adapters trained on the `tiny-sim` backbone).
 DEFAULT_CHECKPOINT_ROOT = default_checkpoint_root()
 
 

@@ -12,14 +12,15 @@ from pathlib import Path
 
 from dearllava.cli.navigate import _start
 
-# Trial 7 of the `realworld` suite (last-mile delivery): an unseen office world (seed >= 1000) with two
-# people at desks; the start looks at entity 30. With the shipped tiny adapters the agent grounds a box,
-# projects it to a goal and drives there collision-free, but the box misses the person (I is false):
-# grounding is at chance level at tiny scale (docs/RESULTS.md, docs/grounding.md).
-DEMO_WORLD = "office:1005"
-DEMO_QUERY = "person sitting at the desk"
-DEMO_START = (0.8297, 3.7361, 0.9385)  # world frame x, y (m), yaw (rad)
-DEMO_TARGET = 30
+# Trial 27 of the `realworld` suite (first-aid response): an unseen campus world (seed >= 1000) with an
+# injured person lying among standing and walking bystanders; the start looks towards entity 23. With
+# the shipped adapters (both on the `tiny-sim` backbone) the agent grounds the injured person, projects
+# the box to a goal and drives there collision-free (I, R, S all true). Grounding and planning are far
+# from the paper's accuracy at tiny scale: most other trials fail (docs/RESULTS.md, docs/grounding.md).
+DEMO_WORLD = "campus:1007"
+DEMO_QUERY = "injured person"
+DEMO_START = (20.270272725780142, 22.097078834774816, -2.6058165276218923)  # world frame x, y (m), yaw (rad)
+DEMO_TARGET = 23
 
 
 def register(subparsers) -> None:
