@@ -27,7 +27,8 @@ where a patch lies in its tile is nearly invisible in the features; a box needs 
 ``position_code``: a learned projection of a fixed image-wide (x, y) sin/cos code, added to the
 projector's output for every image token while ``grounding`` is active (:mod:`.position`). Why: the
 grid tiles share one position embedding, so a tile token does not say which tile it comes from.
-Off by default (opt-in ``--position-code``): its one 22-minute CPU run did not localise better.
+Off in this config's defaults; the CLI turns it on for the tiny backbones, where together with the
+pointer probe (:mod:`.pointer`) it localises (alone, in a 22-minute CPU run, it did not; docs/grounding.md).
 
 ``train_projector``: the multimodal projector as a per-adapter copy (the random projector is not
 aligned with the language model). ``train_output_head``: likewise ``lm_head``. Why: the tiny
@@ -106,7 +107,7 @@ class GroundingAdapterConfig:
         train_projector: also train the multimodal projector as a per-adapter copy (True).
         train_output_head: also train ``lm_head`` as a per-adapter copy (True).
         position_code: add the grounding-owned image-wide position code to the image features
-            (:mod:`.position`; False: opt-in, it did not help in its one 22-minute CPU run, see
+            (:mod:`.position`; False here, on from the CLI for the tiny backbones, see
             docs/grounding.md). position_freqs: its sin/cos octaves (6).
     """
 
