@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 import torch
@@ -69,3 +71,25 @@ def test_training_with_the_pointer_records_its_loss_and_keeps_no_probe(tiny_back
     hist = train_grounding(bb, data, None, GroundingTrainConfig(epochs=3, batch_size=2, lr=3e-3, pointer_weight=1.0))
     assert len(hist.pointer_loss) == 3 and hist.pointer_loss[-1] < hist.pointer_loss[0]
     assert not any("probe" in n or "pointer" in n for n, _ in bb.model.named_parameters())
+
+
+def test_training_continues_from_a_checkpoint(tmp_path, tiny_backbone_dir):
+    from dearllava.data.grounding import GroundingSample, GroundingSampleWriter
+    from dearllava.models.grounding.pipeline import train_from_folders
+    from dearllava.models.grounding.train import GroundingTrainConfig
+
+    w = GroundingSampleWriter(tmp_path / "data")
+    for i, (q, b) in enumerate([("red box", [0.1, 0.2, 0.4, 0.8]), ("person", [0.5, 0.1, 0.9, 0.9]),
+                                ("chair", None)]):
+        w.add(GroundingSample(w.add_image(_rgb(90, 160, i)), q, b, level=1, world="t:0"))
+    w.finish({"seed": 0})
+    adapter = GroundingAdapterConfig(vision_lora=False, train_vision_positions=False, position_code=True)
+    cfg = GroundingTrainConfig(epochs=2, batch_size=3, lr=3e-3, pointer_weight=1.0)
+    first = train_from_folders([tmp_path / "data"], None, tmp_path / "run1", str(tiny_backbone_dir), adapter, cfg)
+    again = train_from_folders([tmp_path / "data"], None, tmp_path / "run2", str(tiny_backbone_dir),
+                               GroundingAdapterConfig(), cfg, init_from=tmp_path / "run1")
+    # it starts where the first run ended (not from a fresh adapter) and keeps the first run's options
+    assert again["history"]["train_loss"][0] < first["history"]["train_loss"][0]
+    saved = json.loads((tmp_path / "run2" / "best" / "config.json").read_text())
+    assert saved["adapter"]["position_code"] is True and saved["adapter"]["vision_lora"] is False
+    assert saved["init_from"] == str(tmp_path / "run1")

@@ -55,6 +55,8 @@ def add_train_arguments(group) -> None:
                             "target box), 0 = answer tokens only (default: 1 for the tiny backbones, else 0)")
     group.add_argument("--max-minutes", type=float, default=None,
                        help="grounding: wall-clock limit of training; the running epoch ends, is validated and saved")
+    group.add_argument("--init-from", type=Path, default=None,
+                       help="grounding: continue training this grounding checkpoint (its adapter options are kept)")
     group.add_argument("--eval-limit", type=int, default=None,
                        help="grounding: evaluate on N evenly spaced held-out samples (default: all)")
 
@@ -94,7 +96,7 @@ def run_train(args: argparse.Namespace) -> int:
     device = "cuda" if not getattr(args, "cpu", False) and _cuda() else "cpu"
     print(f"grounding adapter: {adapter}\ntraining: {train}")
     result = train_from_folders(args.data, args.val_data, args.out, getattr(args, "backbone", None) or "tiny",
-                                adapter, train, args.eval_limit, device)
+                                adapter, train, args.eval_limit, device, init_from=args.init_from)
     h = result["history"]
     print(f"grounding: {result['train_samples']} training samples, {h['steps']} steps in "
           f"{result['train_seconds']:.0f} s; answer-token loss {h['train_loss'][0]:.3f} -> {h['train_loss'][-1]:.3f}")

@@ -77,8 +77,12 @@ def evaluate_grounder(grounder: Grounder, dataset, limit: int | None = None) -> 
 def train_from_folders(train_dirs, val_dirs, out_dir, backbone: str = "tiny",
                        adapter_config: GroundingAdapterConfig = GroundingAdapterConfig(),
                        train_config: GroundingTrainConfig = GroundingTrainConfig(),
-                       eval_limit: int | None = None, device: str = "cpu") -> dict:
+                       eval_limit: int | None = None, device: str = "cpu", init_from=None) -> dict:
     """Train a grounding adapter on sample folders, evaluate on ``val_dirs``, write the checkpoints.
+
+    ``init_from``: a grounding checkpoint (or run folder) to continue from instead of a fresh
+    adapter; its own adapter configuration is used (``adapter_config`` is ignored) and its backbone
+    must be ``backbone``.
 
     Writes into ``out_dir``: ``last/`` (the adapter after every epoch) and ``best/`` (lowest held-out
     answer-token loss; after training it also holds ``metrics.json``: held-out accuracy at
@@ -93,12 +97,18 @@ def train_from_folders(train_dirs, val_dirs, out_dir, backbone: str = "tiny",
     train_set = GroundingDataset(train_dirs)
     val_set = GroundingDataset(val_dirs) if val_dirs else None
     bb = grounding_backbone(backbone, device)
-    add_grounding_adapter(bb, adapter_config)
+    if init_from is not None:
+        cfg = load_grounding_checkpoint(bb, init_from)
+        adapter_config = GroundingAdapterConfig.from_dict(cfg.get("adapter", {}))
+        log.info("grounding: continuing from %s (%s)", init_from, adapter_config)
+    else:
+        add_grounding_adapter(bb, adapter_config)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     extra = {"adapter": adapter_config.to_dict(), "train": asdict(train_config),
              "vocab_size": int(bb.model.get_input_embeddings().num_embeddings),
-             "train_data": [str(d) for d in train_dirs], "val_data": [str(d) for d in (val_dirs or [])]}
+             "train_data": [str(d) for d in train_dirs], "val_data": [str(d) for d in (val_dirs or [])],
+             "init_from": None if init_from is None else str(init_from)}
 
     def on_epoch(epoch, hist, is_best):
         info = {**extra, "epoch": epoch, "history": hist.to_dict()}
