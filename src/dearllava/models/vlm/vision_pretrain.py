@@ -218,6 +218,8 @@ def pretrain_tiny_backbone(worlds: list[str], out_dir, backbone: str = "tiny", v
 
     if not worlds:
         raise ConfigError("pretrain_tiny_backbone: no worlds given")
+    if views_per_world < 1:
+        raise ConfigError(f"pretrain_tiny_backbone: views per world must be >= 1, got {views_per_world}")
     torch.manual_seed(seed)
     model, processor = build_backbone(backbone)
     h, w = image_hw
