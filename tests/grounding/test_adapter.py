@@ -101,17 +101,6 @@ def test_checkpoint_roundtrip_and_missing_adapter(tiny_backbone, tiny_backbone_d
         load_grounding_checkpoint(fresh, tmp_path / "empty")
 
 
-class _Set:
-    def __init__(self, items):
-        self.items = items
-
-    def __len__(self):
-        return len(self.items)
-
-    def __getitem__(self, i):
-        return self.items[i]
-
-
 @pytest.mark.slow
 def test_short_training_lowers_answer_token_loss(tiny_backbone):
     torch.manual_seed(0)
@@ -124,7 +113,7 @@ def test_short_training_lowers_answer_token_loss(tiny_backbone):
         items.append({"rgb": _image(k, box_px), "query": "red box",
                       "box": [box_px[0] / w, box_px[1] / h, box_px[2] / w, box_px[3] / h]})
     items.append({"rgb": _image(9, (0, 0, 0, 0)), "query": "injured person", "box": None})
-    data = _Set(items)
+    data = items
     before = evaluate_loss(tiny_backbone.model, tiny_backbone.processor, data)
     hist = train_grounding(tiny_backbone, data, None,
                            GroundingTrainConfig(epochs=4, batch_size=4, lr=2e-3, patience=4))

@@ -63,6 +63,7 @@ def test_pointer_loss_trains_the_grounding_lora(tiny_backbone):
 def test_training_with_the_pointer_records_its_loss_and_keeps_no_probe(tiny_backbone):
     from dearllava.models.grounding.train import GroundingTrainConfig, train_grounding
 
+    torch.manual_seed(0)  # LoRA and probe initialisation: the same run whatever ran before in this process
     bb = tiny_backbone
     add_grounding_adapter(bb, GroundingAdapterConfig(vision_lora=False, train_vision_positions=False))
     data = [{"rgb": _rgb(90, 160, i), "query": q, "box": b, "level": 1}

@@ -11,14 +11,6 @@ from dearllava.models.grounding.adapter import GROUNDING_ADAPTER, GroundingAdapt
 from dearllava.models.grounding.position import POSITION_FILE, position_code, token_positions
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
 def test_token_positions_follow_the_anyres_canvas_and_its_padding():
     # 180x320 image on a 2x2 grid of 112 px tiles (8x8 tokens of 14 px): the processor resizes it to
     # 224x126 and pastes it 49 px (3.5 tokens) from the top of the 224x224 canvas

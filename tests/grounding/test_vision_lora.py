@@ -18,14 +18,6 @@ from dearllava.models.grounding.inference import Grounder
 from dearllava.models.grounding.train import GroundingTrainConfig, train_grounding
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
 def _image(seed=0, box=(20, 10, 60, 40)):
     rng = np.random.default_rng(seed)
     rgb = (rng.random((60, 96, 3)) * 60 + 100).astype(np.uint8)
@@ -62,24 +54,13 @@ def _vision_base_weights(bb):
     return out
 
 
-class _Set:
-    def __init__(self, items):
-        self.items = items
-
-    def __len__(self):
-        return len(self.items)
-
-    def __getitem__(self, i):
-        return self.items[i]
-
-
 def _data(n=4):
     items = []
     for k in range(n):
         x1 = 8 + 12 * k
         items.append({"rgb": _image(k, (x1, 10, x1 + 24, 40)), "query": "red box", "level": 1 + (k % 2),
                       "box": [x1 / 96, 10 / 60, (x1 + 24) / 96, 40 / 60]})
-    return _Set(items)
+    return items
 
 
 def test_vision_lora_targets_only_the_layers_that_feed_the_features(tiny_backbone):

@@ -94,6 +94,9 @@ def semantic_views(world, camera, n_views: int, rng: np.random.Generator, person
         if got is None:
             continue
         T, frame, _ = got
-        inst = np.clip(frame.instance, 0, len(cls_of) - 1)
+        inst = frame.instance
+        if inst.min() < 0 or inst.max() >= len(cls_of):  # an id no entity of the world has: never guess a label
+            raise WorldError(f"world {world.name!r}: rendered instance ids {inst.min()}..{inst.max()} outside "
+                             f"the entity ids 0..{len(cls_of) - 1}")
         yield SemanticView(frame.rgb.copy(), cls_of[inst], col_of[inst], T, t)
         made += 1

@@ -90,6 +90,23 @@ def token_positions(image_size_hw, n_rows: int, n_cols: int, side: int, tile_px:
     return tiles(xx), tiles(yy)
 
 
+def crop_token_positions(image_size_hw, model_config) -> tuple[torch.Tensor, torch.Tensor]:
+    """Normalised image ``(x, y)`` of every vision token, each ``[1 + tiles, side * side]``, in the
+    processor's crop order: crop 0 is the global view (the whole image squashed to one tile), crops
+    1.. the Any-Resolution grid tiles (:func:`token_positions`). Values outside ``[0, 1)`` are
+    canvas padding."""
+    from transformers.models.llava_next.modeling_llava_next import get_anyres_image_grid_shape
+
+    vc = model_config.vision_config
+    side = vc.image_size // vc.patch_size
+    size = [int(v) for v in image_size_hw]
+    g = (torch.arange(side, dtype=torch.float32) + 0.5) / side
+    gy, gx = torch.meshgrid(g, g, indexing="ij")
+    rows, cols = get_anyres_image_grid_shape(size, model_config.image_grid_pinpoints, vc.image_size)
+    tx, ty = token_positions(size, rows, cols, side, vc.image_size)
+    return torch.cat([gx.reshape(1, -1), tx], 0), torch.cat([gy.reshape(1, -1), ty], 0)
+
+
 class GroundingPositionCode(nn.Module):
     """Learned projection of the fixed image-wide position code, added to image tokens."""
 
@@ -103,27 +120,18 @@ class GroundingPositionCode(nn.Module):
     def add_to(self, image_features, image_sizes, model_config) -> list[torch.Tensor]:
         """``image_features``: per image ``[num_patches, side*side, d]`` projector outputs (global
         view first, then the grid tiles); ``image_sizes`` ``[n, 2]`` (H, W) pixels. Returns new tensors."""
-        from transformers.models.llava_next.modeling_llava_next import get_anyres_image_grid_shape
-
-        vc = model_config.vision_config
-        side = vc.image_size // vc.patch_size
         out = []
         for feat, size in zip(image_features, image_sizes):
             dev, dt = feat.device, feat.dtype
-            if feat.shape[1] != side * side:
-                raise ConfigError(f"grounding position code: {feat.shape[1]} tokens per tile, expected {side * side}")
-            g = (torch.arange(side, dtype=torch.float32) + 0.5) / side
-            gy, gx = torch.meshgrid(g, g, indexing="ij")
-            codes = [sincos_code(gx.reshape(1, -1), gy.reshape(1, -1), 1.0, self.config.n_freqs)]
-            if feat.shape[0] > 1:
-                rows, cols = get_anyres_image_grid_shape(size, model_config.image_grid_pinpoints, vc.image_size)
-                tx, ty = token_positions(size.tolist() if torch.is_tensor(size) else size, rows, cols, side,
-                                         vc.image_size)
-                codes.append(sincos_code(tx, ty, 0.0, self.config.n_freqs))
-            code = torch.cat(codes, 0).to(device=dev, dtype=self.proj.weight.dtype)
-            if code.shape[0] != feat.shape[0]:
-                raise ConfigError(f"grounding position code: {feat.shape[0]} patches, expected {code.shape[0]}")
-            out.append(feat + self.proj(code).to(dt))
+            xs, ys = crop_token_positions(size.tolist() if torch.is_tensor(size) else size, model_config)
+            if feat.shape[0] == 1:  # no grid tiles: the global view only
+                xs, ys = xs[:1], ys[:1]
+            if feat.shape[:2] != xs.shape:
+                raise ConfigError(f"grounding position code: features {tuple(feat.shape[:2])} (patches, tokens), "
+                                  f"the layout expects {tuple(xs.shape)}")
+            code = torch.cat([sincos_code(xs[:1], ys[:1], 1.0, self.config.n_freqs),
+                              sincos_code(xs[1:], ys[1:], 0.0, self.config.n_freqs)], 0)
+            out.append(feat + self.proj(code.to(device=dev, dtype=self.proj.weight.dtype)).to(dt))
         return out
 
 
@@ -179,14 +187,10 @@ def packed_token_positions(image_size_hw, model_config) -> tuple[torch.Tensor, t
     vc = model_config.vision_config
     side = vc.image_size // vc.patch_size
     size = [int(v) for v in image_size_hw]
-    g = (torch.arange(side, dtype=torch.float32) + 0.5) / side
-    gy, gx = torch.meshgrid(g, g, indexing="ij")
     rows, cols = get_anyres_image_grid_shape(size, model_config.image_grid_pinpoints, vc.image_size)
-    tx, ty = token_positions(size, rows, cols, side, vc.image_size)
+    xs, ys = crop_token_positions(size, model_config)
     # tiles [rows * cols, side * side] -> canvas [rows * side, cols * side], as pack_image_features does
-    canvas = torch.stack([tx, ty]).view(2, rows, cols, side, side).permute(0, 1, 3, 2, 4).reshape(2, rows * side, cols * side)
-    canvas = unpad_image(canvas, size)
+    canvas = torch.stack([xs[1:], ys[1:]]).view(2, rows, cols, side, side).permute(0, 1, 3, 2, 4)
+    canvas = unpad_image(canvas.reshape(2, rows * side, cols * side), size)
     canvas = torch.cat([canvas, torch.full((2, canvas.shape[1], 1), float("nan"))], dim=2)  # newline column
-    xs = torch.cat([gx.reshape(-1), canvas[0].reshape(-1)])
-    ys = torch.cat([gy.reshape(-1), canvas[1].reshape(-1)])
-    return xs, ys
+    return torch.cat([xs[0], canvas[0].reshape(-1)]), torch.cat([ys[0], canvas[1].reshape(-1)])

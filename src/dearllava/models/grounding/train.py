@@ -170,9 +170,8 @@ def answer_loss(model, processor, rgbs, queries, boxes, coord_ids=None, coord_si
     from dearllava.models.grounding.pointer import pointer_loss
 
     probe, layer, pos_weight = pointer
-    config = getattr(model, "config", None)
     aux = pointer_loss(probe, out.hidden_states[layer], enc["input_ids"], labels, enc["image_sizes"], boxes,
-                       config, pos_weight)
+                       model.config, pos_weight)
     return loss, aux
 
 

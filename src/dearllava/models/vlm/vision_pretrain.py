@@ -78,23 +78,13 @@ class VisionPretrainResult:
 
 
 def token_centres(model_config, image_hw) -> tuple[np.ndarray, np.ndarray]:
-    """Normalised image ``(x, y)`` of every vision token, each ``[crops, side * side]``.
+    """Normalised image ``(x, y)`` of every vision token, each ``[crops, side * side]`` (numpy view of
+    :func:`dearllava.models.grounding.position.crop_token_positions`: crop 0 the global view, crops
+    1.. the grid tiles in processor order; values outside ``[0, 1)`` are canvas padding)."""
+    from dearllava.models.grounding.position import crop_token_positions
 
-    Crop 0 is the global view, crops 1.. the grid tiles in processor order. Values outside
-    ``[0, 1)`` are canvas padding.
-    """
-    from transformers.models.llava_next.modeling_llava_next import get_anyres_image_grid_shape
-
-    from dearllava.models.grounding.position import token_positions
-
-    vc = model_config.vision_config
-    side = vc.image_size // vc.patch_size
-    g = (np.arange(side) + 0.5) / side
-    gy, gx = np.meshgrid(g, g, indexing="ij")
-    rows, cols = get_anyres_image_grid_shape(tuple(int(v) for v in image_hw), model_config.image_grid_pinpoints,
-                                             vc.image_size)
-    tx, ty = token_positions(image_hw, rows, cols, side, vc.image_size)
-    return (np.concatenate([gx.reshape(1, -1), tx.numpy()], 0), np.concatenate([gy.reshape(1, -1), ty.numpy()], 0))
+    xs, ys = crop_token_positions(image_hw, model_config)
+    return xs.numpy(), ys.numpy()
 
 
 def token_labels(label_map: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
