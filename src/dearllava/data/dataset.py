@@ -13,16 +13,35 @@ folder (same number of images and the same validation fraction).
 
 Several folders can form one dataset; each item carries ``map_index`` (the folder's position in
 ``env_dirs``) so the loss looks up that folder's cost map in :meth:`PlannerDataset.bank`.
+
+Goal sources (``DatasetConfig.goal_source``):
+
+* ``"odometry"`` (default): the iPlanner goals above, unchanged.
+* ``"freespace"``: every goal slot of every image gets a goal drawn from the free space of the
+  folder's cost map around the frame (:func:`dearllava.data.goals.freespace_goals`: up to
+  ``goal_max_distance`` metres, all bearings by default, in the robot's connected free component),
+  so the network also sees far goals, goals to the side and behind, as in use.
+* ``"mixed"``: each (image, slot) pair independently takes its free-space goal with probability
+  ``freespace_fraction``, else its odometry goal.
+
+The number of goals per image stays ``len(aheads)``, so pair counting (``len``) and the item order
+are the same for every source. Free-space goals are drawn once, at construction, for every frame
+of a folder (train and val alike) from a generator seeded by ``(goal_seed or seed, folder name)``:
+the same config gives the same goals, and validation goals never change between epochs. A slot
+whose frame has no free cell in range (e.g. a pose outside the map) keeps its odometry goal (logged).
 """
 
 from __future__ import annotations
 
 import json
 import logging
+import math
 import os
 import tempfile
+import time
+import zlib
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -31,6 +50,7 @@ import torch
 import torch.nn.functional as F
 from torch.utils.data import Dataset
 
+from dearllava.data.goals import GOAL_SOURCES, FreeSpaceSampling, freespace_goals, goal_statistics
 from dearllava.data.iplanner_format import EnvFolder, read_env_folder
 from dearllava.errors import ConfigError, DataFormatError
 
@@ -56,6 +76,23 @@ class DatasetConfig:
             Depth is resized bilinearly with anti-aliasing, as iPlanner's PIL/torchvision resize.
         modality: ``"depth"``, ``"rgb"`` or ``"both"``: which images an item carries.
         persist_split: write the split file into the folder (False: draw it in memory only).
+        goal_source: ``"odometry"`` (iPlanner: later poses of the path), ``"freespace"`` (goals drawn
+            from the cost map's free space around each frame) or ``"mixed"`` (see module doc).
+        freespace_fraction: ``"mixed"`` only: probability that a pair takes the free-space goal (0.5).
+        goal_min_distance / goal_max_distance: planar distance range of free-space goals from the
+            robot, metres (0.5, 12.0); distances are drawn uniformly in it before the free-space test.
+        goal_max_bearing: free-space goals lie within +- this bearing of the robot's heading,
+            radians (pi: all around -- ahead, sides and behind).
+        goal_max_cost: a free-space goal lies in a cell of cost <= this (0.25; on our cost scale 0.5
+            means the robot touches an obstacle, so 0.25 leaves about 0.15 m of clearance).
+        goal_reachable: free-space goals must lie in the robot's connected free component
+            (4-connected cells of cost < ``goal_passable_cost``), i.e. the robot could drive there;
+            this keeps goals out of closed rooms and off the outside of a building (True).
+        goal_passable_cost: cost below which cells connect for ``goal_reachable`` (0.5).
+        goal_stratify: goal k of each image is drawn in the k-th of ``len(aheads)`` equal distance
+            bands of ``[goal_min_distance, goal_max_distance]`` (near and far goals for every image,
+            distances close to uniform); False: each goal from the whole range (True).
+        goal_seed: seed of the free-space goals (None: ``seed``).
     """
 
     max_episode: int = 25
@@ -66,6 +103,16 @@ class DatasetConfig:
     image_size: tuple[int, int] | None = None
     modality: str = "depth"
     persist_split: bool = True
+    goal_source: str = "odometry"
+    freespace_fraction: float = 0.5
+    goal_min_distance: float = 0.5
+    goal_max_distance: float = 12.0
+    goal_max_bearing: float = math.pi
+    goal_max_cost: float = 0.25
+    goal_reachable: bool = True
+    goal_passable_cost: float = 0.5
+    goal_stratify: bool = True
+    goal_seed: int | None = None
 
     def __post_init__(self) -> None:
         if self.max_episode < 1 or self.goal_step < 1:
@@ -78,11 +125,52 @@ class DatasetConfig:
             raise ConfigError(f"max_depth must be positive, got {self.max_depth}")
         if self.image_size is not None:
             self.image_size = (int(self.image_size[0]), int(self.image_size[1]))
+        if self.goal_source not in GOAL_SOURCES:
+            raise ConfigError(f"goal_source must be one of {GOAL_SOURCES}, got {self.goal_source!r}")
+        if not 0.0 <= self.freespace_fraction <= 1.0:
+            raise ConfigError(f"freespace_fraction must be in [0, 1], got {self.freespace_fraction}")
+        _ = self.freespace_sampling  # validates the goal_* fields
+
+    @property
+    def freespace_sampling(self) -> FreeSpaceSampling:
+        """The ``goal_*`` fields as a :class:`~dearllava.data.goals.FreeSpaceSampling`."""
+        return FreeSpaceSampling(
+            min_distance=float(self.goal_min_distance),
+            max_distance=float(self.goal_max_distance),
+            max_bearing=float(self.goal_max_bearing),
+            max_cost=float(self.goal_max_cost),
+            reachable=bool(self.goal_reachable),
+            passable_cost=float(self.goal_passable_cost),
+            stratify=bool(self.goal_stratify),
+        )
+
+    def to_dict(self) -> dict:
+        """JSON-ready fields (``image_size`` as a list or None)."""
+        d = asdict(self)
+        if d["image_size"] is not None:
+            d["image_size"] = list(d["image_size"])
+        return d
+
+    @classmethod
+    def from_dict(cls, data: dict) -> DatasetConfig:
+        """Inverse of :meth:`to_dict`; unknown keys raise ConfigError."""
+        names = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - names)
+        if unknown:
+            raise ConfigError(f"unknown DatasetConfig fields {unknown}")
+        return cls(**data)
 
     @property
     def aheads(self) -> list[int]:
         """Frame offsets of the goals of one image: ``range(1, max_episode + 1, goal_step)``."""
         return list(range(1, self.max_episode + 1, self.goal_step))
+
+
+GOAL_CONFIG_FIELDS = (
+    "goal_source", "freespace_fraction", "goal_min_distance", "goal_max_distance", "goal_max_bearing",
+    "goal_max_cost", "goal_reachable", "goal_passable_cost", "goal_stratify", "goal_seed",
+)
+"""The :class:`DatasetConfig` fields of free-space goal sampling (saved with a run, kept by ``--resume``)."""
 
 
 def goals_for_folder(odom: np.ndarray, aheads: Sequence[int]) -> np.ndarray:
@@ -217,19 +305,48 @@ class PlannerDataset(Dataset):
         aheads = self.config.aheads
         rows: list[tuple[int, int]] = []  # (map_index, frame)
         goals: list[np.ndarray] = []
+        freespace: list[bool] = []
+        maps: list[CostMap] = []  # loaded here only for free-space goals (else lazily by .costmaps)
         self.split_indices: list[tuple[list[int], list[int]]] = []
         for k, env in enumerate(self.envs):
             train, val = load_or_make_split(env, self.config.val_fraction, self.config.seed, self.config.persist_split)
             self.split_indices.append((train, val))
             frames = {"train": train, "val": val, "all": list(range(env.num_frames))}[split]
             g = goals_for_folder(env.odom, aheads)  # [N, A, 3]
+            if self.config.goal_source != "odometry":
+                if env.map_name is None:
+                    raise DataFormatError(f"{env.path}: goal_source {self.config.goal_source!r} needs the folder's cost map")
+                maps.append(env.load_costmap())
+                g, src = self._freespace_folder_goals(env, maps[-1], g)
+                freespace.extend(src[i, a] for i in frames for a in range(len(aheads)))
             for i in frames:
                 for a in range(len(aheads)):
                     rows.append((k, i))
                     goals.append(g[i, a])
         self._rows = np.asarray(rows, dtype=np.int64).reshape(-1, 2)
         self._goals = np.asarray(goals, dtype=np.float32).reshape(-1, 3)
-        self._costmaps: list[CostMap] | None = None
+        self._freespace = np.asarray(freespace, dtype=bool) if freespace else np.zeros(len(self._rows), dtype=bool)
+        self._costmaps: list[CostMap] | None = maps or None
+
+    def _freespace_folder_goals(
+        self, env: EnvFolder, cm: CostMap, odometry_goals: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """``(goals [N, A, 3], from_freespace [N, A] bool)`` of one folder for goal_source freespace/mixed."""
+        cfg = self.config
+        t0 = time.perf_counter()
+        n, a = odometry_goals.shape[:2]
+        seed = cfg.seed if cfg.goal_seed is None else cfg.goal_seed
+        tag = zlib.crc32(env.path.name.encode("utf-8"))
+        fs, valid = freespace_goals(env.odom, cm, a, np.random.default_rng([seed, tag, 0]), cfg.freespace_sampling)
+        use = valid.copy()
+        if cfg.goal_source == "mixed":
+            use &= np.random.default_rng([seed, tag, 1]).random((n, a)) < cfg.freespace_fraction
+        missing = int((~valid).sum())
+        if missing:
+            log.warning("%s: %d of %d goal slots have no free cell in range; they keep their odometry goal",
+                        env.path, missing, valid.size)
+        log.debug("%s: free-space goals in %.3f s", env.path, time.perf_counter() - t0)
+        return np.where(use[..., None], fs, odometry_goals), use
 
     # ---------------------------------------------------------------- sizes
     def __len__(self) -> int:
@@ -249,6 +366,17 @@ class PlannerDataset(Dataset):
     def goals(self) -> np.ndarray:
         """``[len, 3]`` goals in the base frame of each item's image (metres)."""
         return self._goals
+
+    @property
+    def goal_from_freespace(self) -> np.ndarray:
+        """``[len]`` bool: the item's goal was drawn from free space (False: odometry goal)."""
+        return self._freespace
+
+    def goal_statistics(self, far_m: float = 8.5) -> dict:
+        """:func:`dearllava.data.goals.goal_statistics` of this split's goals, plus ``share_freespace``."""
+        stats = goal_statistics(self._goals, far_m)
+        stats["share_freespace"] = float(self._freespace.mean()) if len(self._freespace) else math.nan
+        return stats
 
     # ---------------------------------------------------------------- maps
     @property

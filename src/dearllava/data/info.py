@@ -5,7 +5,10 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+import numpy as np
+
 from dearllava.data.dataset import DatasetConfig, PlannerDataset
+from dearllava.data.goals import format_goal_statistics, goal_statistics
 from dearllava.data.iplanner_format import DEPTH_DIR
 from dearllava.errors import DataFormatError
 
@@ -24,10 +27,12 @@ def env_folders_under(path: str | os.PathLike) -> list[Path]:
 
 
 def folder_info(path: str | os.PathLike, **dataset_options) -> dict:
-    """Images, pairs per split, image size, intrinsics (pixels), extrinsics and cost-map geometry.
+    """Images, pairs per split, image size, intrinsics (pixels), extrinsics, cost-map geometry and
+    goal statistics (:func:`dearllava.data.goals.goal_statistics` of all pairs, train and val, for
+    the config's ``goal_source``; base frame, planar metres).
 
     The split is computed without writing a split file (the same seeded split training would draw,
-    or the persisted one if present).
+    or the persisted one if present). ``goal_source`` freespace/mixed needs the folder's cost map.
     """
     cfg = DatasetConfig(persist_split=False, **dataset_options)
     sets = {s: PlannerDataset(path, s, cfg, require_maps=False) for s in ("train", "val")}
@@ -43,6 +48,10 @@ def folder_info(path: str | os.PathLike, **dataset_options) -> dict:
         "image_size": {"height": cam.height, "width": cam.width},
         "intrinsics": {"fx": cam.fx, "fy": cam.fy, "cx": cam.cx, "cy": cam.cy},
         "T_base_camera": [[float(v) for v in row] for row in env.T_base_camera],
+        "goals": {
+            "source": cfg.goal_source,
+            **goal_statistics(np.concatenate([sets["train"].goals, sets["val"].goals])),
+        },
         "map": None,
     }
     if env.map_name is not None:
@@ -73,6 +82,8 @@ def format_info(info: dict) -> str:
         f"image size  {im['width']} x {im['height']} (W x H)",
         f"intrinsics  fx {k['fx']:.3f}, fy {k['fy']:.3f}, cx {k['cx']:.3f}, cy {k['cy']:.3f} (pixels)",
     ]
+    if "goals" in info:
+        lines.append(f"goals       {info['goals']['source']}: {format_goal_statistics(info['goals'])}")
     m = info["map"]
     if m is None:
         lines.append("map         none (maps/params/<name>_param.txt missing)")

@@ -47,3 +47,32 @@ def test_head_outputs_float32_for_bf16_states():
 def test_bad_pooling():
     with pytest.raises(ConfigError):
         HeadConfig(hidden=8, pooling="max")
+
+
+def test_straight_residual_head_starts_on_the_straight_line_and_reads_the_goal():
+    torch.manual_seed(0)
+    head = TrajectoryHead(HeadConfig(hidden=16, keypoints="straight_residual", goal_skip=True))
+    assert head.fc1.in_features == 16 + 3
+    h, mask = torch.randn(2, 5, 16), torch.ones(2, 5)
+    goal = torch.tensor([[6.0, -2.0, 0.0], [-3.0, 4.0, 0.5]])
+    kp, fear = head(h, mask, goal)
+    expected = torch.tensor([0.2, 0.4, 0.6, 0.8, 1.0])[None, :, None] * goal[:, None, :]
+    assert torch.allclose(kp, expected)  # untrained: evenly spaced on the line to the goal
+    assert fear.shape == (2,)
+    # the goal reaches fc1 directly: once fc3 is non-zero, two goals give different offsets
+    torch.nn.init.normal_(head.fc3.weight)
+    a, _ = head(h[:1].expand(2, -1, -1), mask, torch.tensor([[1.0, 0.0, 0.0], [1.0, 3.0, 0.0]]))
+    assert not torch.allclose(a[0] - 0.0, a[1] - torch.tensor([0.2, 0.4, 0.6, 0.8, 1.0])[:, None] * torch.tensor([0.0, 3.0, 0.0]))
+    with pytest.raises(ConfigError, match="needs the goal"):
+        head(h, mask)
+    with pytest.raises(ConfigError, match="keypoints must be"):
+        HeadConfig(hidden=16, keypoints="polar")
+
+
+def test_paper_head_ignores_the_goal_argument():
+    torch.manual_seed(0)
+    head = TrajectoryHead(HeadConfig(hidden=16))
+    h, mask = torch.randn(2, 5, 16), torch.ones(2, 5)
+    a, _ = head(h, mask)
+    b, _ = head(h, mask, torch.randn(2, 3))
+    assert torch.equal(a, b)

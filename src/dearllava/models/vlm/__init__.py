@@ -34,6 +34,8 @@ _OPTION_FIELDS = {
     "quantization": "quantization",
     "gradient_checkpointing": "gradient_checkpointing",
     "grid": "grid",
+    "head_keypoints": "head_keypoints",
+    "head_goal_skip": "head_goal_skip",
 }
 
 
@@ -42,6 +44,13 @@ def vlm_config_from_options(options: Mapping[str, Any]):
     from dearllava.models.vlm.planner import VLMPlannerConfig
 
     kw = {field: options[key] for key, field in _OPTION_FIELDS.items() if options.get(key) is not None}
+    if options.get("prompt") is not None:
+        from dearllava.errors import ConfigError
+        from dearllava.models.vlm.prompt import PROMPT_TEMPLATES
+
+        if options["prompt"] not in PROMPT_TEMPLATES:
+            raise ConfigError(f"prompt must be one of {sorted(PROMPT_TEMPLATES)}, got {options['prompt']!r}")
+        kw["template"] = PROMPT_TEMPLATES[options["prompt"]]
     # The data option --modality: "both" loads RGB too, but the planner then still plans from depth.
     if kw.get("modality") == "both":
         kw["modality"] = "depth"

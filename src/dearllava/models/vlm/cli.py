@@ -10,6 +10,8 @@ Paper-scale run (4 GPUs, batch 12 in total, bf16, lr in 1e-5..1e-4)::
 
 from __future__ import annotations
 
+import argparse
+
 
 def add_train_arguments(group) -> None:
     """Add the VLM planner's options to ``group`` (an argparse argument group of ``train``).
@@ -46,6 +48,24 @@ def add_train_arguments(group) -> None:
         metavar=("ROWS", "COLS"),
         default=None,
         help="Any-Resolution sub-patch grid (2 2: global view + 4 tiles)",
+    )
+    group.add_argument(
+        "--prompt",
+        choices=("paper", "short"),
+        default=None,
+        help="planning prompt: paper (Vicuna preamble + instruction, default) or short (13 tokens at tiny scale)",
+    )
+    group.add_argument(
+        "--head-keypoints",
+        choices=("absolute", "straight_residual"),
+        default=None,
+        help="head output: keypoints (absolute, the paper) or offsets from the straight line to the goal",
+    )
+    group.add_argument(
+        "--head-goal-skip",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="the head also reads the goal directly, beside the pooled hidden state (off: the paper)",
     )
     group.add_argument(
         "--dtype",

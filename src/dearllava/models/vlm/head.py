@@ -8,6 +8,15 @@ Sizes (defaults: the paper's head on a hidden size ``d``)::
 (ReLU between layers; the fear branch leaves from the 1024-wide layer, as iPlanner's decoder.)
 With ``d = 4096`` and attention pooling this is 4,863,249 parameters (the paper: "about 4.9 M").
 
+Two options go beyond the paper (both off in :class:`HeadConfig`'s paper setting):
+
+* ``goal_skip``: the goal ``g / goal_scale`` (robot base frame) is concatenated to the pooled vector
+  before ``fc1`` (3 more inputs), so the MLP reads the goal exactly instead of through the
+  backbone's hidden state.
+* ``keypoints = "straight_residual"``: ``fc3`` predicts offsets from the evenly spaced straight line
+  to the goal, ``k_i = (i / K) g + delta_i`` (i = 1..K), with ``fc3`` initialised to zero, so an
+  untrained head plans the straight line and learning only has to bend it round obstacles.
+
 The head always runs in float32 (hidden states of a bf16 backbone are cast up first).
 """
 
@@ -21,6 +30,7 @@ from torch import nn
 from dearllava.errors import ConfigError
 
 POOLINGS = ("attention", "mean")
+KEYPOINT_MODES = ("absolute", "straight_residual")
 
 
 class AttentionPooling(nn.Module):
@@ -84,6 +94,10 @@ class HeadConfig:
         hidden: backbone hidden size ``d`` (4096 for Vicuna-7B, 128 for ``tiny``).
         pooling: ``"attention"`` (the paper) or ``"mean"`` (ablation).
         num_keypoints: K (5). widths: MLP widths (1024, 512). fear_width: fear branch width (128).
+        keypoints: ``"absolute"`` (the paper: ``fc3`` outputs the keypoints) or
+            ``"straight_residual"`` (offsets from the straight line to the goal; see module doc).
+        goal_skip: feed ``goal / goal_scale`` to ``fc1`` beside the pooled vector (False: the paper).
+        goal_scale: metres per unit of the skipped goal (5.0).
     """
 
     hidden: int
@@ -91,8 +105,15 @@ class HeadConfig:
     num_keypoints: int = 5
     widths: tuple[int, int] = (1024, 512)
     fear_width: int = 128
+    keypoints: str = "absolute"
+    goal_skip: bool = False
+    goal_scale: float = 5.0
 
     def __post_init__(self) -> None:
+        if self.keypoints not in KEYPOINT_MODES:
+            raise ConfigError(f"keypoints must be one of {KEYPOINT_MODES}, got {self.keypoints!r}")
+        if self.goal_scale <= 0:
+            raise ConfigError(f"goal_scale must be positive, got {self.goal_scale}")
         if self.pooling not in POOLINGS:
             raise ConfigError(f"pooling must be one of {POOLINGS}, got {self.pooling!r}")
         if self.hidden < 1 or self.num_keypoints < 1:
@@ -109,19 +130,35 @@ class TrajectoryHead(nn.Module):
         d = config.hidden
         w1, w2 = config.widths
         self.pool = AttentionPooling(d) if config.pooling == "attention" else MeanPooling()
-        self.fc1 = nn.Linear(d, w1)
+        self.fc1 = nn.Linear(d + (3 if config.goal_skip else 0), w1)
         self.fc2 = nn.Linear(w1, w2)
         self.fc3 = nn.Linear(w2, config.num_keypoints * 3)
         self.fear1 = nn.Linear(w1, config.fear_width)
         self.fear2 = nn.Linear(config.fear_width, 1)
         self.act = nn.ReLU()
+        if config.keypoints == "straight_residual":
+            nn.init.zeros_(self.fc3.weight)  # start on the straight line to the goal
+            nn.init.zeros_(self.fc3.bias)
 
-    def forward(self, hidden: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """``hidden [B, T, d]`` (any dtype), ``mask [B, T]`` -> ``(keypoints [B, K, 3], fear [B])`` float32."""
+    def forward(
+        self, hidden: torch.Tensor, mask: torch.Tensor, goal: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """``hidden [B, T, d]`` (any dtype), ``mask [B, T]``, ``goal [B, 3]`` (robot base frame, m;
+        needed with ``goal_skip`` or ``straight_residual``) -> ``(keypoints [B, K, 3] base frame m,
+        fear [B])``, float32."""
+        cfg = self.config
+        if goal is None and (cfg.goal_skip or cfg.keypoints != "absolute"):
+            raise ConfigError("this trajectory head needs the goal (goal_skip / straight_residual)")
         h = hidden.float()
         with torch.autocast(device_type=h.device.type, enabled=False):
             pooled = self.pool(h, mask)
+            if cfg.goal_skip:
+                pooled = torch.cat([pooled, goal.float().to(pooled.device) / cfg.goal_scale], dim=-1)
             x = self.act(self.fc1(pooled))
             fear = torch.sigmoid(self.fear2(self.act(self.fear1(x)))).squeeze(-1)
-            keypoints = self.fc3(self.act(self.fc2(x))).view(-1, self.config.num_keypoints, 3)
+            keypoints = self.fc3(self.act(self.fc2(x))).view(-1, cfg.num_keypoints, 3)
+            if cfg.keypoints == "straight_residual":
+                frac = torch.arange(1, cfg.num_keypoints + 1, device=keypoints.device, dtype=keypoints.dtype)
+                frac = frac / cfg.num_keypoints
+                keypoints = keypoints + frac[None, :, None] * goal.float().to(keypoints.device)[:, None, :]
         return keypoints, fear

@@ -63,6 +63,9 @@ class VLMPlannerConfig:
         lora_r / lora_alpha / lora_dropout / lora_targets: the planning adapter (16, 32, 0.05,
             ``("q", "k", "v")``; options ``o``, ``gate``, ``up``, ``down``).
         num_keypoints: K (5). head_widths: (1024, 512). fear_width: 128.
+        head_keypoints: ``"absolute"`` (the paper) or ``"straight_residual"`` (the head predicts
+            offsets from the straight line to the goal; beyond the paper, see :mod:`.head`).
+        head_goal_skip: the head also reads the goal directly (False: the paper; see :mod:`.head`).
         spline_step: keypoint-index step of the trajectory samples (0.1, iPlanner's).
         dtype: backbone weight dtype (``"float32"``; ``"bfloat16"`` for 7B on GPU). The head is float32.
         quantization: None or ``"4bit"``/``"8bit"`` (bitsandbytes) for the frozen base.
@@ -86,6 +89,8 @@ class VLMPlannerConfig:
     num_keypoints: int = 5
     head_widths: tuple[int, int] = (1024, 512)
     fear_width: int = 128
+    head_keypoints: str = "absolute"
+    head_goal_skip: bool = False
     spline_step: float = 0.1
     dtype: str = "float32"
     quantization: str | None = None
@@ -115,7 +120,7 @@ class VLMPlannerConfig:
         if not 0.0 < self.pool_init_weight < 1.0:
             raise ConfigError(f"pool_init_weight must be in (0, 1), got {self.pool_init_weight}")
         resolve_dtype(self.dtype)
-        HeadConfig(hidden=1, pooling=self.pooling)  # validates pooling
+        HeadConfig(hidden=1, pooling=self.pooling, keypoints=self.head_keypoints)  # validates both
 
     def lora_spec(self) -> LoraSpec:
         return LoraSpec(
@@ -207,6 +212,8 @@ class VLMPlanner(nn.Module):
                 num_keypoints=config.num_keypoints,
                 widths=config.head_widths,
                 fear_width=config.fear_width,
+                keypoints=config.head_keypoints,
+                goal_skip=config.head_goal_skip,
             )
         )
         dev = emb.device
@@ -300,7 +307,7 @@ class VLMPlanner(nn.Module):
         goal_mask = tok.goal_mask.to(device)
         goal_vec = self.goal_encoder(batch["goal"].to(device))
         hidden = self.backbone.hidden_states(ids, mask, pixels, sizes, goal_mask, goal_vec)
-        keypoints, fear = self.head(hidden, mask)
+        keypoints, fear = self.head(hidden, mask, batch["goal"].to(device))
         trajectory = spline_trajectory(keypoints, step=self.config.spline_step)
         return PlannerOutput(keypoints=keypoints, trajectory=trajectory, fear=fear)
 

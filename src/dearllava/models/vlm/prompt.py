@@ -31,6 +31,15 @@ DEFAULT_TEMPLATE = (
 )
 
 
+#: A short planning prompt (13 text tokens on the tiny tokenizer against 87 for the default): the
+#: system preamble and instruction dominate the sequence at tiny scale, where the image has ~100-230
+#: tokens; beyond the paper, measured in ``docs/vlm-planner.md``.
+SHORT_TEMPLATE = "USER: {image}\nPlan a path to the goal {goal}. ASSISTANT:"
+
+#: Named prompt templates (``dearllava train --planner vlm --prompt NAME``).
+PROMPT_TEMPLATES = {"paper": DEFAULT_TEMPLATE, "short": SHORT_TEMPLATE}
+
+
 def format_goal(goal_xyz, encoding: str) -> str:
     """Goal text for one goal ``[3]`` (robot base frame, metres) in ``encoding``."""
     if encoding not in GOAL_ENCODINGS:

@@ -1,0 +1,146 @@
+"""One-world fit check: can a planner fit the imperative loss on the training images of one world?
+
+Trains a fresh planner for a wall-time budget on one iPlanner folder (its training split), then
+scores a fixed set of 128 of those training samples with the trained network, the straight line to
+the goal and, where available, the loss's per-sample optimum (:mod:`dearllava.losses.optimum`).
+A planner that has learned its loss ends near the optimum; the issue that added this check found
+the shipped recipe flattening near 4.0 against an optimum near 0.7.
+
+    OMP_NUM_THREADS=1 python benchmarks/bench_fit.py --data runs/cpu/data/indoor_3 --seconds 600 \\
+        --option head_keypoints=straight_residual --option head_goal_skip=true --out runs/fit/residual.json
+
+``--planner iplanner`` checks PlannerNet the same way. Every ``--option KEY=VALUE`` is passed to the
+planner's builder as the CLI would (``dearllava train --planner vlm --KEY VALUE``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+
+def _parse_option(text: str):
+    key, sep, value = text.partition("=")
+    if not sep:
+        raise SystemExit(f"--option needs KEY=VALUE, got {text!r}")
+    low = value.lower()
+    if low in ("true", "false"):
+        return key, low == "true"
+    for cast in (int, float):
+        try:
+            return key, cast(value)
+        except ValueError:
+            pass
+    if "," in value and key in ("grid", "image_size"):
+        return key, tuple(int(v) for v in value.split(","))
+    return key, value
+
+
+def _score(model, batch, bank, loss_config):
+    from dearllava.losses import imperative_loss
+
+    with torch.no_grad():
+        out = model(batch)
+        return imperative_loss(out.trajectory, out.fear, batch["goal"], batch["odom"], bank,
+                               batch["map_index"], loss_config).as_dict()
+
+
+def main(argv=None) -> int:
+    from torch.utils.data import DataLoader
+
+    from dearllava.data.dataset import DatasetConfig, PlannerDataset
+    from dearllava.geometry.spline import spline_trajectory, straight_reference
+    from dearllava.losses import ImperativeLossConfig, imperative_loss
+    from dearllava.train.factory import build_planner_model
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", type=Path, required=True, help="one iPlanner env folder")
+    ap.add_argument("--planner", default="vlm", help="vlm (default) or iplanner")
+    ap.add_argument("--seconds", type=float, default=300.0, help="training wall time (300)")
+    ap.add_argument("--batch-size", type=int, default=16)
+    ap.add_argument("--lr", type=float, default=1e-3)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--option", action="append", default=[], help="builder option KEY=VALUE (repeatable)")
+    ap.add_argument("--score-samples", type=int, default=128, help="fixed training samples scored at the end")
+    ap.add_argument("--out", type=Path, default=None, help="write the figures as JSON here")
+    args = ap.parse_args(argv)
+
+    torch.manual_seed(args.seed)
+    data_cfg = DatasetConfig(seed=0, modality="depth")
+    train = PlannerDataset([args.data], "train", data_cfg)
+    bank = train.bank()
+    options = dict(_parse_option(o) for o in args.option)
+    model = build_planner_model(args.planner, options, train)
+    params = [p for p in model.parameters() if p.requires_grad]
+    opt = torch.optim.AdamW(params, lr=args.lr, weight_decay=1e-3)
+    loss_config = ImperativeLossConfig()
+    loader = DataLoader(train, batch_size=args.batch_size, shuffle=True, num_workers=0, drop_last=True,
+                        generator=torch.Generator().manual_seed(args.seed))
+
+    curve, steps, samples = [], 0, 0
+    t0 = time.perf_counter()
+    model.train()
+    done = False
+    while not done:
+        for batch in loader:
+            out = model(batch)
+            terms = imperative_loss(out.trajectory, out.fear, batch["goal"], batch["odom"], bank,
+                                    batch["map_index"], loss_config)
+            opt.zero_grad(set_to_none=True)
+            terms.total.backward()
+            opt.step()
+            steps += 1
+            samples += batch["goal"].shape[0]
+            curve.append(float(terms.total))
+            if steps % 50 == 0:
+                print(f"step {steps}: loss (mean of last 50) {np.mean(curve[-50:]):.3f}, "
+                      f"{samples / (time.perf_counter() - t0):.1f} samples/s", flush=True)
+            if time.perf_counter() - t0 >= args.seconds:
+                done = True
+                break
+    elapsed = time.perf_counter() - t0
+
+    idx = torch.randperm(len(train), generator=torch.Generator().manual_seed(123))[: args.score_samples]
+    fixed = next(iter(DataLoader(torch.utils.data.Subset(train, idx.tolist()), batch_size=len(idx))))
+    model.eval()
+    learned = _score(model, fixed, bank, loss_config)
+    K = 5
+    line = straight_reference(fixed["goal"].float(), K + 1)[:, 1:]
+    line = spline_trajectory(line)
+    labels = imperative_loss(line, torch.zeros(len(idx)), fixed["goal"], fixed["odom"], bank,
+                             fixed["map_index"], loss_config).fear_labels
+    # The straight line with a perfect fear prediction (its own labels): only its path is judged.
+    straight = imperative_loss(line, labels, fixed["goal"], fixed["odom"], bank, fixed["map_index"],
+                               loss_config).as_dict()
+    result = {
+        "planner": args.planner, "options": options, "data": str(args.data), "seconds": elapsed,
+        "steps": steps, "samples": samples, "samples_per_s": samples / elapsed,
+        "train_loss_first50": float(np.mean(curve[:50])), "train_loss_last50": float(np.mean(curve[-50:])),
+        "scored_learned": learned, "scored_straight": straight,
+    }
+    if args.out:  # written now and again below: the optimum is the slow part
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps(result, indent=2))
+    try:
+        from dearllava.losses.optimum import optimise_keypoints
+    except ImportError:
+        optimise_keypoints = None
+    if optimise_keypoints is not None:
+        best = optimise_keypoints(fixed["goal"].float(), fixed["odom"].float(), bank, fixed["map_index"], loss_config)
+        result["scored_optimum_total"] = float(best.loss.mean())
+        result["learned_over_optimum"] = learned["total"] / max(result["scored_optimum_total"], 1e-9)
+    print(json.dumps(result, indent=2))
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps(result, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
