@@ -25,6 +25,17 @@ import numpy as np
 import torch
 
 
+class _WithLabels(torch.utils.data.Dataset):
+    def __init__(self, base, labels):
+        self.base, self.labels = base, labels
+
+    def __len__(self):
+        return len(self.base)
+
+    def __getitem__(self, i):
+        return dict(self.base[i], optimum_keypoints=self.labels[i])
+
+
 def _parse_option(text: str):
     key, sep, value = text.partition("=")
     if not sep:
@@ -67,6 +78,8 @@ def main(argv=None) -> int:
     ap.add_argument("--lr", type=float, default=1e-3)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--option", action="append", default=[], help="builder option KEY=VALUE (repeatable)")
+    ap.add_argument("--distill", type=float, default=0.0,
+                    help="weight of an extra Huber loss pulling the keypoints to the per-sample optimum (0: off)")
     ap.add_argument("--score-samples", type=int, default=128, help="fixed training samples scored at the end")
     ap.add_argument("--out", type=Path, default=None, help="write the figures as JSON here")
     args = ap.parse_args(argv)
@@ -83,6 +96,22 @@ def main(argv=None) -> int:
     loader = DataLoader(train, batch_size=args.batch_size, shuffle=True, num_workers=0, drop_last=True,
                         generator=torch.Generator().manual_seed(args.seed))
 
+    labels = None
+    if args.distill > 0:
+        from dearllava.losses.optimum import optimise_keypoints
+
+        t_label = time.perf_counter()
+        goals = torch.stack([train[i]["goal"] for i in range(len(train))])
+        odoms = torch.stack([train[i]["odom"] for i in range(len(train))])
+        index = torch.stack([train[i]["map_index"] for i in range(len(train))])
+        labels = torch.cat([
+            optimise_keypoints(goals[a:a + 256], odoms[a:a + 256], bank, index[a:a + 256], loss_config).keypoints
+            for a in range(0, len(train), 256)
+        ])
+        print(f"labelled {len(train)} samples with the loss optimum in {time.perf_counter() - t_label:.1f} s")
+        train = _WithLabels(train, labels)
+        loader = DataLoader(train, batch_size=args.batch_size, shuffle=True, num_workers=0, drop_last=True,
+                            generator=torch.Generator().manual_seed(args.seed))
     curve, steps, samples = [], 0, 0
     t0 = time.perf_counter()
     model.train()
@@ -92,8 +121,12 @@ def main(argv=None) -> int:
             out = model(batch)
             terms = imperative_loss(out.trajectory, out.fear, batch["goal"], batch["odom"], bank,
                                     batch["map_index"], loss_config)
+            total = terms.total
+            if labels is not None:
+                total = total + args.distill * torch.nn.functional.smooth_l1_loss(
+                    out.keypoints, batch["optimum_keypoints"], reduction="none").sum((1, 2)).mean()
             opt.zero_grad(set_to_none=True)
-            terms.total.backward()
+            total.backward()
             opt.step()
             steps += 1
             samples += batch["goal"].shape[0]

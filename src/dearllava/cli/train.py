@@ -69,6 +69,18 @@ def register(subparsers) -> None:
     d.add_argument("--val-fraction", type=float, default=0.1, help="validation share of images (0.1)")
     d.add_argument("--modality", choices=("depth", "rgb", "both"), default=None,
                    help="images fed to the model (default: depth for iplanner, both for vlm)")
+    d.add_argument("--goal-source", choices=("odometry", "freespace", "mixed"), default=None,
+                   help="training goals: odometry (iPlanner: later poses of the path, the default), freespace "
+                        "(drawn from the cost map's free space around each frame: far, sideways, behind) or "
+                        "mixed (each pair takes its free-space goal with probability --freespace-fraction). "
+                        "--resume keeps the run's saved choice")
+    d.add_argument("--freespace-fraction", type=float, default=None,
+                   help="mixed: probability that a pair gets a free-space goal (0.5)")
+    d.add_argument("--goal-min-distance", type=float, default=None,
+                   help="free-space goals: nearest planar distance from the robot, m (0.5)")
+    d.add_argument("--goal-max-distance", type=float, default=None,
+                   help="free-space goals: furthest planar distance from the robot, m (12)")
+    _add_selection_arguments(p)
     for name, adder in PLANNER_ARGUMENTS.items():
         if isinstance(adder, str):
             module_name, _, func = adder.partition(":")
@@ -82,9 +94,84 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
+GOAL_ARGUMENTS = ("goal_source", "freespace_fraction", "goal_min_distance", "goal_max_distance")
+"""Goal-sampling options of ``dearllava train`` (``--goal-source`` ...), named as their DatasetConfig fields."""
+
+
+def goal_options(args: argparse.Namespace) -> dict:
+    """DatasetConfig goal-sampling fields for this run.
+
+    A fresh run takes the options given (DatasetConfig defaults for the rest). With ``--resume``
+    and a checkpoint in ``OUT/last`` that saved its ``data_config.json``, every goal field comes
+    from it, so the resumed run trains on the same goals; an option given on the command line that
+    differs from the saved value is a ConfigError. A checkpoint without that file (an older run)
+    was trained on odometry goals, and is resumed as such unless options say otherwise.
+    """
+    from dearllava.data.dataset import GOAL_CONFIG_FIELDS
+    from dearllava.errors import ConfigError
+    from dearllava.train.checkpoint import read_data_config
+
+    given = {k: getattr(args, k) for k in GOAL_ARGUMENTS if getattr(args, k, None) is not None}
+    saved = read_data_config(Path(args.out) / "last") if getattr(args, "resume", False) else None
+    if not saved:
+        return given
+    restored = {k: saved[k] for k in GOAL_CONFIG_FIELDS if k in saved}
+    for k, v in given.items():
+        if k in restored and restored[k] != v:
+            flag = "--" + k.replace("_", "-")
+            raise ConfigError(
+                f"--resume: {args.out}/last was trained with {k}={restored[k]!r}; {flag} {v!r} differs "
+                "(omit it to keep the run's value, or train into a new --out)"
+            )
+    return given | restored
+
+
+# ---- closed-loop model selection (--select-*) -------------------------------------------------------
+def _add_selection_arguments(p) -> None:
+    s = p.add_argument_group(
+        "closed-loop model selection",
+        "Off by default (best/ = lowest validation loss). With --select-suite, the planner drives that suite "
+        "after every --select-every epochs and after the last one; best/ is the epoch with the highest mean "
+        "SPL (ties: lower validation loss), select_* columns go to metrics.csv, the criterion to "
+        "best/selection.json. Point robot, run in the main process.",
+    )
+    s.add_argument("--select-suite", default=None, metavar="SUITE",
+                   help="suite name or scenario file to select on; 'val' = 4 unseen worlds (indoor/forest seeds "
+                        "950-951) x 6 episodes, disjoint from training and the paper/realworld suites")
+    s.add_argument("--select-every", type=int, default=1, metavar="N", help="score every N epochs (1)")
+    s.add_argument("--select-episodes", type=int, default=None, metavar="N",
+                   help="only the first N episodes of each scenario (default: all)")
+    s.add_argument("--select-image-scale", type=float, default=None, metavar="S",
+                   help="render at S x 640x360 (default: the training images' width / 640)")
+
+
+def _build_selector(args, train_set):
+    """The :class:`~dearllava.eval.selection.ClosedLoopSelector` for ``--select-*``, or None."""
+    if args.select_suite is None:
+        return None
+    from dearllava.errors import ConfigError
+    from dearllava.eval.selection import ClosedLoopSelector, SelectionConfig
+
+    if args.select_every < 1:
+        raise ConfigError(f"--select-every must be >= 1, got {args.select_every}")
+    scale = args.select_image_scale
+    if scale is None:
+        from dearllava.geometry.camera import IPLANNER_SIM_CAMERA
+
+        scale = train_set.envs[0].camera.width / IPLANNER_SIM_CAMERA.width
+    return ClosedLoopSelector(SelectionConfig(suite=args.select_suite, episodes=args.select_episodes,
+                                              image_scale=scale))
+# ---- end of closed-loop model selection -------------------------------------------------------------
+
+
 def run(args: argparse.Namespace) -> int:
     if args.planner == "grounding":
         from dearllava.cli.grounding import run_train
+
+        if args.select_suite is not None:
+            from dearllava.errors import ConfigError
+
+            raise ConfigError("--select-suite drives trajectory planners; it does not apply to --planner grounding")
 
         return run_train(args)
     from accelerate.utils import set_seed
@@ -103,6 +190,7 @@ def run(args: argparse.Namespace) -> int:
         seed=args.seed,
         image_size=tuple(args.image_size) if args.image_size else None,
         modality=args.modality or DEFAULT_MODALITY.get(args.planner, "depth"),
+        **goal_options(args),
     )
     train_set = PlannerDataset(args.data, "train", data_cfg)
     val_set = PlannerDataset(args.data, "val", data_cfg)
@@ -123,13 +211,23 @@ def run(args: argparse.Namespace) -> int:
         resume=args.resume,
         progress=not args.no_progress,
     )
+    selector = _build_selector(args, train_set)  # closed-loop model selection (--select-*)
     model = build_planner_model(args.planner, vars(args), train_set)
-    trainer = Trainer(model, train_set, val_set, args.out, train_cfg)
+    trainer = Trainer(model, train_set, val_set, args.out, train_cfg, selector=selector,
+                      select_every=args.select_every)
     if trainer.is_main:
         print(
             f"training {args.planner} on {len(train_set)} pairs ({train_set.num_images} images), "
             f"validating on {len(val_set)}; {trainer.accelerator.num_processes} process(es) on {trainer.accelerator.device}"
         )
+        if data_cfg.goal_source != "odometry":
+            from dearllava.data.goals import format_goal_statistics
+
+            print(f"goals ({data_cfg.goal_source}): {format_goal_statistics(train_set.goal_statistics())}")
+    if trainer.is_main and selector is not None:
+        selector.prepare()
+        print(f"model selection: mean SPL on {args.select_suite!r} ({selector.num_episodes} episodes, "
+              f"image scale {selector.config.image_scale:.3g}) every {args.select_every} epoch(s)")
     result = trainer.fit()
     if trainer.is_main:
         print(
@@ -137,4 +235,6 @@ def run(args: argparse.Namespace) -> int:
             f"{result.samples_per_s:.1f} samples/s{' (early stop)' if result.stopped_early else ''}; "
             f"checkpoints {result.last_dir} and {result.best_dir}"
         )
+        if result.best_score is not None:
+            print(f"best/ = epoch {result.best_epoch}, selection score (mean SPL) {result.best_score:.4f}")
     return 0

@@ -9,6 +9,15 @@ seeds < 1000, so no evaluation world is ever seen in training. The ``paper`` sui
 1000 and 1001 of each family and the same number as the episode-sampling seed. Its worlds are
 evaluated without walking people (the paper's test worlds hold static furniture and trees only).
 
+Built-in suite ``val`` (closed-loop **model selection** during training, ``dearllava train
+--select-suite val``; see :mod:`dearllava.eval.selection`): 4 scenarios, indoor:950, indoor:951,
+forest:950, forest:951, 6 episodes each (24 in total), 4-15 m geodesic like ``paper``, without walking
+people, point robot in selection. Its world seeds come from :data:`SELECTION_SEEDS` (950-999): below
+:data:`EVAL_SEED_MIN`, so disjoint from every evaluation suite (``paper`` uses 1000/1001, ``realworld``
+office/campus seeds from 1000 on), and above the seeds the training recipes collect from
+(``scripts/reproduce_cpu.sh``: 1-3; grounding validation: 900). **Do not collect training data from
+seeds 950-999**, or the selection is no longer made on unseen worlds.
+
 Add a suite with :func:`register_suite` (e.g. a ``realworld`` suite from recorded scenario files).
 """
 
@@ -21,6 +30,10 @@ from dearllava.eval.scenario import Scenario
 
 EVAL_SEED_MIN = 1000
 """World seeds from here on are reserved for evaluation (training collection uses seeds below it)."""
+
+SELECTION_SEEDS = range(950, 1000)
+"""World seeds reserved for the closed-loop model-selection suite ``val`` (never collected for training,
+never used by an evaluation suite)."""
 
 SuiteFactory = Callable[[], list[Scenario]]
 
@@ -108,3 +121,22 @@ def paper_suite() -> list[Scenario]:
 
 
 register_suite("paper", paper_suite)
+
+
+VAL_WORLDS: tuple[tuple[str, int], ...] = (("indoor", 950), ("indoor", 951), ("forest", 950), ("forest", 951))
+VAL_EPISODES_PER_SCENARIO = 6
+VAL_DISTANCE_RANGE_M = PAPER_DISTANCE_RANGE_M
+
+
+def val_suite() -> list[Scenario]:
+    """The ``val`` model-selection suite (see module doc): 4 unseen worlds x 6 episodes, deterministic;
+    each world's seed is also its episode-sampling seed."""
+    lo, hi = VAL_DISTANCE_RANGE_M
+    return [
+        sampled_scenario(f"{family}:{seed}", VAL_EPISODES_PER_SCENARIO, seed, lo, hi, name=f"val-{family}-{seed}",
+                         pedestrians=False)
+        for family, seed in VAL_WORLDS
+    ]
+
+
+register_suite("val", val_suite)

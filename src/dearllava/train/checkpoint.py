@@ -6,13 +6,18 @@ is briefly ``out/last.old`` (and :func:`find_checkpoint` falls back to it after 
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
+from dearllava.errors import CheckpointError
+
 TRAINER_STATE_FILE = "trainer_state.pt"
+DATA_CONFIG_FILE = "data_config.json"
+"""The training set's :class:`~dearllava.data.dataset.DatasetConfig` (``to_dict()``), next to the weights."""
 
 
 def atomic_write_dir(final: str | os.PathLike, write: Callable[[Path], None]) -> Path:
@@ -42,3 +47,19 @@ def find_checkpoint(path: str | os.PathLike) -> Path | None:
         if (cand / "config.json").is_file():
             return cand
     return None
+
+
+def read_data_config(path: str | os.PathLike) -> dict | None:
+    """The dataset config saved in checkpoint folder ``path`` (``data_config.json``), or None when
+    the folder (or its ``.old`` twin) has none (runs from before the file existed)."""
+    ckpt = find_checkpoint(path)
+    if ckpt is None or not (ckpt / DATA_CONFIG_FILE).is_file():
+        return None
+    f = ckpt / DATA_CONFIG_FILE
+    try:
+        data = json.loads(f.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise CheckpointError(f"{f}: unreadable ({exc})") from None
+    if not isinstance(data, dict):
+        raise CheckpointError(f"{f}: expected a JSON object")
+    return data

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import math
 import os
 from pathlib import Path
 
@@ -36,7 +37,8 @@ class MetricsLogger:
             self._tb.add_scalar(tag, value, step)
 
     def epoch(self, row: dict[str, float]) -> None:
-        """Write one epoch row (CSV + TensorBoard ``epoch/<key>`` at step ``row['epoch']``)."""
+        """Write one epoch row (CSV + TensorBoard ``epoch/<key>`` at step ``row['epoch']``; NaN values,
+        e.g. selection metrics of epochs without a selection, are left out of TensorBoard)."""
         new = self._columns is None
         if new:
             self._columns = list(row)
@@ -46,7 +48,7 @@ class MetricsLogger:
                 w.writeheader()
             w.writerow({k: row.get(k, "") for k in self._columns})
         for k, v in row.items():
-            if k != "epoch":
+            if k != "epoch" and not math.isnan(float(v)):  # NaN = not measured this epoch (CSV keeps it)
                 self.scalar(f"epoch/{k}", float(v), int(row["epoch"]))
         if self._tb is not None:
             self._tb.flush()

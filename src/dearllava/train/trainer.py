@@ -15,8 +15,22 @@ batch can mix samples of different environments (``batch["map_index"]``).
 Checkpoint folders:
     ``out/last/``: model checkpoint + ``trainer_state.pt`` (optimizer, scheduler, epoch, best
     validation loss, early-stop counter, RNG states) -- what ``resume`` continues from.
-    ``out/best/``: model checkpoint of the best validation epoch.
+    Both folders also hold ``train_config.json`` and ``data_config.json`` (the training set's
+    ``DatasetConfig``; ``dearllava train --resume`` reuses its goal sampling).
+    ``out/best/``: model checkpoint of the best epoch, plus ``selection.json`` (criterion, epoch,
+    score / validation loss of that epoch).
 Both are written atomically (temp folder, then rename; see :mod:`dearllava.train.checkpoint`).
+
+Model selection: by default ``best/`` is the epoch with the lowest validation loss (the training loss
+without validation data). With a ``selector`` -- any callable ``selector(model) -> {"score": float,
+...}``, higher is better, e.g. :class:`dearllava.eval.selection.ClosedLoopSelector` (mean SPL of a
+closed-loop validation suite), composed by the CLI since ``train`` does not import ``eval`` -- the
+trainer calls it after every ``select_every``-th epoch and after the last one (on the main process,
+under ``torch.no_grad``, with every sub-module's train/eval mode and the RNG states restored after it),
+and ``best/`` is the scored epoch with the highest score (ties: lower validation loss). Every numeric
+value it returns goes to ``metrics.csv`` / TensorBoard as ``select_<key>`` (NaN in epochs without a
+selection). The best score so far is part of ``trainer_state.pt``, so ``resume`` keeps it. The
+learning-rate schedule and early stopping always follow the validation loss.
 """
 
 from __future__ import annotations
@@ -28,6 +42,7 @@ import math
 import os
 import random
 import time
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -37,7 +52,7 @@ from torch import nn
 from torch.utils.data import DataLoader
 
 from dearllava.errors import CheckpointError, ConfigError, DearLlavaError
-from dearllava.train.checkpoint import TRAINER_STATE_FILE, atomic_write_dir, find_checkpoint
+from dearllava.train.checkpoint import DATA_CONFIG_FILE, TRAINER_STATE_FILE, atomic_write_dir, find_checkpoint
 from dearllava.train.config import TrainConfig
 from dearllava.train.metrics import MetricsLogger
 
@@ -56,6 +71,8 @@ class TrainResult:
         stopped_early: early stopping ended the run.
         samples_per_s: training throughput of the last epoch (all processes together).
         last_dir / best_dir: checkpoint folders.
+        best_epoch: the epoch saved in ``best_dir`` (0 if none).
+        best_score: the selector's score of that epoch (None without a selector; -inf if never scored).
     """
 
     epochs_done: int
@@ -64,6 +81,8 @@ class TrainResult:
     samples_per_s: float
     last_dir: Path
     best_dir: Path
+    best_epoch: int = 0
+    best_score: float | None = None
 
 
 def loss_term_names() -> list[str]:
@@ -84,6 +103,12 @@ class Trainer:
         config: :class:`TrainConfig`.
         loss_config: :class:`dearllava.losses.ImperativeLossConfig` (default: the paper's weights).
         collate_fn: optional DataLoader collate function (default: torch's dict collation).
+        selector: optional ``selector(model) -> Mapping`` with a float ``"score"`` (higher is better) and
+            further numeric metrics; when given, ``best/`` follows the score (see module doc). It gets the
+            unwrapped model and may have ``metric_names`` (keys logged in every epoch row, so that the CSV
+            header holds them from the first epoch on), ``criterion`` (a name) and ``describe() -> dict``
+            (recorded in ``best/selection.json``).
+        select_every: call the selector after every ``select_every``-th epoch (and after the last).
     """
 
     def __init__(
@@ -95,6 +120,8 @@ class Trainer:
         config: TrainConfig | None = None,
         loss_config=None,
         collate_fn=None,
+        selector: Callable[[nn.Module], Mapping] | None = None,
+        select_every: int = 1,
     ):
         from accelerate import Accelerator
         from accelerate.utils import DataLoaderConfiguration
@@ -117,13 +144,22 @@ class Trainer:
             gradient_accumulation_steps=self.config.grad_accum_steps,
             dataloader_config=DataLoaderConfiguration(use_seedable_sampler=True, data_seed=self.config.seed),
         )
+        if selector is not None and not callable(selector):
+            raise ConfigError(f"selector must be callable (model -> dict with 'score'), got {type(selector).__name__}")
+        if not isinstance(select_every, int) or select_every < 1:
+            raise ConfigError(f"select_every must be an integer >= 1, got {select_every!r}")
+        self.selector, self.select_every = selector, select_every
+        self.select_columns = ["score"] + [k for k in getattr(selector, "metric_names", ()) if k != "score"]
         self.train_set, self.val_set = train_set, val_set
         self.has_val = val_set is not None and len(val_set) > 0
         if not self.has_val:
             log.warning("no validation samples: monitoring the training loss for LR schedule/early stop")
 
         # Resume: model weights before wrapping, optimizer/scheduler state after.
-        self.state = {"epoch": 0, "best_val": math.inf, "bad_epochs": 0, "global_step": 0}
+        # best_val: lowest monitored loss (LR schedule, early stop); best_epoch: the epoch in best/;
+        # best_score / best_score_val: the selector's score of best/ and that epoch's loss (tie-break).
+        self.state = {"epoch": 0, "best_val": math.inf, "bad_epochs": 0, "global_step": 0,
+                      "best_epoch": 0, "best_score": -math.inf, "best_score_val": math.inf}
         resume_from = find_checkpoint(self.last_dir) if self.config.resume else None
         trainer_state = None
         if self.config.resume and resume_from is None:
@@ -135,7 +171,7 @@ class Trainer:
             trainer_state = torch.load(state_path, map_location="cpu", weights_only=False)
             model.load_weights(resume_from)
             for k in self.state:
-                self.state[k] = trainer_state[k]
+                self.state[k] = trainer_state.get(k, self.state[k])  # states before selection lack best_*
             log.info("resuming from %s after epoch %d", resume_from, self.state["epoch"])
 
         params = [p for p in model.parameters() if p.requires_grad]
@@ -287,13 +323,20 @@ class Trainer:
         return self._reduce_means(sums)
 
     # ------------------------------------------------------------------ checkpoints
-    def _save(self, directory: Path, with_state: bool) -> None:
+    def _save(self, directory: Path, with_state: bool, extra_json: dict[str, dict] | None = None) -> None:
         model = self._unwrapped()
 
         def write(tmp: Path) -> None:
             model.save_checkpoint(tmp)
             with open(tmp / "train_config.json", "w", encoding="utf-8") as f:
                 json.dump(self.config.to_dict(), f, indent=2)
+            for name, content in (extra_json or {}).items():
+                with open(tmp / name, "w", encoding="utf-8") as f:
+                    json.dump(content, f, indent=2)
+            data_config = getattr(getattr(self.train_set, "config", None), "to_dict", None)
+            if callable(data_config):  # how the pairs were made (goal source, ...): --resume reuses it
+                with open(tmp / DATA_CONFIG_FILE, "w", encoding="utf-8") as f:
+                    json.dump(data_config(), f, indent=2)
             if with_state:
                 torch.save(
                     dict(self.state, optimizer=self.optimizer.state_dict(), scheduler=self.scheduler.state_dict(),
@@ -302,6 +345,54 @@ class Trainer:
                 )
 
         atomic_write_dir(directory, write)
+
+    # ------------------------------------------------------------------ model selection
+    def select(self) -> dict[str, float]:
+        """Call the selector on the unwrapped model (no grad; module modes and RNG states restored);
+        returns its numeric values (``"score"`` included).
+
+        Raises:
+            ConfigError: no selector, or its result is not a mapping with a numeric ``"score"``.
+        """
+        if self.selector is None:
+            raise ConfigError("this trainer has no selector")
+        model = self._unwrapped()
+        modes = [(m, m.training) for m in model.modules()]
+        rng = self._rng_state()
+        try:
+            with torch.no_grad():
+                result = self.selector(model)
+        finally:
+            for m, training in modes:
+                m.training = training
+            self._set_rng_state(rng)
+        if not isinstance(result, Mapping) or not _is_number(result.get("score")):
+            raise ConfigError(f"the selector must return a mapping with a numeric 'score', got {result!r}")
+        return {str(k): float(v) for k, v in result.items() if _is_number(v)}
+
+    def _selection_due(self, epoch: int, last: bool) -> bool:
+        return self.selector is not None and (epoch % self.select_every == 0 or last)
+
+    def _is_best_score(self, score: float, loss: float) -> bool:
+        """Higher score wins; an equal score wins with a lower loss; NaN never wins."""
+        if math.isnan(score) or score == -math.inf:
+            return False
+        best = self.state["best_score"]
+        return score > best or (score == best and loss < self.state["best_score_val"])
+
+    def _selection_record(self, epoch: int, loss: float, selected: dict | None) -> dict:
+        """Content of ``best/selection.json``."""
+        rec = {"criterion": "val_loss" if self.has_val else "train_loss", "epoch": epoch,
+               "loss": loss if math.isfinite(loss) else None, "loss_key": "val_total" if self.has_val else "train_total"}
+        if self.selector is not None:
+            rec["criterion"] = str(getattr(self.selector, "criterion", "selector"))
+            metrics = {k: (v if math.isfinite(v) else None) for k, v in selected.items()}  # strict JSON: no NaN
+            rec |= {"score": metrics["score"], "higher_is_better": True, "tie_break": rec["loss_key"],
+                    "metrics": metrics, "select_every": self.select_every}
+            describe = getattr(self.selector, "describe", None)
+            if callable(describe):
+                rec["selector"] = describe()
+        return rec
 
     # ------------------------------------------------------------------ main loop
     def fit(self) -> TrainResult:
@@ -334,18 +425,36 @@ class Trainer:
             ):
                 stopped_early = True
             self.state["epoch"] = epoch
+            selected = None
+            if self.is_main and self._selection_due(epoch, last=stopped_early or epoch == cfg.epochs):
+                selected = self.select()
+            if self.selector is None:
+                new_best = improved
+            else:
+                new_best = selected is not None and self._is_best_score(selected["score"], monitored)
+                if new_best:
+                    self.state["best_score"], self.state["best_score_val"] = selected["score"], monitored
+            if new_best:
+                self.state["best_epoch"] = epoch
             row = {"epoch": epoch, "lr": lr_before}
             row |= {f"train_{k}": train[k] for k in self.term_names}
             row |= {f"val_{k}": (val[k] if val else float("nan")) for k in self.term_names}
             row |= {"samples_per_s": samples_per_s, "epoch_time_s": train["time_s"], "train_samples": train["samples"]}
+            if self.selector is not None:
+                columns = self.select_columns + [k for k in (selected or {}) if k not in self.select_columns]
+                row |= {f"select_{k}": (selected or {}).get(k, float("nan")) for k in columns}
+                row["select_best_epoch"] = self.state["best_epoch"]
             if self.is_main:
-                if improved:
-                    self._save(self.best_dir, with_state=False)
+                if new_best:
+                    self._save(self.best_dir, with_state=False,
+                               extra_json={"selection.json": self._selection_record(epoch, monitored, selected)})
                 self._save(self.last_dir, with_state=True)
                 self.metrics.epoch(row)
+                scored = f", select score {selected['score']:.4f}" if selected is not None else ""
                 log.info(
-                    "epoch %d: train %.4f, val %s, lr %.2e, %.1f samples/s%s", epoch, train["total"],
-                    f"{val['total']:.4f}" if val else "n/a", lr_before, samples_per_s, " (best)" if improved else "",
+                    "epoch %d: train %.4f, val %s, lr %.2e, %.1f samples/s%s%s", epoch, train["total"],
+                    f"{val['total']:.4f}" if val else "n/a", lr_before, samples_per_s, scored,
+                    " (best)" if new_best else "",
                 )
             self.accelerator.wait_for_everyone()
             if stopped_early:
@@ -355,7 +464,12 @@ class Trainer:
             self.metrics.close()
         self.accelerator.wait_for_everyone()
         return TrainResult(self.state["epoch"], self.state["best_val"], stopped_early, samples_per_s,
-                           self.last_dir, self.best_dir)
+                           self.last_dir, self.best_dir, best_epoch=int(self.state["best_epoch"]),
+                           best_score=float(self.state["best_score"]) if self.selector is not None else None)
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
 
 
 def _fixed_val_subset(val_set, size: int, seed: int):

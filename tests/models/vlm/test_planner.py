@@ -178,3 +178,30 @@ def test_quantization_without_bitsandbytes_is_a_clear_error():
         pytest.skip("bitsandbytes is installed here")
     with pytest.raises(ConfigError, match="bitsandbytes"):
         build_backbone("tiny", quantization="4bit")
+
+
+def test_planner_grid_applies_only_inside_its_own_passes(make_batch):
+    p = _planner(grid=(1, 1))
+    model, ip = p.backbone.model, p.backbone.processor.image_processor
+    shared = model.config.image_grid_pinpoints
+    assert shared == [[224, 224]] and ip.image_grid_pinpoints == [[224, 224]]  # the backbone's (2x2)
+    one = p.token_counts(72, 128)
+    two = _planner().token_counts(72, 128)
+    assert one["image"] < two["image"]  # global view + 1 tile against + 2x2 tiles
+    with torch.no_grad():
+        out = p(make_batch(2))
+    assert out.keypoints.shape == (2, 5, 3)
+    # a grounding adapter on the same backbone still sees the backbone's own grid
+    assert model.config.image_grid_pinpoints == shared and ip.image_grid_pinpoints == shared
+
+
+def test_straight_residual_planner_starts_on_the_line_to_the_goal(make_batch):
+    from dearllava.models.vlm.prompt import SHORT_TEMPLATE
+
+    p = _planner(head_keypoints="straight_residual", head_goal_skip=True, template=SHORT_TEMPLATE)
+    assert p.token_counts(72, 128)["text"] < _planner().token_counts(72, 128)["text"] - 50
+    batch = make_batch(2)
+    with torch.no_grad():
+        kp = p(batch).keypoints
+    frac = torch.linspace(0.2, 1.0, 5)
+    assert torch.allclose(kp, frac[None, :, None] * batch["goal"][:, None, :], atol=1e-6)

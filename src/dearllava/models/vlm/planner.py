@@ -17,6 +17,7 @@ what is saved.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import logging
 from dataclasses import asdict, dataclass, field
@@ -147,19 +148,52 @@ class VLMPlannerConfig:
         return cls(**kw)
 
 
-def set_anyres_grid(model, processor, rows: int, cols: int) -> None:
-    """Use exactly one grid pinpoint ``[rows * tile, cols * tile]`` in the model and its processor."""
+def _pinpoint_holders(model, processor) -> list:
+    """The objects whose ``image_grid_pinpoints`` LLaVA-NeXT reads (model config(s), image processor)."""
+    holders = [model.config]
+    inner = getattr(model, "model", None)
+    if inner is not None and getattr(inner, "config", None) is not None and inner.config is not model.config:
+        holders.append(inner.config)
+    holders.append(processor.image_processor)
+    return holders
+
+
+def grid_pinpoints(model, processor, rows: int, cols: int) -> list[list[int]]:
+    """The single grid pinpoint ``[[rows * tile, cols * tile]]`` (pixels) for this backbone."""
     ip = processor.image_processor
     crop = getattr(ip, "crop_size", None)
     tile = (
         crop.get("height") if isinstance(crop, dict) else getattr(crop, "height", None)
     ) or model.config.vision_config.image_size
-    pinpoints = [[rows * int(tile), cols * int(tile)]]
-    model.config.image_grid_pinpoints = pinpoints
-    inner = getattr(model, "model", None)
-    if inner is not None and getattr(inner, "config", None) is not None:
-        inner.config.image_grid_pinpoints = pinpoints
-    ip.image_grid_pinpoints = pinpoints
+    return [[rows * int(tile), cols * int(tile)]]
+
+
+def set_anyres_grid(model, processor, rows: int, cols: int) -> None:
+    """Use exactly one grid pinpoint ``[rows * tile, cols * tile]`` in the model and its processor."""
+    pinpoints = grid_pinpoints(model, processor, rows, cols)
+    for holder in _pinpoint_holders(model, processor):
+        holder.image_grid_pinpoints = pinpoints
+
+
+@contextlib.contextmanager
+def anyres_grid(model, processor, pinpoints: list[list[int]] | None):
+    """Within the block, the backbone uses ``pinpoints`` (None: leave them); restored afterwards.
+
+    The planner and the grounding adapter share one backbone but may split images on different
+    grids, so the planner sets its grid only around its own forward pass.
+    """
+    if pinpoints is None:
+        yield
+        return
+    holders = _pinpoint_holders(model, processor)
+    saved = [getattr(h, "image_grid_pinpoints", None) for h in holders]
+    for h in holders:
+        h.image_grid_pinpoints = pinpoints
+    try:
+        yield
+    finally:
+        for h, v in zip(holders, saved):
+            h.image_grid_pinpoints = v
 
 
 class VLMPlanner(nn.Module):
@@ -188,8 +222,9 @@ class VLMPlanner(nn.Module):
                 config.backbone, dtype=config.dtype, device_map=device_map, quantization=config.quantization
             )
         model, processor = backbone.model, backbone.processor
-        if config.grid is not None:
-            set_anyres_grid(model, processor, *config.grid)
+        # The planner's grid is set around its own passes only (see anyres_grid): a shared backbone
+        # keeps its pinpoints for the grounding adapter.
+        self._pinpoints = None if config.grid is None else grid_pinpoints(model, processor, *config.grid)
         self.goal_token_id = ensure_goal_token(processor.tokenizer, model)
         for name, p in model.named_parameters():  # resizing may have made new (trainable) embeddings
             if "lora_" not in name:
@@ -237,17 +272,18 @@ class VLMPlanner(nn.Module):
         was_training = self.training
         self.eval()
         try:
-            pixels, sizes, tok = self.encode_inputs(batch)
-            dev = pixels.device
-            goal_vec = self.goal_encoder(batch["goal"].to(dev))
-            hidden = self.backbone.hidden_states(
-                tok.input_ids.to(dev),
-                tok.attention_mask.to(dev),
-                pixels,
-                sizes,
-                tok.goal_mask.to(dev),
-                goal_vec,
-            )
+            with self._grid():
+                pixels, sizes, tok = self.encode_inputs(batch)
+                dev = pixels.device
+                goal_vec = self.goal_encoder(batch["goal"].to(dev))
+                hidden = self.backbone.hidden_states(
+                    tok.input_ids.to(dev),
+                    tok.attention_mask.to(dev),
+                    pixels,
+                    sizes,
+                    tok.goal_mask.to(dev),
+                    goal_vec,
+                )
         finally:
             self.train(was_training)
         n = int(tok.attention_mask[0].sum())
@@ -293,7 +329,16 @@ class VLMPlanner(nn.Module):
         tok = self.prompts(batch["goal"], int(h), int(w))
         return pixels, sizes, tok
 
+    def _grid(self):
+        """Context in which the backbone splits images on this planner's grid."""
+        return anyres_grid(self.backbone.model, self.backbone.processor, self._pinpoints)
+
     def forward(self, batch: dict) -> PlannerOutput:
+        """``batch`` -> :class:`PlannerOutput` (see :meth:`_forward`), on this planner's Any-Res grid."""
+        with self._grid():
+            return self._forward(batch)
+
+    def _forward(self, batch: dict) -> PlannerOutput:
         """``batch`` (see :class:`dearllava.data.dataset.PlannerDataset`) -> :class:`PlannerOutput`
         (``keypoints [B, K, 3]``, ``trajectory [B, M, 3]`` robot base frame metres, ``fear [B]``)."""
         from dearllava.geometry.spline import spline_trajectory
@@ -313,6 +358,10 @@ class VLMPlanner(nn.Module):
 
     def token_counts(self, height: int, width: int) -> dict[str, int]:
         """Sequence length of one planning prompt for an ``H x W`` image: ``image``, ``text``, ``total``."""
+        with self._grid():
+            return self._token_counts(height, width)
+
+    def _token_counts(self, height: int, width: int) -> dict[str, int]:
         import numpy as np
 
         n_img = self.prompts.num_image_tokens(height, width)
