@@ -5,6 +5,7 @@ import pytest
 import torch
 
 from dearllava.costmap import CostMap, CostMapBank, CostMapConfig, costmap_from_occupancy
+from dearllava.errors import ConfigError
 from dearllava.geometry.frames import matrix_to_pose7, se2_to_matrix, transform_points
 from dearllava.geometry.spline import spline_trajectory, straight_reference
 from dearllava.losses import ImperativeLossConfig, imperative_loss
@@ -163,3 +164,36 @@ def test_direct_trajectory_optimisation_leaves_obstacle_and_reaches_goal():
 def transform_points_torch_np(T, traj):
     T = torch.tensor(T, dtype=traj.dtype)
     return (traj @ T[:3, :3].T + T[:3, 3]).detach()
+
+
+def test_reduction_none_gives_per_sample_terms_whose_mean_is_the_batch_loss():
+    bank = CostMapBank([_disc_map([(1.5, 0.0)], 0.4), _disc_map([(3.0, 1.0)], 0.6)])
+    gen = torch.Generator().manual_seed(0)
+    B = 5
+    goal = torch.cat([torch.rand(B, 2, generator=gen) * 5, torch.zeros(B, 1)], dim=1)
+    traj = straight_reference(goal, 51) + 0.2 * torch.randn(B, 51, 3, generator=gen)
+    traj[:, 0] = 0.0
+    fear = torch.rand(B, generator=gen)
+    odom = torch.tensor([[0, 0, 0, 0, 0, 0, 1.0], [0.5, -0.2, 0, 0, 0, 0.2, 0.98]]).repeat(3, 1)[:B]
+    index = torch.tensor([0, 1, 0, 1, 1])
+    cfg = ImperativeLossConfig(height_weight=0.5)
+    mean = imperative_loss(traj, fear, goal, odom, bank, index, cfg)
+    none = imperative_loss(traj, fear, goal, odom, bank, index, cfg, reduction="none")
+    for name in ("total", "obstacle", "goal", "motion", "fear", "height"):
+        per_sample, batch = getattr(none, name), getattr(mean, name)
+        assert per_sample.shape == (B,) and batch.shape == (), name
+        assert per_sample.mean().item() == pytest.approx(batch.item(), rel=1e-6, abs=1e-7), name
+    assert torch.equal(none.fear_labels, mean.fear_labels)
+    assert none.obstacle.max().item() > 0.1 and none.motion.min().item() > 0.1  # real values, not zeros
+    # one sample alone gives its own row
+    alone = imperative_loss(traj[2:3], fear[2:3], goal[2:3], odom[2:3], bank, index[2:3], cfg)
+    assert alone.total.item() == pytest.approx(none.total[2].item(), rel=1e-6)
+    # without the height term, reduction "none" still gives a [B] height of zeros
+    assert imperative_loss(traj, fear, goal, odom, bank, index, reduction="none").height.shape == (B,)
+    # odometry as 4x4 matrices gives the same losses as the 7-vectors
+    from dearllava.geometry.frames import pose7_to_matrix_torch
+
+    as_matrix = imperative_loss(traj, fear, goal, pose7_to_matrix_torch(odom), bank, index, cfg)
+    assert as_matrix.total.item() == pytest.approx(mean.total.item(), rel=1e-6)
+    with pytest.raises(ConfigError, match="reduction"):
+        imperative_loss(traj, fear, goal, odom, bank, index, cfg, reduction="sum")

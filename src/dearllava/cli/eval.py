@@ -11,12 +11,17 @@ def register(subparsers) -> None:
         "eval",
         help="closed-loop evaluation (SPL) of a planner",
         description="Evaluate a planner closed loop. Examples: `dearllava eval --planner oracle --scenario paper "
-        "--out outputs/eval_oracle`; `dearllava eval --planner iplanner:ckpt --world indoor:1005 --episodes 10 "
+        "--out outputs/eval_oracle`; `dearllava eval --planner lossopt --scenario paper --limit 2 --out outputs/eval_lossopt`; "
+        "`dearllava eval --planner iplanner:ckpt --world indoor:1005 --episodes 10 "
         "--seed 0 --out outputs/ev`.",
     )
-    p.add_argument("--planner", required=True, help="oracle | straight | iplanner:CKPT | vlm:CKPT")
+    p.add_argument("--planner", required=True,
+                   help="oracle | straight | lossopt[:KEY=VALUE,...] | iplanner:CKPT | vlm:CKPT; lossopt is the "
+                        "imperative loss's own optimum on the world's training cost map (privileged), KEYs: "
+                        "ImperativeLossConfig / LossOptConfig fields, costmap=training|eval, fear=label|off, "
+                        "warm_start=true|false (e.g. lossopt:gamma=0.5,iterations=50)")
     src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--scenario", action="append", help="scenario file or suite name (repeatable); suites: paper, realworld")
+    src.add_argument("--scenario", action="append", help="scenario file or suite name (repeatable); suites: paper, realworld, val")
     src.add_argument("--world", help="sample episodes in this world ('<family>:<seed>' or a world folder)")
     p.add_argument("--episodes", type=int, default=10, help="episodes to sample with --world (default 10)")
     p.add_argument("--seed", type=int, default=0, help="episode sampling seed with --world (default 0)")

@@ -60,6 +60,14 @@ def register(subparsers) -> None:
     g.add_argument("--cpu", action="store_true", help="train on CPU even if a GPU is present")
     g.add_argument("--resume", action="store_true", help="continue from OUT/last")
     g.add_argument("--no-progress", action="store_true", help="no progress bar")
+    lo = p.add_argument_group("loss (defaults: the paper's initial weights; saved with the run, kept by --resume)")
+    lo.add_argument("--loss-alpha", type=float, default=None, help="obstacle-cost weight alpha (0.5)")
+    lo.add_argument("--loss-beta", type=float, default=None, help="goal weight beta (5.0)")
+    lo.add_argument("--loss-gamma", type=float, default=None, help="motion weight gamma (2.0)")
+    lo.add_argument("--fear-weight", type=float, default=None, help="fear BCE weight lambda (1.0)")
+    lo.add_argument("--optimum-weight", type=float, default=0.0,
+                    help="beyond the paper: weight of a Huber term pulling the keypoints to the loss's own "
+                         "per-sample optimum, computed once before training (0: off, the paper's label-free loss)")
     d = p.add_argument_group("data")
     d.add_argument("--image-size", nargs=2, type=int, metavar=("H", "W"), default=None,
                    help="resize images to H W (default: the stored size)")
@@ -164,6 +172,32 @@ def _build_selector(args, train_set):
 # ---- end of closed-loop model selection -------------------------------------------------------------
 
 
+LOSS_OPTIONS = {"loss_alpha": "alpha", "loss_beta": "beta", "loss_gamma": "gamma", "fear_weight": "fear_weight"}
+
+
+def _loss_config(args):
+    """The run's :class:`ImperativeLossConfig`: the options given, else the saved run's (``--resume``),
+    else the paper's. A resumed run refuses weights that differ from the ones it was trained with."""
+    from dataclasses import asdict
+
+    from dearllava.errors import ConfigError
+    from dearllava.losses import ImperativeLossConfig
+    from dearllava.train.checkpoint import read_loss_config
+
+    saved = read_loss_config(args.out / "last") if args.resume else None
+    given = {field: getattr(args, opt) for opt, field in LOSS_OPTIONS.items() if getattr(args, opt) is not None}
+    if saved is not None:
+        clash = {k: (v, saved[k]) for k, v in given.items() if k in saved and float(saved[k]) != float(v)}
+        if clash:
+            raise ConfigError(f"--resume: loss weights differ from the run's ({clash}; given, saved)")
+        return ImperativeLossConfig(**saved)
+    cfg = ImperativeLossConfig(**given)
+    for name in ("alpha", "beta", "gamma", "fear_weight"):
+        if not getattr(cfg, name) >= 0:
+            raise ConfigError(f"loss weight {name} must be >= 0, got {getattr(cfg, name)}")
+    return cfg if given else ImperativeLossConfig(**asdict(cfg))
+
+
 def run(args: argparse.Namespace) -> int:
     if args.planner == "grounding":
         from dearllava.cli.grounding import run_train
@@ -211,9 +245,15 @@ def run(args: argparse.Namespace) -> int:
         resume=args.resume,
         progress=not args.no_progress,
     )
+    loss_cfg = _loss_config(args)
+    if args.optimum_weight > 0:
+        from dearllava.train.optimum_targets import TARGETS_FILE, WithOptimumTargets, optimum_targets
+
+        train_set = WithOptimumTargets(train_set, optimum_targets(
+            train_set, loss_cfg, cache=args.out / TARGETS_FILE, progress=not args.no_progress))
     selector = _build_selector(args, train_set)  # closed-loop model selection (--select-*)
     model = build_planner_model(args.planner, vars(args), train_set)
-    trainer = Trainer(model, train_set, val_set, args.out, train_cfg, selector=selector,
+    trainer = Trainer(model, train_set, val_set, args.out, train_cfg, loss_config=loss_cfg, selector=selector,
                       select_every=args.select_every)
     if trainer.is_main:
         print(

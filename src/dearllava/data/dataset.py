@@ -367,6 +367,12 @@ class PlannerDataset(Dataset):
         """``[len, 3]`` goals in the base frame of each item's image (metres)."""
         return self._goals
 
+    def poses(self) -> tuple[np.ndarray, np.ndarray]:
+        """Without loading images: ``odom [len, 7]`` (``T_world_base`` of each item's frame,
+        ``[x, y, z, qx, qy, qz, qw]``) and ``map_index [len]`` (int64), in item order."""
+        odom = np.stack([self.envs[int(k)].odom[int(i)] for k, i in self._rows]).astype(np.float32)
+        return odom.reshape(-1, 7), self._rows[:, 0].copy()
+
     @property
     def goal_from_freespace(self) -> np.ndarray:
         """``[len]`` bool: the item's goal was drawn from free space (False: odometry goal)."""

@@ -1,4 +1,5 @@
-"""Planners by name for evaluation: ``oracle``, ``straight``, ``iplanner:CKPT``, ``vlm:CKPT``.
+"""Planners by name for evaluation: ``oracle``, ``straight``, ``lossopt[:KEY=VALUE,...]``, ``iplanner:CKPT``,
+``vlm:CKPT``.
 
 All return :class:`dearllava.planning.Plan` in the **base frame of the robot at planning time**
 (metres). A planner's ``needs_observations`` attribute (default True when absent) tells the episode
@@ -9,6 +10,7 @@ evaluating them never ray-casts.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 
@@ -160,17 +162,192 @@ class OraclePlanner:
         return Plan(_keypoints_along(traj, self.num_keypoints)[None], traj[None], np.zeros(1))
 
 
+class LossOptPlanner:
+    """Privileged reference: the imperative loss's own optimum, re-solved at every plan call.
+
+    The learned planners are trained to minimise :func:`dearllava.losses.imperative_loss` on the
+    training cost maps; this planner minimises that loss directly
+    (:func:`dearllava.losses.optimum.optimise_keypoints`) on the **world's true cost map**, so it
+    shows what a planner that had perfectly learned the loss would do (including where the loss
+    itself, e.g. its weights, leads it into walls). Each call: odometry from ``state.pose``, the
+    goal in the current base frame, starts = straight line, lateral detours and (``warm_start``)
+    the previous plan's keypoints moved into the current base frame; it returns the best keypoints,
+    their spline trajectory (base frame, metres) and the fear label of that trajectory as ``fear``
+    (so the episode's fear stop fires where the loss's own label says "collision ahead").
+
+    The cost map is built once per evaluation world (cached by ``id(env)``):
+
+    * ``costmap="training"`` (default): exactly the map ``dearllava collect`` writes for the world's
+      training data, ``costmap_from_occupancy`` on the world's occupancy in the collector's
+      :class:`~dearllava.costmap.CostMapConfig` height band and padding
+      (``env.world.costmap(CollectConfig().costmap)``);
+    * ``costmap="eval"``: ``costmap_from_occupancy`` with the same ``CostMapConfig`` on the
+      EvalWorld's own occupancy grid (the collision checker's, height band 0.1-1.5 m: also the low
+      obstacles the training maps leave out).
+
+    Args:
+        loss: loss weights (default :class:`~dearllava.losses.ImperativeLossConfig`, the training loss).
+        solver: optimiser settings (default :class:`~dearllava.losses.optimum.LossOptConfig`).
+        costmap: ``"training"`` or ``"eval"`` (see above).
+        fear: ``"label"`` (report the optimum's fear label as mu) or ``"off"`` (always mu = 0: never
+            fear-stops, to see where the trajectory alone leads).
+        warm_start: add the previous plan (same goal) as an extra start.
+
+    Spec (``make_planner``): ``lossopt`` or ``lossopt:KEY=VALUE,KEY=VALUE`` where a KEY is a field of
+    ``ImperativeLossConfig`` (``alpha``, ``beta``, ``gamma``, ``fear_weight``, ...), of
+    ``LossOptConfig`` (``iterations``, ``lr``, ``lateral_offsets`` as ``1/2.5``, ...) or one of
+    ``costmap``, ``fear``, ``warm_start``; e.g. ``lossopt:gamma=0.5,iterations=50``. Booleans are
+    ``true/false/1/0``.
+    """
+
+    needs_observations = False
+    OPTIONS = ("costmap", "fear", "warm_start")
+
+    def __init__(self, loss=None, solver=None, costmap: str = "training", fear: str = "label",
+                 warm_start: bool = True, name: str = "lossopt") -> None:
+        from dearllava.losses import ImperativeLossConfig
+        from dearllava.losses.optimum import LossOptConfig
+
+        if costmap not in ("training", "eval"):
+            raise ConfigError(f"lossopt: costmap must be 'training' or 'eval', got {costmap!r}")
+        if fear not in ("label", "off"):
+            raise ConfigError(f"lossopt: fear must be 'label' or 'off', got {fear!r}")
+        self.name = name
+        self.loss = loss or ImperativeLossConfig()
+        self.solver = solver or LossOptConfig()
+        self.costmap = costmap
+        self.fear = fear
+        self.warm_start = bool(warm_start)
+        self._banks: dict[int, tuple[object, object]] = {}
+        self.last_result = None
+        self.reset()
+
+    @classmethod
+    def from_options(cls, text: str, name: str | None = None) -> LossOptPlanner:
+        """Planner from ``"KEY=VALUE,KEY=VALUE"`` (see the class docstring); ConfigError on unknown keys."""
+        from dearllava.losses import ImperativeLossConfig
+        from dearllava.losses.optimum import LossOptConfig
+
+        groups = {"loss": {}, "solver": {}, "planner": {}}
+        loss_fields = {f.name: f for f in dataclasses.fields(ImperativeLossConfig)}
+        solver_fields = {f.name: f for f in dataclasses.fields(LossOptConfig)}
+        for item in (p.strip() for p in text.split(",")):
+            if not item:
+                continue
+            key, eq, value = item.partition("=")
+            key, value = key.strip(), value.strip()
+            if not eq or not key or not value:
+                raise ConfigError(f"lossopt option {item!r}: expected KEY=VALUE")
+            if key in loss_fields:
+                groups["loss"][key] = _parse_option(key, value, getattr(ImperativeLossConfig(), key))
+            elif key in solver_fields:
+                groups["solver"][key] = _parse_option(key, value, getattr(LossOptConfig(), key))
+            elif key in cls.OPTIONS:
+                default = {"costmap": "training", "fear": "label", "warm_start": True}[key]
+                groups["planner"][key] = _parse_option(key, value, default)
+            else:
+                known = sorted(loss_fields) + sorted(solver_fields) + list(cls.OPTIONS)
+                raise ConfigError(f"lossopt: unknown option {key!r}; known: {', '.join(known)}")
+        try:
+            loss = ImperativeLossConfig(**groups["loss"])
+            solver = LossOptConfig(**groups["solver"])
+        except TypeError as exc:
+            raise ConfigError(f"lossopt options {text!r}: {exc}") from None
+        return cls(loss, solver, name=name or ("lossopt:" + text if text else "lossopt"), **groups["planner"])
+
+    def reset(self) -> None:
+        """Forget the previous plan (called at every episode start); cost maps stay cached."""
+        self._prev_world = None  # previous keypoints [K, 3], world frame
+        self._prev_goal = None
+
+    def bank(self, env):
+        """The :class:`~dearllava.costmap.CostMapBank` of ``env``'s world (built on first use, cached)."""
+        key = id(env)
+        hit = self._banks.get(key)
+        if hit is not None and hit[0] is env:
+            return hit[1]
+        from dearllava.costmap import CostMapBank, costmap_from_occupancy
+        from dearllava.sim.collect import CollectConfig
+
+        config = CollectConfig().costmap
+        if self.costmap == "training":
+            cm = env.world.costmap(config)
+        else:
+            grid = env.grid
+            cm = costmap_from_occupancy(grid.occupied, tuple(grid.origin), grid.resolution, config)
+        bank = CostMapBank([cm])
+        if len(self._banks) >= 8:
+            self._banks.pop(next(iter(self._banks)))
+        self._banks[key] = (env, bank)  # keeps env alive, so its id cannot be reused
+        return bank
+
+    def plan(self, depth, goal, state=None, **kwargs) -> Plan:
+        """Loss-optimal keypoints to ``goal [3]`` (base frame of ``state.pose``, metres)."""
+        import torch
+
+        from dearllava.geometry.frames import matrix_to_pose7
+        from dearllava.losses.optimum import optimise_keypoints
+
+        if state is None or getattr(state, "env", None) is None:
+            raise ConfigError("lossopt planner needs the simulator state (state=PlannerState) for the true cost map")
+        bank = self.bank(state.env)
+        pose = state.pose
+        g = np.asarray(goal, dtype=np.float64).reshape(-1)
+        if g.shape[0] == 2:
+            g = np.append(g, 0.0)
+        goal_t = torch.tensor(g[:3], dtype=torch.float64)[None]
+        odom = torch.tensor(matrix_to_pose7(pose.matrix()), dtype=torch.float64)[None]
+        goal_world = np.asarray(state.goal_world, dtype=np.float64).reshape(-1)[:2]
+        extra = None
+        same_goal = self._prev_goal is not None and np.allclose(self._prev_goal, goal_world, atol=1e-6)
+        if self.warm_start and same_goal and self._prev_world is not None:
+            extra = torch.tensor(pose.to_base(self._prev_world), dtype=torch.float64)[None]
+        result = optimise_keypoints(goal_t, odom, bank, 0, self.loss, self.solver, extra_starts=extra)
+        self.last_result = result
+        kp = result.keypoints[0].double().numpy()
+        self._prev_world, self._prev_goal = pose.to_world(kp), goal_world.copy()
+        fear = result.fear.double().numpy() if self.fear == "label" else np.zeros(1)
+        return Plan(kp[None], result.trajectory.double().numpy(), fear)
+
+
+def _parse_option(key: str, value: str, default):
+    """``value`` converted to the type of ``default`` (bool, int, float, str, tuple of floats)."""
+    try:
+        if isinstance(default, bool):
+            low = value.lower()
+            if low not in ("true", "false", "1", "0", "yes", "no", "on", "off"):
+                raise ValueError(value)
+            return low in ("true", "1", "yes", "on")
+        if isinstance(default, int):
+            return int(value)
+        if isinstance(default, float):
+            return float(value)
+        if isinstance(default, tuple):
+            return tuple(float(v) for v in value.split("/") if v.strip())
+        return value
+    except ValueError:
+        raise ConfigError(f"lossopt option {key}={value!r}: expected {type(default).__name__}") from None
+
+
 BUILTIN_PLANNERS: dict[str, Callable[[], object]] = {
     "oracle": OraclePlanner,
     "straight": StraightPlanner,
+    "lossopt": LossOptPlanner,
 }
 
 
 def make_planner(spec: str, device: str = "cpu"):
-    """Planner for a command-line spec: ``oracle``, ``straight``, or a checkpoint ``iplanner:DIR``,
+    """Planner for a command-line spec: ``oracle``, ``straight``, ``lossopt`` (options as
+    ``lossopt:KEY=VALUE,...``, see :class:`LossOptPlanner`), or a checkpoint ``iplanner:DIR``,
     ``vlm:DIR`` (loaded through :func:`dearllava.models.registry.load_planner`, imported lazily)."""
     if spec in BUILTIN_PLANNERS:
         return BUILTIN_PLANNERS[spec]()
+    head, sep, options = spec.partition(":")
+    if sep and head in BUILTIN_PLANNERS:
+        factory = BUILTIN_PLANNERS[head]
+        if not hasattr(factory, "from_options"):
+            raise ConfigError(f"planner {head!r} takes no options (got {spec!r})")
+        return factory.from_options(options, name=spec)
     if ":" not in spec and not spec:
         raise ConfigError("empty planner spec")
     try:

@@ -14,6 +14,8 @@
   scale of :mod:`dearllava.costmap.build`, 0.5 means the robot's body touches an obstacle.
 * ``C_height`` (optional, off by default): ``|z_world - ground(x, y)|`` summed over points.
 
+``reduction="none"`` gives every term per sample (``[B]``) instead of its batch mean.
+
 Divisions and norms are guarded so that finite inputs never give NaN values or gradients.
 """
 
@@ -67,7 +69,8 @@ class ImperativeLossConfig:
 
 @dataclass
 class LossTerms:
-    """Every loss term as a scalar tensor (``fear_labels``: ``[B]`` float 0/1, no gradient)."""
+    """Every loss term as a tensor: scalars (batch means) with ``reduction="mean"``, ``[B]`` with
+    ``reduction="none"``; ``fear_labels`` is always ``[B]`` float 0/1 (no gradient)."""
 
     total: torch.Tensor
     obstacle: torch.Tensor
@@ -78,7 +81,7 @@ class LossTerms:
     fear_labels: torch.Tensor
 
     def as_dict(self) -> dict[str, float]:
-        """Scalar terms as Python floats for logging (``fear_labels`` as their mean)."""
+        """Terms as Python floats for logging (batch means; ``fear_labels`` as their mean)."""
         return {f.name: float(getattr(self, f.name).detach().float().mean()) for f in fields(self)}
 
 
@@ -95,8 +98,10 @@ def _check_shapes(trajectory, fear, goal, odom) -> torch.Tensor:
         raise ConfigError(f"fear must have B={B} entries, got {tuple(fear.shape)}")
     if tuple(goal.shape) != (B, 3):
         raise ConfigError(f"goal must be [B, 3] (base frame), got {tuple(goal.shape)}")
-    if tuple(odom.shape) != (B, 7):
-        raise ConfigError(f"odom must be [B, 7] (x, y, z, qx, qy, qz, qw), got {tuple(odom.shape)}")
+    if tuple(odom.shape) not in ((B, 7), (B, 4, 4)):
+        raise ConfigError(
+            f"odom must be [B, 7] (x, y, z, qx, qy, qz, qw) or [B, 4, 4] T_world_base, got {tuple(odom.shape)}"
+        )
     return fear
 
 
@@ -121,6 +126,7 @@ def imperative_loss(
     bank: CostMapBank,
     map_index,
     config: ImperativeLossConfig | None = None,
+    reduction: str = "mean",
 ) -> LossTerms:
     """The imperative loss of a batch of predicted trajectories.
 
@@ -128,40 +134,51 @@ def imperative_loss(
         trajectory: ``[B, M, 3]`` predicted path, robot base frame of each sample, metres.
         fear: ``[B]`` (or ``[B, 1]``) predicted collision probability mu in [0, 1].
         goal: ``[B, 3]`` goal in the same base frame, metres.
-        odom: ``[B, 7]`` ``T_world_base`` as ``[x, y, z, qx, qy, qz, qw]``.
+        odom: ``[B, 7]`` ``T_world_base`` as ``[x, y, z, qx, qy, qz, qw]``, or the same transforms as
+            ``[B, 4, 4]`` matrices (saves the conversion when one batch is evaluated many times).
         bank: the cost maps; ``map_index`` ``[B]`` (or an int) selects each sample's map.
         config: weights; default :class:`ImperativeLossConfig`.
+        reduction: ``"mean"`` (default, what training uses): every term is a scalar, its batch mean;
+            ``"none"``: every term (and ``total``) is ``[B]``, one value per sample, whose mean is
+            the ``"mean"`` result (up to float rounding).
 
     Returns:
         :class:`LossTerms` with the total and every (unweighted) term.
     """
+    if reduction not in ("mean", "none"):
+        raise ConfigError(f"reduction must be 'mean' or 'none', got {reduction!r}")
     config = config or ImperativeLossConfig()
     fear = _check_shapes(trajectory, fear, goal, odom)
+
+    def reduce(per_sample: torch.Tensor) -> torch.Tensor:
+        return per_sample.mean() if reduction == "mean" else per_sample
+
     dtype = trajectory.dtype
     goal = goal.to(dtype)
     M = trajectory.shape[1]
 
-    T_world_base = pose7_to_matrix_torch(odom.to(dtype))
+    T_world_base = odom.to(dtype) if odom.dim() == 3 else pose7_to_matrix_torch(odom.to(dtype))
     world = transform_points_torch(T_world_base, trajectory)
     costs = bank.cost(world, map_index, mode=config.cost_mode)  # [B, M]
-    obstacle = costs.sum(dim=1).mean()
+    obstacle = reduce(costs.sum(dim=1))
 
-    goal_term = torch.log1p(_safe_norm(goal - trajectory[:, -1])).mean()
+    goal_term = reduce(torch.log1p(_safe_norm(goal - trajectory[:, -1])))
 
     spacing = _safe_norm(trajectory[:, 1:] - trajectory[:, :-1])  # [B, M-1]
     reference = straight_reference(goal, M)
     ref_spacing = _safe_norm(reference[:, 1:] - reference[:, :-1])
-    motion = (ref_spacing - spacing).abs().sum(dim=1).mean()
+    motion = reduce((ref_spacing - spacing).abs().sum(dim=1))
 
     labels = fear_labels_from_costs(costs, spacing, config.fear_ahead_dist, config.obstacle_threshold)
     mu = fear.to(dtype).clamp(config.fear_eps, 1.0 - config.fear_eps)
-    fear_term = F.binary_cross_entropy(mu, labels)
+    fear_term = F.binary_cross_entropy(mu, labels, reduction=reduction)
 
     if config.height_weight > 0:
         ground = bank.ground(world, map_index, mode="bilinear")
-        height = (world[..., 2] - ground).abs().sum(dim=1).mean()
+        height = reduce((world[..., 2] - ground).abs().sum(dim=1))
     else:
-        height = torch.zeros((), dtype=dtype, device=trajectory.device)
+        shape = () if reduction == "mean" else (trajectory.shape[0],)
+        height = torch.zeros(shape, dtype=dtype, device=trajectory.device)
 
     total = (
         config.alpha * obstacle

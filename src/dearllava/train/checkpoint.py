@@ -17,6 +17,8 @@ from dearllava.errors import CheckpointError
 
 TRAINER_STATE_FILE = "trainer_state.pt"
 DATA_CONFIG_FILE = "data_config.json"
+LOSS_CONFIG_FILE = "loss_config.json"
+"""The run's :class:`~dearllava.losses.ImperativeLossConfig` (``asdict``), next to the weights."""
 """The training set's :class:`~dearllava.data.dataset.DatasetConfig` (``to_dict()``), next to the weights."""
 
 
@@ -62,4 +64,20 @@ def read_data_config(path: str | os.PathLike) -> dict | None:
         raise CheckpointError(f"{f}: unreadable ({exc})") from None
     if not isinstance(data, dict):
         raise CheckpointError(f"{f}: expected a JSON object")
+    return data
+
+
+def read_loss_config(path: str | os.PathLike) -> dict | None:
+    """The loss weights saved in checkpoint folder ``path`` (``loss_config.json``), or None when
+    there is none (runs from before the file existed trained with the paper's weights)."""
+    ckpt = find_checkpoint(path)
+    if ckpt is None or not (ckpt / LOSS_CONFIG_FILE).is_file():
+        return None
+    try:
+        with open(ckpt / LOSS_CONFIG_FILE, encoding="utf-8") as f:
+            data = json.load(f)
+    except (OSError, ValueError) as exc:
+        raise CheckpointError(f"{ckpt / LOSS_CONFIG_FILE}: unreadable loss config ({exc})") from None
+    if not isinstance(data, dict):
+        raise CheckpointError(f"{ckpt / LOSS_CONFIG_FILE}: expected a JSON object")
     return data

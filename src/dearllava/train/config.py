@@ -36,6 +36,10 @@ class TrainConfig:
         progress: show the tqdm progress bar (main process only).
         cpu: force CPU even where a GPU exists.
         resume: continue from ``out/last`` if it exists.
+        optimum_weight: weight of the optional distillation term (0.0: the paper's label-free loss
+            only): a Huber loss, summed over keypoints and coordinates, between the predicted
+            keypoints and the imperative loss's own per-sample optimum (items need
+            ``optimum_keypoints``, see :mod:`dearllava.train.optimum_targets`). Beyond the paper.
     """
 
     epochs: int = 50
@@ -57,8 +61,11 @@ class TrainConfig:
     progress: bool = True
     cpu: bool = False
     resume: bool = False
+    optimum_weight: float = 0.0
 
     def __post_init__(self) -> None:
+        if not (self.optimum_weight >= 0 and self.optimum_weight < float("inf")):
+            raise ConfigError(f"optimum_weight must be a finite number >= 0, got {self.optimum_weight}")
         if self.epochs < 1 or self.batch_size < 1 or self.grad_accum_steps < 1:
             raise ConfigError("epochs, batch_size and grad_accum_steps must be >= 1")
         if not self.lr > 0 or self.min_lr < 0 or not 0 < self.lr_factor < 1:

@@ -52,7 +52,13 @@ from torch import nn
 from torch.utils.data import DataLoader
 
 from dearllava.errors import CheckpointError, ConfigError, DearLlavaError
-from dearllava.train.checkpoint import DATA_CONFIG_FILE, TRAINER_STATE_FILE, atomic_write_dir, find_checkpoint
+from dearllava.train.checkpoint import (
+    DATA_CONFIG_FILE,
+    LOSS_CONFIG_FILE,
+    TRAINER_STATE_FILE,
+    atomic_write_dir,
+    find_checkpoint,
+)
 from dearllava.train.config import TrainConfig
 from dearllava.train.metrics import MetricsLogger
 
@@ -207,7 +213,7 @@ class Trainer:
         device = self.accelerator.device
         self.train_bank = train_set.bank(device)
         self.val_bank = val_set.bank(device) if self.has_val else None
-        self.term_names = loss_term_names()
+        self.term_names = loss_term_names() + (["optimum"] if self.config.optimum_weight > 0 else [])
         self.metrics = MetricsLogger(self.out_dir, tensorboard=True) if self.accelerator.is_main_process else None
 
     # ------------------------------------------------------------------ helpers
@@ -241,7 +247,7 @@ class Trainer:
         with self.accelerator.autocast():
             out = self.model(model_batch)
         # The loss runs in float32 outside autocast (BCE is not autocast-safe in fp16).
-        return imperative_loss(
+        terms = imperative_loss(
             out.trajectory.float(),
             out.fear.float(),
             batch["goal"].float(),
@@ -250,6 +256,18 @@ class Trainer:
             batch["map_index"],
             self.loss_config,
         )
+        if self.config.optimum_weight > 0:
+            # Distillation variant (TrainConfig.optimum_weight): only items that carry targets (the
+            # training set); the validation loss stays the imperative loss alone.
+            terms.optimum = torch.zeros((), device=terms.total.device)
+            target = batch.get("optimum_keypoints")
+            if target is not None:
+                terms.optimum = torch.nn.functional.smooth_l1_loss(
+                    out.keypoints.float(), target.float().to(out.keypoints.device), reduction="none"
+                ).sum((1, 2)).mean()
+        # What is minimised; ``total`` (logged, validated, selected on) stays the imperative loss.
+        terms.objective = terms.total + self.config.optimum_weight * getattr(terms, "optimum", 0.0)
+        return terms
 
     def _terms_vector(self, terms, n: int) -> torch.Tensor:
         """Batch-size-weighted sums of every loss term plus the sample count (for cross-process means)."""
@@ -287,7 +305,7 @@ class Trainer:
                         f"non-finite training loss at epoch {epoch} step {step}: "
                         + ", ".join(f"{k}={float(getattr(terms, k)):.4g}" for k in self.term_names)
                     )
-                self.accelerator.backward(terms.total)
+                self.accelerator.backward(terms.objective)
                 if self.config.grad_clip is not None and self.accelerator.sync_gradients:
                     self.accelerator.clip_grad_norm_(self.model.parameters(), self.config.grad_clip)
                 self.optimizer.step()
@@ -333,6 +351,8 @@ class Trainer:
             for name, content in (extra_json or {}).items():
                 with open(tmp / name, "w", encoding="utf-8") as f:
                     json.dump(content, f, indent=2)
+            with open(tmp / LOSS_CONFIG_FILE, "w", encoding="utf-8") as f:  # the weights trained with
+                json.dump(dataclasses.asdict(self.loss_config), f, indent=2)
             data_config = getattr(getattr(self.train_set, "config", None), "to_dict", None)
             if callable(data_config):  # how the pairs were made (goal source, ...): --resume reuses it
                 with open(tmp / DATA_CONFIG_FILE, "w", encoding="utf-8") as f:

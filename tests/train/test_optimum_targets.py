@@ -1,0 +1,52 @@
+"""Distillation variant: optimum targets are the loss's per-sample optimum, cached; the trainer adds
+their Huber term to what it minimises but logs and validates the imperative loss alone."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import torch
+
+from dearllava.losses import ImperativeLossConfig
+from dearllava.losses.optimum import LossOptConfig, optimise_keypoints
+from dearllava.train.config import TrainConfig
+from dearllava.train.optimum_targets import TARGET_KEY, WithOptimumTargets, optimum_targets
+from dearllava.train.trainer import Trainer
+
+from test_trainer import GoalScaler, small_sets
+
+FAST = LossOptConfig(iterations=10, lateral_offsets=(1.0,))
+
+
+def test_targets_match_the_solver_and_are_cached(iplanner_env_dir, tmp_path):
+    train, _ = small_sets(iplanner_env_dir)
+    cache = tmp_path / "targets.npz"
+    t = optimum_targets(train, solver=FAST, cache=cache, chunk=7, progress=False)
+    assert t.shape == (len(train), 5, 3) and cache.is_file()
+    odom, index = train.poses()
+    ref = optimise_keypoints(torch.from_numpy(train.goals[:5]), torch.from_numpy(odom[:5]), train.bank(),
+                             torch.from_numpy(index[:5]), solver=FAST).keypoints
+    assert torch.allclose(t[:5], ref, atol=1e-5)
+    again = optimum_targets(train, solver=FAST, cache=cache, progress=False)  # from the cache
+    assert torch.equal(again, t)
+    other = optimum_targets(train, ImperativeLossConfig(gamma=0.5), solver=FAST, cache=cache, progress=False)
+    assert other.shape == t.shape  # other weights: recomputed, not the stale cache
+    wrapped = WithOptimumTargets(train, t)
+    assert torch.equal(wrapped[3][TARGET_KEY], t[3]) and wrapped.image_size == train.image_size
+
+
+def test_trainer_minimises_the_distillation_term_but_logs_the_imperative_loss(iplanner_env_dir, tmp_path):
+    train, val = small_sets(iplanner_env_dir)
+    targets = optimum_targets(train, solver=FAST, progress=False)
+    torch.manual_seed(0)
+    cfg = TrainConfig(epochs=2, batch_size=8, max_steps_per_epoch=6, num_workers=0, progress=False, lr=1e-2,
+                      optimum_weight=1.0)
+    loss_cfg = ImperativeLossConfig(gamma=0.5)
+    Trainer(GoalScaler(), WithOptimumTargets(train, targets), val, tmp_path / "run", cfg, loss_config=loss_cfg).fit()
+    with open(tmp_path / "run" / "metrics.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert float(rows[-1]["train_optimum"]) < float(rows[0]["train_optimum"])  # the term is learned
+    assert float(rows[0]["val_optimum"]) == 0.0  # validation: the imperative loss only
+    saved = json.loads((tmp_path / "run" / "last" / "loss_config.json").read_text())
+    assert saved["gamma"] == 0.5 and saved["alpha"] == 0.5
