@@ -27,3 +27,15 @@ class UnreachableGoalError(DearLlavaError):
 
 class GroundingError(DearLlavaError):
     """Target grounding failed in a way the caller must handle (empty query, no valid depth)."""
+
+
+class TargetNotFoundError(GroundingError):
+    """The depth inside a grounded box supports no target, so there is no goal ("not found").
+
+    ``reason`` says why: ``"no_valid_depth"`` (too few valid depth pixels: sky, holes) or
+    ``"no_depth_mode"`` (valid depth, but no depth mode holds enough of the box's pixels).
+    """
+
+    def __init__(self, message: str, reason: str = "no_valid_depth"):
+        super().__init__(message)
+        self.reason = reason

@@ -64,3 +64,122 @@ def test_window_is_clipped_to_the_box():
 def test_wrong_depth_shape_is_a_clear_error():
     with pytest.raises(GroundingError, match="does not match the camera"):
         project_box(_box_around(30, 20), np.ones((10, 10)), CAM, np.eye(4), np.eye(4))
+
+
+# ---------------------------------------------------------------- depth-mode rule on real ray-cast renders
+from dearllava.errors import ConfigError, TargetNotFoundError
+
+SIM_CAM = PinholeCamera(320, 180, 102.735, 102.735, 160.0, 90.0)  # the episode camera at half size
+
+
+def _render(world, x=0.0, y=0.0, yaw=0.0):
+    from dearllava.sim.camera import Renderer
+
+    r = Renderer(world, SIM_CAM, camera_mount(0.5, 0.0))
+    T = se2_to_matrix(x, y, yaw)
+    return r.render(T, 0.0), T, r.T_base_camera
+
+
+def _person_before_wall():
+    """A person sitting in profile 3 m ahead of the camera, a wall 1.5 m behind them (x = 4.5)."""
+    from dearllava.sim.world import WorldBuilder
+
+    b = WorldBuilder("wall", bounds=((-1, -4), (6, 4)))
+    wall = b.add_wall((4.5, -4.0), (4.5, 4.0))
+    person = b.add_person((3.0, 0.0), yaw=np.pi / 2, pose="sitting", color="red")
+    return b.build(), wall, person
+
+
+def test_depth_mode_lands_on_the_person_where_the_centre_window_hits_the_wall():
+    from dearllava.agent.indicators import true_box
+
+    world, wall, person = _person_before_wall()
+    frame, T, T_bc = _render(world)
+    box = true_box(frame.instance, person.id)  # the person's exact box
+    u, v = box.centroid_pixels(SIM_CAM.width, SIM_CAM.height)
+    # in profile a sitting person is an L: the box centre lies in front of the chest, on the wall behind
+    assert frame.instance[round(v), round(u)] == wall.id
+    target = person.position_at(0.0)
+    centre = project_box(box, frame.depth, SIM_CAM, T, T_bc, ProjectionConfig(rule="centre_window"))
+    assert centre.rule == "centre_window"
+    assert centre.goal_world[0] == pytest.approx(4.5 - 0.075, abs=0.02)  # the wall's front face
+    assert np.linalg.norm(centre.goal_world - target) > 1.2
+    mode = project_box(box, frame.depth, SIM_CAM, T, T_bc, ProjectionConfig(rule="depth_mode"))
+    assert mode.rule == "depth_mode" and mode.mode_share > 0.3
+    person_depths = frame.depth[frame.instance == person.id]
+    assert person_depths.min() <= mode.depth_m <= person_depths.max()
+    assert np.linalg.norm(mode.goal_world[:2] - target[:2]) < 0.35
+    # the default rule is the depth mode
+    default = project_box(box, frame.depth, SIM_CAM, T, T_bc)
+    np.testing.assert_allclose(default.goal_world, mode.goal_world)
+
+
+def test_depth_mode_passes_over_a_small_occluder_in_front():
+    from dearllava.agent.indicators import true_box
+    from dearllava.sim.world import WorldBuilder
+
+    b = WorldBuilder("occluder", bounds=((-1, -4), (8, 4)))
+    crate = b.add_box("box", (5.0, 0.0), (0.8, 0.8, 0.8), color="purple")
+    small = b.add_box("box", (3.5, -0.3), (0.4, 0.5, 0.45), color="yellow")  # before the crate's lower corner
+    world = b.build()
+    frame, T, T_bc = _render(world)
+    box = true_box(frame.instance, crate.id)
+    x1, y1, x2, y2 = (round(c) for c in box.to_pixels(SIM_CAM.width, SIM_CAM.height))
+    in_front = frame.instance[y1:y2, x1:x2] == small.id
+    assert 0.15 < in_front.mean() < 0.3 and in_front.any(axis=1).mean() < 0.6  # a band, a fifth of the box
+    got = project_box(box, frame.depth, SIM_CAM, T, T_bc)
+    assert got.goal_world[0] == pytest.approx(4.6, abs=0.05)  # the crate's front face, not the small box (3.3 m)
+    assert np.linalg.norm(got.goal_world[:2] - crate.position_at(0.0)[:2]) < 0.5
+    # the plain nearest mode above the share (no ratio, no cover) would take the small box
+    nearest = project_box(box, frame.depth, SIM_CAM, T, T_bc, ProjectionConfig(min_mode_ratio=0, min_mode_cover=0))
+    assert nearest.goal_world[0] == pytest.approx(3.3, abs=0.05)
+
+
+def _open_world_with_pole():
+    from dearllava.sim.world import WorldBuilder
+
+    b = WorldBuilder("open", bounds=((-1, -6), (12, 6)))
+    pole = b.add_cylinder("lamp", (6.0, 0.0), 0.05, 4.0, color="black")
+    return b.build(), pole
+
+
+def test_box_on_the_sky_is_not_found_with_both_rules():
+    world, _ = _open_world_with_pole()
+    frame, T, T_bc = _render(world)
+    sky = Box(0.10, 0.05, 0.40, 0.30)  # above the horizon, left of the pole: no ray hits anything
+    assert not (frame.depth[9:54, 32:128] > 0).any()
+    for rule in ("depth_mode", "centre_window"):
+        with pytest.raises(TargetNotFoundError, match="no valid depth") as exc:
+            project_box(sky, frame.depth, SIM_CAM, T, T_bc, ProjectionConfig(rule=rule))
+        assert exc.value.reason == "no_valid_depth"
+
+
+def test_box_whose_depth_holds_no_target_is_not_found():
+    world, pole = _open_world_with_pole()
+    frame, T, T_bc = _render(world)
+    # a wide box on the sky around the thin pole: valid depth, but far too few pixels for a target
+    box = Box(0.40, 0.05, 0.60, 0.35)
+    x1, y1, x2, y2 = (round(c) for c in box.to_pixels(SIM_CAM.width, SIM_CAM.height))
+    pole_px = int((frame.instance[y1:y2, x1:x2] == pole.id).sum())
+    assert 3 <= pole_px < 0.15 * (x2 - x1) * (y2 - y1)
+    with pytest.raises(TargetNotFoundError, match="supports no target") as exc:
+        project_box(box, frame.depth, SIM_CAM, T, T_bc)
+    assert exc.value.reason == "no_depth_mode"
+    # the earlier rule takes whatever the centre window holds: the pole
+    g = project_box(box, frame.depth, SIM_CAM, T, T_bc, ProjectionConfig(rule="centre_window"))
+    assert g.goal_world[0] == pytest.approx(5.95, abs=0.1)
+
+
+def test_tiny_box_falls_back_to_the_centre_window():
+    depth = np.full((CAM.height, CAM.width), 3.0, dtype=np.float32)
+    box = Box.from_pixels(30, 20, 33, 23, CAM.width, CAM.height)  # 9 pixels < min_mode_box_px
+    g = project_box(box, depth, CAM, np.eye(4), camera_mount(0.5, 0.0))
+    assert g.rule == "centre_window_fallback" and g.depth_m == pytest.approx(3.0)
+
+
+def test_projection_config_is_checked():
+    with pytest.raises(ConfigError, match="unknown projection rule"):
+        ProjectionConfig(rule="median")
+    with pytest.raises(ConfigError):
+        ProjectionConfig(min_mode_share=0.0)
+    assert ProjectionConfig().rule == "depth_mode"

@@ -4,9 +4,12 @@ closed loop (depth, ``planning`` adapter + trajectory head), on one shared backb
 Phases (paper, Sec. III-A):
 
 1. **Grounding** at the start: render RGB-D, ``backbone.use("grounding")``, generate the box,
-   project its centroid with the median window depth to a goal in the **world** frame
-   (:func:`dearllava.models.grounding.projection.project_box`). "not found" (or an unparsable
-   answer) ends the run with no motion. No valid depth at the target: re-render and re-ground up to
+   project it with the depth image to a goal in the **world** frame
+   (:func:`dearllava.models.grounding.projection.project_box`; rule ``AgentConfig.projection.rule``,
+   default the nearest dominant depth mode of the box's pixels). "not found" (or an unparsable
+   answer), or a box whose depth holds no target-sized depth mode
+   (:class:`~dearllava.errors.TargetNotFoundError` ``"no_depth_mode"``: e.g. sky around a thin
+   pole), ends the run with no motion (status ``not_found``). No valid depth at the target: re-render and re-ground up to
    ``max_ground_attempts`` times, then end with reason ``no_valid_depth`` (never a goal at the origin).
 2. **Planning**: :func:`dearllava.eval.episode.run_episode` drives the robot with
    :class:`GroundedPlanner` as its planner. At every re-planning step the kept world goal is
@@ -29,7 +32,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from dearllava.errors import ConfigError, GroundingError, UnreachableGoalError
+from dearllava.errors import ConfigError, GroundingError, TargetNotFoundError, UnreachableGoalError
 from dearllava.models.grounding.adapter import GROUNDING_ADAPTER
 from dearllava.models.grounding.answer import GroundingAnswer
 from dearllava.models.grounding.inference import GenerationConfig, Grounder
@@ -48,7 +51,7 @@ class AgentConfig:
         reground_every_m: ground the target again after this distance driven (None = only at the start).
         max_ground_attempts: grounding tries at the start when the depth at the target is invalid (2).
         reground_wait_s: simulated time between start attempts (the view changes: noise, people) (0.5).
-        projection: median-window goal projection.
+        projection: box -> goal projection (:class:`ProjectionConfig`; default rule ``depth_mode``).
         generation: greedy decoding of the box.
     """
 
@@ -70,7 +73,8 @@ class GroundingOutcome:
     """One grounding call.
 
     Attributes:
-        status: ``found`` (goal set), ``not_found`` (explicit or unparsable answer), ``no_valid_depth``.
+        status: ``found`` (goal set), ``not_found`` (explicit or unparsable answer, or a box whose depth
+            holds no target: :class:`TargetNotFoundError` ``"no_depth_mode"``), ``no_valid_depth``.
         answer: the parsed generation (raw text included).
         goal: the projected goal (world frame) when found.
         message: why it failed (empty when found).
@@ -98,6 +102,8 @@ class GroundingOutcome:
             "box": self.answer.box.as_list() if self.answer.box else None,
             "goal_world": self.goal.goal_world.round(4).tolist() if self.goal else None,
             "goal_depth_m": self.goal.depth_m if self.goal else None,
+            "goal_pixel": list(self.goal.pixel) if self.goal else None,
+            "projection_rule": self.goal.rule if self.goal else None,
             "message": self.message,
             "time_s": self.time_s,
             "latency_s": self.latency_s,
@@ -199,6 +205,10 @@ class Agent:
             return GroundingOutcome("not_found", answer, None, msg, pose, time_s, lat, sw, *imgs)
         try:
             goal = project_box(answer.box, depth, camera, pose, T_base_camera, self.config.projection)
+        except TargetNotFoundError as exc:
+            status = "not_found" if exc.reason == "no_depth_mode" else "no_valid_depth"
+            msg = f"target not found ({exc})" if status == "not_found" else str(exc)
+            return GroundingOutcome(status, answer, None, msg, pose, time_s, lat, sw, *imgs)
         except GroundingError as exc:
             return GroundingOutcome("no_valid_depth", answer, None, str(exc), pose, time_s, lat, sw, *imgs)
         return GroundingOutcome("found", answer, goal, "", pose, time_s, lat, sw, *imgs)

@@ -5,7 +5,7 @@ Shared by ``dearllava navigate`` and ``dearllava demo`` (the CLI commands only p
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from dearllava.errors import ConfigError
@@ -13,17 +13,20 @@ from dearllava.errors import ConfigError
 
 @dataclass
 class NavigationRun:
-    """What one run produced: the agent's result, the I/R/S/SR indicators and the start used."""
+    """What one run produced: the agent's result, the I/R/S/SR indicators, the start used and the
+    entities the query describes (``targets``: I is judged against all of them)."""
 
     result: object
     indicators: dict
     start: tuple[float, float, float]
     out_dir: Path
+    targets: list = field(default_factory=list)
 
 
 def navigate_once(world: str, query: str, out_dir, start=None, checkpoint=None, robot: str = "hunter",
                   reground_every_m: float | None = None, seed: int = 0, device: str = "cpu",
-                  image_scale: float = 0.5, progress: bool = False, target_id: int | None = None) -> NavigationRun:
+                  image_scale: float = 0.5, progress: bool = False, target_id: int | None = None,
+                  projection=None) -> NavigationRun:
     """Ground ``query`` in ``world`` (built-in ``name:seed`` or a folder) and drive there; write a trace.
 
     Args:
@@ -32,7 +35,10 @@ def navigate_once(world: str, query: str, out_dir, start=None, checkpoint=None, 
         checkpoint: folder with ``planning/`` and ``grounding/`` (None: the shipped checkpoints).
         robot: ``"hunter"`` (Hunter SE, Ackermann) or ``"point"``.
         image_scale: camera resolution as a fraction of 640x360 (the shipped adapters were trained at 0.5).
-        target_id: the entity the query means, when the query names several (for the I indicator).
+        projection: :class:`~dearllava.models.grounding.projection.ProjectionConfig` (None: the default rule).
+        target_id: the entity the start must face when the query names several (and, if the query does
+            not name it by the generator's rules, the entity I is judged against). Otherwise I is
+            judged against every entity the query describes.
     """
     from dearllava.agent.agent import Agent, AgentConfig
     from dearllava.agent.checkpoints import resolve_checkpoints
@@ -48,10 +54,12 @@ def navigate_once(world: str, query: str, out_dir, start=None, checkpoint=None, 
         raise ConfigError(f"robot must be 'hunter' or 'point', got {robot!r}")
     planning_dir, grounding_dir = resolve_checkpoints(checkpoint)
     env = EvalWorld(open_world(world), spec=world)
-    targets = resolve_target(env.world, query)
+    targets = resolve_target(env.world, query)  # every entity the query describes: I counts any of them
     target = targets[0] if len(targets) == 1 else None
     if target_id is not None:
         target = env.world.entity(int(target_id))
+        if all(t.id != target.id for t in targets):
+            targets = [target]
     if start is None:
         if target is None:
             raise ConfigError(f"a start pose is needed: the query {query!r} does not name exactly one entity of "
@@ -60,9 +68,12 @@ def navigate_once(world: str, query: str, out_dir, start=None, checkpoint=None, 
 
         start = start_facing(env, target, seed)
     robot_config = HunterSEConfig() if robot == "hunter" else PointRobotConfig()
-    agent = Agent.from_checkpoints(planning_dir, grounding_dir, device, AgentConfig(reground_every_m=reground_every_m))
+    config = AgentConfig(reground_every_m=reground_every_m)
+    if projection is not None:
+        config.projection = projection
+    agent = Agent.from_checkpoints(planning_dir, grounding_dir, device, config)
     result = agent.run(env, start, query, robot_config, EpisodeConfig(image_scale=image_scale),
                        record_frames=True, progress=progress)
-    indicators = trial_indicators(result, target)
-    write_trace(result, env, out_dir, indicators, target, start)
-    return NavigationRun(result, indicators, tuple(float(v) for v in start), Path(out_dir))
+    indicators = trial_indicators(result, targets, world=env.world)
+    write_trace(result, env, out_dir, indicators, targets, start)
+    return NavigationRun(result, indicators, tuple(float(v) for v in start), Path(out_dir), targets)

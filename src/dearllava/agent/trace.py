@@ -3,9 +3,9 @@
 Files written into ``out_dir``::
 
     grounding_<k>.png   the RGB view of each grounding with the predicted box (yellow) and, when
-                        known, the true target box (green)
+                        known, the true box of every entity the query describes (green)
     frame_<k>.png       RGB views recorded during the planning phase (``record_frames``)
-    topview.png         occupancy, start, driven path, planned paths, goal (star), true target (cross)
+    topview.png         occupancy, start, driven path, planned paths, goal (star), true targets (crosses)
     trace.json          AgentResult.to_dict() plus the indicators
 """
 
@@ -26,7 +26,10 @@ def _draw_box(img, box, color, width: int = 2):
 
 
 def write_trace(result, env, out_dir, indicators: dict | None = None, target=None, start=None) -> Path:
-    """Write the files listed in the module doc; returns ``out_dir``."""
+    """Write the files listed in the module doc; returns ``out_dir``.
+
+    ``target``: the true target entity, or a list of every entity the query describes (all drawn).
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -35,14 +38,15 @@ def write_trace(result, env, out_dir, indicators: dict | None = None, target=Non
 
     from dearllava.agent.indicators import true_box
 
+    targets = [] if target is None else (list(target) if isinstance(target, (list, tuple)) else [target])
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     for k, g in enumerate(result.groundings):
         if g.rgb is None:
             continue
         img = Image.fromarray(np.asarray(g.rgb, dtype=np.uint8))
-        if target is not None and g.instance is not None:
-            tb = true_box(g.instance, target.id)
+        for t in targets if g.instance is not None else []:
+            tb = true_box(g.instance, t.id)
             if tb is not None:
                 _draw_box(img, tb.as_list(), (40, 200, 60))
         if g.answer.box is not None:
@@ -71,9 +75,9 @@ def write_trace(result, env, out_dir, indicators: dict | None = None, target=Non
         ax.plot(start[0], start[1], "o", color="tab:green", ms=6, label="start")
     if result.goal_world is not None:
         ax.plot(result.goal_world[0], result.goal_world[1], "*", color="tab:blue", ms=12, label="grounded goal")
-    if target is not None:
-        p = target.position_at(0.0)
-        ax.plot(p[0], p[1], "x", color="tab:red", ms=9, mew=2, label="true target")
+    for i, t in enumerate(targets):
+        p = t.position_at(0.0)
+        ax.plot(p[0], p[1], "x", color="tab:red", ms=9, mew=2, label="true target" if i == 0 else None)
     for e in env.world.dynamic_entities:
         x, y, _ = e.motion.pose_at(ep.time_s if ep is not None else 0.0)
         ax.plot(x, y, ".", color="tab:purple", ms=6)

@@ -11,6 +11,9 @@
   tiny backbones (``tiny``, ``tiny-sim``) and off otherwise; see docs/grounding.md (recommended on
   ``tiny-sim``: ``--batch-size 8 --lr 1e-3``).
 * ``dearllava grounding eval --checkpoint CKPT --data DIR``: the same metrics for a saved adapter.
+* ``dearllava grounding goal-error --data DIR [--checkpoint CKPT | --true-boxes-only]``: goal error
+  (metres, to the true entity) of each box -> goal projection rule on re-rendered held-out views,
+  with the true boxes and with the adapter's predicted boxes (default: the shipped adapter).
 """
 
 from __future__ import annotations
@@ -132,6 +135,20 @@ def register(subparsers) -> None:
     e.add_argument("--predictions", type=Path, default=None, help="write per-sample answers (JSONL) here")
     e.add_argument("--out", type=Path, default=None, help="write metrics JSON here")
     e.set_defaults(func=_eval)
+    g = sub.add_parser("goal-error", help="goal error (m) of the box -> goal projection rules on held-out renders")
+    g.add_argument("--data", nargs="+", type=Path, required=True,
+                   help="grounding sample folders from `dearllava grounding collect` (views are re-rendered)")
+    g.add_argument("--checkpoint", type=Path, default=None,
+                   help="grounding checkpoint for the predicted boxes (default: the shipped adapter)")
+    g.add_argument("--true-boxes-only", action="store_true", help="skip the adapter: true boxes only")
+    g.add_argument("--rules", nargs="+", default=None, help="projection rules to compare (default: all)")
+    g.add_argument("--limit", type=int, default=None, help="N evenly spaced positives per folder (default: all)")
+    g.add_argument("--depth-noise", action="store_true",
+                   help="stereo-like noise on the re-rendered depth (default: clean, as in the agent's episodes)")
+    g.add_argument("--device", default="cpu")
+    g.add_argument("--out", type=Path, default=None, help="write the report JSON here")
+    g.add_argument("--records", type=Path, default=None, help="write per-sample errors (JSONL) here")
+    g.set_defaults(func=_goal_error)
     p.set_defaults(func=lambda args: (p.print_help(), 1)[1])
 
 
@@ -159,4 +176,44 @@ def _eval(args) -> int:
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps(metrics.to_dict(), indent=2) + "\n")
+    return 0
+
+
+def _goal_error(args) -> int:
+    from dearllava.errors import ConfigError
+    from dearllava.models.grounding.goal_eval import goal_error_eval, goal_error_markdown
+    from dearllava.models.grounding.projection import PROJECTION_RULES, ProjectionConfig
+
+    names = args.rules or list(PROJECTION_RULES)
+    bad = [r for r in names if r not in PROJECTION_RULES]
+    if bad:
+        raise ConfigError(f"unknown projection rule(s) {bad} (have {', '.join(PROJECTION_RULES)})")
+    grounder = None
+    if not args.true_boxes_only:
+        from dearllava.agent.checkpoints import DEFAULT_CHECKPOINT_ROOT, GROUNDING_DIR
+        from dearllava.models.grounding.pipeline import load_grounder
+
+        grounder = load_grounder(args.checkpoint or DEFAULT_CHECKPOINT_ROOT / GROUNDING_DIR, args.device)
+    noise = None
+    if args.depth_noise:
+        from dearllava.sim.camera import StereoNoise
+
+        noise = StereoNoise()
+    records = [] if args.records else None
+    report = goal_error_eval(args.data, {r: ProjectionConfig(rule=r) for r in names}, grounder, args.limit,
+                             noise, records=records)
+    print(f"{report['samples']} positives ({report['box_mismatch']} re-renders differ from the stored box); "
+          f"goal error to the true entity, metres:")
+    print(goal_error_markdown(report))
+    for key in ("per_world", "per_class"):
+        for name, d in report[key].items():
+            print(f"{name} ({next(iter(next(iter(d.values())).values()))['samples']}): " + "; ".join(
+                f"{src} {rule} median {s['median_m']:.2f} p90 {s['p90_m']:.2f}"
+                for src, rs in d.items() for rule, s in rs.items() if s["goals"]))
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps(report, indent=2) + "\n")
+    if records is not None:
+        args.records.parent.mkdir(parents=True, exist_ok=True)
+        args.records.write_text("".join(json.dumps(r, default=float) + "\n" for r in records))
     return 0

@@ -5,6 +5,11 @@ Grounds the query with the ``grounding`` adapter, then drives to the grounded go
 
 ``dearllava navigate --suite realworld --out DIR`` runs the agent on the ``realworld`` suite's 35
 trials instead and writes the I/R/S/SR table (``realworld.md`` / ``realworld.json``).
+
+I (the target was grounded) is judged against every entity the query describes. The printed outcome
+says what the run reached: "success" only when the goal it stopped at is a target; a run that
+reached a goal on another object is reported as such, with the entity nearest to its goal (exit
+code 1, like any other failed run; "not found" exits 0).
 """
 
 from __future__ import annotations
@@ -12,6 +17,8 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+
+from dearllava.models.grounding.projection import PROJECTION_RULES, ProjectionConfig
 
 
 def _start(text: str):
@@ -38,6 +45,9 @@ def register(subparsers) -> None:
                    help="folder with planning/ and grounding/ checkpoints (default: the shipped ones)")
     p.add_argument("--robot", choices=("hunter", "point"), default="hunter", help="robot model (hunter: Hunter SE)")
     p.add_argument("--reground-every", type=float, default=None, help="ground again every N metres driven")
+    p.add_argument("--projection", choices=PROJECTION_RULES, default=ProjectionConfig().rule,
+                   help="box -> goal projection rule (default %(default)s: nearest dominant depth mode of the box; "
+                        "centre_window: median depth at the box centre)")
     p.add_argument("--seed", type=int, default=0, help="seed of the start sampling")
     p.add_argument("--device", default="cpu")
     p.add_argument("--image-scale", type=float, default=0.5,
@@ -59,7 +69,8 @@ def run(args) -> int:
 
         planning_dir, grounding_dir = resolve_checkpoints(args.checkpoint)
         agent = Agent.from_checkpoints(planning_dir, grounding_dir, args.device,
-                                       AgentConfig(reground_every_m=args.reground_every))
+                                       AgentConfig(reground_every_m=args.reground_every,
+                                                   projection=ProjectionConfig(rule=args.projection)))
         summary = run_realworld(agent, args.out, traces=args.traces, image_scale=args.image_scale)
         print(table_markdown(summary))
         return 0
@@ -69,15 +80,21 @@ def run(args) -> int:
 
     run_ = navigate_once(args.world, args.query, args.out, start=args.start, checkpoint=args.checkpoint,
                          robot=args.robot, reground_every_m=args.reground_every, seed=args.seed,
-                         device=args.device, image_scale=args.image_scale, progress=True)
+                         device=args.device, image_scale=args.image_scale, progress=True,
+                         projection=ProjectionConfig(rule=args.projection))
     print_run(run_, args.world)
-    return 0 if run_.result.status in ("success", "not_found") else 1
+    ok = run_.result.status == "not_found" or (run_.result.status == "success" and run_.indicators.get("I") is not False)
+    return 0 if ok else 1
 
 
 def print_run(run_, world: str) -> None:
-    """Print the outcome, the I/R/S/SR indicators and where the trace is (shared with ``demo``)."""
+    """Print what the run reached (honest about the target), the I/R/S/SR indicators and where the
+    trace is (shared with ``demo``). A run that stopped at a goal the simulator knows is the wrong
+    object is not called "success" (:func:`dearllava.agent.indicators.outcome_text`)."""
+    from dearllava.agent.indicators import outcome_text
+
     res = run_.result
-    print(f"{res.query!r} in {world} from {tuple(round(v, 2) for v in run_.start)}: {res.status}"
-          + (f" ({res.message})" if res.message else ""))
+    print(f"{res.query!r} in {world} from {tuple(round(v, 2) for v in run_.start)}: "
+          + outcome_text(res, run_.indicators))
     print("indicators: " + json.dumps({k: run_.indicators[k] for k in ("I", "R", "S", "SR")}))
     print(f"trace in {run_.out_dir}")

@@ -13,6 +13,7 @@ in the robot camera (:func:`start_facing`), 2.5-8 m away.
 turns them into plain :class:`~dearllava.eval.scenario.Scenario` objects whose goal is the target's
 true position (for planner-only runs with ``dearllava eval``); :func:`run_realworld` runs the
 two-phase :class:`dearllava.agent.Agent` on them and writes the table (raw counts, Markdown + JSON).
+``I`` is judged against every entity the trial's query describes (:mod:`dearllava.agent.indicators`).
 """
 
 from __future__ import annotations
@@ -95,8 +96,9 @@ def _targets(world, case: UseCase) -> list:
 
 
 def realworld_trials(cases=USE_CASES, max_worlds: int = 60) -> list[RealWorldTrial]:
-    """Deterministic trial list: worlds ``family:1000, 1001, ...``; each world contributes its targets
-    that the query names uniquely (one per world for first aid, up to two for delivery)."""
+    """Deterministic trial list: worlds ``family:1000, 1001, ...``; each world contributes up to two
+    entities the query describes (one per world for first aid, up to two for delivery), each the
+    target a trial's start faces."""
     from dearllava.eval.evalworld import EvalWorld, open_world
 
     trials: list[RealWorldTrial] = []
@@ -111,8 +113,8 @@ def realworld_trials(cases=USE_CASES, max_worlds: int = 60) -> list[RealWorldTri
             if not targets:
                 continue
             env = EvalWorld(world, spec=spec)
-            # the query must name one entity: with two sitting people pick each in turn, the other is
-            # then a distractor the start view must not confuse (grounding checks the box IoU)
+            # with two sitting people each is a trial's start target in turn; I counts either of them,
+            # as the query describes both (run_realworld)
             for t in targets[:2]:
                 if got >= case.trials:
                     break
@@ -170,15 +172,16 @@ def table_markdown(summary: dict, title: str = "Real-world-style trials in simul
     t = summary["total"]
     lines.append(f"| **Total / Avg.** | **{t['trials']}** | **{t['I']}** | **{t['R']}** | **{t['S']}** | "
                  f"**{100 * t['SR_rate']:.1f}%** |")
-    lines += ["", "I: target grounded (IoU >= 0.5 and projected within 1.0 m), R: stopped within 0.8 m of the "
-              "goal, S: no footprint contact with obstacles or people, SR = I and R and S."]
+    lines += ["", ("I: target grounded (IoU >= 0.5 with an entity the query describes and projected within 1.0 m "
+                   "of it), R: stopped within 0.8 m of the goal, S: no footprint contact with obstacles or people, "
+                   "SR = I and R and S.")]
     return "\n".join(lines) + "\n"
 
 
 def run_realworld(agent, out_dir, trials: list[RealWorldTrial] | None = None, traces: bool = False,
                   image_scale: float = 0.5) -> dict:
     """Run the agent on every trial; write ``realworld.json`` (per trial + table) and ``realworld.md``."""
-    from dearllava.agent.indicators import trial_indicators
+    from dearllava.agent.indicators import resolve_target, trial_indicators
     from dearllava.eval.episode import EpisodeConfig
     from dearllava.eval.evalworld import EvalWorld, open_world
     from dearllava.sim.robot import HunterSEConfig
@@ -191,16 +194,18 @@ def run_realworld(agent, out_dir, trials: list[RealWorldTrial] | None = None, tr
         if tr.world not in envs:
             envs[tr.world] = EvalWorld(open_world(tr.world), spec=tr.world)
         env = envs[tr.world]
-        target = env.world.entity(tr.target_id)
+        # I counts any entity the query describes (two people at two desks: either); the trial's own
+        # target only chose the start. A query the generator cannot write falls back to that target.
+        targets = resolve_target(env.world, tr.query) or [env.world.entity(tr.target_id)]
         res = agent.run(env, tr.start, tr.query, HunterSEConfig(), EpisodeConfig(image_scale=image_scale), seed=i,
                         record_frames=traces)
-        ind = trial_indicators(res, target)
+        ind = trial_indicators(res, targets, world=env.world)
         rows.append({**tr.to_json(), **ind, "reason": res.status, "message": res.message})
         log.info("trial %d %s %s: %s", i, tr.world, tr.query, {k: ind[k] for k in ("I", "R", "S", "SR")})
         if traces:
             from dearllava.agent.trace import write_trace
 
-            write_trace(res, env, out / f"trial_{i:02d}", ind, target, tr.start)
+            write_trace(res, env, out / f"trial_{i:02d}", ind, targets, tr.start)
     summary = summary_table(rows)
     (out / "realworld.json").write_text(json.dumps({"summary": summary, "trials": rows}, indent=1, default=float) + "\n")
     (out / "realworld.md").write_text(table_markdown(summary))

@@ -2,7 +2,8 @@
 
 * :mod:`.answer`: the answer text format (``"[x1, y1, x2, y2]"`` or ``"not found"``) and a parser
   that never raises.
-* :mod:`.projection`: box centroid + median window depth -> goal in the world frame.
+* :mod:`.projection`: box + depth -> goal in the world frame (rules ``depth_mode``, the default, and
+  ``centre_window``); :mod:`.goal_eval`: their goal error on re-rendered held-out views.
 * :mod:`.prompt`: prompt = the user's query in the LLaVA conversation format; labels on the answer only.
 * :mod:`.adapter`: :class:`GroundingAdapterConfig`, :func:`add_grounding_adapter` (peft LoRA next to ``planning``).
 * :mod:`.train`: :func:`train_grounding` (answer-token cross-entropy).
@@ -21,10 +22,11 @@ from dearllava.models.grounding.answer import (
     iou,
     parse_answer,
 )
-from dearllava.models.grounding.projection import ProjectedGoal, ProjectionConfig, project_box
+from dearllava.models.grounding.projection import PROJECTION_RULES, ProjectedGoal, ProjectionConfig, project_box
 
 __all__ = [
     "NOT_FOUND",
+    "PROJECTION_RULES",
     "Box",
     "GroundingAnswer",
     "ProjectedGoal",

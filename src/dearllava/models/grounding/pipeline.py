@@ -146,9 +146,15 @@ def evaluate_checkpoint(ckpt_dir, data_dirs, limit: int | None = None, device: s
                         generation: GenerationConfig = GenerationConfig()) -> tuple[GroundingMetrics, list[dict]]:
     """Load a grounding checkpoint on its backbone and evaluate it on sample folders."""
     from dearllava.data.grounding import GroundingDataset
+
+    return evaluate_grounder(load_grounder(ckpt_dir, device, generation), GroundingDataset(data_dirs), limit)
+
+
+def load_grounder(ckpt_dir, device: str = "cpu", generation: GenerationConfig = GenerationConfig()) -> Grounder:
+    """A :class:`Grounder` for a saved grounding checkpoint, on the backbone its config names."""
     from dearllava.models.grounding.checkpoint import read_grounding_config
 
     cfg = read_grounding_config(ckpt_dir)
     bb = grounding_backbone(cfg.get("backbone", "tiny"), device)
     load_grounding_checkpoint(bb, ckpt_dir)
-    return evaluate_grounder(Grounder(bb, GROUNDING_ADAPTER, generation), GroundingDataset(data_dirs), limit)
+    return Grounder(bb, GROUNDING_ADAPTER, generation)
