@@ -47,6 +47,29 @@ pretrain_tiny() {
 }
 train_vlm_sim()   { train_one vlm-sim  --planner vlm --backbone tiny-sim --pooling attention --goal-encoding embedding --modality depth --lr 1e-3; }
 
+# The planning recipe that learns its loss (docs/vlm-planner.md, "Learning the loss"): on tiny-sim,
+# straight-line residual head with the goal skipped to the MLP, Any-Res 1x1 grid and the short prompt
+# (2.5x the samples/s), goals half odometry / half free space up to 15 m, the loss weights chosen with
+# the lossopt reference (gamma, see LOSS), distillation of the loss's own optimum, best/ by closed-loop
+# SPL on the val suite. Time-boxed: it resumes where it stopped (checkpoint every epoch).
+LOSS=(${LOSS:---loss-gamma 0.5})
+RECIPE=(--goal-source mixed --goal-max-distance 15 "${LOSS[@]}" --optimum-weight 1 --select-suite val)
+train_planning_sim() {
+  local out="$RUNS/train/planning-sim" resume=()
+  [ -d "$out/last" ] && resume=(--resume)
+  "$DL" train --planner vlm --backbone tiny-sim --pooling attention --goal-encoding embedding --modality depth \
+      --head-keypoints straight_residual --head-goal-skip --grid 1 1 --prompt short "${RECIPE[@]}" \
+      --data $(data_dirs) --out "$out" --epochs "${EPOCHS:-20}" --batch-size 16 --lr 1e-3 --max-val-steps 20 \
+      --num-workers 0 --seed 0 --no-progress "${resume[@]}"
+}
+train_iplanner_recipe() {  # PlannerNet on the same data, goals, loss and distillation (same wall time)
+  local out="$RUNS/train/iplanner-recipe" resume=()
+  [ -d "$out/last" ] && resume=(--resume)
+  "$DL" train --planner iplanner --image-size 144 256 "${RECIPE[@]}" \
+      --data $(data_dirs) --out "$out" --epochs "${EPOCHS:-20}" --batch-size 16 --lr 1e-4 --max-val-steps 20 \
+      --num-workers 0 --seed 0 --no-progress "${resume[@]}"
+}
+
 grounding() {
   local data="$RUNS/grounding_data"
   local worlds="office:1 office:2 office:3 office:4 campus:1 campus:2 campus:3 campus:4 indoor:1 indoor:2 indoor:3 warehouse:1 forest:1 maze:1"

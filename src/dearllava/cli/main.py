@@ -22,6 +22,7 @@ SUBCOMMAND_MODULES = [
     "dearllava.cli.world",
     "dearllava.cli.train",
     "dearllava.cli.eval",
+    "dearllava.cli.loss_gap",
     "dearllava.cli.model",
     "dearllava.cli.results",
 ]

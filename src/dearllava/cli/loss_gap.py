@@ -1,0 +1,63 @@
+"""``dearllava loss-gap --planner SPEC --data DIR ... --out FILE``: a planner's loss against the loss's optimum."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "loss-gap",
+        help="score a planner's plans with the imperative loss next to the loss's own optimum (open loop)",
+        description="Mean imperative loss of a planner on the image-goal pairs of iPlanner folders (e.g. worlds "
+        "never trained on), next to the per-sample optimum of the same loss and the straight line. A ratio "
+        "near 1 means the planner has learned its loss.",
+    )
+    p.add_argument("--planner", required=True, help="vlm:CKPT, iplanner:CKPT, straight, ...")
+    p.add_argument("--data", nargs="+", type=Path, required=True, help="iPlanner env folders with cost maps")
+    p.add_argument("--goal-source", choices=("odometry", "freespace", "mixed"), default="odometry",
+                   help="goals of the pairs (odometry: iPlanner's)")
+    p.add_argument("--goal-max-distance", type=float, default=12.0, help="free-space goal range, m (12)")
+    p.add_argument("--loss-gamma", type=float, default=None, help="motion weight (default: the checkpoint's, else 2.0)")
+    p.add_argument("--limit", type=int, default=None, help="score a seeded subset of this many pairs")
+    p.add_argument("--batch-size", type=int, default=32)
+    p.add_argument("--out", type=Path, default=None, help="write the figures as JSON")
+    p.set_defaults(func=run)
+
+
+def _checkpoint_loss_config(spec: str) -> dict | None:
+    _, _, directory = spec.partition(":")
+    if not directory:
+        return None
+    from dearllava.train.checkpoint import read_loss_config
+
+    return read_loss_config(Path(directory))
+
+
+def run(args: argparse.Namespace) -> int:
+    from dearllava.data.dataset import DatasetConfig, PlannerDataset
+    from dearllava.eval.loss_gap import loss_gap
+    from dearllava.eval.planners import make_planner
+    from dearllava.losses import ImperativeLossConfig
+
+    saved = _checkpoint_loss_config(args.planner) or {}
+    if args.loss_gamma is not None:
+        saved["gamma"] = args.loss_gamma
+    loss_cfg = ImperativeLossConfig(**saved)
+    planner = make_planner(args.planner)
+    size = getattr(planner, "image_size", None)
+    data_cfg = DatasetConfig(val_fraction=0.0, persist_split=False, goal_source=args.goal_source,
+                             goal_max_distance=args.goal_max_distance,
+                             image_size=tuple(size) if size else None)
+    dataset = PlannerDataset(args.data, "all", data_cfg)
+    res = loss_gap(planner, dataset, loss_cfg, batch_size=args.batch_size, limit=args.limit)
+    res |= {"planner_spec": args.planner, "data": [str(d) for d in args.data], "goal_source": args.goal_source}
+    print(f"{args.planner}: mean loss {res['planner']['total']:.3f}, optimum {res['optimum']['total']:.3f}, "
+          f"straight {res['straight']['total']:.3f} -> ratio {res['ratio']:.2f} (straight {res['straight_ratio']:.2f}); "
+          f"{100 * res['crossing_rate']:.0f}% of plans touch an obstacle; {res['pairs']} pairs")
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps(res, indent=2))
+    return 0
