@@ -50,3 +50,24 @@ def test_trainer_minimises_the_distillation_term_but_logs_the_imperative_loss(ip
     assert float(rows[0]["val_optimum"]) == 0.0  # validation: the imperative loss only
     saved = json.loads((tmp_path / "run" / "last" / "loss_config.json").read_text())
     assert saved["gamma"] == 0.5 and saved["alpha"] == 0.5
+
+
+def test_train_cli_distills_with_the_given_weights_and_resume_keeps_them(iplanner_env_dir, tmp_path, capsys):
+    from dearllava.cli.main import main
+
+    out = tmp_path / "run"
+    base = ["train", "--data", str(iplanner_env_dir), "--out", str(out), "--batch-size", "4", "--max-steps", "2",
+            "--max-val-steps", "1", "--num-workers", "0", "--cpu", "--no-progress"]
+    assert main([*base, "--epochs", "1", "--optimum-weight", "0.5", "--loss-gamma", "0.5"]) == 0
+    assert json.loads((out / "last" / "train_config.json").read_text())["optimum_weight"] == 0.5
+    assert json.loads((out / "last" / "loss_config.json").read_text())["gamma"] == 0.5
+    assert (out / "optimum_targets.npz").is_file()
+    with open(out / "metrics.csv", newline="") as f:
+        assert float(next(csv.DictReader(f))["train_optimum"]) > 0
+    assert main([*base, "--epochs", "2", "--resume", "--optimum-weight", "0.5"]) == 0  # same weights: fine
+    assert json.loads((out / "last" / "loss_config.json").read_text())["gamma"] == 0.5  # kept without the flag
+    capsys.readouterr()
+    assert main([*base, "--epochs", "3", "--resume", "--optimum-weight", "0"]) == 2
+    assert "optimum-weight 0.0 differs from the run's 0.5" in capsys.readouterr().err
+    assert main([*base, "--epochs", "3", "--resume", "--optimum-weight", "0.5", "--loss-gamma", "2"]) == 2
+    assert "loss weights differ" in capsys.readouterr().err

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import json
 import logging
 from pathlib import Path
 
@@ -198,6 +199,20 @@ def _loss_config(args):
     return cfg if given else ImperativeLossConfig(**asdict(cfg))
 
 
+def _optimum_weight(args) -> float:
+    """``--optimum-weight``; a resumed run refuses a weight other than the one it was trained with."""
+    from dearllava.errors import ConfigError
+    from dearllava.train.checkpoint import find_checkpoint
+
+    ckpt = find_checkpoint(args.out / "last") if args.resume else None
+    saved_file = ckpt / "train_config.json" if ckpt is not None else None
+    if saved_file is not None and saved_file.is_file():
+        saved = float(json.loads(saved_file.read_text(encoding="utf-8")).get("optimum_weight", 0.0))
+        if saved != float(args.optimum_weight):
+            raise ConfigError(f"--resume: --optimum-weight {args.optimum_weight} differs from the run's {saved}")
+    return float(args.optimum_weight)
+
+
 def run(args: argparse.Namespace) -> int:
     if args.planner == "grounding":
         from dearllava.cli.grounding import run_train
@@ -244,6 +259,7 @@ def run(args: argparse.Namespace) -> int:
         cpu=args.cpu,
         resume=args.resume,
         progress=not args.no_progress,
+        optimum_weight=_optimum_weight(args),
     )
     loss_cfg = _loss_config(args)
     if args.optimum_weight > 0:
