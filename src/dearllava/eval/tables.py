@@ -33,13 +33,26 @@ ROW_NAMES = {
     "vlm-mean": "Ours* (mean pooling)",
     "vlm-rgb": "Ours (RGB)",
     "vlm-2x": "Ours, twice the budget (24,000 samples; extra)",
-    "vlm-sim": "Ours on `tiny-sim` (vision tower pretrained; the agent's planning adapter)",
+    "vlm-sim": "Ours on `tiny-sim`, session-2 recipe (the agent's previous planning adapter)",
+    "planning-sim": "Ours on `tiny-sim`, recipe that learns its loss (the agent's planning adapter)",
+    "planning-sim-labelfree": "same recipe without optimum distillation (label-free loss only)",
+    "iplanner-recipe": "iPlanner (PlannerNet), same data, goals, loss and distillation",
+    "lossopt-g0.5": "loss optimum, gamma 0.5 (privileged; the new recipe's loss)",
+    "lossopt": "loss optimum, paper weights (privileged)",
     "oracle": "oracle (geodesic, upper reference)",
     "straight": "straight (lower reference)",
 }
 
 # Optional rows of the SPL table, shown when their run exists.
 EXTRA_ROWS = ("vlm-2x", "vlm-sim")
+
+# The learning-the-loss table: learned rows, their reference (the optimum of the loss they were
+# trained on) and the bounds. LOSS_REFERENCE is the row targets are measured against.
+LOSS_ROWS = ("planning-sim", "planning-sim-labelfree", "iplanner-recipe", "vlm-sim", "lossopt-g0.5", "lossopt",
+             "oracle", "straight")
+LOSS_REFERENCE = "lossopt-g0.5"
+LOSS_LEARNED = "planning-sim"
+LOSS_BASELINE = "iplanner-recipe"
 
 # The paper's figures, for side-by-side reading (Tables "SPL" and "RGB vs depth", real-world summary).
 PAPER_SPL = {
@@ -82,10 +95,80 @@ def load_paper_run(path: Path, label: str) -> PaperRun:
     return PaperRun(label, spl, summary)
 
 
-def load_paper_runs(runs: Path) -> dict[str, PaperRun]:
+def load_loss_gaps(runs: Path) -> dict[str, dict]:
+    """``RUNS/eval/loss_gap/<label>.json`` (``dearllava loss-gap --out``) by label."""
+    out = {}
+    for path in sorted((runs / "eval" / "loss_gap").glob("*.json")):
+        out[path.stem] = _read_json(path)
+    return out
+
+
+def loss_section(paper: dict[str, PaperRun], gaps: dict[str, dict], robot: dict[str, PaperRun] | None = None) -> str:
+    """The planner-learns-its-loss section: SPL and collisions beside the loss optimum, the targets,
+    the open-loop loss gap on unseen worlds, and (when run) the Hunter SE rows."""
+    lines = ["| model | " + " | ".join(PAPER_COLUMNS) + " | mean SPL | collisions | fear stops | share of reference |",
+             "|---|" + "---:|" * (len(PAPER_COLUMNS) + 4)]
+    ref = paper.get(LOSS_REFERENCE)
+    for label in LOSS_ROWS:
+        run = paper.get(label)
+        if run is None:
+            lines.append(f"| {ROW_NAMES[label]} | " + " | ".join(["not run"] * (len(PAPER_COLUMNS) + 4)) + " |")
+            continue
+        s = run.summary
+        share = f"{100 * run.mean_spl / ref.mean_spl:.0f}%" if ref and ref.mean_spl > 0 else "-"
+        lines.append(f"| {ROW_NAMES[label]} | " + " | ".join(_fmt(run.spl.get(c)) for c in PAPER_SCENARIOS)
+                     + f" | {run.mean_spl:.4f} | {100 * s['collision_rate']:.1f}% | {100 * s['fear_stop_rate']:.1f}% | {share} |")
+    out = ["Every row drives the same 168 `paper` episodes (point robot). The reference is the imperative "
+           "loss's own per-sample optimum, re-solved at every re-plan on the world's true cost map "
+           "(`--planner lossopt`): what a planner that had learned its loss perfectly would drive.", "",
+           "\n".join(lines), ""]
+    learned, base = paper.get(LOSS_LEARNED), paper.get(LOSS_BASELINE)
+    t = ["| target | measured | status |", "|---|---|---|"]
+    if learned and ref:
+        t.append(f"| VLM SPL >= 0.8 x the reference's | {learned.mean_spl:.4f} vs 0.8 x {ref.mean_spl:.4f} = "
+                 f"{0.8 * ref.mean_spl:.4f} | {_target(learned.mean_spl >= 0.8 * ref.mean_spl)} |")
+        col = learned.summary["collision_rate"]
+        t.append(f"| VLM collisions <= 10% | {100 * col:.1f}% | {_target(col <= 0.10)} |")
+    else:
+        t.append("| VLM SPL >= 0.8 x the reference's | not run | not measured |")
+    if learned and base:
+        t.append(f"| VLM >= 0.97 x PlannerNet (same recipe) | {learned.mean_spl:.4f} vs {base.mean_spl:.4f} | "
+                 f"{_target(learned.mean_spl >= 0.97 * base.mean_spl)} |")
+    else:
+        t.append("| VLM >= 0.97 x PlannerNet (same recipe) | not run | not measured |")
+    for label in (LOSS_LEARNED, LOSS_BASELINE):
+        g = gaps.get(label)
+        if g is not None:
+            t.append(f"| `{label}` loss on unseen-world frames <= 1.5 x optimum | {g['ratio']:.2f} x "
+                     f"({g['planner']['total']:.3f} vs {g['optimum']['total']:.3f}, {g['pairs']} pairs) | "
+                     f"{_target(g['ratio'] <= 1.5)} |")
+    out += ["\n".join(t), ""]
+    if gaps:
+        g_lines = ["| planner | goals | pairs | planner loss | optimum | straight (own fear label) | ratio | plans touching an obstacle |",
+                   "|---|---|---:|---:|---:|---:|---:|---:|"]
+        for label, g in gaps.items():
+            g_lines.append(f"| `{label}` | {g.get('goal_source', '?')} | {g['pairs']} | {g['planner']['total']:.3f} | "
+                           f"{g['optimum']['total']:.3f} | {g['straight']['total']:.3f} | {g['ratio']:.2f} | "
+                           f"{100 * g['crossing_rate']:.0f}% |")
+        out += ["Open loop, frames of worlds never trained on (`dearllava loss-gap`, loss weights of each row's "
+                "training run):", "", "\n".join(g_lines), ""]
+    if robot:
+        r_lines = ["| model (Hunter SE) | mean SPL | success | collisions | fear stops |", "|---|---:|---:|---:|---:|"]
+        for label in LOSS_ROWS:
+            run = robot.get(label)
+            if run is not None:
+                s = run.summary
+                r_lines.append(f"| {ROW_NAMES[label]} | {run.mean_spl:.4f} | {100 * s['success_rate']:.1f}% | "
+                               f"{100 * s['collision_rate']:.1f}% | {100 * s['fear_stop_rate']:.1f}% |")
+        out += ["The same episodes on the Hunter SE (Ackermann, 0.45 rad steering limit; `--robot hunter`):", "",
+                "\n".join(r_lines), ""]
+    return "\n".join(out)
+
+
+def load_paper_runs(runs: Path, suite: str = "paper") -> dict[str, PaperRun]:
     out = {}
     for label in ROW_NAMES:
-        path = runs / "eval" / "paper" / label / "results.json"
+        path = runs / "eval" / suite / label / "results.json"
         if path.is_file():
             out[label] = load_paper_run(path, label)
     return out
@@ -231,6 +314,8 @@ def write_results(runs: Path, out_md: Path, figures: Path | None = None, command
     if ratio:
         parts += ["VLM SPL as a share of iPlanner's: "
                   + ", ".join(f"{c} {100 * ratio[s]:.1f}%" for c, s in zip(PAPER_COLUMNS, PAPER_SCENARIOS)), ""]
+    parts += ["## The planner learns its loss", "",
+              loss_section(paper, load_loss_gaps(runs), load_paper_runs(runs, "paper_hunter")), ""]
     parts += ["## Depth vs RGB input (SPL)", "", spl_table(paper, ("vlm-rgb", "vlm"), PAPER_RGB), ""]
     parts += ["## `realworld` suite (the paper's real-world trials, in simulation)", ""]
     parts += [realworld_table(realworld) if realworld else "not run", ""]
