@@ -39,3 +39,26 @@ class TargetNotFoundError(GroundingError):
     def __init__(self, message: str, reason: str = "no_valid_depth"):
         super().__init__(message)
         self.reason = reason
+
+
+ECHO_LIMIT = 80
+"""At most this many characters of a user-supplied value are echoed in an error message."""
+
+
+def echo(value, limit: int = ECHO_LIMIT) -> str:
+    """``repr(value)`` for an error message, on one line and capped at about ``limit`` characters.
+
+    Every message that echoes user text (a query, a command-line value, a line of a data file, a JSON
+    value) goes through this, so a 10 KB query or a binary line does not flood the one-line error:
+    longer text is cut and ends with ``... (N characters)``.
+    """
+    if isinstance(value, str):
+        if len(value) <= limit:
+            return repr(value)
+        return f"{value[:limit]!r}... ({len(value)} characters)"
+    try:
+        text = repr(value)
+    except Exception:  # noqa: BLE001 - a broken __repr__ must not replace the error being reported
+        text = f"<{type(value).__name__}>"
+    text = " ".join(text.split())
+    return text if len(text) <= limit else f"{text[:limit]}... ({len(text)} characters)"

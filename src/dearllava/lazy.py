@@ -9,13 +9,13 @@ from __future__ import annotations
 import importlib
 from collections.abc import Callable, MutableMapping
 
-from dearllava.errors import ConfigError
+from dearllava.errors import ConfigError, echo
 
 
 def resolve_registered(registry: MutableMapping[str, str | Callable], name: str, what: str = "planner") -> Callable:
     """The callable registered as ``name``, importing a ``"module:function"`` entry once (cached back)."""
     if name not in registry:
-        raise ConfigError(f"unknown {what} {name!r} (known: {', '.join(sorted(registry))})")
+        raise ConfigError(f"unknown {what} {echo(name)} (known: {', '.join(sorted(registry))})")
     entry = registry[name]
     if isinstance(entry, str):
         module_name, _, func = entry.partition(":")

@@ -62,3 +62,21 @@ class Planner(Protocol):
     name: str
 
     def plan(self, depth: np.ndarray, goal: np.ndarray, **kwargs) -> Plan: ...
+
+
+def check_plan(plan) -> str | None:
+    """Why ``plan`` cannot be followed (a one-line reason), or None when it can.
+
+    Unusable: not a :class:`Plan`, NaN/inf anywhere, a trajectory that is not ``[B, M, >=2]`` with
+    B, M >= 1, or no fear value. The simulator's episodes and the robot runtime both stop on it.
+    """
+    if not isinstance(plan, Plan):
+        return f"planner returned {type(plan).__name__}, not a Plan"
+    if not plan.is_finite:
+        return "plan contains NaN or inf"
+    t = plan.trajectory
+    if t.ndim != 3 or t.shape[0] < 1 or t.shape[1] < 1 or t.shape[2] < 2:
+        return f"trajectory must be [B, M, 3], got shape {list(t.shape)}"
+    if plan.fear.size < 1:
+        return "plan has no fear value"
+    return None

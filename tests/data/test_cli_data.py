@@ -40,3 +40,21 @@ def test_data_info_malformed_is_one_line(iplanner_env_dir, capsys):
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1
     assert err.startswith("dearllava data: error: ") and "odom_ground_truth.txt:5:" in err
+
+
+def test_data_info_check_lists_bad_frames(iplanner_env_dir, capsys):
+    import numpy as np
+    from PIL import Image
+
+    assert main(["data", "info", str(iplanner_env_dir), "--check"]) == 0
+    assert "check       all 8 frames read" in capsys.readouterr().out
+    Image.fromarray(np.full((144, 256), 40, np.uint8)).save(iplanner_env_dir / "depth" / "3.png")
+    Image.fromarray(np.full((72, 128), 4000, np.uint16)).save(iplanner_env_dir / "depth" / "5.png")
+    assert main(["data", "info", str(iplanner_env_dir), "--check"]) == 1
+    out = capsys.readouterr().out
+    assert "check       2 bad image(s) in 8 frames:" in out
+    bad = [s.strip() for s in out.splitlines() if s.startswith("  ")]
+    assert len(bad) == 2 and "depth/3.png: 8-bit depth PNG" in bad[0] and "depth/5.png: depth image is 128 x 72" in bad[1]
+    assert main(["data", "info", str(iplanner_env_dir), "--check", "--json"]) == 1
+    check = json.loads(capsys.readouterr().out)["check"]
+    assert check["frames"] == 8 and [b["file"].rsplit("/", 1)[-1] for b in check["bad"]] == ["3.png", "5.png"]

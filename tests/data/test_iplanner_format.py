@@ -161,3 +161,84 @@ def test_writer_rejects_bad_frames(tmp_path):
     w.add_frame(np.zeros((6, 8)), [0, 0, 0, 0, 0, 0, 1])
     with pytest.raises(ValueError, match="every frame has an RGB"):
         w.add_frame(np.zeros((6, 8)), [0, 0, 0, 0, 0, 0, 1], rgb=np.zeros((6, 8, 3), np.uint8))
+
+
+# ------------------------------------------------------------------ depth PNGs checked where they enter
+def _save(path, arr):
+    from PIL import Image
+
+    Image.fromarray(arr).save(path)
+
+
+def test_8bit_depth_png_is_refused_not_read_as_millimetres(tmp_path):
+    write_small_env(tmp_path / "e", n=3)
+    _save(tmp_path / "e" / "depth" / "1.png", np.full((6, 8), 50, np.uint8))  # was read as 0.05 m everywhere
+    env = read_env_folder(tmp_path / "e")
+    with pytest.raises(DataFormatError, match=r"depth/1\.png: 8-bit depth PNG \(mode L\); depth PNGs must be 16-bit"):
+        env.load_depth(1)
+    _save(tmp_path / "e" / "depth" / "0.png", np.full((6, 8), 50, np.uint8))  # the first frame: at read time
+    with pytest.raises(DataFormatError, match=r"depth/0\.png: 8-bit depth PNG"):
+        read_env_folder(tmp_path / "e")
+
+
+def test_multichannel_depth_png_is_refused(tmp_path):
+    write_small_env(tmp_path / "e", n=2)
+    _save(tmp_path / "e" / "depth" / "1.png", np.zeros((6, 8, 3), np.uint8))
+    with pytest.raises(DataFormatError, match=r"depth/1\.png: depth PNG must be single-channel 16-bit millimetres, "
+                                              r"got mode RGB \(3 channels\)"):
+        read_env_folder(tmp_path / "e").load_depth(1)
+
+
+def test_depth_frame_of_another_size_names_the_file(tmp_path):
+    from dearllava.data.dataset import DatasetConfig, PlannerDataset
+
+    write_small_env(tmp_path / "e", n=4)
+    _save(tmp_path / "e" / "depth" / "2.png", np.full((12, 16), 1000, np.uint16))
+    env = read_env_folder(tmp_path / "e")
+    message = r"depth/2\.png: depth image is 16 x 12 \(W x H\), but the folder's first frame and its intrinsics are 8 x 6"
+    with pytest.raises(DataFormatError, match=message):
+        env.load_depth(2)
+    np.testing.assert_allclose(env.load_depth(1), 2.0)
+    # with a training image size the frame used to be resized silently (intrinsics no longer matching)
+    ds = PlannerDataset(tmp_path / "e", "all", DatasetConfig(max_episode=2, goal_step=1, image_size=(6, 8),
+                                                               persist_split=False))
+    row = next(k for k in range(len(ds)) if int(ds._rows[k][1]) == 2)
+    with pytest.raises(DataFormatError, match=message):
+        ds[row]
+
+
+def test_rgb_frame_of_another_size_names_the_file(tmp_path):
+    write_small_env(tmp_path / "e", n=2, rgb=True)
+    _save(tmp_path / "e" / "camera" / "1.png", np.zeros((3, 4, 3), np.uint8))
+    env = read_env_folder(tmp_path / "e")
+    assert env.load_rgb(0).shape == (6, 8, 3)
+    with pytest.raises(DataFormatError, match=r"camera/1\.png: RGB image is 4 x 3 \(W x H\), but the folder's first"):
+        env.load_rgb(1)
+
+
+@pytest.mark.parametrize(
+    "line, message",
+    [
+        ("[50.0, 0.0, 350.0, 0.0, 50.0, 250.0, 0.0, 0.0, 1.0]",
+         r"depth_intrinsic\.txt: principal point \(cx 350, cy 250\) lies outside the 8 x 6 \(W x H\) depth images"),
+        ("[5.0, 0.0, 3.5, 0.0, 5.5, 2.5, 0.0, 0.0, 2.0]", r"depth_intrinsic\.txt:1: not a pinhole K"),
+    ],
+)
+def test_intrinsics_that_do_not_belong_to_the_images(tmp_path, line, message):
+    write_small_env(tmp_path / "e", n=2)
+    (tmp_path / "e" / "depth_intrinsic.txt").write_text(line + "\n")
+    with pytest.raises(DataFormatError, match=message):
+        read_env_folder(tmp_path / "e")
+
+
+def test_odometry_bytes_and_overflowing_quaternion(tmp_path):
+    p = tmp_path / "odom.txt"
+    p.write_text("[0, 0, 0, 0, 0, 1e300, 1e300]\n")  # the norm overflows to inf: was silently (0, 0, 0, 0)
+    np.testing.assert_allclose(read_odometry(p)[0, 3:], [0, 0, 2 ** -0.5, 2 ** -0.5])
+    p.write_bytes(b"[0, 0, 0, 0, 0, 0, 1]\n[0, 0, \xff\xfe]\n")
+    with pytest.raises(DataFormatError, match=r"odom\.txt:2: not UTF-8 text"):
+        read_odometry(p)
+    p.write_text("[" + "1" * 10000 + "]\n")
+    with pytest.raises(DataFormatError, match=r"odom\.txt:1: expected 7 values, found 1") as info:
+        read_odometry(p)
+    assert len(str(info.value)) < 250  # the 10 KB line is not echoed whole

@@ -53,3 +53,15 @@ class InterruptAfter:
 
     def plan(self, depth, goal, **kwargs):
         return self.inner.plan(depth, goal, **kwargs)
+
+
+class DyingPlanner:
+    """Kills its process on the first plan (a worker crash: segfault, OOM kill)."""
+
+    name = "dying"
+    needs_observations = False
+
+    def plan(self, depth, goal, **kwargs):
+        import os
+
+        os._exit(3)

@@ -89,3 +89,35 @@ def test_suite_registry_is_extensible(small_scenario):
         assert get_suite("tiny-test")[0].name == "small"
     finally:
         SUITES.pop("tiny-test")
+
+
+@pytest.mark.parametrize(
+    "start, message",
+    [
+        ((float("nan"), 4.0, 0.0), r"x\.json: episodes\[0\]\.start \[x, y, yaw\] must hold 3 finite numbers"),
+        ((1.5, float("inf"), 0.0), r"must hold 3 finite numbers"),
+        ((500.0, 4.0, 0.0), (r"x\.json: episodes\[0\]\.start \[500\.0, 4\.0, 0\.0\] is outside the world "
+                             r"\(x 0\.00\.\.12\.00 m, y 0\.00\.\.8\.00 m\)")),
+        ((6.0, 4.0, 0.0), (r"x\.json: episodes\[0\]\.start \[6\.0, 4\.0, 0\.0\] puts the point robot's footprint "
+                           r"into an obstacle")),
+    ],
+)
+def test_bad_starts_are_rejected_by_the_shared_check(small_env, start, message):
+    """prepare_scenario and `navigate --start` share check_start: finite, inside the world, footprint free."""
+    sc = Scenario("bad", "small", [EpisodeSpec(start, (10.5, 4.0, 0.0))], source="x.json", env=small_env)
+    with pytest.raises(DataFormatError, match=message):
+        prepare_scenario(sc, PointRobotConfig())
+    from dearllava.errors import ConfigError
+    from dearllava.eval.scenario import check_start
+
+    with pytest.raises(ConfigError, match=message.replace(r"x\.json: episodes\[0\]\.start", "--start")):
+        check_start(small_env, start, PointRobotConfig(), "--start", ConfigError)
+    assert check_start(small_env, (1.5, 4.0, 0.0), PointRobotConfig(), "--start") == (1.5, 4.0, 0.0)
+
+
+def test_huge_integer_in_a_pose_is_a_format_error_with_a_short_message(tmp_path):
+    p = write(tmp_path, '{"format": "dearllava-scenario/1", "world": "indoor:1", '
+                        '"episodes": [{"start": [1' + "0" * 400 + ', 0, 0], "goal": [1, 1, 0]}]}')
+    with pytest.raises(DataFormatError, match=r"episodes\[0\]\.start \[x, y, yaw\] must hold 3 finite numbers") as info:
+        load_scenario(p)
+    assert len(str(info.value)) < 250 and "(4" in str(info.value)  # the 400-digit number is cut: "... (4xx characters)"

@@ -50,3 +50,29 @@ def test_bad_lines_name_file_and_line(tmp_path, line, msg):
 def test_missing_folder_is_clear(tmp_path):
     with pytest.raises(DataFormatError, match="samples file not found"):
         read_samples(tmp_path / "nope")
+
+
+@pytest.mark.parametrize("image", ["../outside.png", "images/../../outside.png", "ABS", 7])
+def test_sample_images_outside_the_folder_are_refused(tmp_path, image):
+    folder = tmp_path / "samples"
+    _write(folder)
+    outside = tmp_path / "outside.png"
+    (folder / "images" / "0.png").replace(outside)  # a real image, just outside the folder
+    name = str(outside) if image == "ABS" else image
+    with (folder / "samples.jsonl").open("a") as fh:
+        fh.write(json.dumps({"image": name, "query": "red box", "box": None}) + "\n")
+    with pytest.raises(DataFormatError, match=r"samples.jsonl:3: image path") as err:
+        GroundingDataset(folder)
+    assert "\n" not in str(err.value)
+
+
+def test_missing_and_unreadable_images_read_the_same(tmp_path):
+    _write(tmp_path)
+    ds = GroundingDataset(tmp_path, cache_images=False)
+    img = tmp_path / "images" / "0.png"
+    img.unlink()
+    with pytest.raises(DataFormatError, match=r"0\.png: cannot read image \(not found\)$"):
+        ds.image(0)
+    img.write_bytes(b"\x89PNG broken")
+    with pytest.raises(DataFormatError, match=r"0\.png: cannot read image \("):
+        ds.image(0)

@@ -44,12 +44,12 @@ def test_two_process_training_checkpoints_and_resumes(iplanner_env_dir, tmp_path
     p1 = launch(iplanner_env_dir, out, epochs=1)
     assert "2 process(es) on cpu" in p1.stdout, p1.stdout
     assert (out / "last" / "model.safetensors").is_file() and (out / "best" / "model.safetensors").is_file()
-    state = torch.load(out / "last" / "trainer_state.pt", weights_only=False)
+    state = torch.load(out / "last" / "trainer_state.pt", weights_only=True)
     assert state["epoch"] == 1 and state["global_step"] == 2
 
     p2 = launch(iplanner_env_dir, out, epochs=2, resume=True)
     assert "done: 2 epochs" in p2.stdout
-    state = torch.load(out / "last" / "trainer_state.pt", weights_only=False)
+    state = torch.load(out / "last" / "trainer_state.pt", weights_only=True)
     assert state["epoch"] == 2 and state["global_step"] == 4
     with open(out / "metrics.csv", newline="") as f:
         rows = list(csv.DictReader(f))

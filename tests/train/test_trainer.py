@@ -79,7 +79,7 @@ def test_train_checkpoint_resume_and_metrics(iplanner_env_dir, tmp_path):
         assert f"train_{term}" in r[0] and f"val_{term}" in r[0]
     assert float(r[0]["train_samples"]) == len(train) == 35
     assert float(r[0]["samples_per_s"]) > 0 and float(r[0]["lr"]) == pytest.approx(1e-2)
-    state = torch.load(out / "last" / "trainer_state.pt", weights_only=False)
+    state = torch.load(out / "last" / "trainer_state.pt", weights_only=True)
     assert state["epoch"] == 2 and state["best_val"] == pytest.approx(min(float(x["val_total"]) for x in r))
     weights_after_2 = torch.load(out / "last" / "weights.pt")
 

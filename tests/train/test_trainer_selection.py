@@ -81,7 +81,7 @@ def test_best_follows_the_selector_not_the_loss(iplanner_env_dir, tmp_path):
     # the val loss kept falling, so the loss criterion would have chosen epoch 3
     assert float(r[2]["val_total"]) < float(r[1]["val_total"])
     assert [m.training for m in trainer._unwrapped().modules()] == sel.modes[-1], "module modes restored"
-    state = torch.load(out / "last" / "trainer_state.pt", weights_only=False)
+    state = torch.load(out / "last" / "trainer_state.pt", weights_only=True)
     assert state["best_score"] == pytest.approx(0.6) and state["best_epoch"] == 2
 
 

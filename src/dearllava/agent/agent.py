@@ -14,8 +14,12 @@ Phases (paper, Sec. III-A):
 2. **Planning**: :func:`dearllava.eval.episode.run_episode` drives the robot with
    :class:`GroundedPlanner` as its planner. At every re-planning step the kept world goal is
    re-expressed in the current base frame (from odometry) and the ``planning`` adapter plans from
-   depth. Optionally (``reground_every_m``) the target is grounded again on the way; a failed
-   re-grounding keeps the previous goal. The episode stops at the goal (0.8 m), on fear (mu > 0.5)
+   depth. The target is grounded again on the way as :class:`RegroundConfig` says (default: when the
+   remaining distance to the goal falls below 4 m and 2.5 m, so that the box is larger; optionally
+   every N metres driven, the older rule). A re-grounded goal replaces the kept one only when it
+   lies within the re-grounding's own uncertainty radius of it (box half-width and depth spread,
+   :attr:`ProjectedGoal.uncertainty_m`); a larger jump, a "not found" or a failed projection keeps
+   the previous goal. The episode follows the kept goal and stops at it (0.8 m), on fear (mu > 0.5)
    or on a collision.
 
 Switching phase is ``backbone.use(name)`` (peft ``set_adapter``): nothing is reloaded. The time of
@@ -28,7 +32,7 @@ frame (given to the planner); metres, radians, seconds.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -43,12 +47,88 @@ from dearllava.planning import Plan
 PLANNING_ADAPTER = "planning"
 
 
+@dataclass(frozen=True)
+class RegroundConfig:
+    """When the agent grounds its target again on the way, and when it takes the new goal (metres).
+
+    Triggers (a re-grounding fires when one of them does; with neither, the agent grounds only at the start):
+
+    Attributes:
+        near_m: the near-target rule: remaining-distance thresholds (default ``(4.0, 2.5)``). The
+            remaining distance is the ground-plane distance from the robot base to the kept goal. A
+            re-grounding fires when it falls below a threshold that the last grounding was made
+            beyond (so each threshold fires at most once, and one the start was already inside never
+            fires), while the kept goal is in the camera's view (``view_margin``): nearer, the target's
+            box is larger and its depth better resolved. ``()`` turns the rule off.
+        min_remaining_m: no near-target re-grounding closer than this to the kept goal (1.5 m: nearer,
+            the target leaves the image or is cut by its border). Default 1.5.
+        view_margin: the kept goal must project into the image at least this fraction of the width
+            from its left and right edges for a near-target re-grounding (otherwise it waits, e.g.
+            while the robot turns). Default 0.1.
+        every_m: the older periodic rule (``--reground-every``): also re-ground after this distance
+            driven since the last grounding (None = off, the default).
+        gate: jump rejection (default on): a re-grounded goal replaces the kept goal only when the
+            ground-plane distance between them is at most the re-grounding's own uncertainty radius
+            ``clip(gate_scale * ProjectedGoal.uncertainty_m, gate_min_m, gate_max_m)``, where the
+            uncertainty is ``hypot(half box width at the goal depth, depth spread / 2)``
+            (:attr:`dearllava.models.grounding.projection.ProjectedGoal.uncertainty_m`). A larger jump
+            means the new box is most likely another object; the kept goal stays. Off: every
+            re-grounded goal is taken (the older behaviour).
+        gate_scale: factor on the uncertainty radius (1.0).
+        gate_min_m / gate_max_m: bounds of the radius (0.5 m: a tight box still allows the target's
+            own size; 2.0 m: a huge box never licenses a jump across the room).
+    """
+
+    near_m: tuple[float, ...] = (4.0, 2.5)
+    min_remaining_m: float = 1.5
+    view_margin: float = 0.1
+    every_m: float | None = None
+    gate: bool = True
+    gate_scale: float = 1.0
+    gate_min_m: float = 0.5
+    gate_max_m: float = 2.0
+
+    def __post_init__(self) -> None:
+        near = tuple(sorted((float(v) for v in self.near_m), reverse=True))
+        object.__setattr__(self, "near_m", near)
+        if any(not (np.isfinite(v) and v > 0) for v in near):
+            raise ConfigError(f"RegroundConfig.near_m must be positive distances, got {self.near_m}")
+        if self.every_m is not None and not self.every_m > 0:
+            raise ConfigError(f"RegroundConfig.every_m must be positive or None, got {self.every_m}")
+        if not (self.min_remaining_m >= 0 and 0 <= self.view_margin < 0.5 and self.gate_scale > 0
+                and 0 <= self.gate_min_m <= self.gate_max_m):
+            raise ConfigError(f"invalid RegroundConfig: {self}")
+
+    @property
+    def enabled(self) -> bool:
+        return bool(self.near_m) or self.every_m is not None
+
+    @classmethod
+    def off(cls) -> "RegroundConfig":
+        """Ground only at the start."""
+        return cls(near_m=(), every_m=None)
+
+    @classmethod
+    def periodic(cls, every_m: float) -> "RegroundConfig":
+        """The older rule: every ``every_m`` metres driven, every re-grounded goal taken (no gate)."""
+        return cls(near_m=(), every_m=every_m, gate=False)
+
+    def gate_radius(self, goal: ProjectedGoal) -> float:
+        """The largest jump (m) a re-grounded ``goal`` may make from the kept goal."""
+        u = goal.uncertainty_m
+        r = self.gate_min_m if u is None else self.gate_scale * u
+        return float(min(max(r, self.gate_min_m), self.gate_max_m))
+
+
 @dataclass
 class AgentConfig:
     """Agent options (metres, seconds).
 
     Attributes:
-        reground_every_m: ground the target again after this distance driven (None = only at the start).
+        reground: when to ground again on the way and when to take the new goal (:class:`RegroundConfig`;
+            default: the near-target rule with jump rejection).
+        reground_every_m: shorthand kept for older callers: when set, ``reground.every_m`` becomes this
+            (the other re-grounding options stay as given).
         max_ground_attempts: grounding tries at the start when the depth at the target is invalid (2).
         reground_wait_s: simulated time between start attempts (the view changes: noise, people) (0.5).
         projection: box -> goal projection (:class:`ProjectionConfig`; default rule ``depth_mode``).
@@ -60,12 +140,15 @@ class AgentConfig:
     reground_wait_s: float = 0.5
     projection: ProjectionConfig = field(default_factory=ProjectionConfig)
     generation: GenerationConfig = field(default_factory=GenerationConfig)
+    reground: RegroundConfig = field(default_factory=RegroundConfig)
 
     def __post_init__(self) -> None:
         if self.reground_every_m is not None and not self.reground_every_m > 0:
             raise ConfigError(f"reground_every_m must be positive or None, got {self.reground_every_m}")
         if self.max_ground_attempts < 1:
             raise ConfigError("max_ground_attempts must be >= 1")
+        if self.reground_every_m is not None and self.reground.every_m != self.reground_every_m:
+            self.reground = replace(self.reground, every_m=float(self.reground_every_m))
 
 
 @dataclass
@@ -81,6 +164,14 @@ class GroundingOutcome:
         pose: ``T_world_base`` of the image; time_s: its simulation time.
         latency_s: generation time; switch_s: time of the ``set_adapter`` switch to grounding.
         rgb / depth: the image used (kept for traces; may be None).
+        trigger: what asked for this grounding: ``start``, ``near<D`` (the remaining distance fell below
+            D m), ``every`` (the periodic rule).
+        decision: for a re-grounding: ``accepted`` (its goal is now kept), ``rejected_jump`` (its goal
+            jumped farther than ``gate_radius_m``), ``kept`` (not found / no depth: the goal stays);
+            empty for the first grounding.
+        jump_m / gate_radius_m: ground-plane distance of its goal from the kept goal, and the largest
+            jump the gate allowed (re-groundings that found a goal).
+        remaining_m: ground-plane distance from the robot to the kept goal when it was asked for.
     """
 
     status: str
@@ -94,6 +185,11 @@ class GroundingOutcome:
     rgb: np.ndarray | None = None
     depth: np.ndarray | None = None
     instance: np.ndarray | None = None  # simulator ground truth of the view (evaluation / traces only)
+    trigger: str = "start"
+    decision: str = ""
+    jump_m: float | None = None
+    gate_radius_m: float | None = None
+    remaining_m: float | None = None
 
     def to_dict(self) -> dict:
         return {
@@ -108,6 +204,12 @@ class GroundingOutcome:
             "time_s": self.time_s,
             "latency_s": self.latency_s,
             "switch_s": self.switch_s,
+            "goal_uncertainty_m": self.goal.uncertainty_m if self.goal else None,
+            "trigger": self.trigger,
+            "decision": self.decision,
+            "jump_m": self.jump_m,
+            "gate_radius_m": self.gate_radius_m,
+            "remaining_m": self.remaining_m,
         }
 
 
@@ -164,10 +266,11 @@ class Agent:
     @classmethod
     def from_checkpoints(cls, planning_dir, grounding_dir, device: str = "cpu", config: AgentConfig | None = None):
         """Load the VLM planner (its backbone built once) and add the grounding adapter to that backbone."""
-        from dearllava.models.grounding.checkpoint import load_grounding_checkpoint
+        from dearllava.models.grounding.checkpoint import check_grounding_files, load_grounding_checkpoint
         from dearllava.models.inference import ModulePlanner
         from dearllava.models.vlm.checkpoint import load_vlm_planner
 
+        check_grounding_files(grounding_dir)  # a corrupt adapter fails before the backbone loads
         vlm = load_vlm_planner(planning_dir, device=device)
         bb = vlm.backbone
         load_grounding_checkpoint(bb, grounding_dir)
@@ -244,7 +347,7 @@ class Agent:
             return AgentResult(q, first.status, groundings, None, None, list(self.switch_s), first.message)
         self.use(PLANNING_ADAPTER)
         planner = GroundedPlanner(self, q, first.goal.goal_world, observations.camera,
-                                  observations.renderer.T_base_camera, self.config.reground_every_m)
+                                  observations.renderer.T_base_camera, reground=self.config.reground)
         goal_world = first.goal.goal_world
         try:
             shortest_m = env.shortest_path(s0.as_array()[:2], goal_world[:2], robot.geodesic_radius)
@@ -266,25 +369,86 @@ class GroundedPlanner:
 
     It keeps the goal in the world frame and, at each call, re-expresses it in the current base frame
     from the odometry pose (``state.pose``); the ``goal`` argument (the loop's own expression of the
-    first goal) is used only when no pose is given.
+    first goal) is used only when no pose is given. Re-grounding on the way follows ``reground``
+    (:class:`RegroundConfig`; default the agent's ``config.reground``); ``reground_every_m``, when
+    given, sets its periodic rule (older callers). ``goal_world`` is the kept goal: the episode loop
+    (``moves_goal``) and the robot runtime read it after every call.
     """
 
     needs_observations = True
+    moves_goal = True
 
-    def __init__(self, agent: Agent, query: str, goal_world, camera, T_base_camera, reground_every_m=None):
+    def __init__(self, agent: Agent, query: str, goal_world, camera, T_base_camera, reground_every_m=None,
+                 reground: RegroundConfig | None = None):
         self.agent = agent
         self.name = f"agent[{getattr(agent.planner, 'name', 'planner')}]"
         self.query = query
         self.goal_world = np.asarray(goal_world, dtype=np.float64).copy()
         self.camera = camera
         self.T_base_camera = np.asarray(T_base_camera, dtype=np.float64)
-        self.reground_every_m = reground_every_m
+        policy = reground if reground is not None else getattr(getattr(agent, "config", None), "reground", None)
+        policy = policy if policy is not None else RegroundConfig.off()
+        if reground_every_m is not None:
+            policy = replace(policy, every_m=float(reground_every_m))
+        self.reground = policy
+        self.reground_every_m = policy.every_m
         self.regroundings: list[GroundingOutcome] = []
-        self._last_xy = None
-        self._since_ground_m = 0.0
+        self.reset()
 
     def reset(self) -> None:
         self._last_xy, self._since_ground_m = None, 0.0
+        self._ground_remaining_m: float | None = None  # remaining distance when the kept goal was last grounded
+
+    # ------------------------------------------------------------------ re-grounding rules
+    def goal_in_view(self, pose, camera) -> bool:
+        """Whether the kept goal projects into ``camera``'s image from ``pose``, ``view_margin`` of the
+        width inside its left and right edges, in front of the camera."""
+        if camera is None:
+            return False
+        from dearllava.geometry.frames import invert_transform, transform_points
+
+        T_cw = invert_transform(pose.matrix() @ self.T_base_camera)
+        p = transform_points(T_cw, self.goal_world[None])[0]
+        if not p[2] > 0.1:
+            return False
+        uv, _ = camera.project(p[None])
+        m = self.reground.view_margin * camera.width
+        return bool(m <= uv[0, 0] <= camera.width - m)
+
+    def reground_trigger(self, remaining_m: float, pose=None, camera=None) -> str | None:
+        """Which rule asks for a re-grounding now (``near<D`` / ``every``), or None.
+
+        ``near<D``: ``remaining_m`` is below threshold D (the smallest one crossed), the last grounding
+        was made beyond D, ``remaining_m >= min_remaining_m`` and the goal is in view (``pose`` and
+        ``camera`` given; without them the view is not checked). ``every``: ``every_m`` driven since the
+        last grounding.
+        """
+        r = self.reground
+        if self._ground_remaining_m is None:
+            self._ground_remaining_m = remaining_m  # the first grounding was made from here
+        crossed = [d for d in r.near_m if remaining_m < d < self._ground_remaining_m]
+        if crossed and remaining_m >= r.min_remaining_m:
+            if pose is None or camera is None or self.goal_in_view(pose, camera):
+                return f"near<{min(crossed):g}"
+        if r.every_m is not None and self._since_ground_m >= r.every_m:
+            return "every"
+        return None
+
+    def consider(self, g: GroundingOutcome) -> GroundingOutcome:
+        """Apply the gate to a re-grounding: take its goal, or keep the current one (records why)."""
+        if g.status != "found":
+            g.decision = "kept"
+            return g
+        jump = float(np.hypot(*(g.goal.goal_world[:2] - self.goal_world[:2])))
+        g.jump_m = jump
+        if self.reground.gate:
+            g.gate_radius_m = self.reground.gate_radius(g.goal)
+            if jump > g.gate_radius_m:
+                g.decision = "rejected_jump"
+                return g
+        g.decision = "accepted"
+        self.goal_world = g.goal.goal_world.copy()
+        return g
 
     def plan(self, depth, goal, rgb=None, camera=None, state=None, **kwargs) -> Plan:
         pose = getattr(state, "pose", None)
@@ -293,14 +457,16 @@ class GroundedPlanner:
             if self._last_xy is not None:
                 self._since_ground_m += float(np.hypot(*(xy - self._last_xy)))
             self._last_xy = xy
-            if (self.reground_every_m is not None and self._since_ground_m >= self.reground_every_m
-                    and rgb is not None):
-                g = self.agent.ground(rgb, depth, camera or self.camera, pose.matrix(), self.T_base_camera,
+            remaining = float(np.hypot(*(self.goal_world[:2] - xy)))
+            cam = camera or self.camera
+            trigger = self.reground_trigger(remaining, pose, cam) if self.reground.enabled else None
+            if trigger is not None and rgb is not None and depth is not None:
+                g = self.agent.ground(rgb, depth, cam, pose.matrix(), self.T_base_camera,
                                       self.query, float(getattr(state, "time_s", 0.0)), keep_images=False)
-                self.regroundings.append(g)
-                if g.status == "found":
-                    self.goal_world = g.goal.goal_world.copy()
+                g.trigger, g.remaining_m = trigger, remaining
+                self.regroundings.append(self.consider(g))
                 self._since_ground_m = 0.0
+                self._ground_remaining_m = remaining
             goal_base = pose.to_base(self.goal_world[None])[0].astype(np.float32)
         else:
             goal_base = np.asarray(goal, dtype=np.float32)

@@ -27,7 +27,7 @@ import math
 import numpy as np
 
 from dearllava.models.grounding.answer import Box, iou
-from dearllava.sim.grounding_queries import EntityFacts, normalise_query, queries_for
+from dearllava.sim.grounding_queries import EntityFacts, normalise_query, queries_for, said_forms
 from dearllava.sim.grounding_samples import mask_box
 
 #: Classes never reported as "what the run reached" (every position is above the floor).
@@ -35,13 +35,15 @@ NOT_REACHABLE_CLASSES = ("floor", "ceiling")
 
 
 def resolve_target(world, query: str) -> list:
-    """Entities of ``world`` that ``query`` names (normalised text equal to one of their generated
-    queries). Empty when the query is not one the generator can write (indicators then unknown)."""
+    """Entities of ``world`` that ``query`` names: its normalised text (no command such as "go to
+    the", no article) equals one of their generated queries or of those queries' paraphrases
+    ("person seated at the desk": :func:`~dearllava.sim.grounding_queries.said_forms`). Empty when the
+    query is not one the generator can write (indicators then unknown)."""
     q = normalise_query(query)
     out = []
     for e in world.entities:
         f = EntityFacts.from_entity(e)
-        if any(normalise_query(spec.text) == q for spec in queries_for(f)):
+        if any(q in said_forms(spec.text) for spec in queries_for(f)):
             out.append(e)
     return out
 

@@ -8,7 +8,10 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from dearllava.errors import ConfigError
+from dearllava.errors import ConfigError, echo
+
+START_WHERE = "--start"
+"""How errors name a given start pose (``navigate`` / ``demo`` take it as ``--start X,Y,YAW``)."""
 
 
 @dataclass
@@ -26,16 +29,20 @@ class NavigationRun:
 def navigate_once(world: str, query: str, out_dir, start=None, checkpoint=None, robot: str = "hunter",
                   reground_every_m: float | None = None, seed: int = 0, device: str = "cpu",
                   image_scale: float = 0.5, progress: bool = False, target_id: int | None = None,
-                  projection=None) -> NavigationRun:
+                  projection=None, reground=None) -> NavigationRun:
     """Ground ``query`` in ``world`` (built-in ``name:seed`` or a folder) and drive there; write a trace.
 
     Args:
         start: world-frame ``(x, y, yaw)`` (m, rad); None picks a free pose that sees the target
-            (needs the query to name exactly one entity of the world).
+            (needs the query to name exactly one entity of the world). A given start is checked as a
+            scenario's (:func:`dearllava.eval.scenario.check_start`: finite, inside the world, the
+            robot's footprint free); a bad one raises :class:`ConfigError` naming ``--start``.
         checkpoint: folder with ``planning/`` and ``grounding/`` (None: the shipped checkpoints).
         robot: ``"hunter"`` (Hunter SE, Ackermann) or ``"point"``.
         image_scale: camera resolution as a fraction of 640x360 (the shipped adapters were trained at 0.5).
         projection: :class:`~dearllava.models.grounding.projection.ProjectionConfig` (None: the default rule).
+        reground: :class:`~dearllava.agent.agent.RegroundConfig` (None: the default, near-target
+            re-grounding with jump rejection; ``reground_every_m`` then sets its periodic rule).
         target_id: the entity the start must face when the query names several (and, if the query does
             not name it by the generator's rules, the entity I is judged against). Otherwise I is
             judged against every entity the query describes.
@@ -46,12 +53,18 @@ def navigate_once(world: str, query: str, out_dir, start=None, checkpoint=None, 
     from dearllava.agent.trace import write_trace
     from dearllava.eval.episode import EpisodeConfig
     from dearllava.eval.evalworld import EvalWorld, open_world
+    from dearllava.eval.scenario import check_start, start_pose
     from dearllava.models.grounding.prompt import clean_query
+    from dearllava.safeio import prepare_output_dir
     from dearllava.sim.robot import HunterSEConfig, PointRobotConfig
 
     query = clean_query(query)  # an empty query fails before anything is loaded
+    prepare_output_dir(out_dir)  # the trace folder must be writable before the episode is driven
     if robot not in ("hunter", "point"):
-        raise ConfigError(f"robot must be 'hunter' or 'point', got {robot!r}")
+        raise ConfigError(f"robot must be 'hunter' or 'point', got {echo(robot)}")
+    robot_config = HunterSEConfig() if robot == "hunter" else PointRobotConfig()
+    if start is not None:  # finite numbers before anything is loaded; the world checks follow below
+        start = start_pose(start, START_WHERE, ConfigError)
     planning_dir, grounding_dir = resolve_checkpoints(checkpoint)
     env = EvalWorld(open_world(world), spec=world)
     targets = resolve_target(env.world, query)  # every entity the query describes: I counts any of them
@@ -62,13 +75,14 @@ def navigate_once(world: str, query: str, out_dir, start=None, checkpoint=None, 
             targets = [target]
     if start is None:
         if target is None:
-            raise ConfigError(f"a start pose is needed: the query {query!r} does not name exactly one entity of "
-                              f"{world} (found {len(targets)}), so no start facing it can be chosen")
+            raise ConfigError(f"a start pose is needed: the query {echo(query)} does not name exactly one entity of "
+                              f"{echo(world)} (found {len(targets)}), so no start facing it can be chosen")
         from dearllava.eval.suites_realworld import start_facing
 
         start = start_facing(env, target, seed)
-    robot_config = HunterSEConfig() if robot == "hunter" else PointRobotConfig()
-    config = AgentConfig(reground_every_m=reground_every_m)
+    else:  # the same check as a scenario's starts: inside the world, footprint free
+        start = check_start(env, start, robot_config, START_WHERE, ConfigError)
+    config = AgentConfig(reground_every_m=reground_every_m, **({} if reground is None else {"reground": reground}))
     if projection is not None:
         config.projection = projection
     agent = Agent.from_checkpoints(planning_dir, grounding_dir, device, config)

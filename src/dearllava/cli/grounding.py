@@ -10,7 +10,10 @@
   options (vision LoRA, position code, soft coordinate targets, pointer probe) default on for the
   tiny backbones (``tiny``, ``tiny-sim``) and off otherwise; see docs/grounding.md (recommended on
   ``tiny-sim``: ``--batch-size 8 --lr 1e-3``).
-* ``dearllava grounding eval --checkpoint CKPT --data DIR``: the same metrics for a saved adapter.
+* ``dearllava grounding collect ... --paraphrase-split [SEED]``: hold a seeded set of phrasings out of
+  ``DIR/train``; ``DIR/val`` samples are tagged ``seen`` / ``heldout``.
+* ``dearllava grounding eval --checkpoint CKPT --data DIR``: the same metrics for a saved adapter, also
+  per phrasing (seen / held-out, per level) and per world family ("not found" precision / recall).
 * ``dearllava grounding goal-error --data DIR [--checkpoint CKPT | --true-boxes-only]``: goal error
   (metres, to the true entity) of each box -> goal projection rule on re-rendered held-out views,
   with the true boxes and with the adapter's predicted boxes (default: the shipped adapter).
@@ -127,6 +130,15 @@ def register(subparsers) -> None:
     c.add_argument("--views", type=int, default=60, help="views per world (60)")
     c.add_argument("--size", nargs=2, type=int, metavar=("W", "H"), default=(640, 360), help="render size (640 360)")
     c.add_argument("--seed", type=int, default=0)
+    c.add_argument("--paraphrase-split", type=int, nargs="?", const=0, default=None, metavar="SEED",
+                   help="hold out a seeded set of phrasings (synonyms, word variants, command templates; "
+                        "docs/grounding.md): never in OUT/train, half of the OUT/val samples use one where their "
+                        "query has one; samples are tagged seen/heldout and `grounding eval` reports both "
+                        "(SEED default 0)")
+    c.add_argument("--heldout-fraction", type=float, default=0.34,
+                   help="with --paraphrase-split: fraction of each group's alternative phrasings held out (0.34)")
+    c.add_argument("--paraphrase-prob", type=float, default=0.5,
+                   help="probability that a sample's query is said in other words than its canonical text (0.5)")
     c.set_defaults(func=_collect)
     e = sub.add_parser("eval", help="held-out accuracy at IoU >= 0.5 and 'not found' precision/recall")
     e.add_argument("--checkpoint", type=Path, required=True, help="grounding checkpoint folder")
@@ -153,15 +165,27 @@ def register(subparsers) -> None:
 
 
 def _collect(args) -> int:
+    from dearllava.errors import ConfigError
+    from dearllava.sim.grounding_queries import ParaphraseSplit
     from dearllava.sim.grounding_samples import GroundingCollectConfig, collect_grounding_samples
 
-    cfg = GroundingCollectConfig(views_per_world=args.views, width=args.size[0], height=args.size[1])
+    cfg = GroundingCollectConfig(views_per_world=args.views, width=args.size[0], height=args.size[1],
+                                 paraphrase_prob=args.paraphrase_prob)
+    para = None
+    if args.paraphrase_split is not None:
+        if not 0 < args.heldout_fraction < 1:
+            raise ConfigError(f"--heldout-fraction must be in (0, 1), got {args.heldout_fraction}")
+        para = ParaphraseSplit.draw(args.paraphrase_split, args.heldout_fraction)
+        print(f"paraphrase split (seed {para.seed}): {len(para.heldout)} held-out phrasings: "
+              + ", ".join(para.heldout))
     for split, worlds, seed in (("train", args.worlds, args.seed), ("val", args.val_worlds, args.seed + 1)):
         if not worlds:
             continue
-        meta = collect_grounding_samples(worlds, args.out / split, seed, cfg)
+        meta = collect_grounding_samples(worlds, args.out / split, seed, cfg, para, split)
         n = sum(v["positives"] + v["negatives"] for v in meta["worlds"].values())
-        print(f"{split}: {n} samples from {len(worlds)} world(s) in {args.out / split}")
+        held = sum(v["heldout_phrasings"] for v in meta["worlds"].values())
+        print(f"{split}: {n} samples from {len(worlds)} world(s) in {args.out / split}"
+              + (f" ({held} with a held-out phrasing)" if para is not None else ""))
     return 0
 
 
@@ -170,6 +194,8 @@ def _eval(args) -> int:
 
     metrics, records = evaluate_checkpoint(args.checkpoint, args.data, args.limit)
     print(f"{len(records)} samples: " + metrics.summary())
+    for line in metrics.split_lines():
+        print(line)
     if args.predictions:
         args.predictions.parent.mkdir(parents=True, exist_ok=True)
         args.predictions.write_text("".join(json.dumps(r) + "\n" for r in records))

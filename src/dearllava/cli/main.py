@@ -25,6 +25,7 @@ SUBCOMMAND_MODULES = [
     "dearllava.cli.loss_gap",
     "dearllava.cli.model",
     "dearllava.cli.results",
+    "dearllava.cli.robot",
 ]
 
 

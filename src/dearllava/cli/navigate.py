@@ -16,19 +16,42 @@ from __future__ import annotations
 
 import argparse
 import json
+from dataclasses import replace
 from pathlib import Path
 
+from dearllava.agent.agent import RegroundConfig
 from dearllava.models.grounding.projection import PROJECTION_RULES, ProjectionConfig
 
 
 def _start(text: str):
+    """``X,Y,YAW`` -> three floats. Finite, inside the world and footprint free are checked by
+    :func:`dearllava.agent.navigate.navigate_once` (as a scenario's starts), with one-line errors."""
+    from dearllava.errors import echo
+
     try:
         vals = [float(v) for v in text.split(",")]
     except ValueError:
-        raise argparse.ArgumentTypeError(f"--start must be X,Y,YAW (metres, radians), got {text!r}") from None
+        raise argparse.ArgumentTypeError(f"--start must be X,Y,YAW (metres, radians), got {echo(text)}") from None
     if len(vals) != 3:
-        raise argparse.ArgumentTypeError(f"--start must be X,Y,YAW (metres, radians), got {text!r}")
+        raise argparse.ArgumentTypeError(f"--start must be X,Y,YAW (metres, radians), got {echo(text)}")
     return tuple(vals)
+
+
+def reground_config(args) -> RegroundConfig:
+    """The :class:`RegroundConfig` of ``--reground-near / --reground-every / --reground-gate / --no-reground``.
+
+    Defaults: the near-target rule with jump rejection. ``--reground-every N`` alone is the older rule
+    (every N m, every re-grounded goal taken); with ``--reground-near D...`` both rules fire.
+    """
+    if getattr(args, "no_reground", False):
+        return RegroundConfig.off()
+    near, every, gate = getattr(args, "reground_near", None), getattr(args, "reground_every", None), \
+        getattr(args, "reground_gate", None)
+    if every is not None and near is None:
+        cfg = RegroundConfig.periodic(every)
+    else:
+        cfg = RegroundConfig(**({} if near is None else {"near_m": tuple(near)}), every_m=every)
+    return cfg if gate is None else replace(cfg, gate=bool(gate))
 
 
 def register(subparsers) -> None:
@@ -44,7 +67,18 @@ def register(subparsers) -> None:
     p.add_argument("--checkpoint", type=Path, default=None,
                    help="folder with planning/ and grounding/ checkpoints (default: the shipped ones)")
     p.add_argument("--robot", choices=("hunter", "point"), default="hunter", help="robot model (hunter: Hunter SE)")
-    p.add_argument("--reground-every", type=float, default=None, help="ground again every N metres driven")
+    d = RegroundConfig()
+    p.add_argument("--reground-near", type=float, nargs="*", default=None, metavar="D",
+                   help="near-target re-grounding: ground again when the remaining distance to the goal falls below "
+                        "each of these distances (m; default %s); with no value: off" % " ".join(f"{v:g}" for v in d.near_m))
+    p.add_argument("--reground-every", type=float, default=None,
+                   help="the older periodic rule: ground again every N metres driven (alone: instead of the "
+                        "near-target rule; add --reground-near D... to combine them)")
+    p.add_argument("--reground-gate", action=argparse.BooleanOptionalAction, default=None,
+                   help="jump rejection: keep the goal when a re-grounded goal lies farther from it than the "
+                        "re-grounding's own uncertainty (box half-width, depth spread) (default: on, off with "
+                        "--reground-every alone, the older rule)")
+    p.add_argument("--no-reground", action="store_true", help="ground only at the start")
     p.add_argument("--projection", choices=PROJECTION_RULES, default=ProjectionConfig().rule,
                    help="box -> goal projection rule (default %(default)s: nearest dominant depth mode of the box; "
                         "centre_window: median depth at the box centre)")
@@ -60,16 +94,18 @@ def run(args) -> int:
     from dearllava.agent.checkpoints import resolve_checkpoints
     from dearllava.errors import ConfigError
     from dearllava.models.grounding.prompt import clean_query
+    from dearllava.safeio import prepare_output_dir
 
     if args.query is not None:
         clean_query(args.query)  # an empty query is an error before anything is loaded
+    prepare_output_dir(args.out)  # a file in the way fails now, not after the episode was driven
     if args.suite:
         from dearllava.agent.agent import Agent, AgentConfig
         from dearllava.eval.suites_realworld import run_realworld, table_markdown
 
         planning_dir, grounding_dir = resolve_checkpoints(args.checkpoint)
         agent = Agent.from_checkpoints(planning_dir, grounding_dir, args.device,
-                                       AgentConfig(reground_every_m=args.reground_every,
+                                       AgentConfig(reground=reground_config(args),
                                                    projection=ProjectionConfig(rule=args.projection)))
         summary = run_realworld(agent, args.out, traces=args.traces, image_scale=args.image_scale)
         print(table_markdown(summary))
@@ -79,7 +115,7 @@ def run(args) -> int:
     from dearllava.agent.navigate import navigate_once
 
     run_ = navigate_once(args.world, args.query, args.out, start=args.start, checkpoint=args.checkpoint,
-                         robot=args.robot, reground_every_m=args.reground_every, seed=args.seed,
+                         robot=args.robot, reground=reground_config(args), seed=args.seed,
                          device=args.device, image_scale=args.image_scale, progress=True,
                          projection=ProjectionConfig(rule=args.projection))
     print_run(run_, args.world)

@@ -227,9 +227,10 @@ def run(args: argparse.Namespace) -> int:
 
     from dearllava.data.dataset import DatasetConfig, PlannerDataset
     from dearllava.train.config import TrainConfig
-    from dearllava.train.factory import build_planner_model
+    from dearllava.train.factory import build_planner_model, check_planner_modality
     from dearllava.train.trainer import Trainer
 
+    check_planner_modality(args.planner, args.modality)  # iplanner --modality rgb: before any data is read
     set_seed(args.seed)
     data_cfg = DatasetConfig(
         max_episode=args.max_episode,

@@ -22,9 +22,11 @@ def register(subparsers) -> None:
 
 
 def _export(args) -> int:
+    from dearllava.safeio import prepare_output_dir
     from dearllava.sim.generators import build_world
     from dearllava.sim.worldio import export_world
 
+    prepare_output_dir(args.out)  # before the world is built
     world = build_world(args.name, args.seed)
     path = export_world(world, args.out)
     print(f"wrote {world.name} ({len(world.entities)} objects) to {path}")

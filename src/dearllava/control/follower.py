@@ -1,4 +1,4 @@
-"""Pure-pursuit path follower with a speed profile.
+"""Pure-pursuit path follower with a speed profile (shared by the simulator's episodes and the robot runtime).
 
 Frames and units
 ----------------
@@ -6,7 +6,7 @@ Frames and units
   the robot at planning time** (metres; the planner's output) and that pose (world frame); the
   follower keeps the path in the world frame, so it stays valid while the robot moves.
 * :meth:`PurePursuit.command` returns ``(v, omega)`` (m/s, rad/s) for a point robot or
-  ``(v, steer)`` (m/s, rad) for the Ackermann :class:`~dearllava.sim.robot.HunterSE`.
+  ``(v, steer)`` (m/s, rad) for an Ackermann base (:class:`~dearllava.control.vehicle.HunterSEConfig`).
 
 Speed profile: ``v = min(max_speed, sqrt(max_lateral_accel / |kappa|), v_end)`` where ``kappa`` is the
 largest curvature among the pursuit arc and the path's own curvature within ``curvature_horizon``
@@ -21,8 +21,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dearllava.control.vehicle import (
+    HunterSEConfig,
+    PointRobotConfig,
+    RobotConfig,
+    RobotState,
+    ackermann_steer_for_curvature,
+)
 from dearllava.errors import ConfigError
-from dearllava.sim.robot import HunterSEConfig, PointRobotConfig, RobotConfig, RobotState
 
 
 @dataclass
@@ -63,20 +69,6 @@ class PurePursuitConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ConfigError(f"PurePursuitConfig.{name} must be positive, got {value!r}")
-
-
-def ackermann_steer_for_curvature(kappa: float, wheelbase: float) -> float:
-    """Steering angle (rad) that makes the body centre of a bicycle model follow curvature ``kappa`` (1/m).
-
-    With the reference point half-way between the axles, ``kappa = cos(beta) tan(steer) / L`` and
-    ``tan(beta) = tan(steer) / 2``, which solves to ``tan(steer) = kL / sqrt(1 - (kL)^2 / 4)``.
-    Curvatures beyond the model's reach (``|kL| >= 2``) give the largest representable angle.
-    """
-    kl = kappa * wheelbase
-    q = 1.0 - 0.25 * kl * kl
-    if q <= 1e-6:
-        return math.copysign(math.pi / 2 - 1e-3, kl)
-    return math.atan(kl / math.sqrt(q))
 
 
 class PurePursuit:

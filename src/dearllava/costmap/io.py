@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from dearllava.costmap.grid import CostMap
-from dearllava.errors import DataFormatError
+from dearllava.errors import DataFormatError, echo
 
 NPZ_FORMAT = "dearllava-costmap/1"
 
@@ -113,7 +113,7 @@ def read_iplanner_params(path) -> tuple[float, float, float, float]:
         try:
             v = float(lines[lineno - 1])
         except ValueError:
-            raise DataFormatError(f"{path}:{lineno}: {what} is not a number: {lines[lineno - 1]!r}") from None
+            raise DataFormatError(f"{path}:{lineno}: {what} is not a number: {echo(lines[lineno - 1])}") from None
         if not np.isfinite(v):
             raise DataFormatError(f"{path}:{lineno}: {what} is not finite")
         values.append(v)

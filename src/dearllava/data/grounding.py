@@ -22,6 +22,7 @@ import numpy as np
 from PIL import Image, UnidentifiedImageError
 
 from dearllava.errors import DataFormatError
+from dearllava.safeio import contained_path, unreadable
 
 FORMAT = "dearllava-grounding/1"
 SAMPLES_FILE = "samples.jsonl"
@@ -67,6 +68,7 @@ def _check_sample(obj: dict, path: Path, line_no: int) -> GroundingSample:
     for key in ("image", "query", "box"):
         if key not in obj:
             raise DataFormatError(f"{where}: missing key {key!r}")
+    contained_path(path.parent, obj["image"], "image", where, DataFormatError)  # no ../ or absolute paths
     if not isinstance(obj["query"], str) or not obj["query"].strip():
         raise DataFormatError(f"{where}: 'query' must be a non-empty string")
     box = obj["box"]
@@ -110,13 +112,13 @@ def read_samples(folder) -> list[GroundingSample]:
 def load_rgb(path) -> np.ndarray:
     """PNG -> uint8 ``[H, W, 3]``; errors name the file."""
     path = Path(path)
-    try:
+    try:  # missing and unreadable files read the same: "PATH: cannot read image (why)"
         with Image.open(path) as im:
             return np.asarray(im.convert("RGB"), dtype=np.uint8)
-    except FileNotFoundError:
-        raise DataFormatError(f"{path}: image not found") from None
-    except (UnidentifiedImageError, OSError) as exc:
-        raise DataFormatError(f"{path}: not a readable image ({exc})") from None
+    except UnidentifiedImageError:
+        raise DataFormatError(unreadable(path, "image", ValueError("not a PNG/JPEG image file"))) from None
+    except (OSError, ValueError) as exc:
+        raise DataFormatError(unreadable(path, "image", exc)) from None
 
 
 class GroundingDataset:
@@ -141,7 +143,7 @@ class GroundingDataset:
 
     def image(self, i: int) -> np.ndarray:
         folder, s = self.items[i]
-        p = folder / s.image
+        p = contained_path(folder, s.image, "image", str(folder / SAMPLES_FILE), DataFormatError)
         if self._cache is not None and p in self._cache:
             return self._cache[p]
         rgb = load_rgb(p)

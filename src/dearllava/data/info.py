@@ -9,7 +9,7 @@ import numpy as np
 
 from dearllava.data.dataset import DatasetConfig, PlannerDataset
 from dearllava.data.goals import format_goal_statistics, goal_statistics
-from dearllava.data.iplanner_format import DEPTH_DIR
+from dearllava.data.iplanner_format import DEPTH_DIR, read_env_folder
 from dearllava.errors import DataFormatError
 
 
@@ -69,6 +69,39 @@ def folder_info(path: str | os.PathLike, **dataset_options) -> dict:
     return info
 
 
+def check_frames(path: str | os.PathLike) -> dict:
+    """Read every depth (and RGB) frame of one env folder and list the bad ones.
+
+    Each depth frame must be a single-channel 16-bit PNG of the first frame's size (the size the
+    intrinsics belong to), each RGB frame readable and the first RGB frame's size
+    (:meth:`~dearllava.data.iplanner_format.EnvFolder.load_depth` / ``load_rgb``). Returns
+    ``{"frames": N, "bad": [{"file": path, "error": one line}, ...]}``; folder-level problems
+    (odometry, intrinsics, the first frame itself) raise :class:`DataFormatError` as when loading.
+    """
+    env = read_env_folder(path)
+    bad = []
+    for i in range(env.num_frames):
+        loaders = [(env.depth_paths[i], env.load_depth)]
+        if env.rgb_paths is not None:
+            loaders.append((env.rgb_paths[i], env.load_rgb))
+        for file, load in loaders:
+            try:
+                load(i)
+            except DataFormatError as exc:
+                bad.append({"file": str(file), "error": str(exc)})
+    return {"frames": env.num_frames, "bad": bad}
+
+
+def format_check(check: dict) -> str:
+    """Human-readable form of :func:`check_frames` (one line per bad frame)."""
+    bad = check["bad"]
+    if not bad:
+        return f"check       all {check['frames']} frames read"
+    lines = [f"check       {len(bad)} bad image(s) in {check['frames']} frames:"]
+    lines += [f"  {b['error']}" for b in bad]
+    return "\n".join(lines)
+
+
 def format_info(info: dict) -> str:
     """Human-readable form of :func:`folder_info`."""
     p, im, k = info["pairs"], info["image_size"], info["intrinsics"]
@@ -94,4 +127,6 @@ def format_info(info: dict) -> str:
             f"origin ({m['origin'][0]:.3f}, {m['origin'][1]:.3f}) m, x {ex['x'][0]:.2f}..{ex['x'][1]:.2f}, "
             f"y {ex['y'][0]:.2f}..{ex['y'][1]:.2f} m"
         )
+    if info.get("check") is not None:
+        lines.append(format_check(info["check"]))
     return "\n".join(lines)

@@ -3,7 +3,8 @@
 Layout of one environment folder (what iPlanner's ``data_generation.py`` writes and its
 ``dataloader.py`` / ``training_run.py`` read)::
 
-    <env>/depth/<i>.png              uint16 depth, millimetres, 0 = no return (camera optical frame grid)
+    <env>/depth/<i>.png              uint16 depth, millimetres, 0 = no return (camera optical frame grid);
+                                     single-channel 16-bit, every frame the size of the first one
     <env>/camera/<i>.png             optional RGB (uint8), same index as the depth image
     <env>/odom_ground_truth.txt      one "[x, y, z, qx, qy, qz, qw]" per line: T_world_base of frame i
     <env>/depth_intrinsic.txt        one line: 16 values (4x4, row-major) or 12 values (3x4 P) or 9 (3x3 K)
@@ -34,7 +35,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from PIL import Image, UnidentifiedImageError
 
-from dearllava.errors import DataFormatError
+from dearllava.errors import DataFormatError, echo
 
 if TYPE_CHECKING:  # imported lazily at run time: geometry/costmap are separate sub-packages
     from dearllava.costmap import CostMap
@@ -49,6 +50,11 @@ DEPTH_SCALE = 1000.0
 """Depth PNG units per metre (uint16 millimetres)."""
 
 MAX_DEPTH_MM = 65535
+
+DEPTH_PNG_MODES = ("I;16", "I;16B", "I;16L", "I")
+"""Pillow modes of a single-channel 16-bit PNG (Pillow < 10 opens it as 32-bit ``"I"``)."""
+
+_PNG_ERRORS = (OSError, UnidentifiedImageError, ValueError, Image.DecompressionBombError)
 
 ODOM_FILE = "odom_ground_truth.txt"
 INTRINSIC_FILE = "depth_intrinsic.txt"
@@ -72,13 +78,13 @@ def parse_values(text: str, path: str | os.PathLike, line_no: int, counts: tuple
     tokens = [t for t in _SPLIT_RE.split(body.strip()) if t]
     try:
         values = np.array([float(t) for t in tokens], dtype=np.float64)
-    except ValueError as exc:
-        raise DataFormatError(f"{path}:{line_no}: not a list of numbers ({exc}): {text.strip()!r}") from None
+    except ValueError:
+        raise DataFormatError(f"{path}:{line_no}: not a list of numbers: {echo(text.strip())}") from None
     if values.size not in counts:
         want = " or ".join(str(c) for c in counts)
-        raise DataFormatError(f"{path}:{line_no}: expected {want} values, found {values.size}: {text.strip()!r}")
+        raise DataFormatError(f"{path}:{line_no}: expected {want} values, found {values.size}: {echo(text.strip())}")
     if not np.isfinite(values).all():
-        raise DataFormatError(f"{path}:{line_no}: non-finite value in {text.strip()!r}")
+        raise DataFormatError(f"{path}:{line_no}: non-finite value in {echo(text.strip())}")
     return values
 
 
@@ -91,8 +97,24 @@ def _data_lines(path: Path) -> list[tuple[int, str]]:
     """Non-empty lines of a text file with their 1-based numbers."""
     if not path.is_file():
         raise DataFormatError(f"{path}: file missing")
-    with open(path, encoding="utf-8") as f:
-        return [(i, line) for i, line in enumerate(f, start=1) if line.strip()]
+    data = path.read_bytes()
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line_no = data[:exc.start].count(b"\n") + 1
+        raise DataFormatError(f"{path}:{line_no}: not UTF-8 text") from None
+    lines = text.replace("\r\n", "\n").replace("\r", "\n").split("\n")
+    return [(i, line) for i, line in enumerate(lines, start=1) if line.strip()]
+
+
+def _unit_quaternion(q: np.ndarray, path: Path, line_no: int) -> np.ndarray:
+    """``q`` normalised; a zero, denormal or overflowing norm is an error naming ``path:line_no``."""
+    scale = float(np.abs(q).max())
+    n = float(np.linalg.norm(q / scale)) * scale if scale > 0 else 0.0
+    u = q / n if n >= 1e-6 and np.isfinite(n) else None
+    if u is None or not np.isfinite(u).all():
+        raise DataFormatError(f"{path}:{line_no}: quaternion (qx, qy, qz, qw) has zero norm")
+    return u
 
 
 def read_odometry(path: str | os.PathLike) -> np.ndarray:
@@ -104,10 +126,7 @@ def read_odometry(path: str | os.PathLike) -> np.ndarray:
     rows = []
     for line_no, line in _data_lines(path):
         v = parse_values(line, path, line_no, (7,))
-        norm = np.linalg.norm(v[3:])
-        if norm < 1e-6:
-            raise DataFormatError(f"{path}:{line_no}: quaternion (qx, qy, qz, qw) has zero norm")
-        v[3:] /= norm
+        v[3:] = _unit_quaternion(v[3:], path, line_no)
         rows.append(v)
     if not rows:
         raise DataFormatError(f"{path}: no odometry lines")
@@ -130,6 +149,9 @@ def read_intrinsic_values(path: str | os.PathLike) -> np.ndarray:
         K = v.reshape(4, 4)[:3, :3]
     if K[0, 0] <= 0 or K[1, 1] <= 0:
         raise DataFormatError(f"{path}:{line_no}: focal lengths must be positive, got fx={K[0, 0]}, fy={K[1, 1]}")
+    if np.abs(K[2] - (0.0, 0.0, 1.0)).max() > 1e-6 or K[1, 0] != 0.0:
+        raise DataFormatError(f"{path}:{line_no}: not a pinhole K (rows [fx, s, cx], [0, fy, cy], [0, 0, 1]), "
+                              f"got {echo(K.tolist())}")
     return K
 
 
@@ -143,9 +165,7 @@ def read_extrinsic(path: str | os.PathLike) -> np.ndarray:
         raise DataFormatError(f"{path}: empty extrinsics file")
     line_no, line = lines[0]
     v = parse_values(line, path, line_no, (7,))
-    if np.linalg.norm(v[:4]) < 1e-6:
-        raise DataFormatError(f"{path}:{line_no}: quaternion (qx, qy, qz, qw) has zero norm")
-    v[:4] /= np.linalg.norm(v[:4])
+    v[:4] = _unit_quaternion(v[:4], path, line_no)
     return np.asarray(extrinsic7_to_matrix(v), dtype=np.float64)
 
 
@@ -166,37 +186,77 @@ def list_indexed_images(folder: str | os.PathLike) -> list[Path]:
     return [p for _, p in items]
 
 
-def read_depth_png(path: str | os.PathLike) -> np.ndarray:
-    """Read a uint16 millimetre depth PNG as float32 metres ``[H, W]`` (0 stays 0 = no return)."""
+def _depth_mode_problem(mode: str, bands: int) -> str | None:
+    """Why a PNG of Pillow ``mode`` with ``bands`` channels is not a depth image (None: it is one)."""
+    if mode in DEPTH_PNG_MODES:
+        return None
+    if bands != 1:
+        return f"depth PNG must be single-channel 16-bit millimetres, got mode {mode} ({bands} channels)"
+    bits = {"1": 1, "L": 8, "P": 8}.get(mode)
+    if bits is not None:
+        return (f"{bits}-bit depth PNG (mode {mode}); depth PNGs must be 16-bit millimetres (uint16): "
+                f"read as millimetres it would be {(2 ** bits - 1) / DEPTH_SCALE:g} m at most")
+    return f"depth PNG must be 16-bit millimetres (uint16), got mode {mode}"
+
+
+def read_depth_png(path: str | os.PathLike, size: tuple[int, int] | None = None) -> np.ndarray:
+    """Read a uint16 millimetre depth PNG as float32 metres ``[H, W]`` (0 stays 0 = no return).
+
+    The PNG must be single-channel 16-bit (an 8-bit PNG read as millimetres would be 0.255 m at most);
+    with ``size`` = ``(height, width)`` it must have that size (the folder's first frame and its
+    intrinsics). Anything else raises :class:`DataFormatError` naming the file.
+    """
     try:
         with Image.open(path) as im:
-            arr = np.array(im)
-    except (OSError, UnidentifiedImageError) as exc:
+            mode, bands = im.mode, len(im.getbands())
+            problem = _depth_mode_problem(mode, bands)
+            arr = np.array(im) if problem is None else None
+    except _PNG_ERRORS as exc:
         raise DataFormatError(f"{path}: unreadable depth PNG ({exc})") from None
+    if problem is not None:
+        raise DataFormatError(f"{path}: {problem}")
     if arr.ndim != 2:
         raise DataFormatError(f"{path}: depth PNG must be single-channel, got shape {arr.shape}")
-    if not np.issubdtype(arr.dtype, np.integer):
-        raise DataFormatError(f"{path}: depth PNG must hold integer millimetres, got {arr.dtype}")
+    if arr.dtype != np.uint16 and (not np.issubdtype(arr.dtype, np.integer)
+                                   or (arr.size and (arr.min() < 0 or arr.max() > MAX_DEPTH_MM))):
+        raise DataFormatError(f"{path}: depth PNG must hold uint16 millimetres, got {arr.dtype}")
+    if size is not None and arr.shape != tuple(size):
+        raise DataFormatError(
+            f"{path}: depth image is {arr.shape[1]} x {arr.shape[0]} (W x H), but the folder's first frame and "
+            f"its intrinsics are {size[1]} x {size[0]}"
+        )
     return (arr.astype(np.float32) / DEPTH_SCALE).astype(np.float32)
 
 
-def read_rgb_png(path: str | os.PathLike) -> np.ndarray:
-    """Read an RGB PNG as uint8 ``[H, W, 3]`` (grey and RGBA are converted)."""
+def read_rgb_png(path: str | os.PathLike, size: tuple[int, int] | None = None) -> np.ndarray:
+    """Read an RGB PNG as uint8 ``[H, W, 3]`` (grey and RGBA are converted); with ``size`` =
+    ``(height, width)`` it must have that size."""
     try:
         with Image.open(path) as im:
-            return np.array(im.convert("RGB"))
-    except (OSError, UnidentifiedImageError) as exc:
+            arr = np.array(im.convert("RGB"))
+    except _PNG_ERRORS as exc:
         raise DataFormatError(f"{path}: unreadable RGB PNG ({exc})") from None
+    if size is not None and arr.shape[:2] != tuple(size):
+        raise DataFormatError(
+            f"{path}: RGB image is {arr.shape[1]} x {arr.shape[0]} (W x H), but the folder's first RGB frame is "
+            f"{size[1]} x {size[0]}"
+        )
+    return arr
+
+
+def _png_header(path: str | os.PathLike) -> tuple[int, int, str, int]:
+    """``(height, width, mode, channels)`` of a PNG from its header."""
+    try:
+        with Image.open(path) as im:
+            w, h = im.size
+            return h, w, im.mode, len(im.getbands())
+    except _PNG_ERRORS as exc:
+        raise DataFormatError(f"{path}: unreadable PNG ({exc})") from None
 
 
 def png_size(path: str | os.PathLike) -> tuple[int, int]:
     """``(height, width)`` of a PNG from its header."""
-    try:
-        with Image.open(path) as im:
-            w, h = im.size
-    except (OSError, UnidentifiedImageError) as exc:
-        raise DataFormatError(f"{path}: unreadable PNG ({exc})") from None
-    return h, w
+    return _png_header(path)[:2]
 
 
 def depth_to_mm(depth_m: np.ndarray) -> np.ndarray:
@@ -246,6 +306,7 @@ class EnvFolder:
     T_base_camera: np.ndarray
     map_name: str | None
     _costmap: CostMap | None = field(default=None, repr=False)
+    _rgb_size: tuple[int, int] | None = field(default=None, repr=False)
 
     @property
     def name(self) -> str:
@@ -261,14 +322,17 @@ class EnvFolder:
         return self.camera.height, self.camera.width
 
     def load_depth(self, i: int) -> np.ndarray:
-        """Depth of frame i, float32 metres ``[H, W]``."""
-        return read_depth_png(self.depth_paths[i])
+        """Depth of frame i, float32 metres ``[H, W]``; a frame that is not 16-bit single-channel or not
+        the first frame's size (that of :attr:`camera`) raises :class:`DataFormatError`."""
+        return read_depth_png(self.depth_paths[i], size=self.image_size)
 
     def load_rgb(self, i: int) -> np.ndarray:
-        """RGB of frame i, uint8 ``[H, W, 3]``."""
+        """RGB of frame i, uint8 ``[H, W, 3]``, the size of the first RGB frame."""
         if self.rgb_paths is None:
             raise DataFormatError(f"{self.path / RGB_DIR}: folder missing (no RGB images)")
-        return read_rgb_png(self.rgb_paths[i])
+        if self._rgb_size is None:
+            self._rgb_size = png_size(self.rgb_paths[0])
+        return read_rgb_png(self.rgb_paths[i], size=self._rgb_size)
 
     def load_costmap(self) -> CostMap:
         """The folder's cost map (cached after the first call)."""
@@ -285,7 +349,9 @@ def read_env_folder(path: str | os.PathLike, require_map: bool = False) -> EnvFo
     """Parse an iPlanner environment folder (see the module docstring for the layout).
 
     Checks: depth images exist and are integer-named; the number of depth images equals the number
-    of odometry lines; RGB (if present) has the same count; intrinsics and extrinsics parse. With
+    of odometry lines; RGB (if present) has the same count; intrinsics and extrinsics parse; the first
+    depth frame is a single-channel 16-bit PNG whose size holds the intrinsics' principal point (later
+    frames are checked against it when loaded, :meth:`EnvFolder.load_depth`). With
     ``require_map`` a missing cost map is an error too. Every error is a :class:`DataFormatError`
     naming the file (and line).
     """
@@ -313,7 +379,15 @@ def read_env_folder(path: str | os.PathLike, require_map: bool = False) -> EnvFo
         if not rgb_paths:
             rgb_paths = None
     K = read_intrinsic_values(path / INTRINSIC_FILE)
-    h, w = png_size(depth_paths[0])
+    h, w, mode, bands = _png_header(depth_paths[0])
+    problem = _depth_mode_problem(mode, bands)
+    if problem is not None:
+        raise DataFormatError(f"{depth_paths[0]}: {problem}")
+    if not (0.0 < K[0, 2] < w and 0.0 < K[1, 2] < h):
+        raise DataFormatError(
+            f"{path / INTRINSIC_FILE}: principal point (cx {K[0, 2]:g}, cy {K[1, 2]:g}) lies outside the "
+            f"{w} x {h} (W x H) depth images ({depth_paths[0].name}): the intrinsics do not belong to them"
+        )
     camera = PinholeCamera(width=w, height=h, fx=float(K[0, 0]), fy=float(K[1, 1]), cx=float(K[0, 2]), cy=float(K[1, 2]))
     if (path / EXTRINSIC_FILE).is_file():
         T_base_camera = read_extrinsic(path / EXTRINSIC_FILE)

@@ -6,29 +6,30 @@ Loop (world frame, metres, seconds):
    ``replan_interval_s`` seconds while turning in place, or when the follower reached the end of its
    trajectory): render depth/RGB if the planner ``needs_observations``, express the world goal in
    the current base frame and call ``planner.plan(depth, goal, rgb=..., camera=..., state=...)``.
-2. The trajectory (base frame at planning time) goes to :class:`~dearllava.sim.follower.PurePursuit`.
+2. The trajectory (base frame at planning time) goes to :class:`~dearllava.control.follower.PurePursuit`.
 3. The robot is integrated with step ``dt``; after every step the whole footprint is checked against
    static obstacles and pedestrians at the current time.
 
 End reasons: ``success`` (within ``success_radius`` of the goal), ``collision``, ``fear_stop``
 (planner's mu > ``fear_threshold``), ``invalid_plan`` (NaN/inf or malformed output),
 ``planner_error`` (the planner raised; message recorded), ``timeout`` (time or plan budget).
+
+The rules are those of :class:`dearllava.eval.stepper.EpisodeStepper`, a state machine that asks
+for plans; :func:`run_episode` is its sequential driver and :func:`dearllava.eval.batched.run_batched`
+the lock-step one that plans many episodes in one batched call, with the same results.
 """
 
 from __future__ import annotations
 
 import math
 import time
-import traceback
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from dearllava.control.follower import PurePursuitConfig
 from dearllava.errors import ConfigError
-from dearllava.eval.metrics import episode_spl
-from dearllava.planning import Plan
-from dearllava.sim.follower import PurePursuit, PurePursuitConfig
-from dearllava.sim.robot import RobotConfig, RobotState, make_robot
+from dearllava.sim.robot import RobotConfig, RobotState
 
 END_REASONS = ("success", "collision", "fear_stop", "invalid_plan", "planner_error", "timeout")
 
@@ -163,20 +164,6 @@ def _decimate(path: np.ndarray, min_step: float) -> np.ndarray:
     return np.asarray(path)[keep]
 
 
-def _check_plan(plan) -> str | None:
-    """Why ``plan`` is unusable, or None."""
-    if not isinstance(plan, Plan):
-        return f"planner returned {type(plan).__name__}, not a Plan"
-    if not plan.is_finite:
-        return "plan contains NaN or inf"
-    t = plan.trajectory
-    if t.ndim != 3 or t.shape[0] < 1 or t.shape[1] < 1 or t.shape[2] < 2:
-        return f"trajectory must be [B, M, 3], got shape {list(t.shape)}"
-    if plan.fear.size < 1:
-        return "plan has no fear value"
-    return None
-
-
 class ObservationSource:
     """Renders camera frames for planners that need them (built lazily: rendering is optional).
 
@@ -222,6 +209,9 @@ def run_episode(
         start: world pose ``(x, y, yaw)``.
         goal: world point ``[3]`` (m).
         planner: a :class:`dearllava.planning.Planner`; ``needs_observations`` False skips rendering.
+            A planner with ``moves_goal`` True (the agent's :class:`~dearllava.agent.agent.GroundedPlanner`,
+            which may re-ground its target) moves the episode's goal to its ``goal_world`` after every
+            call: the loop follows, and stops at, the goal the planner keeps.
         robot: robot config (``HunterSEConfig`` / ``PointRobotConfig``).
         config: :class:`EpisodeConfig`.
         shortest_m: geodesic p (m); computed here if None.
@@ -231,129 +221,19 @@ def run_episode(
             keep ``(frame, pose, index into driven_path)`` in ``result.frames`` (for GIFs).
         progress: show a tqdm bar of the distance driven (metres) against the shortest path.
     """
-    config = config or EpisodeConfig()
-    start = start if isinstance(start, RobotState) else RobotState(*map(float, start))
-    goal = np.asarray(goal, dtype=np.float64).reshape(-1)
-    if goal.shape[0] == 2:
-        goal = np.append(goal, 0.0)
-    if shortest_m is None:
-        shortest_m = env.shortest_path(start.as_array()[:2], goal[:2], robot.geodesic_radius)
-    time_limit = config.time_limit_s
-    if time_limit is None:
-        time_limit = config.time_base_s + config.time_per_metre_s * shortest_m
-    needs_obs = bool(getattr(planner, "needs_observations", True))
-    render = needs_obs or record_frames
-    if render and observations is None:
-        observations = ObservationSource(env, config)
-    if hasattr(planner, "reset"):
-        planner.reset()
+    # The loop's rules live in the stepper (shared with the batched loop); it imports this module.
+    from dearllava.eval.stepper import EpisodeStepper
 
-    bot = make_robot(robot, RobotState(start.x, start.y, start.yaw))
-    follower = PurePursuit(robot, config.follower)
-    footprint = robot.footprint
-    t = 0.0
-    driven = 0.0
-    since_plan_m = math.inf
-    since_plan_s = math.inf
-    path = [np.array([start.x, start.y])]
-    plans: list[np.ndarray] = []
-    frames: list = []
-    latencies: list[float] = []
-    fear_max = 0.0
-    reason, message = "timeout", ""
-
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=round(shortest_m, 1), unit="m", desc="driving", bar_format="{l_bar}{bar}| {n:.1f}/{total} m")
-
-    def near_goal(s: RobotState) -> bool:
-        return math.hypot(s.x - goal[0], s.y - goal[1]) <= config.success_radius
-
-    if near_goal(bot.state):
-        reason = "success"
-    else:
-        while True:
-            if t > time_limit:
-                reason, message = "timeout", f"time budget {time_limit:.1f} s used up"
-                break
-            s = bot.state
-            if since_plan_m >= config.replan_distance or since_plan_s >= config.replan_interval_s or follower.finished:
-                if len(latencies) >= config.max_plans:
-                    reason, message = "timeout", f"plan budget {config.max_plans} used up"
-                    break
-                goal_base = s.to_base(goal[None])[0].astype(np.float32)
-                kwargs = {"state": PlannerState(s, goal.copy(), t, env, robot, seed)}
-                depth = None
-                if render:
-                    frame = observations.render(s, t)
-                    depth = frame.depth
-                    kwargs.update(rgb=frame.rgb, camera=observations.camera)
-                    if record_frames:
-                        frames.append((frame, RobotState(s.x, s.y, s.yaw), len(path) - 1))
-                tic = time.perf_counter()
-                try:
-                    plan = planner.plan(depth, goal_base, **kwargs)
-                except Exception as exc:  # noqa: BLE001 - any planner failure ends this episode only
-                    latencies.append(time.perf_counter() - tic)
-                    reason = "planner_error"
-                    message = f"{type(exc).__name__}: {exc}"
-                    last = traceback.extract_tb(exc.__traceback__)[-1:]
-                    if last:
-                        message += f" (at {last[0].filename}:{last[0].lineno})"
-                    break
-                latencies.append(time.perf_counter() - tic)
-                problem = _check_plan(plan)
-                if problem:
-                    reason, message = "invalid_plan", problem
-                    break
-                fear = float(plan.fear[0])
-                fear_max = max(fear_max, fear)
-                if fear > config.fear_threshold:
-                    reason, message = "fear_stop", f"collision probability {fear:.2f} > {config.fear_threshold}"
-                    break
-                traj = plan.trajectory[0]
-                follower.set_trajectory(traj, s)
-                if (len(latencies) - 1) % max(config.record_plans_every, 1) == 0:
-                    plans.append(follower.path.copy())
-                since_plan_m, since_plan_s = 0.0, 0.0
-            cmd = follower.command(bot.state, goal[:2])
-            prev = bot.state
-            new = bot.step(cmd, config.dt)
-            t += config.dt
-            since_plan_s += config.dt
-            ds = math.hypot(new.x - prev.x, new.y - prev.y)
-            driven += ds
-            since_plan_m += ds
-            path.append(np.array([new.x, new.y]))
-            if bar is not None:
-                bar.update(ds)
-            if env.checker.collides(new, footprint, t):
-                reason, message = "collision", f"footprint hit an obstacle at ({new.x:.2f}, {new.y:.2f})"
-                break
-            if near_goal(new):
-                reason = "success"
-                break
-
-    if bar is not None:
-        bar.set_postfix_str(reason)
-        bar.close()
-    success = reason == "success"
-    final = bot.state
-    return EpisodeResult(
-        success=success,
-        reason=reason,
-        message=message,
-        shortest_m=float(shortest_m),
-        driven_m=float(driven),
-        spl=episode_spl(success, float(shortest_m), float(driven)) if shortest_m > 0 else float(success),
-        time_s=float(t),
-        num_plans=len(latencies),
-        latencies_s=latencies,
-        fear_max=fear_max,
-        driven_path=np.asarray(path),
-        plans=plans,
-        final_pose=(final.x, final.y, final.yaw),
-        frames=frames,
-    )
+    episode = EpisodeStepper(env, start, goal, planner, robot, config, shortest_m=shortest_m,
+                             observations=observations, seed=seed, record_frames=record_frames, progress=progress)
+    while (req := episode.request()) is not None:
+        tic = time.perf_counter()
+        try:
+            plan = planner.plan(req.depth, req.goal, **req.kwargs)
+        except Exception as exc:  # noqa: BLE001 - any planner failure ends this episode only
+            episode.fail(exc, time.perf_counter() - tic)
+            continue
+        if getattr(planner, "moves_goal", False) and getattr(planner, "goal_world", None) is not None:
+            episode.goal = np.asarray(planner.goal_world, dtype=np.float64).reshape(-1)[:3].copy()
+        episode.answer(plan, time.perf_counter() - tic)
+    return episode.result()

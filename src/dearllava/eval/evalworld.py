@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dearllava.errors import UnreachableGoalError, WorldError
+from dearllava.errors import UnreachableGoalError, WorldError, echo
 from dearllava.eval.geodesic import GeodesicField, geodesic_field, inflated_free_space
 from dearllava.sim.collision import CollisionChecker
 from dearllava.sim.robot import RobotConfig, RobotState
@@ -41,19 +41,19 @@ def open_world(spec: str | os.PathLike, base_dir: str | os.PathLike | None = Non
 
     A relative folder path is resolved against ``base_dir`` (the scenario file's folder) first.
     """
+    from dearllava.sim.worldio import load_world, path_exists
+
     text = str(spec)
     path = Path(text)
-    if base_dir is not None and not path.is_absolute() and (Path(base_dir) / path).exists():
+    if base_dir is not None and not path.is_absolute() and path_exists(Path(base_dir) / path):
         path = Path(base_dir) / path
-    if path.exists():
-        from dearllava.sim.worldio import load_world
-
+    if path_exists(path):
         return load_world(path)
     if ":" in text:
         from dearllava.sim.generators import build_world
 
         return build_world(text)
-    raise WorldError(f"world {text!r}: neither '<family>:<seed>' nor an existing world folder or mesh file")
+    raise WorldError(f"world {echo(text)}: neither '<family>:<seed>' nor an existing world folder or mesh file")
 
 
 class EvalWorld:

@@ -16,7 +16,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from dearllava.errors import ConfigError, UnreachableGoalError
+from dearllava.errors import ConfigError, UnreachableGoalError, echo
 from dearllava.planning import Plan
 
 
@@ -209,9 +209,9 @@ class LossOptPlanner:
         from dearllava.losses.optimum import LossOptConfig
 
         if costmap not in ("training", "eval"):
-            raise ConfigError(f"lossopt: costmap must be 'training' or 'eval', got {costmap!r}")
+            raise ConfigError(f"lossopt: costmap must be 'training' or 'eval', got {echo(costmap)}")
         if fear not in ("label", "off"):
-            raise ConfigError(f"lossopt: fear must be 'label' or 'off', got {fear!r}")
+            raise ConfigError(f"lossopt: fear must be 'label' or 'off', got {echo(fear)}")
         self.name = name
         self.loss = loss or ImperativeLossConfig()
         self.solver = solver or LossOptConfig()
@@ -237,7 +237,7 @@ class LossOptPlanner:
             key, eq, value = item.partition("=")
             key, value = key.strip(), value.strip()
             if not eq or not key or not value:
-                raise ConfigError(f"lossopt option {item!r}: expected KEY=VALUE")
+                raise ConfigError(f"lossopt option {echo(item)}: expected KEY=VALUE")
             if key in loss_fields:
                 groups["loss"][key] = _parse_option(key, value, getattr(ImperativeLossConfig(), key))
             elif key in solver_fields:
@@ -247,12 +247,12 @@ class LossOptPlanner:
                 groups["planner"][key] = _parse_option(key, value, default)
             else:
                 known = sorted(loss_fields) + sorted(solver_fields) + list(cls.OPTIONS)
-                raise ConfigError(f"lossopt: unknown option {key!r}; known: {', '.join(known)}")
+                raise ConfigError(f"lossopt: unknown option {echo(key)}; known: {', '.join(known)}")
         try:
             loss = ImperativeLossConfig(**groups["loss"])
             solver = LossOptConfig(**groups["solver"])
         except TypeError as exc:
-            raise ConfigError(f"lossopt options {text!r}: {exc}") from None
+            raise ConfigError(f"lossopt options {echo(text)}: {exc}") from None
         return cls(loss, solver, name=name or ("lossopt:" + text if text else "lossopt"), **groups["planner"])
 
     def reset(self) -> None:
@@ -326,7 +326,7 @@ def _parse_option(key: str, value: str, default):
             return tuple(float(v) for v in value.split("/") if v.strip())
         return value
     except ValueError:
-        raise ConfigError(f"lossopt option {key}={value!r}: expected {type(default).__name__}") from None
+        raise ConfigError(f"lossopt option {echo(key + '=' + str(value))}: expected {type(default).__name__}") from None
 
 
 BUILTIN_PLANNERS: dict[str, Callable[[], object]] = {
@@ -346,7 +346,7 @@ def make_planner(spec: str, device: str = "cpu"):
     if sep and head in BUILTIN_PLANNERS:
         factory = BUILTIN_PLANNERS[head]
         if not hasattr(factory, "from_options"):
-            raise ConfigError(f"planner {head!r} takes no options (got {spec!r})")
+            raise ConfigError(f"planner {echo(head)} takes no options (got {echo(spec)})")
         return factory.from_options(options, name=spec)
     if ":" not in spec and not spec:
         raise ConfigError("empty planner spec")
@@ -355,3 +355,17 @@ def make_planner(spec: str, device: str = "cpu"):
     except ImportError as exc:  # models package not available
         raise ConfigError(f"planner {spec!r}: checkpoint planners need dearllava.models ({exc})") from None
     return load_planner(spec, device)
+
+
+def planner_fingerprint(spec: str) -> str | None:
+    """SHA-256 of a checkpoint planner's folder (every file: weights and config), the identity an
+    evaluation resumes on (:mod:`dearllava.eval.runner`); None for built-in planners, whose spec
+    string is the whole identity. Raises CheckpointError for a spec naming no checkpoint."""
+    head = spec.partition(":")[0]
+    if spec in BUILTIN_PLANNERS or head in BUILTIN_PLANNERS or not spec:
+        return None
+    from dearllava.models.registry import parse_spec
+    from dearllava.safeio import folder_digest
+
+    _, directory = parse_spec(spec)
+    return folder_digest(directory)

@@ -2,8 +2,11 @@
 
 Output folder layout:
 
-* ``run.json``: what is being evaluated (planner, robot, episode config, scenario digests); a
-  second run into the same folder must match it (then finished episodes are skipped).
+* ``run.json``: what is being evaluated (planner, robot, episode config, scenario digests; for a
+  checkpoint planner the SHA-256 of its folder's files, so replacing the weights at the same path is
+  a different run); a second run into the same folder must match it (then finished episodes are
+  skipped). Written only once the planner loaded and every scenario validated, so a run that fails
+  validation leaves no ``run.json`` that would block the corrected rerun.
 * ``episodes.jsonl``: one JSON line per finished episode, appended as soon as it finishes, so an
   interrupted evaluation keeps everything already done.
 * ``results.json``, ``results.md``, ``bev_<scenario>.png`` (and an optional GIF): written by
@@ -11,6 +14,10 @@ Output folder layout:
 
 Determinism: every episode gets its own seed (CRC32 of ``"<scenario>/<index>"``) and its own fresh
 planner state, and workers share nothing, so results do not depend on ``workers``.
+
+Failures: the planner is loaded once in this process before any worker starts (a bad spec or
+checkpoint is one error, at once). A worker that cannot load it, raises, or dies ends the run with
+one :class:`~dearllava.errors.DearLlavaError` line; episodes finished before are kept.
 """
 
 from __future__ import annotations
@@ -24,12 +31,15 @@ import os
 import sys
 import time
 import zlib
+from concurrent.futures import FIRST_EXCEPTION, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from dearllava.errors import ConfigError
+from dearllava.errors import ConfigError, DearLlavaError
 from dearllava.eval.episode import EpisodeConfig, run_episode
 from dearllava.eval.scenario import PreparedScenario, Scenario, prepare_scenario
+from dearllava.safeio import prepare_output_dir
 from dearllava.sim.robot import RobotConfig, robot_config_by_name
 
 log = logging.getLogger(__name__)
@@ -45,6 +55,9 @@ class EvalOptions:
     Attributes:
         robot: ``"point"``, ``"point:RADIUS"`` or ``"hunter"`` (see :func:`robot_config_by_name`), or a config.
         workers: worker processes (1: run in this process).
+        batch_episodes: step this many episodes in lock step and plan them in one batched forward
+            pass (:mod:`dearllava.eval.batched`; same results; planners without batched planning run
+            one episode at a time). In this process only: not combined with ``workers > 1``.
         limit: evaluate only the first ``limit`` episodes of each scenario (None: all).
         episode: :class:`EpisodeConfig`.
         device: torch device for checkpoint planners.
@@ -55,6 +68,7 @@ class EvalOptions:
 
     robot: str | RobotConfig = "point"
     workers: int = 1
+    batch_episodes: int = 1
     limit: int | None = None
     episode: EpisodeConfig = field(default_factory=EpisodeConfig)
     device: str = "cpu"
@@ -85,9 +99,15 @@ def _scenario_digest(s: Scenario) -> str:
 
 
 def run_description(planner, robot: RobotConfig, options: EvalOptions, scenarios: list[Scenario]) -> dict:
-    """The identity of a run (``run.json``): results are only resumed into a matching run."""
+    """The identity of a run (``run.json``): results are only resumed into a matching run. For a
+    checkpoint planner it holds ``planner_sha256``, the content hash of the checkpoint's files
+    (weights and config), not only its path."""
+    from dearllava.eval.planners import planner_fingerprint
+
+    fingerprint = planner_fingerprint(planner) if isinstance(planner, str) else None
     return {
         "planner": _planner_label(planner),
+        **({"planner_sha256": fingerprint} if fingerprint else {}),
         "robot": {"kind": robot.kind, **{k: v for k, v in dataclasses.asdict(robot).items() if k != "kind"}},
         "episode_config": options.episode.to_dict(),
         "scenarios": {s.name: {"world": s.world, "episodes": len(s.episodes), "digest": _scenario_digest(s)}
@@ -128,6 +148,33 @@ def _init_worker(envs, planner, robot, episode_config, device) -> None:
     _WORKER.update(envs=envs, robot=robot, config=episode_config, planner=_make(planner, device), obs={})
 
 
+def _init_pool_worker(envs, planner, robot, episode_config, device) -> None:
+    """Pool initializer: an exception here would only kill the worker (and a pool respawns it
+    forever), so it is kept and raised by the worker's first task, which ends the run."""
+    try:
+        _init_worker(envs, planner, robot, episode_config, device)
+    except BaseException as exc:  # noqa: BLE001 - reported through the task
+        _WORKER.clear()
+        _WORKER["error"] = _portable_error(exc, f"eval worker could not load planner {_planner_label(planner)!r}")
+
+
+def _portable_error(exc: BaseException, context: str) -> DearLlavaError:
+    """``exc`` as a picklable one-line DearLlavaError prefixed with ``context`` (library errors keep
+    their type)."""
+    if getattr(exc, "eval_context", False):  # already says where it came from
+        return exc
+    if isinstance(exc, DearLlavaError):
+        try:
+            err = type(exc)(f"{context}: {exc}")
+        except TypeError:  # a subclass with another constructor: as it is
+            return exc
+    else:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+        err = DearLlavaError(f"{context}: {type(exc).__name__}" + (f": {first}" if first else ""))
+    err.eval_context = True  # kept through pickling (exception __dict__)
+    return err
+
+
 def _make(planner, device):
     if isinstance(planner, str):
         from dearllava.eval.planners import make_planner
@@ -136,23 +183,55 @@ def _make(planner, device):
     return planner
 
 
-def _run_task(task) -> dict:
-    name, index, start, goal, shortest = task
+def _observations(name: str):
+    """The worker's renderer for scenario ``name`` (one per scenario, built on first need), or None."""
     w = _WORKER
-    env = w["envs"][name]
-    key = episode_key(name, index)
     obs = w["obs"].get(name)
     if obs is None and getattr(w["planner"], "needs_observations", True):
         from dearllava.eval.episode import ObservationSource
 
-        obs = w["obs"][name] = ObservationSource(env, w["config"])
-    tic = time.perf_counter()
-    result = run_episode(env, start, goal, w["planner"], w["robot"], w["config"], shortest_m=shortest,
-                         observations=obs, seed=episode_seed(key))
-    rec = {"key": key, "scenario": name, "index": index, "start": list(start), "goal": list(goal)}
+        obs = w["obs"][name] = ObservationSource(w["envs"][name], w["config"])
+    return obs
+
+
+def _episode_record(task, result, wall_s: float) -> dict:
+    """The ``episodes.jsonl`` line of ``task``'s :class:`~dearllava.eval.episode.EpisodeResult`."""
+    name, index, start, goal, _ = task
+    rec = {"key": episode_key(name, index), "scenario": name, "index": index, "start": list(start),
+           "goal": list(goal)}
     rec.update(result.to_dict())
-    rec["wall_s"] = time.perf_counter() - tic
+    rec["wall_s"] = wall_s
     return rec
+
+
+def _run_task(task) -> dict:
+    name, index, start, goal, shortest = task
+    w = _WORKER
+    if "error" in w:
+        raise w["error"]
+    obs = _observations(name)
+    tic = time.perf_counter()
+    result = run_episode(w["envs"][name], start, goal, w["planner"], w["robot"], w["config"], shortest_m=shortest,
+                         observations=obs, seed=episode_seed(episode_key(name, index)))
+    return _episode_record(task, result, time.perf_counter() - tic)
+
+
+def _run_tasks_batched(tasks: list, write, batch_size: int) -> None:
+    """Run ``tasks`` in this process, ``batch_size`` episodes in lock step with batched planning
+    (:func:`dearllava.eval.batched.run_batched`); ``write`` each record as its episode ends."""
+    from dearllava.eval.batched import run_batched
+    from dearllava.eval.stepper import EpisodeStepper
+
+    w = _WORKER
+
+    def job(task):
+        name, index, start, goal, shortest = task
+        return task, lambda: EpisodeStepper(w["envs"][name], start, goal, w["planner"], w["robot"], w["config"],
+                                            shortest_m=shortest, observations=_observations(name),
+                                            seed=episode_seed(episode_key(name, index)))
+
+    for task, result, wall_s in run_batched((job(t) for t in tasks), w["planner"], batch_size):
+        write(_episode_record(task, result, wall_s))
 
 
 # ------------------------------------------------------------------------------------ main
@@ -168,6 +247,76 @@ class EvalRun:
     skipped: int
     ran: int
     wall_s: float
+
+
+def _check_same_run(run_file: Path, desc: dict, out: Path, ep_file: Path) -> None:
+    """Refuse ``out`` if its ``run.json`` describes another run that has finished episodes. A
+    ``run.json`` written before checkpoints were hashed (no ``planner_sha256``, otherwise equal) is
+    adopted with a warning; one without any finished episode (a run that failed before its first
+    episode) is simply replaced."""
+    if not run_file.is_file():
+        return
+    if not ep_file.is_file() or ep_file.stat().st_size == 0:
+        return
+    try:
+        old = json.loads(run_file.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        old = None
+    want = json.loads(json.dumps(desc))
+    if old == want:
+        return
+    if isinstance(old, dict) and "planner_sha256" in want and "planner_sha256" not in old \
+            and old == {k: v for k, v in want.items() if k != "planner_sha256"}:
+        log.warning("%s: written before checkpoints were hashed; assuming its episodes used the weights now at "
+                    "%s (use --fresh if they were replaced)", run_file, want["planner"])
+        return
+    what = "different evaluation"
+    if isinstance(old, dict) and old.get("planner") == want.get("planner") \
+            and old.get("planner_sha256") != want.get("planner_sha256"):
+        what = "different evaluation (same checkpoint path, but its weights or config changed)"
+    raise ConfigError(f"{out} holds results of a {what} ({run_file}); use another --out or --fresh")
+
+
+def _run_pool(tasks: list, write, options: EvalOptions, initargs: tuple) -> None:
+    """Run ``tasks`` in worker processes, ``write`` each record as it finishes. The first failure
+    (a worker that could not load the planner, raised or died) cancels what has not started, keeps
+    what the other workers finish, and raises one DearLlavaError."""
+    ctx = mp.get_context(options.start_method)
+    n = min(options.workers, len(tasks))
+    pool = ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_init_pool_worker, initargs=initargs)
+    failure: tuple[str | None, BaseException] | None = None
+    futures: dict = {}
+    try:
+        try:
+            for t in tasks:
+                futures[pool.submit(_run_task, t)] = episode_key(t[0], t[1])
+        except BrokenProcessPool as exc:  # a worker died while tasks were still being queued
+            failure = (None, exc)
+        pending = set(futures)
+        while pending and failure is None:
+            done, pending = wait(pending, return_when=FIRST_EXCEPTION)
+            for fut in done:
+                exc = fut.exception()
+                if exc is None:
+                    write(fut.result())
+                elif failure is None:
+                    failure = (futures[fut], exc)
+        if failure is not None:
+            for fut in pending:
+                fut.cancel()
+            for fut in pending:  # episodes already running in other workers: keep what finishes
+                if not fut.cancelled() and fut.exception() is None:
+                    write(fut.result())
+    except BaseException:  # Ctrl-C, a write error: do not wait for the running episodes
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+    pool.shutdown(wait=True, cancel_futures=True)  # nothing is running any more
+    if failure is not None:
+        key, exc = failure
+        if isinstance(exc, BrokenProcessPool):
+            raise DearLlavaError(f"an eval worker process died ({exc}); episodes finished before are kept, "
+                                 f"rerun to resume") from None
+        raise _portable_error(exc, f"eval worker failed on episode {key}") from None
 
 
 def evaluate(scenarios: list[Scenario], planner, out_dir: str | os.PathLike,
@@ -190,32 +339,31 @@ def evaluate(scenarios: list[Scenario], planner, out_dir: str | os.PathLike,
         raise ConfigError(f"scenario names must be unique, got {names}")
     if options.workers < 1:
         raise ConfigError(f"workers must be >= 1, got {options.workers}")
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    if options.batch_episodes < 1:
+        raise ConfigError(f"batch_episodes must be >= 1, got {options.batch_episodes}")
+    if options.batch_episodes > 1 and options.workers > 1:
+        raise ConfigError(f"batch_episodes {options.batch_episodes} runs in this process: use it with workers 1, "
+                          f"not {options.workers}")
+    out = prepare_output_dir(out_dir)  # a file in the way: one line, before any work
     tic = time.perf_counter()
 
-    desc = run_description(planner, robot, options, scenarios)
+    desc = run_description(planner, robot, options, scenarios)  # hashes a checkpoint planner's files
     run_file, ep_file = out / RUN_FILE, out / EPISODES_FILE
-    if options.fresh:
-        for p in (run_file, ep_file):
-            p.unlink(missing_ok=True)
-    if run_file.is_file():
-        try:
-            old = json.loads(run_file.read_text(encoding="utf-8"))
-        except json.JSONDecodeError:
-            old = None
-        if old != json.loads(json.dumps(desc)):
-            raise ConfigError(
-                f"{out} holds results of a different evaluation ({run_file}); use another --out or --fresh"
-            )
-    run_file.write_text(json.dumps(desc, indent=1) + "\n", encoding="utf-8")
-    finished = read_finished(ep_file)
-
+    if not options.fresh:
+        _check_same_run(run_file, desc, out, ep_file)
+    # Validation before anything is written: the planner loads (once, here, also for --workers N:
+    # a failing pool initializer would respawn forever) and every episode is valid.
+    loaded = _make(planner, options.device)
     prepared = []
     for s in scenarios:
         if options.limit is not None:
             s = dataclasses.replace(s, episodes=s.episodes[: options.limit])
         prepared.append(prepare_scenario(s, robot))
+    if options.fresh:
+        for p in (run_file, ep_file):
+            p.unlink(missing_ok=True)
+    run_file.write_text(json.dumps(desc, indent=1) + "\n", encoding="utf-8")
+    finished = read_finished(ep_file)
 
     tasks = []
     for p in prepared:
@@ -242,19 +390,19 @@ def evaluate(scenarios: list[Scenario], planner, out_dir: str | os.PathLike,
                 bar.update(1)
 
         if options.workers == 1 or len(tasks) <= 1:
-            _init_worker(envs, planner, robot, options.episode, options.device)
+            _init_worker(envs, loaded, robot, options.episode, options.device)
             try:
-                for t in tasks:
-                    write(_run_task(t))
+                if options.batch_episodes > 1:
+                    _run_tasks_batched(tasks, write, options.batch_episodes)
+                else:
+                    for t in tasks:
+                        write(_run_task(t))
             finally:
                 _WORKER.clear()
         else:
-            ctx = mp.get_context(options.start_method)
-            n = min(options.workers, len(tasks))
-            with ctx.Pool(n, initializer=_init_worker,
-                          initargs=(envs, planner, robot, options.episode, options.device)) as pool:
-                for rec in pool.imap_unordered(_run_task, tasks, chunksize=1):
-                    write(rec)
+            if isinstance(planner, str):
+                del loaded  # workers load their own from the spec
+            _run_pool(tasks, write, options, initargs=(envs, planner, robot, options.episode, options.device))
     if bar is not None:
         bar.close()
 

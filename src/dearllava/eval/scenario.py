@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dearllava.errors import DataFormatError, UnreachableGoalError
+from dearllava.errors import DataFormatError, UnreachableGoalError, echo
 from dearllava.sim.robot import RobotConfig, RobotState
 
 SCENARIO_FORMAT = "dearllava-scenario/1"
@@ -79,15 +79,50 @@ class Scenario:
         return out
 
 
-def _numbers(value, n: int, where: str) -> tuple[float, ...]:
+def _numbers(value, n: int, where: str, error: type[Exception] = DataFormatError) -> tuple[float, ...]:
     if not isinstance(value, (list, tuple)) or len(value) != n:
-        raise DataFormatError(f"{where} must be a list of {n} numbers, got {value!r}")
+        raise error(f"{where} must be a list of {n} numbers, got {echo(value)}")
     out = []
     for v in value:
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            raise DataFormatError(f"{where} must hold {n} finite numbers, got {value!r}")
+        try:
+            ok = not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v)
+        except OverflowError:  # an integer too large for a float
+            ok = False
+        if not ok:
+            raise error(f"{where} must hold {n} finite numbers, got {echo(value)}")
         out.append(float(v))
     return tuple(out)
+
+
+def start_pose(start, where: str, error: type[Exception] = DataFormatError) -> tuple[float, float, float]:
+    """``start`` as three finite floats ``(x, y, yaw)``, else ``error`` naming ``where`` (the first step
+    of :func:`check_start`, which needs no world)."""
+    if isinstance(start, (tuple, np.ndarray)):
+        start = [float(v) if isinstance(v, (np.floating, np.integer)) else v for v in list(start)]
+    return _numbers(start, 3, f"{where} [x, y, yaw]", error)
+
+
+def check_start(env, start, robot: RobotConfig, where: str, error: type[Exception] = DataFormatError
+                ) -> tuple[float, float, float]:
+    """Check a start pose ``(x, y, yaw)`` (world frame, m / rad) on an :class:`~dearllava.eval.evalworld.EvalWorld`.
+
+    The one check of every start the package accepts (scenario episodes, ``navigate`` / ``demo``
+    ``--start``): three finite numbers, the position inside the world's map, and the ``robot``'s
+    footprint free of static obstacles and pedestrians at t = 0. Returns the pose as floats.
+
+    Raises:
+        ``error`` (:class:`DataFormatError` by default) naming ``where`` and the pose.
+    """
+    pose = start_pose(start, where, error)
+    grid = env.grid
+    lo = np.asarray(grid.origin, dtype=np.float64)
+    hi = lo + np.asarray(grid.occupied.shape, dtype=np.float64) * float(grid.resolution)
+    if not (lo[0] <= pose[0] < hi[0] and lo[1] <= pose[1] < hi[1]):
+        raise error(f"{where} {list(pose)} is outside the world (x {lo[0]:.2f}..{hi[0]:.2f} m, "
+                    f"y {lo[1]:.2f}..{hi[1]:.2f} m)")
+    if env.start_collides(RobotState(*pose), robot):
+        raise error(f"{where} {list(pose)} puts the {robot.kind} robot's footprint into an obstacle")
+    return pose
 
 
 def scenario_from_json(data, source: str = "<scenario>") -> Scenario:
@@ -96,7 +131,7 @@ def scenario_from_json(data, source: str = "<scenario>") -> Scenario:
         raise DataFormatError(f"{source}: top level must be a JSON object")
     fmt = data.get("format")
     if fmt != SCENARIO_FORMAT:
-        raise DataFormatError(f"{source}: \"format\" must be {SCENARIO_FORMAT!r}, got {fmt!r}")
+        raise DataFormatError(f"{source}: \"format\" must be {SCENARIO_FORMAT!r}, got {echo(fmt)}")
     world = data.get("world")
     if not isinstance(world, str) or not world.strip():
         raise DataFormatError(f"{source}: \"world\" must be '<family>:<seed>' or a world folder path")
@@ -121,7 +156,7 @@ def scenario_from_json(data, source: str = "<scenario>") -> Scenario:
         raise DataFormatError(f"{source}: \"meta\" must be an object")
     pedestrians = data.get("pedestrians", True)
     if not isinstance(pedestrians, bool):
-        raise DataFormatError(f"{source}: \"pedestrians\" must be true or false, got {pedestrians!r}")
+        raise DataFormatError(f"{source}: \"pedestrians\" must be true or false, got {echo(pedestrians)}")
     default_name = Path(source).stem if source and not source.startswith("<") else "scenario"
     return Scenario(name=name or default_name, world=world, episodes=specs, source=source, meta=meta,
                     pedestrians=pedestrians)
@@ -143,6 +178,8 @@ def load_scenario(path: str | os.PathLike) -> Scenario:
         raise DataFormatError(f"{p}: invalid JSON at line {exc.lineno}, column {exc.colno}: {exc.msg}") from None
     except UnicodeDecodeError:
         raise DataFormatError(f"{p}: not a UTF-8 text file") from None
+    except RecursionError:
+        raise DataFormatError(f"{p}: invalid JSON (nested too deeply)") from None
     return scenario_from_json(data, source=str(p))
 
 
@@ -171,7 +208,8 @@ def prepare_scenario(scenario: Scenario, robot: RobotConfig, env=None, world_con
     Raises:
         UnreachableGoalError: a goal is inside an obstacle or not connected to its start; the message
             names the scenario file and the episode index.
-        DataFormatError: a start pose puts the robot footprint into an obstacle.
+        DataFormatError: a start pose lies outside the world or puts the robot footprint into an
+            obstacle (:func:`check_start`).
     """
     from dearllava.eval.evalworld import EvalWorld, open_world
 
@@ -192,10 +230,7 @@ def prepare_scenario(scenario: Scenario, robot: RobotConfig, env=None, world_con
     radius = robot.geodesic_radius
     fields: dict[tuple, object] = {}
     for k, ep in enumerate(scenario.episodes):
-        if env.start_collides(ep.start_state, robot):
-            raise DataFormatError(
-                f"{source}: episodes[{k}].start {list(ep.start)} puts the {robot.kind} robot's footprint into an obstacle"
-            )
+        check_start(env, ep.start, robot, f"{source}: episodes[{k}].start")
         key = tuple(np.round(ep.goal[:2], 9))
         try:
             d = fields[key].distance_at(ep.start[:2]) if key in fields else math.inf

@@ -200,7 +200,10 @@ def run_realworld(agent, out_dir, trials: list[RealWorldTrial] | None = None, tr
         res = agent.run(env, tr.start, tr.query, HunterSEConfig(), EpisodeConfig(image_scale=image_scale), seed=i,
                         record_frames=traces)
         ind = trial_indicators(res, targets, world=env.world)
-        rows.append({**tr.to_json(), **ind, "reason": res.status, "message": res.message})
+        rows.append({**tr.to_json(), **ind, "reason": res.status, "message": res.message,
+                     "regroundings": [{k: g.to_dict()[k] for k in ("trigger", "status", "decision", "remaining_m",
+                                                                  "jump_m", "gate_radius_m", "goal_uncertainty_m")}
+                                      for g in res.groundings[1:]]})
         log.info("trial %d %s %s: %s", i, tr.world, tr.query, {k: ind[k] for k in ("I", "R", "S", "SR")})
         if traces:
             from dearllava.agent.trace import write_trace

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dearllava.errors import ConfigError, DataFormatError
+from dearllava.errors import ConfigError, DataFormatError, echo
 
 
 def parse_intrinsic_values(values, source: str = "intrinsics") -> np.ndarray:
@@ -100,8 +100,8 @@ class PinholeCamera:
                 continue
             try:
                 values = [float(x) for x in re.split(r"[,\s]+", text) if x]
-            except ValueError as exc:
-                raise DataFormatError(f"{path}:{lineno}: cannot parse intrinsics ({exc})") from None
+            except ValueError:
+                raise DataFormatError(f"{path}:{lineno}: cannot parse intrinsics: {echo(line.strip())}") from None
             return cls.from_iplanner_values(values, width, height, source=f"{path}:{lineno}")
         raise DataFormatError(f"{path}: intrinsics file is empty")
 

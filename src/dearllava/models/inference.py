@@ -25,7 +25,13 @@ class ModulePlanner:
     ``goal`` metres in the current robot base frame ``[3]`` or ``[B, 3]``; optional ``rgb`` uint8
     ``[H, W, 3]`` / ``[B, H, W, 3]`` (passed as ``batch["rgb"]`` float 0..1 when given). Other keywords
     are ignored. Runs in eval mode under ``torch.no_grad``. Output in the base frame, metres.
+
+    ``batch_planning``: each output row depends on its own inputs only and nothing is kept between
+    calls, so the batched evaluation (:mod:`dearllava.eval.batched`) stacks many episodes' requests
+    into one call.
     """
+
+    batch_planning = True
 
     def __init__(self, module: nn.Module, name: str = "iplanner", device: str | torch.device = "cpu"):
         self.module = module.to(device).eval()

@@ -227,12 +227,12 @@ class PlannerNet(nn.Module):
 
     def load_weights(self, directory: str | os.PathLike) -> None:
         """Load ``model.safetensors`` from a checkpoint folder into this instance (strict)."""
-        from safetensors.torch import load_file
+        from dearllava.safeio import load_safetensors
 
         path = Path(directory) / WEIGHTS_FILE
         if not path.is_file():
             raise CheckpointError(f"{path}: weights file missing")
-        state = load_file(str(path))
+        state = load_safetensors(path, what="PlannerNet weights")
         try:
             self.load_state_dict(state, strict=True)
         except RuntimeError as exc:

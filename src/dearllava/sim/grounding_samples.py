@@ -4,8 +4,16 @@ For a target entity a camera pose is sampled that looks at it (:func:`sample_vie
 instance mask gives the target's box (bounding box of its visible pixels, normalised). Targets that
 are tiny or heavily occluded / cut by the image border are skipped (:class:`Visibility`). Each
 kept view yields positive samples (queries that name the target and no other entity in view, see
-:mod:`dearllava.sim.grounding_queries`) and, with probability ``negative_fraction``, a negative
-("not found") sample: a query that matches nothing in view.
+:mod:`dearllava.sim.grounding_queries`, including view-relative level-2 queries such as "the person on
+the left") and, with probability ``negative_fraction``, a negative ("not found") sample: a query that
+matches nothing in view (half of them *hard*: an entity in view with one fact changed).
+
+Each query is said as its canonical text or, with probability ``paraphrase_prob``, in other words
+(:func:`~dearllava.sim.grounding_queries.phrasings`). With a
+:class:`~dearllava.sim.grounding_queries.ParaphraseSplit` (``grounding collect --paraphrase-split``),
+training samples never use a held-out phrasing, and validation samples use one half of the time
+(where the query has one); each sample records ``extra["phrasing"]`` (``seen`` / ``heldout``),
+``extra["units"]`` and ``extra["canonical"]``.
 
 Everything is world frame (z up, metres); poses are ``T_world_base``; images are on the camera's
 pixel grid. Samples are written through :class:`dearllava.data.grounding.GroundingSampleWriter`
@@ -23,7 +31,17 @@ import numpy as np
 from dearllava.errors import ConfigError, WorldError
 from dearllava.geometry.camera import PinholeCamera
 from dearllava.geometry.frames import camera_mount, invert_transform, matrix_to_pose7, se2_to_matrix
-from dearllava.sim.grounding_queries import EntityFacts, negative_queries, unique_queries
+from dearllava.sim.grounding_queries import (
+    EntityFacts,
+    ParaphraseSplit,
+    Phrasing,
+    ViewEntity,
+    hard_negative_queries,
+    negative_queries,
+    phrasings,
+    unique_queries,
+    view_relative_queries,
+)
 
 log = logging.getLogger(__name__)
 
@@ -197,6 +215,13 @@ class GroundingCollectConfig:
         width / height: render size (pixels); the intrinsics are the iPlanner simulator camera
             resized to it (default 640 x 360, the episode camera).
         time_range_s: render times are drawn from [0, time_range_s) so walking people move (30 s).
+        paraphrase_prob: probability that a sample's query is said in other words (a phrasing other
+            than the canonical text, among those its split allows) (0.5).
+        heldout_share: validation with a paraphrase split: probability that a sample uses a held-out
+            phrasing, where its query has one (0.5).
+        hard_negative_share: probability that a negative is a hard one (an in-view entity with one
+            fact changed), where the view has one (0.5).
+        view_queries: also write view-relative level-2 queries ("the person on the left") (True).
         sampling / rule: view sampling and visibility rule.
     """
 
@@ -208,12 +233,18 @@ class GroundingCollectConfig:
     width: int = 640
     height: int = 360
     time_range_s: float = 30.0
+    paraphrase_prob: float = 0.5
+    heldout_share: float = 0.5
+    hard_negative_share: float = 0.5
+    view_queries: bool = True
     sampling: ViewSampling = field(default_factory=ViewSampling)
     rule: VisibilityRule = field(default_factory=VisibilityRule)
 
     def __post_init__(self) -> None:
         if self.views_per_world < 1 or self.positives_per_view < 0 or not 0 <= self.negative_fraction <= 1:
             raise ConfigError(f"invalid GroundingCollectConfig: {self}")
+        if not all(0 <= v <= 1 for v in (self.paraphrase_prob, self.heldout_share, self.hard_negative_share)):
+            raise ConfigError(f"invalid GroundingCollectConfig probabilities: {self}")
 
     def camera(self) -> PinholeCamera:
         from dearllava.geometry.camera import IPLANNER_SIM_CAMERA
@@ -234,11 +265,61 @@ def _pick(rng, queries, level2_weight, k):
     return [queries[i] for i in idx]
 
 
+ROLES = ("train", "val")
+
+
+def choose_phrasing(rng: np.random.Generator, text: str, config: GroundingCollectConfig,
+                    split: ParaphraseSplit | None = None, role: str = "train") -> tuple[Phrasing, str | None]:
+    """How a sample says the canonical query ``text``: ``(phrasing, tag)``.
+
+    Without a split: the canonical text, or with probability ``paraphrase_prob`` a random other
+    phrasing; ``tag`` None. With a split, ``role="train"`` never picks a held-out phrasing (tag
+    ``seen``); ``role="val"`` picks a held-out one with probability ``heldout_share`` where the text
+    has one (tag ``heldout``), else a seen one as in training (tag ``seen``).
+    """
+    if role not in ROLES:
+        raise ConfigError(f"role must be one of {ROLES}, got {role!r}")
+    alts = phrasings(text)
+    canonical, others = alts[0], alts[1:]
+    if split is None:
+        if others and rng.random() < config.paraphrase_prob:
+            return others[int(rng.integers(len(others)))], None
+        return canonical, None
+    seen = [a for a in others if not split.is_heldout(a)]
+    if role == "val":
+        held = [a for a in others if split.is_heldout(a)]
+        if held and rng.random() < config.heldout_share:
+            return held[int(rng.integers(len(held)))], "heldout"
+    if seen and rng.random() < config.paraphrase_prob:
+        return seen[int(rng.integers(len(seen)))], "seen"
+    return canonical, "seen"
+
+
+def _view_entities(world, facts, ids, instance, camera, T_wc, t, rule) -> dict[int, ViewEntity]:
+    """:class:`ViewEntity` of every targetable entity with pixels in a render."""
+    h, w = instance.shape
+    cam_xyz = np.asarray(T_wc)[:3, 3]
+    out = {}
+    for i in ids:
+        f = facts.get(i)
+        if f is None or not f.targetable:
+            continue
+        e = world.entity(i)
+        v = entity_visibility(e, instance, camera, T_wc, t)
+        box = None if v.box_px is None else tuple(v.normalised_box(w, h))
+        dist = float(np.linalg.norm(np.asarray(e.position_at(t), dtype=np.float64)[:3] - cam_xyz))
+        out[i] = ViewEntity(f, box, dist, bool(rule.ok(v, camera)))
+    return out
+
+
 def collect_world_samples(world, writer, rng: np.random.Generator, config: GroundingCollectConfig,
-                          world_name: str | None = None) -> dict:
+                          world_name: str | None = None, split: ParaphraseSplit | None = None,
+                          role: str = "train") -> dict:
     """Render ``config.views_per_world`` views of ``world`` and add their samples to ``writer``.
 
-    Returns counts ``{"views", "positives", "negatives", "skipped_views"}``.
+    ``split`` / ``role``: the paraphrase split and whether these are training or validation samples
+    (:func:`choose_phrasing`). Returns counts ``{"views", "positives", "negatives", "skipped_views",
+    "heldout_phrasings", "hard_negatives", "view_relative"}``.
     """
     from dearllava.data.grounding import GroundingSample
 
@@ -250,7 +331,8 @@ def collect_world_samples(world, writer, rng: np.random.Generator, config: Groun
     weights = np.array([config.person_weight if e.cls == "person" else 1.0 for e in targets])
     sampler = ViewSampler(world, camera, config.sampling, config.rule)
     name = world_name or world.name
-    counts = {"views": 0, "positives": 0, "negatives": 0, "skipped_views": 0}
+    counts = {"views": 0, "positives": 0, "negatives": 0, "skipped_views": 0, "heldout_phrasings": 0,
+              "hard_negatives": 0, "view_relative": 0}
     attempts = 0
     while counts["views"] < config.views_per_world and attempts < 4 * config.views_per_world:
         attempts += 1
@@ -270,10 +352,15 @@ def collect_world_samples(world, writer, rng: np.random.Generator, config: Groun
                 v = entity_visibility(e, frame.instance, camera, T_wc, t)
                 if config.rule.ok(v, camera):
                     clear.append((e, v))
+        view_ents = _view_entities(world, facts, ids, frame.instance, camera, T_wc, t, config.rule) \
+            if config.view_queries else {}
         positives = []
         for e, v in clear:
             for q in unique_queries(facts[e.id], in_view):
                 positives.append((q, e, v))
+            if e.id in view_ents:
+                for q in view_relative_queries(view_ents[e.id], list(view_ents.values())):
+                    positives.append((q, e, v))
         chosen_pos = []
         # the view's target first, then any other clearly visible entity with a unique query
         own = [p for p in positives if p[1].id == target.id]
@@ -284,29 +371,50 @@ def collect_world_samples(world, writer, rng: np.random.Generator, config: Groun
             chosen_pos.extend(p for p in pool if p[0] in qs)
         negs = []
         if rng.random() < config.negative_fraction:
-            negs = _pick(rng, negative_queries(list(facts.values()), in_view), config.level2_weight, 1)
+            hard = hard_negative_queries(in_view)
+            if hard and rng.random() < config.hard_negative_share:
+                negs = [(q, "hard") for q in _pick(rng, hard, config.level2_weight, 1)]
+            else:
+                negs = [(q, "absent") for q in
+                        _pick(rng, negative_queries(list(facts.values()), in_view), config.level2_weight, 1)]
         if not chosen_pos and not negs:
             counts["skipped_views"] += 1
             continue
         image = writer.add_image(frame.rgb)
         odom = [round(float(x), 6) for x in matrix_to_pose7(T)]
+        def said(q):
+            ph, tag = choose_phrasing(rng, q.text, config, split, role)
+            extra = {"canonical": q.text, "units": list(ph.units)}
+            if tag is not None:
+                extra["phrasing"] = tag
+                counts["heldout_phrasings"] += tag == "heldout"
+            if q.view is not None:
+                extra["view"] = q.view
+            return ph.text, extra
+
         for q, e, v in chosen_pos[: config.positives_per_view]:
             box = [round(b, 5) for b in v.normalised_box(camera.width, camera.height)]
-            writer.add(GroundingSample(image, q.text, box, q.level, e.id, name, odom, t,
-                                       {"pixels": v.pixels, "visible_fraction": round(v.visible_fraction, 3)}))
+            text, extra = said(q)
+            writer.add(GroundingSample(image, text, box, q.level, e.id, name, odom, t,
+                                       {"pixels": v.pixels, "visible_fraction": round(v.visible_fraction, 3), **extra}))
             counts["positives"] += 1
-        for q in negs:
-            writer.add(GroundingSample(image, q.text, None, q.level, None, name, odom, t))
+            counts["view_relative"] += q.view is not None
+        for q, kind in negs:
+            text, extra = said(q)
+            writer.add(GroundingSample(image, text, None, q.level, None, name, odom, t, {"negative": kind, **extra}))
             counts["negatives"] += 1
+            counts["hard_negatives"] += kind == "hard"
         counts["views"] += 1
     return counts
 
 
 def collect_grounding_samples(worlds: list[str], out_dir, seed: int = 0,
-                              config: GroundingCollectConfig = GroundingCollectConfig()) -> dict:
+                              config: GroundingCollectConfig = GroundingCollectConfig(),
+                              split: ParaphraseSplit | None = None, role: str = "train") -> dict:
     """Render samples from built-in worlds (``"office:3"``, ...) into one sample folder ``out_dir``.
 
-    Returns the folder's meta dict (counts per world, config, seed).
+    ``split`` / ``role``: see :func:`collect_world_samples`. Returns the folder's meta dict (counts per
+    world, config, seed, role, and the paraphrase split's held-out units when there is one).
     """
     from dearllava.data.grounding import GroundingSampleWriter
     from dearllava.sim.generators import build_world
@@ -318,9 +426,10 @@ def collect_grounding_samples(worlds: list[str], out_dir, seed: int = 0,
     per_world = {}
     for spec in worlds:
         world = build_world(spec)
-        per_world[spec] = collect_world_samples(world, writer, rng, config, spec)
+        per_world[spec] = collect_world_samples(world, writer, rng, config, spec, split, role)
         log.info("grounding samples from %s: %s", spec, per_world[spec])
-    meta = {"seed": seed, "worlds": per_world, "config": config.to_dict(),
-            "camera": asdict(config.camera())}
+    meta = {"seed": seed, "role": role, "worlds": per_world, "config": config.to_dict(),
+            "camera": asdict(config.camera()),
+            "paraphrase_split": None if split is None else split.to_dict()}
     writer.finish(meta)
     return meta

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import trimesh
 
-from dearllava.errors import WorldError
+from dearllava.errors import WorldError, echo
 from dearllava.sim import primitives as prim
 
 # Class ids are stable across worlds: index into CLASS_NAMES (0 = background / no hit). Classes a
@@ -45,11 +45,11 @@ def color_rgb(color) -> tuple[int, int, int]:
     """A colour name from :data:`COLORS` or an (r, g, b) triple (0..255, or 0..1 floats) -> ints 0..255."""
     if isinstance(color, str):
         if color not in COLORS:
-            raise WorldError(f"unknown colour name {color!r}; known: {sorted(COLORS)}")
+            raise WorldError(f"unknown colour name {echo(color)}; known: {sorted(COLORS)}")
         return COLORS[color]
     c = np.asarray(color, dtype=float).reshape(-1)
     if c.shape[0] < 3 or not np.isfinite(c[:3]).all():
-        raise WorldError(f"colour must be a name or [r, g, b], got {color!r}")
+        raise WorldError(f"colour must be a name or [r, g, b], got {echo(color)}")
     c = c[:3]
     if c.max() <= 1.0:
         c = c * 255.0

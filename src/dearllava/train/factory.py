@@ -14,14 +14,33 @@ from typing import Any
 
 from torch import nn
 
+from dearllava.errors import ConfigError, echo
 from dearllava.lazy import resolve_registered
 
 Builder = Callable[[Mapping[str, Any], Any], nn.Module]
 
 
+PLANNER_MODALITIES: dict[str, tuple[str, ...]] = {"iplanner": ("depth", "both")}
+"""Dataset modalities each planner can train on (a planner not listed takes any). PlannerNet plans
+from the depth image only, so its items must carry depth."""
+
+
+def check_planner_modality(planner: str, modality: str | None) -> None:
+    """Raise :class:`ConfigError` when ``planner`` cannot train on items of ``modality``
+    (``dearllava train --planner iplanner --modality rgb``), before any data is read."""
+    allowed = PLANNER_MODALITIES.get(planner)
+    if modality is not None and allowed is not None and modality not in allowed:
+        raise ConfigError(f"--planner {planner} plans from depth (PlannerNet has no RGB input): --modality must be "
+                          f"{' or '.join(allowed)}, got {echo(modality)}")
+
+
 def build_iplanner(options: Mapping[str, Any], dataset=None) -> nn.Module:
-    """PlannerNet for the dataset's image size (or ``options["image_size"]``)."""
+    """PlannerNet for the dataset's image size (or ``options["image_size"]``); its items must carry
+    depth (:func:`check_planner_modality`)."""
     from dearllava.models.plannernet import PlannerNet, PlannerNetConfig
+
+    config = getattr(dataset, "config", None)
+    check_planner_modality("iplanner", getattr(config, "modality", None) or options.get("modality"))
 
     size = options.get("image_size") or (dataset.image_size if dataset is not None else None)
     kwargs = {}

@@ -14,7 +14,9 @@ batch can mix samples of different environments (``batch["map_index"]``).
 
 Checkpoint folders:
     ``out/last/``: model checkpoint + ``trainer_state.pt`` (optimizer, scheduler, epoch, best
-    validation loss, early-stop counter, RNG states) -- what ``resume`` continues from.
+    validation loss, early-stop counter, RNG states) -- what ``resume`` continues from. It holds
+    tensors and plain values only and is read with ``torch.load(weights_only=True)``, so a crafted
+    file cannot run code (:func:`dearllava.train.checkpoint.load_trainer_state`).
     Both folders also hold ``train_config.json`` and ``data_config.json`` (the training set's
     ``DatasetConfig``; ``dearllava train --resume`` reuses its goal sampling).
     ``out/best/``: model checkpoint of the best epoch, plus ``selection.json`` (criterion, epoch,
@@ -51,13 +53,16 @@ import torch
 from torch import nn
 from torch.utils.data import DataLoader
 
-from dearllava.errors import CheckpointError, ConfigError, DearLlavaError
+from dearllava.errors import ConfigError, DearLlavaError
 from dearllava.train.checkpoint import (
     DATA_CONFIG_FILE,
     LOSS_CONFIG_FILE,
     TRAINER_STATE_FILE,
     atomic_write_dir,
     find_checkpoint,
+    load_trainer_state,
+    remove_stale_temps,
+    save_trainer_state,
 )
 from dearllava.train.config import TrainConfig
 from dearllava.train.metrics import MetricsLogger
@@ -150,6 +155,9 @@ class Trainer:
             gradient_accumulation_steps=self.config.grad_accum_steps,
             dataloader_config=DataLoaderConfiguration(use_seedable_sampler=True, data_seed=self.config.seed),
         )
+        if self.accelerator.is_main_process:  # temp folders of a checkpoint swap a crash interrupted
+            for stale in remove_stale_temps(self.last_dir) + remove_stale_temps(self.best_dir):
+                log.warning("removed %s, left by an interrupted checkpoint write", stale)
         if selector is not None and not callable(selector):
             raise ConfigError(f"selector must be callable (model -> dict with 'score'), got {type(selector).__name__}")
         if not isinstance(select_every, int) or select_every < 1:
@@ -171,10 +179,7 @@ class Trainer:
         if self.config.resume and resume_from is None:
             log.warning("--resume: no checkpoint in %s, starting from scratch", self.last_dir)
         if resume_from is not None:
-            state_path = resume_from / TRAINER_STATE_FILE
-            if not state_path.is_file():
-                raise CheckpointError(f"{state_path}: trainer state missing, cannot resume")
-            trainer_state = torch.load(state_path, map_location="cpu", weights_only=False)
+            trainer_state = load_trainer_state(resume_from / TRAINER_STATE_FILE)  # never runs code from it
             model.load_weights(resume_from)
             for k in self.state:
                 self.state[k] = trainer_state.get(k, self.state[k])  # states before selection lack best_*
@@ -230,14 +235,23 @@ class Trainer:
 
     @staticmethod
     def _rng_state() -> dict:
-        return {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state()}
+        """RNG states as plain values and tensors (``trainer_state.pt`` loads with ``weights_only=True``):
+        numpy's MT19937 key as an int64 tensor instead of an ndarray."""
+        name, key, pos, has_gauss, cached = np.random.get_state()
+        numpy_state = {"bit_generator": str(name), "key": torch.from_numpy(np.asarray(key, dtype=np.int64)),
+                       "pos": int(pos), "has_gauss": int(has_gauss), "cached_gaussian": float(cached)}
+        return {"python": random.getstate(), "numpy": numpy_state, "torch": torch.get_rng_state()}
 
     @staticmethod
     def _set_rng_state(state) -> None:
         if not state:
             return
         random.setstate(state["python"])
-        np.random.set_state(state["numpy"])
+        ns = state["numpy"]
+        if isinstance(ns, dict):  # plain format; older states hold np.random.get_state()'s tuple itself
+            key = np.asarray(ns["key"].numpy() if torch.is_tensor(ns["key"]) else ns["key"]).astype(np.uint32)
+            ns = (ns["bit_generator"], key, int(ns["pos"]), int(ns["has_gauss"]), float(ns["cached_gaussian"]))
+        np.random.set_state(ns)
         torch.set_rng_state(state["torch"])
 
     def _loss(self, batch: dict, bank):
@@ -358,7 +372,7 @@ class Trainer:
                 with open(tmp / DATA_CONFIG_FILE, "w", encoding="utf-8") as f:
                     json.dump(data_config(), f, indent=2)
             if with_state:
-                torch.save(
+                save_trainer_state(
                     dict(self.state, optimizer=self.optimizer.state_dict(), scheduler=self.scheduler.state_dict(),
                          rng=self._rng_state()),
                     tmp / TRAINER_STATE_FILE,

@@ -70,28 +70,48 @@ def read_grounding_config(ckpt_dir) -> dict:
     return cfg
 
 
+def check_grounding_files(ckpt_dir) -> dict:
+    """Read the config and open the headers of the checkpoint's safetensors files (cheap): a missing,
+    truncated or corrupt file raises :class:`CheckpointError` naming it, before any backbone is
+    loaded. Returns the config."""
+    from dearllava.models.grounding.position import POSITION_FILE
+    from dearllava.safeio import check_safetensors
+
+    ckpt_dir = resolve_grounding_dir(ckpt_dir)
+    cfg = read_grounding_config(ckpt_dir)
+    check_safetensors(ckpt_dir / "adapter_model.safetensors", what="grounding adapter")
+    if "position_code" in cfg and (ckpt_dir / POSITION_FILE).is_file():
+        check_safetensors(ckpt_dir / POSITION_FILE, what="grounding position code")
+    return cfg
+
+
 def load_grounding_checkpoint(backbone, ckpt_dir, adapter: str = GROUNDING_ADAPTER) -> dict:
     """Load the checkpoint's adapter into the VLMBackbone as ``adapter``; returns its config.json.
 
     Raises :class:`CheckpointError` if the checkpoint's backbone differs from ``backbone.name``.
     """
+    from dearllava.safeio import load_safetensors
+
     ckpt_dir = resolve_grounding_dir(ckpt_dir)
-    cfg = read_grounding_config(ckpt_dir)
+    cfg = check_grounding_files(ckpt_dir)
     want = cfg.get("backbone")
     if want is not None and want != backbone.name:
         raise CheckpointError(f"{ckpt_dir}: grounding adapter trained on backbone {want!r}, not {backbone.name!r}")
     backbone.load_lora(adapter, ckpt_dir)
     if "position_code" in cfg:
-        from safetensors.torch import load_file
-
-        from dearllava.models.grounding.position import POSITION_FILE, PositionCodeConfig, attach_position_code
+        from dearllava.models.grounding.position import (
+            POSITION_FILE,
+            PositionCodeConfig,
+            attach_position_code,
+        )
 
         path = ckpt_dir / POSITION_FILE
         if not path.is_file():
             raise CheckpointError(f"{ckpt_dir}: config.json names a position code but {POSITION_FILE} is missing")
         module = attach_position_code(backbone, adapter, PositionCodeConfig(**cfg["position_code"]))
         try:
-            module.load_state_dict(load_file(str(path), device=str(next(module.parameters()).device)))
+            module.load_state_dict(load_safetensors(path, device=str(next(module.parameters()).device),
+                                                    what="grounding position code"))
         except RuntimeError as exc:
             raise CheckpointError(f"{path}: does not fit the position code ({exc})") from None
     return cfg

@@ -1,4 +1,6 @@
-"""Held-out grounding metrics: accuracy at IoU >= 0.5 and "not found" precision / recall."""
+"""Held-out grounding metrics: accuracy at IoU >= 0.5 and "not found" precision / recall, overall and
+split by phrasing (``seen`` / ``heldout`` phrasings of a paraphrase split), by query level and by
+world family (``office:900`` -> ``office``)."""
 
 from __future__ import annotations
 
@@ -21,6 +23,10 @@ class GroundingMetrics:
         malformed: generations that were neither a box nor "not found".
         mean_iou: mean IoU over positives (0 for a positive without a box).
         by_level: ``{level: accuracy_iou50}`` over positives of each query level.
+        by_phrasing: ``{"seen" | "heldout": subset}`` where the samples say which (a folder collected
+            with ``--paraphrase-split``): each subset is :func:`subset_metrics` (positives, accuracy,
+            accuracy per level, negatives, "not found" precision and recall). None without tags.
+        by_family: ``{family: subset}`` per world family (the world name before ``:``).
     """
 
     num_samples: int = 0
@@ -35,6 +41,8 @@ class GroundingMetrics:
     mean_iou: float = 0.0
     iou_threshold: float = 0.5
     by_level: dict | None = None
+    by_phrasing: dict | None = None
+    by_family: dict | None = None
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -47,16 +55,79 @@ class GroundingMetrics:
             f"({self.num_negative} negatives), malformed {self.malformed}, overall {self.overall_accuracy:.3f}"
         )
 
+    def split_lines(self) -> list[str]:
+        """One line per phrasing group and per world family (empty when there are none)."""
+        out = []
+        for title, groups in (("phrasing", self.by_phrasing), ("family", self.by_family)):
+            for name, d in (groups or {}).items():
+                lv = ", ".join(f"L{k} {v:.3f}" for k, v in (d.get("by_level") or {}).items())
+                out.append(f"  {title} {name}: acc@IoU>={self.iou_threshold:.1f} {d['accuracy_iou50']:.3f} "
+                           f"({d['correct_positive']}/{d['num_positive']}; {lv}), not-found precision "
+                           f"{d['not_found_precision']:.3f} recall {d['not_found_recall']:.3f} "
+                           f"({d['num_negative']} negatives)")
+        return out
+
 
 def _ratio(a: int, b: int) -> float:
     return float(a) / b if b else 0.0
 
 
+def world_family(world: str | None) -> str:
+    """``"office:900"`` -> ``"office"``; a folder path -> its last part; empty -> ``"unknown"``."""
+    w = str(world or "").strip().rstrip("/")
+    if not w:
+        return "unknown"
+    return w.split(":", 1)[0].rsplit("/", 1)[-1] or "unknown"
+
+
+def subset_metrics(answers, targets, levels, iou_threshold: float = 0.5) -> dict:
+    """The counts and rates of one subset: ``num_positive``, ``correct_positive``, ``accuracy_iou50``,
+    ``by_level``, ``num_negative``, ``not_found_answers``, ``not_found_precision`` (of this subset's
+    "not found" answers, the fraction on negatives), ``not_found_recall``."""
+    pos = neg = good = nf_pred = nf_true = 0
+    per_level: dict = {}
+    for ans, tgt, lvl in zip(answers, targets, levels):
+        said_nf = not ans.found
+        nf_pred += said_nf
+        if tgt is None:
+            neg += 1
+            nf_true += said_nf
+            continue
+        pos += 1
+        ok = ans.found and iou(ans.box, Box(*tgt)) >= iou_threshold
+        good += ok
+        t, g = per_level.get(lvl, (0, 0))
+        per_level[lvl] = (t + 1, g + ok)
+    return {"num_positive": pos, "correct_positive": good, "accuracy_iou50": _ratio(good, pos),
+            "by_level": {str(k): _ratio(g, t) for k, (t, g) in sorted(per_level.items())},
+            "num_negative": neg, "not_found_answers": nf_pred, "not_found_precision": _ratio(nf_true, nf_pred),
+            "not_found_recall": _ratio(nf_true, neg)}
+
+
+def _grouped(keys, answers, targets, levels, iou_threshold) -> dict:
+    out = {}
+    for k in sorted(set(keys)):
+        idx = [i for i, kk in enumerate(keys) if kk == k]
+        out[k] = subset_metrics([answers[i] for i in idx], [targets[i] for i in idx], [levels[i] for i in idx],
+                                iou_threshold)
+    return out
+
+
 def grounding_metrics(answers: list[GroundingAnswer], targets: list[list[float] | None],
-                      levels: list[int] | None = None, iou_threshold: float = 0.5) -> GroundingMetrics:
-    """Compare parsed answers with the true boxes (None = target absent)."""
+                      levels: list[int] | None = None, iou_threshold: float = 0.5,
+                      phrasings: list[str | None] | None = None,
+                      worlds: list[str | None] | None = None) -> GroundingMetrics:
+    """Compare parsed answers with the true boxes (None = target absent).
+
+    ``phrasings``: per sample ``"seen"`` / ``"heldout"`` (None = untagged); when any is tagged,
+    ``by_phrasing`` holds the metrics of each tag (untagged samples count as ``seen``). ``worlds``: per
+    sample world name; ``by_family`` holds the metrics of each world family.
+    """
     if len(answers) != len(targets):
         raise ValueError(f"{len(answers)} answers for {len(targets)} targets")
+    for name, col in (("levels", levels), ("phrasings", phrasings), ("worlds", worlds)):
+        if col is not None and len(col) != len(targets):
+            raise ValueError(f"{len(col)} {name} for {len(targets)} targets")
     levels = levels or [1] * len(targets)
     m = GroundingMetrics(num_samples=len(targets), iou_threshold=iou_threshold)
     ious, nf_pred, nf_true, per_level = [], 0, 0, {}
@@ -81,4 +152,9 @@ def grounding_metrics(answers: list[GroundingAnswer], targets: list[list[float] 
     m.not_found_recall = _ratio(nf_true, m.num_negative)
     m.mean_iou = float(sum(ious) / len(ious)) if ious else 0.0
     m.by_level = {str(k): _ratio(g, t) for k, (t, g) in sorted(per_level.items())}
+    if phrasings is not None and any(p is not None for p in phrasings):
+        keys = [p if p is not None else "seen" for p in phrasings]
+        m.by_phrasing = _grouped(keys, answers, targets, levels, iou_threshold)
+    if worlds is not None:
+        m.by_family = _grouped([world_family(w) for w in worlds], answers, targets, levels, iou_threshold)
     return m

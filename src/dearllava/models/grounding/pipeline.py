@@ -62,16 +62,21 @@ def eval_indices(n: int, limit: int | None) -> list[int]:
 
 def evaluate_grounder(grounder: Grounder, dataset, limit: int | None = None) -> tuple[GroundingMetrics, list[dict]]:
     """Greedy answers on ``dataset`` (all samples, or ``limit`` evenly spaced) -> metrics and records."""
-    answers, targets, levels, records = [], [], [], []
+    answers, targets, levels, phrasing, worlds, records = [], [], [], [], [], []
     for i in eval_indices(len(dataset), limit):
         item = dataset[i]
         ans = grounder.ground(item["rgb"], item["query"])
         answers.append(ans)
         targets.append(item["box"])
         levels.append(int(item.get("level", 1)))
+        sample = item.get("sample")
+        extra = dict(getattr(sample, "extra", None) or {})
+        phrasing.append(extra.get("phrasing") if extra.get("phrasing") in ("seen", "heldout") else None)
+        worlds.append(getattr(sample, "world", "") or "")
         records.append({"index": i, "query": item["query"], "level": levels[-1], "target": item["box"],
+                        "world": worlds[-1], "phrasing": phrasing[-1],
                         "status": ans.status, "box": ans.box.as_list() if ans.box else None, "raw": ans.raw})
-    return grounding_metrics(answers, targets, levels), records
+    return grounding_metrics(answers, targets, levels, phrasings=phrasing, worlds=worlds), records
 
 
 def train_from_folders(train_dirs, val_dirs, out_dir, backbone: str = "tiny",

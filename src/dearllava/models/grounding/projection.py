@@ -122,6 +122,10 @@ class ProjectedGoal:
         rule: the rule that produced the goal: ``"depth_mode"``, ``"centre_window"``, or
             ``"centre_window_fallback"`` (depth mode on a box too small for modes).
         mode_share: depth mode: the chosen mode's pixels / all pixels of the (shrunk) box (None otherwise).
+        half_width_m: half the box's width in metres at ``depth_m`` (``0.5 * box width px * depth_m / fx``):
+            how far to either side of ``pixel`` the target's reference point may lie.
+        depth_spread_m: spread of the depth behind the goal (metres): the 10th..90th percentile range of
+            the chosen mode's pixels (depth mode), ``mode_width_rel * depth_m`` for the centre window.
     """
 
     goal_world: np.ndarray
@@ -131,6 +135,17 @@ class ProjectedGoal:
     num_valid: int
     rule: str = "centre_window"
     mode_share: float | None = None
+    half_width_m: float | None = None
+    depth_spread_m: float | None = None
+
+    @property
+    def uncertainty_m(self) -> float | None:
+        """Radius (metres, ground plane) within which the box and its depth place the target:
+        ``hypot(half_width_m, depth_spread_m / 2)`` (None when either is unknown). The agent rejects a
+        re-grounded goal that jumps farther than this (:class:`dearllava.agent.agent.RegroundConfig`)."""
+        if self.half_width_m is None or self.depth_spread_m is None:
+            return None
+        return float(math.hypot(self.half_width_m, 0.5 * self.depth_spread_m))
 
 
 def _valid(values: np.ndarray, config: ProjectionConfig) -> np.ndarray:
@@ -193,6 +208,7 @@ class DepthMode:
         depth_m: median depth of the mode's pixels (metres).
         num_pixels: pixels in the mode; share: ``num_pixels`` / all pixels of the (shrunk) box.
         num_valid: valid depth pixels in the box; box_pixels: all pixels of the (shrunk) box.
+        depth_lo_m / depth_hi_m: 10th / 90th percentile of the mode's depths (metres).
     """
 
     u: float
@@ -202,6 +218,8 @@ class DepthMode:
     share: float
     num_valid: int
     box_pixels: int
+    depth_lo_m: float | None = None
+    depth_hi_m: float | None = None
 
 
 def shrink_box_px(box_px, shrink: float) -> tuple[float, float, float, float]:
@@ -270,7 +288,8 @@ def box_depth_mode(depth: np.ndarray, box_px, config: ProjectionConfig = Project
     n = int(sel.sum())
     u = float(cols[sel].mean()) + c0
     v = float(rows[sel].mean()) + r0
-    return DepthMode(u, v, float(np.median(d[sel])), n, n / total, n_valid, total)
+    lo, hi = np.percentile(d[sel], [10.0, 90.0])
+    return DepthMode(u, v, float(np.median(d[sel])), n, n / total, n_valid, total, float(lo), float(hi))
 
 
 def _mode_peaks(win: np.ndarray, need: float) -> list[int]:
@@ -301,7 +320,7 @@ def project_box(
     if depth.shape != (camera.height, camera.width):
         raise GroundingError(f"depth shape {depth.shape} does not match the camera ({camera.height}, {camera.width})")
     box_px = box.to_pixels(camera.width, camera.height)
-    rule, share = config.rule, None
+    rule, share, spread = config.rule, None, None
     if rule == "depth_mode":
         c0, c1, r0, r1 = _box_pixel_range(shrink_box_px(box_px, config.box_shrink), camera.width, camera.height)
         if max(c1 - c0, 0) * max(r1 - r0, 0) < config.min_mode_box_px:
@@ -309,10 +328,14 @@ def project_box(
     if rule == "depth_mode":
         m = box_depth_mode(depth, box_px, config)
         u, v, d, n, share = m.u, m.v, m.depth_m, m.num_pixels, m.share
+        spread = m.depth_hi_m - m.depth_lo_m
     else:
         u, v = box.centroid_pixels(camera.width, camera.height)
         d, n = window_median_depth(depth, u, v, config, clip_box_px=box_px)
+        spread = config.mode_width_rel * d
+    half_w = 0.5 * (box_px[2] - box_px[0]) * d / camera.fx
     g_cam = camera.backproject_pixels([u], [v], [d])[0]
     T_world_camera = np.asarray(T_world_base, dtype=np.float64) @ np.asarray(T_base_camera, dtype=np.float64)
     g_world = transform_points(T_world_camera, g_cam[None, :])[0]
-    return ProjectedGoal(np.asarray(g_world, dtype=np.float64), g_cam, (float(u), float(v)), d, n, rule, share)
+    return ProjectedGoal(np.asarray(g_world, dtype=np.float64), g_cam, (float(u), float(v)), d, n, rule, share,
+                         float(half_w), float(spread))

@@ -21,9 +21,14 @@ adapters (``planning`` here, ``grounding`` from the grounding adapter) on the sa
 
 from __future__ import annotations
 
+import functools
 import importlib.util
 import logging
+import os
 import re
+import socket
+import threading
+import urllib.parse
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -93,6 +98,69 @@ def is_tiny_backbone(name_or_path: str) -> bool:
     return (Path(str(name_or_path)) / "tiny_build.json").is_file()
 
 
+_TRUE = {"1", "on", "yes", "true"}
+
+
+def _hub_offline_flag() -> str | None:
+    """The environment variable that puts the Hugging Face hub offline, if one is set."""
+    for var in ("HF_HUB_OFFLINE", "TRANSFORMERS_OFFLINE"):
+        if os.environ.get(var, "").strip().lower() in _TRUE:
+            return var
+    return None
+
+
+def _in_hub_cache(repo_id: str) -> bool:
+    """True if ``repo_id``'s ``config.json`` is in the local Hugging Face cache (no network)."""
+    try:
+        from huggingface_hub import try_to_load_from_cache
+
+        return isinstance(try_to_load_from_cache(repo_id, "config.json"), str)
+    except Exception:  # noqa: BLE001 - invalid repo id, no huggingface_hub: not cached
+        return False
+
+
+@functools.lru_cache(maxsize=4)
+def _hub_reachable(timeout_s: float = 3.0) -> bool:
+    """Whether a TCP connection to the hub's endpoint (``HF_ENDPOINT``) opens within ``timeout_s``
+    (name resolution included: it runs in a thread, so an unresolvable host cannot stall)."""
+    endpoint = os.environ.get("HF_ENDPOINT", "https://huggingface.co")
+    parsed = urllib.parse.urlparse(endpoint)
+    host = parsed.hostname or "huggingface.co"
+    port = parsed.port or (80 if parsed.scheme == "http" else 443)
+    ok: list[bool] = []
+
+    def probe() -> None:
+        try:
+            with socket.create_connection((host, port), timeout=timeout_s):
+                ok.append(True)
+        except OSError:
+            ok.append(False)
+
+    t = threading.Thread(target=probe, daemon=True)
+    t.start()
+    t.join(timeout_s + 0.5)
+    return bool(ok and ok[0])
+
+
+def ensure_backbone_available(name_or_path: str) -> str:
+    """:func:`resolve_backbone`, then, for a hub name that is not in the local cache, fail at once
+    (instead of ~30 s of hub retries) when ``HF_HUB_OFFLINE`` is set or the hub is unreachable,
+    naming the model and how to provide it locally. Returns what ``from_pretrained`` gets."""
+    source = resolve_backbone(name_or_path)
+    if Path(source).exists() or _in_hub_cache(source):
+        return source
+    flag = _hub_offline_flag()
+    if flag is None and _hub_reachable():
+        return source
+    why = f"{flag} is set" if flag else "the Hugging Face hub cannot be reached (no network)"
+    shown = repr(name_or_path) + (f" ({source})" if source != name_or_path else "")
+    raise CheckpointError(
+        f"backbone {shown} is not a local folder nor in the Hugging Face cache, and {why}: download it where "
+        f"there is network (`huggingface-cli download {source} --local-dir DIR`) and pass the folder "
+        f"(--backbone DIR, or \"backbone\": \"DIR\" in the checkpoint's config.json), or fill the cache (HF_HOME)"
+    )
+
+
 def _quantization_config(quantization: str | None, dtype: torch.dtype):
     if quantization is None:
         return None
@@ -135,6 +203,8 @@ def build_backbone(
         ``(model, processor)``: a ``LlavaNextForConditionalGeneration`` (or the model class of
         ``AutoModelForImageTextToText`` for other families) in eval mode, and its ``AutoProcessor``.
     """
+    torch_dtype = resolve_dtype(dtype)
+    source = ensure_backbone_available(name_or_path)  # offline and not cached: fail now, not after retries
     from transformers import (
         AutoConfig,
         AutoModelForImageTextToText,
@@ -142,8 +212,6 @@ def build_backbone(
         LlavaNextForConditionalGeneration,
     )
 
-    torch_dtype = resolve_dtype(dtype)
-    source = resolve_backbone(name_or_path)
     try:
         config = AutoConfig.from_pretrained(source)
     except OSError as exc:
@@ -306,6 +374,9 @@ class VLMBackbone(nn.Module):
             raise CheckpointError(f"no peft adapter at {path} (adapter_config.json missing)")
         if name in self.adapters:
             raise ConfigError(f"adapter {name!r} already exists on this backbone")
+        from dearllava.safeio import check_safetensors
+
+        check_safetensors(path / "adapter_model.safetensors", what=f"LoRA adapter {name!r}")  # one line, not peft's traceback
         was_training = self.model.training
         if self.peft is None:
             object.__setattr__(

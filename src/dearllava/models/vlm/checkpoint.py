@@ -81,9 +81,9 @@ def read_vlm_config(directory: str | Path) -> dict:
 
 
 def _load_module(module, path: Path) -> None:
-    from safetensors.torch import load_file
+    from dearllava.safeio import load_safetensors
 
-    state = load_file(str(path))
+    state = load_safetensors(path, what="VLM planner weights")
     ref = module.state_dict()
     if set(state) != set(ref):
         raise CheckpointError(f"{path}: tensors {sorted(state)} do not match the model's {sorted(ref)}")
@@ -106,14 +106,14 @@ def _check_goal_token(planner, cfg: dict, directory: Path) -> None:
 def load_vlm_weights(planner, directory: str | Path) -> None:
     """Load a checkpoint's adapter, head and goal encoder into an existing ``planner`` (same config)."""
     from peft import set_peft_model_state_dict
-    from safetensors.torch import load_file
 
     from dearllava.models.vlm.planner import PLANNING_ADAPTER
+    from dearllava.safeio import load_safetensors
 
     d = Path(directory)
     cfg = read_vlm_config(d)
     _check_goal_token(planner, cfg, d)
-    state = load_file(str(d / ADAPTER_DIR / "adapter_model.safetensors"))
+    state = load_safetensors(d / ADAPTER_DIR / "adapter_model.safetensors", what="LoRA adapter")
     result = set_peft_model_state_dict(planner.backbone.peft, state, adapter_name=PLANNING_ADAPTER)
     unexpected = getattr(result, "unexpected_keys", [])
     if unexpected:
@@ -131,12 +131,16 @@ def load_vlm_planner(directory: str | Path, device: str | torch.device = "cpu", 
     Registered as the ``vlm`` loader of :func:`dearllava.models.registry.load_planner`.
     """
     from dearllava.models.vlm.planner import PLANNING_ADAPTER, VLMPlanner, VLMPlannerConfig
+    from dearllava.safeio import check_safetensors
 
     d = Path(directory)
     cfg = read_vlm_config(d)
     config = VLMPlannerConfig.from_dict(cfg["config"])
     device = torch.device(device)
     device_map = {"": device} if device.type == "cuda" else None
+    for name in (HEAD_FILE, GOAL_FILE):  # a corrupt file fails before the backbone is loaded
+        check_safetensors(d / name, what="VLM planner weights")
+    check_safetensors(d / ADAPTER_DIR / "adapter_model.safetensors", what="LoRA adapter")
     planner = VLMPlanner(config, backbone=backbone, new_adapter=False, device_map=device_map)
     _check_goal_token(planner, cfg, d)
     planner.backbone.load_lora(PLANNING_ADAPTER, d / ADAPTER_DIR)

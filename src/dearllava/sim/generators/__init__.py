@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from dearllava.errors import WorldError
+from dearllava.errors import WorldError, echo
 from dearllava.sim.world import World
 
 GENERATORS: dict[str, Callable[[int], World]] = {}
@@ -35,10 +35,10 @@ def parse_spec(spec: str, seed: int | None = None) -> tuple[str, int]:
     if s:
         try:
             seed_from_spec = int(s)
-        except ValueError as exc:
-            raise WorldError(f"bad world spec {spec!r}: seed must be an integer (NAME:SEED)") from exc
+        except ValueError:
+            raise WorldError(f"bad world spec {echo(spec)}: seed must be an integer (NAME:SEED)") from None
         if seed is not None and seed != seed_from_spec:
-            raise WorldError(f"world spec {spec!r} conflicts with seed {seed}")
+            raise WorldError(f"world spec {echo(spec)} conflicts with seed {seed}")
         seed = seed_from_spec
     return name, int(seed or 0)
 
@@ -48,7 +48,7 @@ def build_world(spec: str, seed: int | None = None) -> World:
     _load()
     name, seed = parse_spec(spec, seed)
     if name not in GENERATORS:
-        raise WorldError(f"unknown world family {name!r}; known: {', '.join(sorted(GENERATORS))}")
+        raise WorldError(f"unknown world family {echo(name)}; known: {', '.join(sorted(GENERATORS))}")
     world = GENERATORS[name](seed)
     world.name = f"{name}:{seed}"
     world.meta.update({"family": name, "seed": seed})

@@ -1,0 +1,129 @@
+"""End to end over real Zenoh sessions on 127.0.0.1 (peer mode, a free port): the simulator publishes its
+sensor stream as ROS 2 CDR messages in rmw_zenoh's format (this process, a thread); ``dearllava robot run``
+(a second process, the shipped tiny checkpoints) grounds the query sent on the query topic and drives the
+simulated Hunter SE through ``/cmd_vel`` alone to its goal; SIGTERM then makes it publish a zero command
+and exit.
+
+The trial is the demo's (campus:1007, "injured person", entity 23), where the shipped adapters ground the
+right person and plan collision-free. About 20-30 s on 2 CPU cores.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+pytest.importorskip("zenoh")
+pytest.importorskip("rosbags")
+pytest.importorskip("xxhash")
+
+from dearllava.cli.demo import DEMO_QUERY, DEMO_START, DEMO_TARGET, DEMO_WORLD
+from dearllava.robot import rmw_zenoh as rz
+from dearllava.robot import ros_messages as rm
+from dearllava.robot.config import DEFAULT_CONFIG_YAML, RobotRunConfig
+from dearllava.robot.simbridge import SimRobotBridge, target_position
+from dearllava.robot.zenoh_node import ZenohNode, ZenohSessionConfig, open_session, wait_for_tokens
+
+from .helpers import free_port
+
+TIMEOUT_S = 60.0
+
+
+@pytest.mark.slow
+def test_agent_drives_the_simulated_hunter_to_the_goal_through_zenoh(tmp_path):
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    cfg_text = DEFAULT_CONFIG_YAML.replace("domain_id: 0 ", "domain_id: 42 ").replace("torch_threads: null",
+                                                                                     "torch_threads: 1")
+    cfg_path = tmp_path / "robot.yaml"
+    cfg_path.write_text(cfg_text)
+    cfg = RobotRunConfig.from_yaml(cfg_path)
+    assert cfg.ros.domain_id == 42
+
+    session = open_session(ZenohSessionConfig(connect=(), listen=(endpoint,), mode="peer"))
+    bridge = SimRobotBridge(cfg, DEMO_WORLD, DEMO_START, session)
+    test_node = ZenohNode("e2e_test", session, domain_id=42, own_session=False)
+    query_pub = test_node.create_publisher(cfg.topics.query.name, rm.STRING, cfg.topics.query.qos)
+    statuses, cmds = [], []
+    lock = threading.Lock()
+
+    def on_status(msg, info):
+        with lock:
+            statuses.append(json.loads(msg.data))
+
+    def on_cmd(msg, info):
+        with lock:
+            cmds.append((rm.twist_values(msg), info.attachment, info.key))
+
+    test_node.create_subscription(cfg.topics.status.name, rm.STRING, on_status)
+    test_node.create_subscription(cfg.topics.cmd_vel.name, rm.TWIST, on_cmd)
+    bridge.start()
+
+    env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen([sys.executable, "-m", "dearllava.cli.main", "robot", "run", "--zenoh", endpoint,
+                             "--config", str(cfg_path)], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True)
+    out = ""
+    try:
+        # the agent's node announces its subscriptions: wait for the query subscription's token
+        query_key = rz.mangle(cfg.topics.query.name)
+        tokens = wait_for_tokens(session, "@ros2_lv/42/**",
+                                 lambda ts: any(f"/MS/%/%/dearllava_agent/{query_key}/" in t for t in ts), 40.0)
+        agent_tokens = [t for t in tokens if "/dearllava_agent" in t]
+        assert any(f"/MS/%/%/dearllava_agent/{query_key}/" in t for t in agent_tokens), (tokens, proc.poll())
+        node_tok = [rz.parse_token(t) for t in agent_tokens if "/NN/" in t]
+        assert node_tok and node_tok[0].node_name == "dearllava_agent"
+        cmd_tok = next(t for t in agent_tokens if "/MP/" in t and rz.mangle(cfg.topics.cmd_vel.name) + "/" in t)
+        assert rz.parse_token(cmd_tok).qos == cfg.topics.cmd_vel.qos.keyexpr()
+
+        query_pub.publish(test_node.codec.string(DEMO_QUERY))
+        deadline = time.time() + TIMEOUT_S
+        final = None
+        while time.time() < deadline and proc.poll() is None:
+            with lock:
+                final = next((s for s in statuses if s["phase"] == "stopped"), None)
+            if final is not None or bridge.state.collided:
+                break
+            time.sleep(0.2)
+        assert final is not None, (statuses[-1:] if statuses else None, bridge.state)
+        assert final["reason"] == "success", final
+        assert not bridge.state.collided
+        goal = np.asarray(final["goal_odom"][:2])
+        pose = bridge.state.pose
+        assert math.hypot(pose.x - goal[0], pose.y - goal[1]) <= cfg.runtime.success_radius + 0.1
+        assert bridge.state.driven_m > 1.0 and bridge.state.commands > 20  # it drove there on /cmd_vel
+        # the goal is the person the query names (the grounding found the right one)
+        assert np.hypot(*(goal - target_position(DEMO_WORLD, DEMO_TARGET))) < 1.5
+        # every command carried rmw_zenoh's attachment: increasing sequence numbers, the publisher's gid
+        with lock:
+            atts = [a for _, a, _ in cmds]
+        assert atts and all(a is not None for a in atts)
+        seqs = [a.sequence_number for a in atts]
+        assert seqs == sorted(seqs) and all(a.gid == rz.gid(cmd_tok) for a in atts)
+        assert cmds[0][2] == rz.topic_key(42, cfg.topics.cmd_vel.name, rm.TWIST)
+
+        n_before = len(cmds)
+        proc.send_signal(signal.SIGTERM)
+        out, _ = proc.communicate(timeout=20)
+        assert proc.returncode == 0, out
+        time.sleep(0.3)
+        with lock:
+            after = [c for c, _, _ in cmds[n_before:]]
+        assert after and after[-1] == (0.0, 0.0), out
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            out += proc.communicate()[0] or ""
+        bridge.close()
+        test_node.close()
+        session.close()
+    assert "zero" in out
