@@ -64,8 +64,8 @@ class DepthSteerPlanner:
 
 def _steppers(env, episodes, planner, config=CONFIG):
     obs = ObservationSource(env, config)
-    return [(i, (lambda e=e: EpisodeStepper(env, e.start, e.goal, planner, PointRobotConfig(), config,
-                                             observations=obs, seed=i)))
+    return [(i, (lambda e=e, i=i: EpisodeStepper(env, e.start, e.goal, planner, PointRobotConfig(), config,
+                                                  observations=obs, seed=i)))
             for i, e in enumerate(episodes)]
 
 
@@ -161,7 +161,7 @@ def test_batch_size_must_be_positive():
 def test_runner_batch_episodes_writes_the_sequential_records(tmp_path, small_scenario):
     keys = ("key", "reason", "message", "spl", "driven_m", "num_plans", "time_s", "final_pose", "driven_path",
             "plans", "fear_max")
-    opts = dict(episode=CONFIG)
+    opts = {"episode": CONFIG}
     one = evaluate([small_scenario], DepthSteerPlanner(), tmp_path / "b1", EvalOptions(**opts))
     four = evaluate([small_scenario], DepthSteerPlanner(), tmp_path / "b4", EvalOptions(batch_episodes=4, **opts))
     assert [{k: r[k] for k in keys} for r in four.records["small"]] == \
@@ -208,3 +208,21 @@ def test_torch_planners_batched_closed_loop_identical(small_scenario):
         got = {k: r for k, r, _ in run_batched(_steppers(env, episodes, planner, config), planner, 3)}
         for i, ref in enumerate(seq):
             assert_same_episode(got[i], ref)
+
+
+def test_cli_batch_episodes(tmp_path, capsys):
+    from eval_world_data import small_world
+
+    from dearllava.cli.main import main
+    from dearllava.sim.worldio import export_world
+
+    folder = tmp_path / "small_world"
+    export_world(small_world(), folder)
+    common = ["eval", "--planner", "oracle", "--world", str(folder), "--episodes", "2", "--min-distance", "3",
+              "--max-distance", "8"]
+    assert main(common + ["--batch-episodes", "2", "--out", str(tmp_path / "b")]) == 0  # oracle: one at a time
+    assert "| **all** | 2 |" in capsys.readouterr().out
+    assert main(common + ["--batch-episodes", "0", "--out", str(tmp_path / "z")]) == 2
+    assert "--batch-episodes must be >= 1" in capsys.readouterr().err
+    assert main(common + ["--batch-episodes", "2", "--workers", "2", "--out", str(tmp_path / "w")]) == 2
+    assert "--workers 1" in capsys.readouterr().err

@@ -14,11 +14,13 @@ def test_linear_and_small_conv_are_row_invariant_inside_the_mode():
     torch.manual_seed(0)
     linear = nn.Linear(3072, 1024)
     conv = nn.Conv2d(512, 256, 3)  # PlannerNet decoder's conv2 on a 4 x 8 map
-    x, m = torch.randn(8, 3072), torch.randn(8, 512, 4, 8)
+    score = nn.Linear(128, 1)  # attention-pooling score over a sequence
+    x, m, seq = torch.randn(8, 3072), torch.randn(8, 512, 4, 8), torch.randn(3, 321, 128)
     with torch.no_grad():
         with batch_invariant():
             assert torch.equal(linear(x), _rows(linear, x))
             assert torch.equal(conv(m), _rows(conv, m))
+            assert torch.equal(score(seq), _rows(score, seq))
         one = linear(x[:1])
         with batch_invariant():
             assert torch.equal(linear(x[:1]), one)  # one row: untouched

@@ -89,7 +89,8 @@ def test_plannernet_eval_and_train_resume_with_corrupt_weights(iplanner_env_dir,
 def test_vlm_resume_and_lora_loading_with_corrupt_files(agent_root):
     """The VLM trainer's resume (``load_vlm_weights``) and ``VLMBackbone.load_lora`` name the file."""
     from dearllava.errors import CheckpointError
-    from dearllava.models.vlm.checkpoint import load_vlm_planner, load_vlm_weights
+    from dearllava.models.vlm.checkpoint import load_vlm_weights
+    from dearllava.models.vlm.planner import load_vlm_planner
 
     planner = load_vlm_planner(DEFAULT_CHECKPOINT_ROOT / "planning")
     culprit = agent_root / "planning" / "adapter" / "adapter_model.safetensors"

@@ -61,7 +61,8 @@ def test_pretrain_tiny_backbone_learns_and_saves_a_loadable_backbone(tmp_path, t
     from safetensors.torch import load_file
 
     from dearllava.models.vlm.backbone import VLMBackbone
-    from dearllava.models.vlm.vision_pretrain import VisionPretrainConfig, pretrain_tiny_backbone
+    from dearllava.models.vlm.vision_pretrain import VisionPretrainConfig
+    from dearllava.train.vision_pretrain import pretrain_tiny_backbone
 
     cfg = VisionPretrainConfig(max_seconds=120, max_steps=25, batch_size=8, log_every=0, val_fraction=0.25)
     rec = pretrain_tiny_backbone(["office:1"], tmp_path / "bb", backbone=str(tiny_backbone_dir), views_per_world=12,

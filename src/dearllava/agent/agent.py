@@ -42,9 +42,8 @@ from dearllava.models.grounding.answer import GroundingAnswer
 from dearllava.models.grounding.inference import GenerationConfig, Grounder
 from dearllava.models.grounding.projection import ProjectedGoal, ProjectionConfig, project_box
 from dearllava.models.grounding.prompt import clean_query
+from dearllava.models.vlm.adapters import PLANNING_ADAPTER
 from dearllava.planning import Plan
-
-PLANNING_ADAPTER = "planning"
 
 
 @dataclass(frozen=True)
@@ -268,7 +267,7 @@ class Agent:
         """Load the VLM planner (its backbone built once) and add the grounding adapter to that backbone."""
         from dearllava.models.grounding.checkpoint import check_grounding_files, load_grounding_checkpoint
         from dearllava.models.inference import ModulePlanner
-        from dearllava.models.vlm.checkpoint import load_vlm_planner
+        from dearllava.models.vlm.planner import load_vlm_planner
 
         check_grounding_files(grounding_dir)  # a corrupt adapter fails before the backbone loads
         vlm = load_vlm_planner(planning_dir, device=device)

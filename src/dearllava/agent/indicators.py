@@ -27,25 +27,11 @@ import math
 import numpy as np
 
 from dearllava.models.grounding.answer import Box, iou
-from dearllava.sim.grounding_queries import EntityFacts, normalise_query, queries_for, said_forms
+from dearllava.sim.grounding_queries import resolve_target  # noqa: F401 - re-exported (the query's targets)
 from dearllava.sim.grounding_samples import mask_box
 
 #: Classes never reported as "what the run reached" (every position is above the floor).
 NOT_REACHABLE_CLASSES = ("floor", "ceiling")
-
-
-def resolve_target(world, query: str) -> list:
-    """Entities of ``world`` that ``query`` names: its normalised text (no command such as "go to
-    the", no article) equals one of their generated queries or of those queries' paraphrases
-    ("person seated at the desk": :func:`~dearllava.sim.grounding_queries.said_forms`). Empty when the
-    query is not one the generator can write (indicators then unknown)."""
-    q = normalise_query(query)
-    out = []
-    for e in world.entities:
-        f = EntityFacts.from_entity(e)
-        if any(q in said_forms(spec.text) for spec in queries_for(f)):
-            out.append(e)
-    return out
 
 
 def true_box(instance: np.ndarray, entity_id: int) -> Box | None:
@@ -104,12 +90,17 @@ def trial_indicators(result, targets, success_radius: float = 0.8, match_radius:
 
     Details: ``iou`` and ``goal_error_m`` of the target that satisfied I (else of the target with the
     largest IoU in the first view); ``matched_target`` (its id, or None); ``target_ids``;
-    ``final_goal_distance_m``; ``final_target_distance_m`` (to the nearest target, xy).
+    ``final_goal_distance_m``; ``final_target_distance_m`` (to the nearest target, xy);
+    ``kept_goal_error_m``: distance (3D, as for I) from the goal the run ended with (after any
+    re-grounding) to the nearest target, and ``kept_goal_on_target``: whether it is within
+    ``match_radius`` (I judges the first grounding only; this says whether re-grounding kept the goal
+    on a target).
     """
     targets = _as_targets(targets)
     first = result.groundings[0] if result.groundings else None
     det = {"iou": None, "goal_error_m": None, "matched_target": None, "target_ids": [int(t.id) for t in targets],
-           "final_goal_distance_m": None, "final_target_distance_m": None, "goal_entity": None, "final_entity": None}
+           "final_goal_distance_m": None, "final_target_distance_m": None, "goal_entity": None, "final_entity": None,
+           "kept_goal_error_m": None, "kept_goal_on_target": None}
     I = None
     if targets and first is not None:
         I = False
@@ -142,6 +133,11 @@ def trial_indicators(result, targets, success_radius: float = 0.8, match_radius:
             det["final_goal_distance_m"] = math.hypot(fx - result.goal_world[0], fy - result.goal_world[1])
         R = bool(det["final_goal_distance_m"] is not None and det["final_goal_distance_m"] <= success_radius)
         S = ep.reason != "collision"
+    if targets and result.goal_world is not None:
+        t0 = first.time_s if first is not None else 0.0
+        err = min(float(np.linalg.norm(np.asarray(result.goal_world, dtype=np.float64) - t.position_at(t0)))
+                  for t in targets)
+        det["kept_goal_error_m"], det["kept_goal_on_target"] = err, bool(err <= match_radius)
     if targets and final_xy is not None:
         det["final_target_distance_m"] = min(
             math.hypot(final_xy[0] - p[0], final_xy[1] - p[1]) for p in (t.position_at(t_end) for t in targets))

@@ -90,7 +90,7 @@ def run(args) -> int:
     print(f"SPL {s['spl']:.3f} over {s['episodes']} episodes ({run_.ran} run, {run_.skipped} resumed) "
           f"in {run_.wall_s:.1f} s; results in {args.out}")
     if args.gif:
-        from dearllava.eval.report import episode_gif
+        from dearllava.eval.runner import episode_gif
 
         path = episode_gif(run_, args.gif, args.planner, options, args.out)
         print(f"GIF written to {path}")

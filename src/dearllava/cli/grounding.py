@@ -207,7 +207,7 @@ def _eval(args) -> int:
 
 def _goal_error(args) -> int:
     from dearllava.errors import ConfigError
-    from dearllava.models.grounding.goal_eval import goal_error_eval, goal_error_markdown
+    from dearllava.eval.goal_error import goal_error_eval, goal_error_markdown
     from dearllava.models.grounding.projection import PROJECTION_RULES, ProjectionConfig
 
     names = args.rules or list(PROJECTION_RULES)

@@ -11,8 +11,9 @@ import importlib
 import logging
 import sys
 
-# Subcommand modules, in the order they appear in --help. A module that fails to import (e.g. an
-# optional dependency missing) is reported when its command is used, not at start-up.
+# Subcommand modules, in the order they appear in --help. Each must exist and import without the
+# optional dependencies (a command imports those when it runs and reports a missing one then); an
+# entry that does not exist (a misspelt name) or has no register() fails every start with ImportError.
 SUBCOMMAND_MODULES = [
     "dearllava.cli.demo",
     "dearllava.cli.navigate",
@@ -26,6 +27,7 @@ SUBCOMMAND_MODULES = [
     "dearllava.cli.model",
     "dearllava.cli.results",
     "dearllava.cli.robot",
+    "dearllava.cli.console",
 ]
 
 
@@ -40,9 +42,12 @@ def build_parser() -> argparse.ArgumentParser:
         try:
             module = importlib.import_module(name)
         except ModuleNotFoundError as exc:
-            if exc.name == name:  # module not written (yet): skip quietly
-                continue
+            if exc.name and (name == exc.name or name.startswith(exc.name + ".")):  # the listed module is missing
+                raise ImportError(f"dearllava: subcommand module {name!r} (cli/main.py SUBCOMMAND_MODULES) "
+                                  "does not exist") from exc
             raise
+        if not callable(getattr(module, "register", None)):
+            raise ImportError(f"dearllava: subcommand module {name!r} has no register(subparsers)")
         module.register(sub)
     return parser
 

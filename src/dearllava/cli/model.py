@@ -106,7 +106,8 @@ def run_build_tiny(args: argparse.Namespace) -> int:
 
 
 def run_pretrain_tiny(args: argparse.Namespace) -> int:
-    from dearllava.models.vlm.vision_pretrain import VisionPretrainConfig, pretrain_tiny_backbone
+    from dearllava.models.vlm.vision_pretrain import VisionPretrainConfig
+    from dearllava.train.vision_pretrain import pretrain_tiny_backbone
 
     cfg = VisionPretrainConfig(max_seconds=args.minutes * 60.0, max_steps=args.max_steps, seed=args.seed)
     rec = pretrain_tiny_backbone(args.worlds, args.out, backbone=args.backbone, views_per_world=args.views,

@@ -101,7 +101,8 @@ def run(args) -> int:
     prepare_output_dir(args.out)  # a file in the way fails now, not after the episode was driven
     if args.suite:
         from dearllava.agent.agent import Agent, AgentConfig
-        from dearllava.eval.suites_realworld import run_realworld, table_markdown
+        from dearllava.agent.realworld import run_realworld
+        from dearllava.eval.suites_realworld import table_markdown
 
         planning_dir, grounding_dir = resolve_checkpoints(args.checkpoint)
         agent = Agent.from_checkpoints(planning_dir, grounding_dir, args.device,

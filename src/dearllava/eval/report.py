@@ -180,24 +180,3 @@ def write_episode_gif(env, result, path: str | Path, fps: int = 6) -> Path:
     path = Path(path)
     imageio.mimsave(path, images, duration=1.0 / fps, loop=0)
     return path
-
-
-def episode_gif(run, key: str, planner, options, out_dir: str | Path) -> Path:
-    """Re-run episode ``key`` (``"<scenario>/<index>"``) of an evaluation with rendering and write
-    ``episode_<scenario>_<index>.gif`` into ``out_dir``."""
-    from dearllava.errors import ConfigError
-    from dearllava.eval.episode import run_episode
-    from dearllava.eval.planners import make_planner
-    from dearllava.eval.runner import episode_seed
-
-    name, _, idx = str(key).rpartition("/")
-    prepared = {p.scenario.name: p for p in run.prepared}
-    if name not in prepared or not idx.isdigit() or int(idx) >= len(prepared[name].scenario.episodes):
-        raise ConfigError(f"--gif {key!r}: expected SCENARIO/INDEX with scenario in {sorted(prepared)}")
-    p, i = prepared[name], int(idx)
-    ep = p.scenario.episodes[i]
-    plan = make_planner(planner, options.device) if isinstance(planner, str) else planner
-    result = run_episode(p.env, ep.start, ep.goal, plan, run.robot, options.episode, shortest_m=p.shortest[i],
-                         seed=episode_seed(f"{name}/{i}"), record_frames=True)
-    safe = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in name)
-    return write_episode_gif(p.env, result, Path(out_dir) / f"episode_{safe}_{i}.gif")

@@ -414,3 +414,23 @@ def evaluate(scenarios: list[Scenario], planner, out_dir: str | os.PathLike,
                   time.perf_counter() - tic)
     write_report(run)
     return run
+
+
+def episode_gif(run, key: str, planner, options, out_dir: str | Path) -> Path:
+    """Re-run episode ``key`` (``"<scenario>/<index>"``) of an evaluation ``run`` (:func:`evaluate`'s
+    result) with rendering, same seed, and write ``episode_<scenario>_<index>.gif`` into ``out_dir``
+    (:func:`dearllava.eval.report.write_episode_gif`)."""
+    from dearllava.eval.planners import make_planner
+    from dearllava.eval.report import write_episode_gif
+
+    name, _, idx = str(key).rpartition("/")
+    prepared = {p.scenario.name: p for p in run.prepared}
+    if name not in prepared or not idx.isdigit() or int(idx) >= len(prepared[name].scenario.episodes):
+        raise ConfigError(f"--gif {key!r}: expected SCENARIO/INDEX with scenario in {sorted(prepared)}")
+    p, i = prepared[name], int(idx)
+    ep = p.scenario.episodes[i]
+    plan = make_planner(planner, options.device) if isinstance(planner, str) else planner
+    result = run_episode(p.env, ep.start, ep.goal, plan, run.robot, options.episode, shortest_m=p.shortest[i],
+                         seed=episode_seed(f"{name}/{i}"), record_frames=True)
+    safe = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in name)
+    return write_episode_gif(p.env, result, Path(out_dir) / f"episode_{safe}_{i}.gif")

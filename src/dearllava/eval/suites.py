@@ -18,62 +18,44 @@ office/campus seeds from 1000 on), and above the seeds the training recipes coll
 (``scripts/reproduce_cpu.sh``: 1-3; grounding validation: 900). **Do not collect training data from
 seeds 950-999**, or the selection is no longer made on unseen worlds.
 
-Add a suite with :func:`register_suite` (e.g. a ``realworld`` suite from recorded scenario files).
+Suite ``realworld`` (:mod:`dearllava.eval.suites_realworld`, registered here by name and imported on
+first use): the paper's real-world trials as scenarios; the agent runs them with
+:func:`dearllava.agent.realworld.run_realworld`.
+
+Add a suite with :func:`register_suite` (a factory, or a lazy ``"module:function"`` string).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 
-from dearllava.errors import ConfigError
 from dearllava.eval.scenario import Scenario
-
-EVAL_SEED_MIN = 1000
-"""World seeds from here on are reserved for evaluation (training collection uses seeds below it)."""
-
-SELECTION_SEEDS = range(950, 1000)
-"""World seeds reserved for the closed-loop model-selection suite ``val`` (never collected for training,
-never used by an evaluation suite)."""
+from dearllava.eval.seeds import EVAL_SEED_MIN, SELECTION_SEEDS  # noqa: F401 - re-exported
+from dearllava.lazy import resolve_registered
 
 SuiteFactory = Callable[[], list[Scenario]]
 
-SUITES: dict[str, SuiteFactory] = {}
+#: name -> factory, or a lazy ``"module:function"`` string imported on first use (so that a suite
+#: module may import this one's neighbours without a cycle, and importing this module stays cheap).
+SUITES: dict[str, SuiteFactory | str] = {
+    "realworld": "dearllava.eval.suites_realworld:realworld_suite",
+}
 
 
-def register_suite(name: str, factory: SuiteFactory) -> None:
-    """Make ``--scenario NAME`` resolve to ``factory()`` (a list of :class:`Scenario`)."""
+def register_suite(name: str, factory: SuiteFactory | str) -> None:
+    """Make ``--scenario NAME`` resolve to ``factory()`` (a list of :class:`Scenario`); ``factory`` may
+    be a ``"module:function"`` string."""
     SUITES[name] = factory
 
 
-# Modules that register further suites when imported (loaded on first lookup, so that importing this
-# module stays cheap and circular imports are avoided).
-SUITE_MODULES: list[str] = ["dearllava.eval.suites_realworld"]
-
-
-def _load_suite_modules() -> None:
-    import importlib
-
-    while SUITE_MODULES:
-        name = SUITE_MODULES.pop(0)
-        try:
-            importlib.import_module(name)
-        except ModuleNotFoundError as exc:
-            if exc.name != name:
-                raise
-
-
 def suite_names() -> list[str]:
-    """Names of all registered suites (after loading :data:`SUITE_MODULES`)."""
-    _load_suite_modules()
+    """Names of all registered suites."""
     return sorted(SUITES)
 
 
 def get_suite(name: str) -> list[Scenario]:
     """Scenarios of a registered suite."""
-    _load_suite_modules()
-    if name not in SUITES:
-        raise ConfigError(f"unknown evaluation suite {name!r} (known: {', '.join(sorted(SUITES))})")
-    return SUITES[name]()
+    return resolve_registered(SUITES, name, what="evaluation suite")()
 
 
 PAPER_WORLDS: tuple[tuple[str, int], ...] = (("indoor", 1000), ("indoor", 1001), ("forest", 1000), ("forest", 1001))

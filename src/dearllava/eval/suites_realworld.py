@@ -9,25 +9,25 @@ World seeds are >= 1000 (reserved for evaluation, see :mod:`dearllava.eval.suite
 is a free pose (footprint clear of obstacles and people) from which the target is clearly visible
 in the robot camera (:func:`start_facing`), 2.5-8 m away.
 
-:func:`realworld_trials` lists the trials; :func:`realworld_suite` (registered as ``realworld``)
-turns them into plain :class:`~dearllava.eval.scenario.Scenario` objects whose goal is the target's
-true position (for planner-only runs with ``dearllava eval``); :func:`run_realworld` runs the
-two-phase :class:`dearllava.agent.Agent` on them and writes the table (raw counts, Markdown + JSON).
-``I`` is judged against every entity the trial's query describes (:mod:`dearllava.agent.indicators`).
+:func:`realworld_trials` lists the trials; :func:`realworld_suite` (registered as ``realworld`` in
+:mod:`dearllava.eval.suites`) turns them into plain :class:`~dearllava.eval.scenario.Scenario` objects
+whose goal is the target's true position (for planner-only runs with ``dearllava eval``);
+:func:`summary_table` / :func:`table_markdown` make the I/R/S/SR table. The agent's run of the trials
+is :func:`dearllava.agent.realworld.run_realworld` (``dearllava navigate --suite realworld``): ``I`` is
+judged against every entity the trial's query describes (:mod:`dearllava.agent.indicators`). This
+module never imports the agent (imports run agent -> eval).
 """
 
 from __future__ import annotations
 
-import json
 import logging
 from dataclasses import asdict, dataclass
-from pathlib import Path
 
 import numpy as np
 
 from dearllava.errors import WorldError
 from dearllava.eval.scenario import EpisodeSpec, Scenario
-from dearllava.eval.suites import EVAL_SEED_MIN, register_suite
+from dearllava.eval.seeds import EVAL_SEED_MIN
 
 log = logging.getLogger(__name__)
 
@@ -90,7 +90,7 @@ def start_facing(env, target, seed: int, min_distance: float = 2.5, max_distance
 
 
 def _targets(world, case: UseCase) -> list:
-    from dearllava.agent.indicators import resolve_target
+    from dearllava.sim.grounding_queries import resolve_target
 
     return resolve_target(world, case.query)
 
@@ -149,9 +149,6 @@ def realworld_suite() -> list[Scenario]:
     return list(by_key.values())
 
 
-register_suite("realworld", realworld_suite)
-
-
 def summary_table(rows: list[dict]) -> dict:
     """Per use case raw counts of I, R, S, SR plus the total row (SR also as a rate)."""
     table = {}
@@ -176,40 +173,3 @@ def table_markdown(summary: dict, title: str = "Real-world-style trials in simul
                    "of it), R: stopped within 0.8 m of the goal, S: no footprint contact with obstacles or people, "
                    "SR = I and R and S.")]
     return "\n".join(lines) + "\n"
-
-
-def run_realworld(agent, out_dir, trials: list[RealWorldTrial] | None = None, traces: bool = False,
-                  image_scale: float = 0.5) -> dict:
-    """Run the agent on every trial; write ``realworld.json`` (per trial + table) and ``realworld.md``."""
-    from dearllava.agent.indicators import resolve_target, trial_indicators
-    from dearllava.eval.episode import EpisodeConfig
-    from dearllava.eval.evalworld import EvalWorld, open_world
-    from dearllava.sim.robot import HunterSEConfig
-
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    trials = trials if trials is not None else realworld_trials()
-    rows, envs = [], {}
-    for i, tr in enumerate(trials):
-        if tr.world not in envs:
-            envs[tr.world] = EvalWorld(open_world(tr.world), spec=tr.world)
-        env = envs[tr.world]
-        # I counts any entity the query describes (two people at two desks: either); the trial's own
-        # target only chose the start. A query the generator cannot write falls back to that target.
-        targets = resolve_target(env.world, tr.query) or [env.world.entity(tr.target_id)]
-        res = agent.run(env, tr.start, tr.query, HunterSEConfig(), EpisodeConfig(image_scale=image_scale), seed=i,
-                        record_frames=traces)
-        ind = trial_indicators(res, targets, world=env.world)
-        rows.append({**tr.to_json(), **ind, "reason": res.status, "message": res.message,
-                     "regroundings": [{k: g.to_dict()[k] for k in ("trigger", "status", "decision", "remaining_m",
-                                                                  "jump_m", "gate_radius_m", "goal_uncertainty_m")}
-                                      for g in res.groundings[1:]]})
-        log.info("trial %d %s %s: %s", i, tr.world, tr.query, {k: ind[k] for k in ("I", "R", "S", "SR")})
-        if traces:
-            from dearllava.agent.trace import write_trace
-
-            write_trace(res, env, out / f"trial_{i:02d}", ind, targets, tr.start)
-    summary = summary_table(rows)
-    (out / "realworld.json").write_text(json.dumps({"summary": summary, "trials": rows}, indent=1, default=float) + "\n")
-    (out / "realworld.md").write_text(table_markdown(summary))
-    return summary

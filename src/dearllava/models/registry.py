@@ -23,7 +23,7 @@ Loader = Callable[[Path, str | torch.device], nn.Module]
 
 PLANNER_LOADERS: dict[str, str | Loader] = {
     "iplanner": "dearllava.models.plannernet:load_plannernet",
-    "vlm": "dearllava.models.vlm.checkpoint:load_vlm_planner",
+    "vlm": "dearllava.models.vlm.planner:load_vlm_planner",
 }
 
 

@@ -331,6 +331,12 @@ class AgentRuntime:
     def goal_odom(self) -> np.ndarray | None:
         return None if self._goal_odom is None else self._goal_odom.copy()
 
+    def latest_inputs(self) -> tuple[RgbImage | None, DepthImage | None, OdometryPose | None]:
+        """The newest RGB image, depth image and odometry received (None: none yet), as they arrived
+        (depth not sanitised). For displays such as the browser console; any thread, never blocks the tick."""
+        with self._lock:
+            return self._rgb, self._depth, self._odom.latest
+
     def note_latency(self, name: str, seconds: float) -> None:
         """Record a transport latency (``decode_depth``, ``encode_path``, ...) for the status record (any thread)."""
         with self._lock:

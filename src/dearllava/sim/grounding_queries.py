@@ -477,3 +477,17 @@ def said_forms(text: str) -> frozenset[str]:
     """The normalised forms (:func:`normalise_query`) of a canonical query text and of its one-group
     rewrites: what a user may type for it (a command template is stripped by the normalisation)."""
     return frozenset(normalise_query(ph.text) for ph in [Phrasing(text)] + _rewrites(text))
+
+
+def resolve_target(world, query: str) -> list:
+    """Entities of ``world`` that ``query`` names: its normalised text (no command such as "go to
+    the", no article) equals one of their generated queries or of those queries' paraphrases
+    ("person seated at the desk": :func:`said_forms`). Empty when the query is not one the generator
+    can write (the agent's indicators are then unknown)."""
+    q = normalise_query(query)
+    out = []
+    for e in world.entities:
+        f = EntityFacts.from_entity(e)
+        if any(q in said_forms(spec.text) for spec in queries_for(f)):
+            out.append(e)
+    return out

@@ -4,7 +4,8 @@ A real VLM's vision encoder arrives pretrained: its patch features already say *
 The shipped tiny backbone is random, so its patch features say almost nothing; this module gives
 the simulator's answer to that: views of a world with, for every pixel, the index of the object's
 class (people split by pose: standing, sitting, lying, walking) and of its named colour.
-:mod:`dearllava.models.vlm.vision_pretrain` samples these maps at the vision tokens' centres.
+:class:`SemanticViewSet` is the labelled view set of some built-in worlds that
+:mod:`dearllava.models.vlm.vision_pretrain` samples at the vision tokens' centres.
 
 Views are drawn like the grounding samples' (:class:`dearllava.sim.grounding_samples.ViewSampler`:
 a robot pose in free space that sees a chosen entity clearly, people weighted up), so the label
@@ -15,7 +16,7 @@ are ``T_world_base`` (world frame, metres).
 from __future__ import annotations
 
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -100,3 +101,36 @@ def semantic_views(world, camera, n_views: int, rng: np.random.Generator, person
                              f"the entity ids 0..{len(cls_of) - 1}")
         yield SemanticView(frame.rgb.copy(), cls_of[inst], col_of[inst], T, t)
         made += 1
+
+
+@dataclass
+class SemanticViewSet:
+    """``views_per_world`` labelled views (:func:`semantic_views`) of each built-in world in ``worlds``
+    (``"office:1"``, ...), rendered with the grounding samples' camera at ``image_hw`` (H, W) and drawn
+    with ``np.random.default_rng(seed)`` (one generator across the worlds, in order). Rendered anew
+    at every iteration (deterministic); ``len()`` views; labels index :data:`SEMANTIC_CLASSES` /
+    :data:`SEMANTIC_COLOURS` (``.classes`` / ``.colours``)."""
+
+    worlds: list[str]
+    views_per_world: int = 200
+    image_hw: tuple[int, int] = (180, 320)
+    seed: int = 0
+    classes: tuple[str, ...] = field(default=SEMANTIC_CLASSES, repr=False)
+    colours: tuple[str, ...] = field(default=SEMANTIC_COLOURS, repr=False)
+
+    def __len__(self) -> int:
+        return len(self.worlds) * self.views_per_world
+
+    def __iter__(self) -> Iterator[SemanticView]:
+        from dearllava.sim.generators import build_world
+        from dearllava.sim.grounding_samples import GroundingCollectConfig
+
+        h, w = self.image_hw
+        camera = GroundingCollectConfig(width=w, height=h).camera()
+        rng = np.random.default_rng(self.seed)
+        for spec in self.worlds:
+            yield from semantic_views(build_world(spec), camera, self.views_per_world, rng)
+
+    def describe(self) -> dict:
+        """``worlds``, ``views_per_world``, ``image_hw`` (for the pretraining record)."""
+        return {"worlds": list(self.worlds), "views_per_world": self.views_per_world, "image_hw": list(self.image_hw)}

@@ -3,7 +3,8 @@
 * :mod:`.answer`: the answer text format (``"[x1, y1, x2, y2]"`` or ``"not found"``) and a parser
   that never raises.
 * :mod:`.projection`: box + depth -> goal in the world frame (rules ``depth_mode``, the default, and
-  ``centre_window``); :mod:`.goal_eval`: their goal error on re-rendered held-out views.
+  ``centre_window``); their goal error on re-rendered held-out views is :mod:`dearllava.eval.goal_error`
+  (it renders with the simulator, which models never import).
 * :mod:`.prompt`: prompt = the user's query in the LLaVA conversation format; labels on the answer only.
 * :mod:`.adapter`: :class:`GroundingAdapterConfig`, :func:`add_grounding_adapter` (peft LoRA next to ``planning``).
 * :mod:`.train`: :func:`train_grounding` (answer-token cross-entropy).

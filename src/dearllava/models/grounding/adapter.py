@@ -45,8 +45,7 @@ import re
 from dataclasses import asdict, dataclass
 
 from dearllava.errors import ConfigError
-
-GROUNDING_ADAPTER = "grounding"
+from dearllava.models.vlm.adapters import GROUNDING_ADAPTER
 
 #: Short names of vision-tower LoRA targets -> module paths inside a CLIP encoder layer.
 VISION_TARGET_NAMES: dict[str, str] = {

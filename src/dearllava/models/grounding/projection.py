@@ -28,7 +28,7 @@ then ends with status ``no_valid_depth``) or ``"no_depth_mode"`` (valid depth, b
 ``min_mode_share`` of the box: the agent reports ``not_found``). Never a goal at the origin.
 
 Which rule is better was measured on held-out renders (``dearllava grounding goal-error``,
-:mod:`dearllava.models.grounding.goal_eval`; figures in docs/grounding.md): the depth mode.
+:mod:`dearllava.eval.goal_error`; figures in docs/grounding.md): the depth mode.
 """
 
 from __future__ import annotations

@@ -10,7 +10,9 @@ Folder layout (``save_vlm_checkpoint``)::
     head.safetensors         trajectory head
     goal.safetensors         <goal> token embedding (+ goal projection for goal_encoding=embedding)
 
-Loading (:func:`load_vlm_planner`) = base backbone from its name + ``<goal>`` token + adapter + head.
+Loading (:func:`dearllava.models.vlm.planner.load_vlm_planner`) = base backbone from its name + ``<goal>``
+token + adapter + head. This module holds the folder format only and never imports the planner
+(the planner imports it).
 A tiny checkpoint is ~3 MB (mostly the head); a 7B one ~70 MB (12.6 M LoRA + 4.9 M head parameters in float32).
 """
 
@@ -22,6 +24,7 @@ from pathlib import Path
 import torch
 
 from dearllava.errors import CheckpointError
+from dearllava.models.vlm.adapters import PLANNING_ADAPTER
 
 FORMAT_VERSION = 1
 ADAPTER_DIR = "adapter"
@@ -37,7 +40,6 @@ def save_vlm_checkpoint(planner, directory: str | Path) -> Path:
     """Write ``planner``'s trained parts into ``directory`` (created); returns it."""
     from safetensors.torch import save_file
 
-    from dearllava.models.vlm.planner import PLANNING_ADAPTER
     from dearllava.models.vlm.prompt import GOAL_TOKEN
 
     out = Path(directory)
@@ -107,7 +109,6 @@ def load_vlm_weights(planner, directory: str | Path) -> None:
     """Load a checkpoint's adapter, head and goal encoder into an existing ``planner`` (same config)."""
     from peft import set_peft_model_state_dict
 
-    from dearllava.models.vlm.planner import PLANNING_ADAPTER
     from dearllava.safeio import load_safetensors
 
     d = Path(directory)
@@ -122,29 +123,22 @@ def load_vlm_weights(planner, directory: str | Path) -> None:
     _load_module(planner.goal_encoder, d / GOAL_FILE)
 
 
-def load_vlm_planner(directory: str | Path, device: str | torch.device = "cpu", backbone=None):
-    """Rebuild a :class:`~dearllava.models.vlm.planner.VLMPlanner` from a checkpoint folder.
-
-    The base backbone is loaded by the name in ``config.json`` (``"tiny"`` from package data), then
-    the saved ``planning`` adapter, the head and the goal encoder. ``backbone``: an existing
-    :class:`~dearllava.models.vlm.backbone.VLMBackbone` to add the adapter to (shared with grounding).
-    Registered as the ``vlm`` loader of :func:`dearllava.models.registry.load_planner`.
-    """
-    from dearllava.models.vlm.planner import PLANNING_ADAPTER, VLMPlanner, VLMPlannerConfig
+def check_vlm_files(directory: str | Path) -> None:
+    """Check the checkpoint's safetensors files (missing, truncated, corrupt -> ``CheckpointError``
+    naming the file) without loading them: a bad file fails before the backbone is loaded."""
     from dearllava.safeio import check_safetensors
 
     d = Path(directory)
-    cfg = read_vlm_config(d)
-    config = VLMPlannerConfig.from_dict(cfg["config"])
-    device = torch.device(device)
-    device_map = {"": device} if device.type == "cuda" else None
-    for name in (HEAD_FILE, GOAL_FILE):  # a corrupt file fails before the backbone is loaded
+    for name in (HEAD_FILE, GOAL_FILE):
         check_safetensors(d / name, what="VLM planner weights")
     check_safetensors(d / ADAPTER_DIR / "adapter_model.safetensors", what="LoRA adapter")
-    planner = VLMPlanner(config, backbone=backbone, new_adapter=False, device_map=device_map)
+
+
+def load_vlm_parts(planner, directory: str | Path, cfg: dict) -> None:
+    """Load a checkpoint's saved ``planning`` adapter (as a new adapter of ``planner.backbone``), head
+    and goal encoder into a planner built with ``new_adapter=False`` from ``cfg`` (its config.json)."""
+    d = Path(directory)
     _check_goal_token(planner, cfg, d)
     planner.backbone.load_lora(PLANNING_ADAPTER, d / ADAPTER_DIR)
     _load_module(planner.head, d / HEAD_FILE)
     _load_module(planner.goal_encoder, d / GOAL_FILE)
-    planner.to(device)
-    return planner.eval()

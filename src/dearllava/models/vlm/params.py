@@ -120,10 +120,10 @@ def meta_parameter_counts(
     from peft import get_peft_model
     from transformers import LlavaNextForConditionalGeneration
 
+    from dearllava.models.vlm.adapters import PLANNING_ADAPTER
     from dearllava.models.vlm.backbone import LoraSpec
     from dearllava.models.vlm.goal import GoalEncoder
     from dearllava.models.vlm.head import HeadConfig, TrajectoryHead
-    from dearllava.models.vlm.planner import PLANNING_ADAPTER
 
     with init_empty_weights():
         model = LlavaNextForConditionalGeneration(model_config)

@@ -12,7 +12,7 @@
 5. keypoints -> :func:`dearllava.geometry.spline.spline_trajectory` -> ``trajectory [B, M, 3]``.
 
 Only the LoRA weights, the head and the goal encoder are trainable; see :mod:`.checkpoint` for
-what is saved.
+what is saved; :func:`load_vlm_planner` rebuilds a planner from a checkpoint folder.
 """
 
 from __future__ import annotations
@@ -29,15 +29,21 @@ from torch import nn
 
 from dearllava.errors import ConfigError
 from dearllava.models.outputs import PlannerOutput
+from dearllava.models.vlm.adapters import PLANNING_ADAPTER
 from dearllava.models.vlm.backbone import LoraSpec, VLMBackbone, resolve_dtype
+from dearllava.models.vlm.checkpoint import (
+    check_vlm_files,
+    load_vlm_parts,
+    load_vlm_weights,
+    read_vlm_config,
+    save_vlm_checkpoint,
+)
 from dearllava.models.vlm.goal import GoalEncoder
 from dearllava.models.vlm.head import HeadConfig, TrajectoryHead
 from dearllava.models.vlm.inputs import MODALITIES, AnyResSplitter, PromptEncoder, batch_images
 from dearllava.models.vlm.prompt import DEFAULT_TEMPLATE, GOAL_ENCODINGS, ensure_goal_token
 
 log = logging.getLogger(__name__)
-
-PLANNING_ADAPTER = "planning"
 
 
 @dataclass
@@ -204,7 +210,7 @@ class VLMPlanner(nn.Module):
         backbone: an existing :class:`VLMBackbone` to share (e.g. with the grounding adapter); built
             from ``config.backbone`` when None.
         new_adapter: add a freshly initialised ``planning`` adapter (False when the caller loads a
-            saved one, see :func:`dearllava.models.vlm.checkpoint.load_vlm_planner`).
+            saved one, see :func:`load_vlm_planner`).
         device_map: passed to ``from_pretrained`` when the backbone is built here.
     """
 
@@ -371,11 +377,27 @@ class VLMPlanner(nn.Module):
 
     # ------------------------------------------------------------------ checkpoints
     def save_checkpoint(self, directory: str | Path) -> Path:
-        from dearllava.models.vlm.checkpoint import save_vlm_checkpoint
-
         return save_vlm_checkpoint(self, directory)
 
     def load_weights(self, directory: str | Path) -> None:
-        from dearllava.models.vlm.checkpoint import load_vlm_weights
-
         load_vlm_weights(self, directory)
+
+
+def load_vlm_planner(directory: str | Path, device: str | torch.device = "cpu", backbone=None) -> VLMPlanner:
+    """Rebuild a :class:`VLMPlanner` from a checkpoint folder (:mod:`.checkpoint`).
+
+    The base backbone is loaded by the name in ``config.json`` (``"tiny"`` from package data), then
+    the saved ``planning`` adapter, the head and the goal encoder. ``backbone``: an existing
+    :class:`~dearllava.models.vlm.backbone.VLMBackbone` to add the adapter to (shared with grounding).
+    Registered as the ``vlm`` loader of :func:`dearllava.models.registry.load_planner`.
+    """
+    d = Path(directory)
+    cfg = read_vlm_config(d)
+    config = VLMPlannerConfig.from_dict(cfg["config"])
+    device = torch.device(device)
+    device_map = {"": device} if device.type == "cuda" else None
+    check_vlm_files(d)  # a corrupt file fails before the backbone is loaded
+    planner = VLMPlanner(config, backbone=backbone, new_adapter=False, device_map=device_map)
+    load_vlm_parts(planner, d, cfg)
+    planner.to(device)
+    return planner.eval()

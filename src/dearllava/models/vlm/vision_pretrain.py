@@ -4,9 +4,15 @@ Why: the shipped tiny backbone is random, so its patch features carry almost no 
 information, which a real VLM's pretrained CLIP tower brings for free. This stage trains the
 tower's layers that feed the language model (embeddings, pre-norm and the encoder layers up to
 ``vision_feature_layer``) so that every patch token predicts, through a linear probe, the class
-(people by pose) and the colour of the object at its centre (:mod:`dearllava.sim.semantic_views`).
-The probe is thrown away; the result is a backbone folder loadable by name like any other
-(``--backbone DIR``). Only the vision tower changes: projector and language model are untouched.
+(people by pose) and the colour of the object at its centre. The probe is thrown away; the result
+is a backbone folder loadable by name like any other (``--backbone DIR``). Only the vision tower
+changes: projector and language model are untouched.
+
+The labelled views come from outside: :func:`pretrain_backbone_on_views` takes any sized iterable
+of views (``.rgb``, ``.class_map``, ``.colour_map``) with ``.classes`` / ``.colours`` vocabularies,
+such as :class:`dearllava.sim.semantic_views.SemanticViewSet` (simulator renders; models never import
+the simulator). :func:`dearllava.train.vision_pretrain.pretrain_tiny_backbone` joins the two
+(``dearllava model pretrain-tiny``).
 
 Token geometry follows the LLaVA-NeXT processor: crop 0 is the global view (the image squashed to
 one tile), crops 1.. are the Any-Resolution grid tiles (the image resized with its aspect ratio and
@@ -191,54 +197,46 @@ def pretrain_vision_tower(model, pixel_values: torch.Tensor, class_labels: torch
     return res
 
 
-def pretrain_tiny_backbone(worlds: list[str], out_dir, backbone: str = "tiny", views_per_world: int = 200,
-                           image_hw: tuple[int, int] = (180, 320), seed: int = 0,
-                           config: VisionPretrainConfig = VisionPretrainConfig(), progress: bool = True) -> dict:
-    """Render labelled views of built-in ``worlds``, pretrain ``backbone``'s vision tower, and
-    ``save_pretrained`` model + processor into ``out_dir`` (with ``vision_pretrain.json``).
+def pretrain_backbone_on_views(views, out_dir, backbone: str = "tiny", seed: int = 0,
+                               config: VisionPretrainConfig = VisionPretrainConfig(), progress: bool = True) -> dict:
+    """Pretrain ``backbone``'s vision tower on labelled ``views`` and ``save_pretrained`` model +
+    processor into ``out_dir`` (with ``vision_pretrain.json``).
 
-    Returns the JSON record (worlds, views, config, accuracies).
+    ``views``: a sized iterable of views with ``rgb`` uint8 ``[H, W, 3]`` and ``class_map`` /
+    ``colour_map`` ``[H, W]`` label indices, all of size ``views.image_hw``, into the vocabularies
+    ``views.classes`` / ``views.colours``; ``views.describe()`` (a dict) goes into the record. Views
+    are drawn while the backbone is already built (``torch.manual_seed(seed)`` first).
+    Returns the JSON record (base, the views' description, seed, config, vocabularies, accuracies).
     """
     from tqdm.auto import tqdm
 
     from dearllava.models.vlm.backbone import build_backbone, resolve_backbone
-    from dearllava.sim.generators import build_world
-    from dearllava.sim.grounding_samples import GroundingCollectConfig
-    from dearllava.sim.semantic_views import SEMANTIC_CLASSES, SEMANTIC_COLOURS, semantic_views
 
-    if not worlds:
-        raise ConfigError("pretrain_tiny_backbone: no worlds given")
-    if views_per_world < 1:
-        raise ConfigError(f"pretrain_tiny_backbone: views per world must be >= 1, got {views_per_world}")
     torch.manual_seed(seed)
     model, processor = build_backbone(backbone)
-    h, w = image_hw
-    camera = GroundingCollectConfig(width=w, height=h).camera()
+    h, w = views.image_hw
     xs, ys = token_centres(model.config, (h, w))
-    rng = np.random.default_rng(seed)
     pixels, cls, col = [], [], []
-    bar = tqdm(total=len(worlds) * views_per_world, desc="labelled views", unit="view", disable=not progress)
-    for spec in worlds:
-        world = build_world(spec)
-        for v in semantic_views(world, camera, views_per_world, rng):
-            pixels.append(processor.image_processor(images=[v.rgb], return_tensors="pt")["pixel_values"][0])
-            cls.append(token_labels(v.class_map, xs, ys))
-            col.append(token_labels(v.colour_map, xs, ys))
-            bar.update(1)
+    bar = tqdm(total=len(views), desc="labelled views", unit="view", disable=not progress)
+    for v in views:
+        pixels.append(processor.image_processor(images=[v.rgb], return_tensors="pt")["pixel_values"][0])
+        cls.append(token_labels(v.class_map, xs, ys))
+        col.append(token_labels(v.colour_map, xs, ys))
+        bar.update(1)
     bar.close()
     pv = torch.stack(pixels)
     if pv.shape[1] != xs.shape[0]:
         raise ConfigError(f"the processor made {pv.shape[1]} crops, the token layout expects {xs.shape[0]}")
+    classes, colours = tuple(views.classes), tuple(views.colours)
     result = pretrain_vision_tower(model, pv, torch.from_numpy(np.stack(cls)), torch.from_numpy(np.stack(col)),
-                                   len(SEMANTIC_CLASSES), len(SEMANTIC_COLOURS), config, progress)
+                                   len(classes), len(colours), config, progress)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     model.eval()
     model.save_pretrained(out)
     processor.save_pretrained(out)
-    record = {"base": backbone, "worlds": list(worlds), "views_per_world": views_per_world, "image_hw": list(image_hw),
-              "seed": seed, "config": asdict(config), "classes": list(SEMANTIC_CLASSES),
-              "colours": list(SEMANTIC_COLOURS), "result": result.to_dict()}
+    record = {"base": backbone, **views.describe(), "seed": seed, "config": asdict(config), "classes": list(classes),
+              "colours": list(colours), "result": result.to_dict()}
     (out / "vision_pretrain.json").write_text(json.dumps(record, indent=2) + "\n")
     build = Path(resolve_backbone(backbone)) / "tiny_build.json"
     if build.is_file():  # still a tiny backbone (its sizes): keep the record

@@ -6,22 +6,9 @@ per seed. Families: indoor, forest, office, campus, warehouse, maze.
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 from dearllava.errors import WorldError, echo
+from dearllava.sim.generators.registry import GENERATORS, register  # noqa: F401 - register re-exported
 from dearllava.sim.world import World
-
-GENERATORS: dict[str, Callable[[int], World]] = {}
-
-
-def register(name: str):
-    """Decorator registering a generator ``fn(seed) -> World`` under ``name``."""
-
-    def deco(fn):
-        GENERATORS[name] = fn
-        return fn
-
-    return deco
 
 
 def list_worlds() -> list[str]:

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from dearllava.sim.generators import register
 from dearllava.sim.generators.common import CLOTHES, OBJECT_COLORS, pick
+from dearllava.sim.generators.registry import register
 from dearllava.sim.world import World, WorldBuilder
 
 

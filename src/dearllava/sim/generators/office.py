@@ -12,8 +12,8 @@ from __future__ import annotations
 import numpy as np
 
 from dearllava.sim import primitives as prim
-from dearllava.sim.generators import register
 from dearllava.sim.generators.common import CLOTHES, OBJECT_COLORS, pick
+from dearllava.sim.generators.registry import register
 from dearllava.sim.world import WaypointLoop, World, WorldBuilder
 
 TARGET_DENSITY = 0.45

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from dearllava.sim import primitives as prim
-from dearllava.sim.generators import register
 from dearllava.sim.generators.common import CLOTHES, OBJECT_COLORS, Placer, pick
+from dearllava.sim.generators.registry import register
 from dearllava.sim.world import WaypointLoop, World, WorldBuilder
 
 

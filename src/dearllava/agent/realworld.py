@@ -1,0 +1,53 @@
+"""The two-phase agent on the ``realworld`` suite's trials (``dearllava navigate --suite realworld``).
+
+The trials (worlds, queries, starts facing the target) and the I/R/S/SR table come from
+:mod:`dearllava.eval.suites_realworld`; :func:`run_realworld` drives the agent through each trial and
+judges ``I`` against every entity the trial's query describes (:mod:`dearllava.agent.indicators`).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+
+from dearllava.agent.indicators import resolve_target, trial_indicators
+from dearllava.agent.trace import write_trace
+from dearllava.eval.episode import EpisodeConfig
+from dearllava.eval.evalworld import EvalWorld, open_world
+from dearllava.eval.suites_realworld import RealWorldTrial, realworld_trials, summary_table, table_markdown
+from dearllava.sim.robot import HunterSEConfig
+
+log = logging.getLogger(__name__)
+
+__all__ = ["run_realworld", "summary_table", "table_markdown"]
+
+
+def run_realworld(agent, out_dir, trials: list[RealWorldTrial] | None = None, traces: bool = False,
+                  image_scale: float = 0.5) -> dict:
+    """Run the agent on every trial; write ``realworld.json`` (per trial + table) and ``realworld.md``."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    trials = trials if trials is not None else realworld_trials()
+    rows, envs = [], {}
+    for i, tr in enumerate(trials):
+        if tr.world not in envs:
+            envs[tr.world] = EvalWorld(open_world(tr.world), spec=tr.world)
+        env = envs[tr.world]
+        # I counts any entity the query describes (two people at two desks: either); the trial's own
+        # target only chose the start. A query the generator cannot write falls back to that target.
+        targets = resolve_target(env.world, tr.query) or [env.world.entity(tr.target_id)]
+        res = agent.run(env, tr.start, tr.query, HunterSEConfig(), EpisodeConfig(image_scale=image_scale), seed=i,
+                        record_frames=traces)
+        ind = trial_indicators(res, targets, world=env.world)
+        rows.append({**tr.to_json(), **ind, "reason": res.status, "message": res.message,
+                     "regroundings": [{k: g.to_dict()[k] for k in ("trigger", "status", "decision", "remaining_m",
+                                                                  "jump_m", "gate_radius_m", "goal_uncertainty_m")}
+                                      for g in res.groundings[1:]]})
+        log.info("trial %d %s %s: %s", i, tr.world, tr.query, {k: ind[k] for k in ("I", "R", "S", "SR")})
+        if traces:
+            write_trace(res, env, out / f"trial_{i:02d}", ind, targets, tr.start)
+    summary = summary_table(rows)
+    (out / "realworld.json").write_text(json.dumps({"summary": summary, "trials": rows}, indent=1, default=float) + "\n")
+    (out / "realworld.md").write_text(table_markdown(summary))
+    return summary

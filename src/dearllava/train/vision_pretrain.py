@@ -1,0 +1,27 @@
+"""``dearllava model pretrain-tiny``: pretrain the tiny backbone's vision tower on simulator labels.
+
+The one place that joins the simulator's labelled views (:class:`dearllava.sim.semantic_views.SemanticViewSet`)
+and the model side (:func:`dearllava.models.vlm.vision_pretrain.pretrain_backbone_on_views`): models
+never import the simulator, the simulator never imports models.
+"""
+
+from __future__ import annotations
+
+from dearllava.errors import ConfigError
+from dearllava.models.vlm.vision_pretrain import VisionPretrainConfig, pretrain_backbone_on_views
+from dearllava.sim.semantic_views import SemanticViewSet
+
+
+def pretrain_tiny_backbone(worlds: list[str], out_dir, backbone: str = "tiny", views_per_world: int = 200,
+                           image_hw: tuple[int, int] = (180, 320), seed: int = 0,
+                           config: VisionPretrainConfig = VisionPretrainConfig(), progress: bool = True) -> dict:
+    """Render labelled views of built-in ``worlds`` (``views_per_world`` each, ``image_hw`` = (H, W)),
+    pretrain ``backbone``'s vision tower on them, and ``save_pretrained`` model + processor into
+    ``out_dir`` (with ``vision_pretrain.json``). Returns the JSON record (worlds, views, config,
+    accuracies)."""
+    if not worlds:
+        raise ConfigError("pretrain_tiny_backbone: no worlds given")
+    if views_per_world < 1:
+        raise ConfigError(f"pretrain_tiny_backbone: views per world must be >= 1, got {views_per_world}")
+    views = SemanticViewSet(list(worlds), views_per_world, tuple(image_hw), seed)
+    return pretrain_backbone_on_views(views, out_dir, backbone=backbone, seed=seed, config=config, progress=progress)

@@ -1,0 +1,155 @@
+"""The console as a person uses it: a real headless Chromium (the system's, driven by Playwright; no browser
+download) on the simulator console with the shipped tiny checkpoints.
+
+Run 1: type "injured person", press Start, wait until the status says the goal was reached (the demo's
+trial: campus:1007, where the shipped adapters ground the right person and drive there collision-free).
+Run 2: press "Load scenario" (the robot back at the start), Start, and Stop mid-way: every control tick
+after the Stop commands zero and the simulated robot stands still. Screenshots go to the test's tmp_path
+(and to ``$DEARLLAVA_CONSOLE_SCREENSHOT`` when set: how docs/console.png is made).
+
+Budget: under 2 minutes on 2 CPU cores (every wait below has its own limit; the total is checked).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import time
+
+import numpy as np
+import pytest
+
+pytest.importorskip("viser")
+pytest.importorskip("zenoh")
+pytest.importorskip("rosbags")
+pytest.importorskip("xxhash")
+sync_api = pytest.importorskip("playwright.sync_api")
+
+from dearllava.console.scenarios import DEFAULT_SCENARIO
+
+from .helpers import CHROMIUM_ARGS, find_chromium, free_port, sim_config
+
+BUDGET_S = 120.0
+
+
+def _wait(predicate, timeout_s: float, what: str, poll_s: float = 0.1):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        got = predicate()
+        if got:
+            return got
+        time.sleep(poll_s)
+    raise AssertionError(f"timed out after {timeout_s:.0f} s waiting for {what}")
+
+
+def _query_input(page):
+    # viser's text field: a row whose <label> says "Query", its <input> beside it
+    return page.locator("xpath=//label[normalize-space()='Query']/ancestor::div[2]//input").first
+
+
+@pytest.mark.slow
+def test_operator_types_a_target_drives_there_and_stops_a_second_run(tmp_path):
+    chromium = find_chromium()
+    if chromium is None:
+        pytest.skip("no system Chromium found (install Debian's `chromium`: scripts/setup.sh does it where apt "
+                    "is available; or set DEARLLAVA_CHROMIUM to a Chromium binary)")
+    from dearllava.console.app import OperatorConsole
+    from dearllava.console.session import sim_session
+    from dearllava.robot.simbridge import target_position
+
+    t0 = time.monotonic()
+    session = sim_session(sim_config(), DEFAULT_SCENARIO)
+    console = OperatorConsole(session, port=free_port(), initial_query="")
+    import traceback
+    orig = session.runtime.on_query
+    calls = []
+    def spy(text, stamp_s=None):
+        calls.append((time.time(), text, "".join(traceback.format_stack(limit=6))))
+        return orig(text, stamp_s)
+    session.runtime.on_query = spy
+    console.start()
+    shot = tmp_path / "console_success.png"
+    try:
+        with sync_api.sync_playwright() as pw:
+            browser = pw.chromium.launch(executable_path=chromium, headless=True, args=CHROMIUM_ARGS)
+            page = browser.new_page(viewport={"width": 1440, "height": 900})
+            page.goto(console.url)
+            page.get_by_role("button", name="Start").wait_for(timeout=30_000)
+            _wait(lambda: console.clients >= 1, 10, "the page's view")
+
+            # --- run 1: to the goal
+            box = _query_input(page)
+            box.fill("injured person")
+            box.press("Enter")
+            _wait(lambda: box.input_value() == "injured person", 5, "the query box")
+            time.sleep(0.3)  # let the text reach the server before the click
+            page.get_by_role("button", name="Start").click()
+            page.get_by_text("goal reached").first.wait_for(timeout=70_000)
+            st = session.feed.snapshot().status
+            assert st.phase == "stopped" and st.reason == "success", st
+            assert st.query == "injured person"
+            assert not session.bridge.state.collided
+            x, y, _ = session.sim_pose()
+            goal = np.asarray(st.goal_odom[:2])
+            assert math.hypot(x - goal[0], y - goal[1]) <= session.runtime.config.success_radius + 0.1
+            # the goal is the person the query names, and the robot drove there
+            assert np.hypot(*(goal - target_position(DEFAULT_SCENARIO.world, DEFAULT_SCENARIO.target_id))) < 1.5
+            assert session.bridge.state.driven_m > 1.0
+            assert len(session.track.array()) > 10  # the top view's driven path
+            page.get_by_text("injured person").first.wait_for(timeout=5_000)
+            time.sleep(1.5)  # one more render of the page (the last path and status)
+            page.screenshot(path=str(shot))
+            if os.environ.get("DEARLLAVA_CONSOLE_SCREENSHOT"):
+                shutil.copyfile(shot, os.environ["DEARLLAVA_CONSOLE_SCREENSHOT"])
+
+            # --- run 2: back to the start, Start, Stop mid-way
+            page.get_by_role("button", name="Load scenario").click()
+            sx, sy, _ = DEFAULT_SCENARIO.start
+            _wait(lambda: (p := session.sim_pose()) is not None and math.hypot(p[0] - sx, p[1] - sy) < 0.05
+                  and session.runtime.latest_inputs()[2] is not None
+                  and math.hypot(session.runtime.latest_inputs()[2].xy_yaw[0] - sx,
+                                 session.runtime.latest_inputs()[2].xy_yaw[1] - sy) < 0.05,
+                  20, "the robot back at the start")
+            _wait(lambda: box.input_value() == "injured person", 5, "the scenario's query in the box")
+            page.get_by_role("button", name="Start").click()
+            _wait(lambda: (s := session.feed.snapshot().status) is not None and s.phase == "driving"
+                  and s.driven_m > 0.5, 40, "the robot driving (0.5 m)")
+            moving = [c for c in session.feed.commands_since(time.time() - 0.5) if c[1] != 0.0]
+            assert moving, "the robot was not commanded to move before Stop"
+            n_stops = len(session.stop_stamps)
+            page.get_by_role("button", name="Stop").click()
+            _wait(lambda: len(session.stop_stamps) > n_stops, 5, "the Stop click to arrive")
+            t_stop = session.stop_stamps[-1]
+            period = session.control_period_s
+            # within one control cycle: the first tick that starts after the Stop commands zero, and so does
+            # every later one
+            _wait(lambda: session.feed.commands_since(t_stop), 2.0, "a control tick after Stop")
+            first = session.feed.commands_since(t_stop)[0]
+            assert first[1] == 0.0 and first[2] == 0.0, first
+            try:
+                page.get_by_text("query cancelled").first.wait_for(timeout=10_000)
+            except Exception:
+                page.screenshot(path=str(tmp_path / "console_failed.png"))
+                print(page.inner_text("body")[:3000])
+                print(session.feed.snapshot().status)
+                for c in calls: print(c[0], repr(c[1]), c[2])
+                raise
+            time.sleep(0.3)
+            p1 = session.sim_pose()
+            time.sleep(1.0)
+            p2 = session.sim_pose()
+            after = session.feed.commands_since(t_stop)
+            assert after and all(v == 0.0 and w == 0.0 for _, v, w in after), after[:5]
+            # the first zero command came within one control cycle (plus a slack for a loaded machine)
+            assert first[0] - t_stop <= period + 0.25, (first[0] - t_stop, period)
+            assert math.hypot(p2[0] - p1[0], p2[1] - p1[1]) < 0.01, (p1, p2)  # the robot stands
+            assert session.feed.snapshot().status.reason == "cancelled"
+            page.screenshot(path=str(tmp_path / "console_stopped.png"))
+            browser.close()
+    finally:
+        console.close()
+    assert shot.stat().st_size > 10_000
+    elapsed = time.monotonic() - t0
+    print(f"console browser test: {elapsed:.1f} s")
+    assert elapsed < BUDGET_S, f"the browser test took {elapsed:.0f} s (budget {BUDGET_S:.0f} s)"
