@@ -19,7 +19,7 @@ from __future__ import annotations
 import ast
 import re
 from collections import defaultdict
-from functools import lru_cache
+from functools import cache, lru_cache
 from pathlib import Path
 
 import dearllava
@@ -71,7 +71,7 @@ def modules() -> dict[str, Path]:
     return {_module_name(p): p for p in sorted(SRC.rglob("*.py"))}
 
 
-@lru_cache(maxsize=None)
+@cache
 def tree(name: str) -> ast.Module:
     path = modules()[name]
     return ast.parse(path.read_text(encoding="utf-8"), filename=str(path))

@@ -46,3 +46,25 @@ def test_summary_table_counts():
     assert s["total"]["SR_rate"] == pytest.approx(1 / 3)
     md = table_markdown(s)
     assert "| A | 2 | 2 | 1 | 2 | 1 |" in md and "33.3%" in md
+
+
+def test_run_realworld_writes_the_table(tmp_path):
+    """The agent's run of the trials (``agent.realworld``; ``dearllava navigate --suite realworld``) on one
+    trial: the demo's (trial 27, first aid in campus:1007)."""
+    import json
+
+    from dearllava.agent.agent import Agent
+    from dearllava.agent.checkpoints import resolve_checkpoints
+    from dearllava.agent.realworld import run_realworld
+    from dearllava.cli.demo import DEMO_QUERY, DEMO_START, DEMO_TARGET, DEMO_WORLD
+    from dearllava.eval.suites_realworld import RealWorldTrial
+
+    trial = RealWorldTrial(FIRST_AID.name, DEMO_WORLD, DEMO_QUERY, DEMO_TARGET, DEMO_START, FIRST_AID.level)
+    agent = Agent.from_checkpoints(*resolve_checkpoints(None))
+    summary = run_realworld(agent, tmp_path, trials=[trial])
+    assert summary["total"]["trials"] == 1 and summary["use_cases"][FIRST_AID.name]["trials"] == 1
+    data = json.loads((tmp_path / "realworld.json").read_text())
+    (row,) = data["trials"]
+    assert row["world"] == DEMO_WORLD and row["target_id"] == DEMO_TARGET and {"I", "R", "S", "SR"} <= set(row)
+    assert row["I"] is True  # the demo's trial grounds the injured person with the shipped adapters
+    assert "| First-Aid Response | 1 |" in (tmp_path / "realworld.md").read_text()

@@ -12,6 +12,9 @@ from contextlib import redirect_stderr, redirect_stdout
 from dataclasses import dataclass
 from pathlib import Path
 
+WORLD = "maze:2"  # small, quick to collect and evaluate in
+SCENARIO = "maze-2"  # its scenario name in `eval --world maze:2`
+
 
 @dataclass
 class Run:
@@ -50,6 +53,6 @@ def entry_point_path() -> Path:
 def entry_point(*args, cwd: Path | None = None, timeout: float = 120.0) -> Run:
     """``dearllava ARGS`` as a user types it: the console script in a subprocess (one CPU thread)."""
     env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
-    p = subprocess.run([str(entry_point_path()), *map(str, args)], capture_output=True, text=True, env=env,
-                       cwd=cwd, timeout=timeout)
+    p = subprocess.run([str(entry_point_path()), *map(str, args)], check=False, capture_output=True, text=True,
+                       env=env, cwd=cwd, timeout=timeout)
     return Run(p.returncode, p.stdout, p.stderr)

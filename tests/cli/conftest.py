@@ -18,10 +18,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from cli_helpers import Run, cli
-
-WORLD = "maze:2"  # small, quick to collect and evaluate in
-SCENARIO = "maze-2"  # its scenario name in `eval --world maze:2`
+from cli_helpers import SCENARIO, WORLD, Run, cli
 
 
 @pytest.fixture(scope="session")

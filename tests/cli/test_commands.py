@@ -6,8 +6,7 @@ from __future__ import annotations
 
 import json
 
-from cli_helpers import cli
-from conftest import SCENARIO
+from cli_helpers import SCENARIO, cli
 
 
 def test_collect(collected):
@@ -58,7 +57,7 @@ def test_eval_with_a_trained_checkpoint_and_a_gif(evaluated):
     assert results["summary"]["episodes"] == 1
     assert (out / f"bev_{SCENARIO}.png").is_file() and (out / f"episode_{SCENARIO}_0.gif").stat().st_size > 1000
     again = cli("eval", "--planner", "straight", "--scenario", "nosuchsuite", "--out", out.parent / "x")
-    assert again.rc == 2 and "unknown evaluation suite 'nosuchsuite'" in again.err
+    assert again.rc == 2 and "nosuchsuite" in again.err and len(again.err.strip().splitlines()) == 1
 
 
 def test_loss_gap(env_dir, iplanner_checkpoint, tmp_path):
@@ -111,8 +110,9 @@ def test_grounding_collect_eval_and_goal_error(grounding_samples, tmp_path):
     metrics = tmp_path / "metrics.json"
     ev = cli("grounding", "eval", "--checkpoint", DEFAULT_CHECKPOINT_ROOT / "grounding", "--data", samples / "val",
              "--limit", "2", "--out", metrics).check()
-    assert "2 samples" in ev.out or "samples" in ev.out
-    assert json.loads(metrics.read_text())["samples"] == 2
+    assert ev.out.startswith("2 samples: grounding: acc@IoU>=0.5")
+    m = json.loads(metrics.read_text())
+    assert m["num_positive"] + m["num_negative"] == 2 and 0.0 <= m["accuracy_iou50"] <= 1.0
     report = tmp_path / "goal.json"
     cli("grounding", "goal-error", "--data", samples / "val", "--true-boxes-only", "--limit", "2",
         "--out", report).check()

@@ -36,7 +36,7 @@ def test_help_lists_every_subcommand():
 
 
 def test_world_list():
-    run = entry_point("world", "list").check()
+    run = cli("world", "list").check()
     assert {"indoor", "forest", "office", "campus", "warehouse", "maze"} <= set(run.out.split())
 
 

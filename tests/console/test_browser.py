@@ -56,100 +56,130 @@ def test_operator_types_a_target_drives_there_and_stops_a_second_run(tmp_path):
                     "is available; or set DEARLLAVA_CHROMIUM to a Chromium binary)")
     from dearllava.console.app import OperatorConsole
     from dearllava.console.session import sim_session
-    from dearllava.robot.simbridge import target_position
 
     t0 = time.monotonic()
     session = sim_session(sim_config(), DEFAULT_SCENARIO)
     console = OperatorConsole(session, port=free_port(), initial_query="")
-    import traceback
-    orig = session.runtime.on_query
-    calls = []
-    def spy(text, stamp_s=None):
-        calls.append((time.time(), text, "".join(traceback.format_stack(limit=6))))
-        return orig(text, stamp_s)
-    session.runtime.on_query = spy
+    phases = []  # (stamp, phase, reason): for the failure messages
+
+    def on_status(ev):
+        if not phases or phases[-1][1:] != (ev.data.phase, ev.data.reason):
+            phases.append((round(ev.stamp_s, 2), ev.data.phase, ev.data.reason))
+
+    session.runtime.subscribe(on_status, kinds=("status",))
     console.start()
     shot = tmp_path / "console_success.png"
     try:
         with sync_api.sync_playwright() as pw:
             browser = pw.chromium.launch(executable_path=chromium, headless=True, args=CHROMIUM_ARGS)
             page = browser.new_page(viewport={"width": 1440, "height": 900})
-            page.goto(console.url)
-            page.get_by_role("button", name="Start").wait_for(timeout=30_000)
-            _wait(lambda: console.clients >= 1, 10, "the page's view")
-
-            # --- run 1: to the goal
-            box = _query_input(page)
-            box.fill("injured person")
-            box.press("Enter")
-            _wait(lambda: box.input_value() == "injured person", 5, "the query box")
-            time.sleep(0.3)  # let the text reach the server before the click
-            page.get_by_role("button", name="Start").click()
-            page.get_by_text("goal reached").first.wait_for(timeout=70_000)
-            st = session.feed.snapshot().status
-            assert st.phase == "stopped" and st.reason == "success", st
-            assert st.query == "injured person"
-            assert not session.bridge.state.collided
-            x, y, _ = session.sim_pose()
-            goal = np.asarray(st.goal_odom[:2])
-            assert math.hypot(x - goal[0], y - goal[1]) <= session.runtime.config.success_radius + 0.1
-            # the goal is the person the query names, and the robot drove there
-            assert np.hypot(*(goal - target_position(DEFAULT_SCENARIO.world, DEFAULT_SCENARIO.target_id))) < 1.5
-            assert session.bridge.state.driven_m > 1.0
-            assert len(session.track.array()) > 10  # the top view's driven path
-            page.get_by_text("injured person").first.wait_for(timeout=5_000)
-            time.sleep(1.5)  # one more render of the page (the last path and status)
-            page.screenshot(path=str(shot))
-            if os.environ.get("DEARLLAVA_CONSOLE_SCREENSHOT"):
-                shutil.copyfile(shot, os.environ["DEARLLAVA_CONSOLE_SCREENSHOT"])
-
-            # --- run 2: back to the start, Start, Stop mid-way
-            page.get_by_role("button", name="Load scenario").click()
-            sx, sy, _ = DEFAULT_SCENARIO.start
-            _wait(lambda: (p := session.sim_pose()) is not None and math.hypot(p[0] - sx, p[1] - sy) < 0.05
-                  and session.runtime.latest_inputs()[2] is not None
-                  and math.hypot(session.runtime.latest_inputs()[2].xy_yaw[0] - sx,
-                                 session.runtime.latest_inputs()[2].xy_yaw[1] - sy) < 0.05,
-                  20, "the robot back at the start")
-            _wait(lambda: box.input_value() == "injured person", 5, "the scenario's query in the box")
-            page.get_by_role("button", name="Start").click()
-            _wait(lambda: (s := session.feed.snapshot().status) is not None and s.phase == "driving"
-                  and s.driven_m > 0.5, 40, "the robot driving (0.5 m)")
-            moving = [c for c in session.feed.commands_since(time.time() - 0.5) if c[1] != 0.0]
-            assert moving, "the robot was not commanded to move before Stop"
-            n_stops = len(session.stop_stamps)
-            page.get_by_role("button", name="Stop").click()
-            _wait(lambda: len(session.stop_stamps) > n_stops, 5, "the Stop click to arrive")
-            t_stop = session.stop_stamps[-1]
-            period = session.control_period_s
-            # within one control cycle: the first tick that starts after the Stop commands zero, and so does
-            # every later one
-            _wait(lambda: session.feed.commands_since(t_stop), 2.0, "a control tick after Stop")
-            first = session.feed.commands_since(t_stop)[0]
-            assert first[1] == 0.0 and first[2] == 0.0, first
             try:
-                page.get_by_text("query cancelled").first.wait_for(timeout=10_000)
-            except Exception:
+                _run_twice(page, console, session, shot, tmp_path, phases)
+            except BaseException:
                 page.screenshot(path=str(tmp_path / "console_failed.png"))
-                print(page.inner_text("body")[:3000])
-                print(session.feed.snapshot().status)
-                for c in calls: print(c[0], repr(c[1]), c[2])
+                print(page.inner_text("body")[:3000], "\nphases:", phases[-20:])
                 raise
-            time.sleep(0.3)
-            p1 = session.sim_pose()
-            time.sleep(1.0)
-            p2 = session.sim_pose()
-            after = session.feed.commands_since(t_stop)
-            assert after and all(v == 0.0 and w == 0.0 for _, v, w in after), after[:5]
-            # the first zero command came within one control cycle (plus a slack for a loaded machine)
-            assert first[0] - t_stop <= period + 0.25, (first[0] - t_stop, period)
-            assert math.hypot(p2[0] - p1[0], p2[1] - p1[1]) < 0.01, (p1, p2)  # the robot stands
-            assert session.feed.snapshot().status.reason == "cancelled"
-            page.screenshot(path=str(tmp_path / "console_stopped.png"))
-            browser.close()
+            finally:
+                browser.close()
     finally:
         console.close()
     assert shot.stat().st_size > 10_000
     elapsed = time.monotonic() - t0
     print(f"console browser test: {elapsed:.1f} s")
     assert elapsed < BUDGET_S, f"the browser test took {elapsed:.0f} s (budget {BUDGET_S:.0f} s)"
+
+
+def _run_twice(page, console, session, shot, tmp_path, phases):
+    from dearllava.robot.simbridge import target_position
+
+    page.goto(console.url)
+    page.get_by_role("button", name="Start").wait_for(timeout=30_000)
+    _wait(lambda: console.clients >= 1, 10, "the page's view")
+    _dismiss_notifications(page)
+
+    # --- run 1: to the goal
+    box = _query_input(page)
+    box.fill("injured person")
+    box.press("Enter")
+    time.sleep(0.3)  # let the text reach the server before the click
+    page.get_by_role("button", name="Start").click()
+    page.get_by_text("goal reached").first.wait_for(timeout=70_000)
+    st = session.feed.snapshot().status
+    assert st.phase == "stopped" and st.reason == "success", st
+    assert st.query == "injured person"
+    assert not session.bridge.state.collided
+    x, y, _ = session.sim_pose()
+    goal = np.asarray(st.goal_odom[:2])
+    assert math.hypot(x - goal[0], y - goal[1]) <= session.runtime.config.success_radius + 0.1
+    # the goal is the person the query names, and the robot drove there
+    assert np.hypot(*(goal - target_position(DEFAULT_SCENARIO.world, DEFAULT_SCENARIO.target_id))) < 1.5
+    assert session.bridge.state.driven_m > 1.0
+    track = session.track.array()  # the top view's driven path: from the start to the goal
+    assert len(track) >= 5
+    assert np.hypot(*(track[0] - DEFAULT_SCENARIO.start[:2])) < 0.3
+    assert np.hypot(*(track[-1] - (x, y))) < 0.5
+    time.sleep(1.0)  # one more render of the page (the last path and status)
+    page.screenshot(path=str(shot))
+    if os.environ.get("DEARLLAVA_CONSOLE_SCREENSHOT"):
+        shutil.copyfile(shot, os.environ["DEARLLAVA_CONSOLE_SCREENSHOT"])
+
+    # --- run 2: back to the start, Start, Stop mid-way. The drive is short (about 2 m, 2.5 s): should the
+    # goal be reached before the click arrives (a very busy machine), the run is tried once more.
+    for attempt in range(2):
+        if _stop_mid_way(page, session, tmp_path):
+            return
+    raise AssertionError(f"the robot reached the goal before Stop arrived, twice; phases {phases[-12:]}")
+
+
+def _dismiss_notifications(page) -> None:
+    """Close viser's notice about software WebGL (it covers the top view)."""
+    for close in page.locator(".mantine-Notification-root button").all():
+        try:
+            close.click(timeout=2_000)
+        except Exception:  # noqa: BLE001 - gone already
+            pass
+
+
+def _stop_mid_way(page, session, tmp_path) -> bool:
+    page.get_by_role("button", name="Load scenario").click()
+    sx, sy, _ = DEFAULT_SCENARIO.start
+
+    def back_at_start():
+        p, odom = session.sim_pose(), session.runtime.latest_inputs()[2]
+        return (p is not None and odom is not None and math.hypot(p[0] - sx, p[1] - sy) < 0.05
+                and math.hypot(odom.xy_yaw[0] - sx, odom.xy_yaw[1] - sy) < 0.05)
+
+    _wait(back_at_start, 20, "the robot back at the start")
+    _wait(lambda: _query_input(page).input_value() == "injured person", 5, "the scenario's query in the box")
+    stop_btn = page.get_by_role("button", name="Stop")
+    stop_btn.hover()  # the pointer waits over Stop, as an operator's would
+    page.get_by_role("button", name="Start").click()
+    _wait(lambda: (s := session.feed.snapshot().status) is not None and s.phase == "driving" and s.driven_m > 0.1,
+          40, "the robot driving", poll_s=0.02)
+    assert [c for c in session.feed.commands_since(time.time() - 0.5) if c[1] != 0.0], "no motion before Stop"
+    n_stops = len(session.stop_stamps)
+    stop_btn.click(force=True)  # a real mouse click, without waiting for the WebGL canvas to settle
+    _wait(lambda: len(session.stop_stamps) > n_stops, 5, "the Stop click to arrive", poll_s=0.02)
+    t_stop = session.stop_stamps[-1]
+    _wait(lambda: session.feed.commands_since(t_stop), 2.0, "a control tick after Stop", poll_s=0.01)
+    st = session.feed.snapshot().status
+    if st.reason == "success":
+        return False
+    # within one control cycle: the first tick that starts after the Stop commands zero, so does every later one
+    first = session.feed.commands_since(t_stop)[0]
+    assert first[1] == 0.0 and first[2] == 0.0, first
+    assert first[0] - t_stop <= session.control_period_s + 0.25, (first[0] - t_stop, session.control_period_s)
+    page.get_by_text("query cancelled").first.wait_for(timeout=10_000)
+    time.sleep(0.3)
+    p1 = session.sim_pose()
+    time.sleep(1.0)
+    p2 = session.sim_pose()
+    after = session.feed.commands_since(t_stop)
+    assert after and all(v == 0.0 and w == 0.0 for _, v, w in after), after[:5]
+    assert math.hypot(p2[0] - p1[0], p2[1] - p1[1]) < 0.01, (p1, p2)  # the robot stands
+    st = session.feed.snapshot().status
+    assert st.phase == "stopped" and st.reason == "cancelled", st
+    driven = session.bridge.state.driven_m  # since the scenario was loaded
+    assert 0.1 < driven < 2.0, driven  # it had started, and stopped short of the goal (2.1 m away)
+    page.screenshot(path=str(tmp_path / "console_stopped.png"))
+    return True

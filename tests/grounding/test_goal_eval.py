@@ -5,8 +5,8 @@ import json
 import numpy as np
 import pytest
 
-from dearllava.models.grounding.answer import parse_answer
 from dearllava.eval.goal_error import goal_error_eval, goal_error_markdown
+from dearllava.models.grounding.answer import parse_answer
 from dearllava.models.grounding.projection import ProjectionConfig
 from dearllava.sim.grounding_samples import GroundingCollectConfig, collect_grounding_samples
 

@@ -77,7 +77,9 @@ def register(subparsers) -> None:
     d.add_argument("--max-depth", type=float, default=10.0, help="depth beyond this (m) becomes 0 (10)")
     d.add_argument("--val-fraction", type=float, default=0.1, help="validation share of images (0.1)")
     d.add_argument("--modality", choices=("depth", "rgb", "both"), default=None,
-                   help="images fed to the model (default: depth for iplanner, both for vlm)")
+                   help="images the dataset loads and the planner sees: depth (default), rgb (vlm only: the "
+                        "RGB ablation; iplanner refuses it) or both (loads RGB too; both planners still plan "
+                        "from depth). Not used by --planner grounding (RGB samples)")
     d.add_argument("--goal-source", choices=("odometry", "freespace", "mixed"), default=None,
                    help="training goals: odometry (iPlanner: later poses of the path, the default), freespace "
                         "(drawn from the cost map's free space around each frame: far, sideways, behind) or "

@@ -150,7 +150,8 @@ class _ClientView:
 
     def _title_text(self) -> str:
         s = self.console.session
-        return f"**dearllava console** · {s.description}"
+        sc = f" · scenario {s.scenario.name}" if s.scenario is not None else ""
+        return f"{s.description}{sc}"
 
     def _centre_camera(self) -> None:
         session = self.console.session
@@ -236,10 +237,11 @@ class _ClientView:
         if a.get("plan") != f.plan_key:
             a["plan"] = f.plan_key
             scene.add_line_segments("/plan", _segments(f.plan, 0.08) if f.plan is not None else
-                                    np.zeros((0, 2, 3), np.float32), PLAN_COLOUR, line_width=4.0)
+                                    np.zeros((0, 2, 3), np.float32), PLAN_COLOUR, thickness=4.0, thickness_units="screen")
         if a.get("track") != f.track_key:
             a["track"] = f.track_key
-            scene.add_line_segments("/track", _segments(f.track, 0.05), TRACK_COLOUR, line_width=3.0)
+            scene.add_line_segments("/track", _segments(f.track, 0.05), TRACK_COLOUR, thickness=3.0,
+                                    thickness_units="screen")
         goal = None if f.goal is None else (float(f.goal[0]), float(f.goal[1]), 0.35)
         if a.get("goal") != goal:
             a["goal"] = goal
@@ -289,8 +291,9 @@ class OperatorConsole:
         sc = getattr(session, "scenario", None)
         self.initial_query = initial_query if initial_query is not None else (sc.query if sc is not None else "")
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
-        self.server.gui.configure_theme(control_layout="fixed", control_width="large", show_share_button=False,
-                                        show_logo=False, brand_color=(40, 110, 230))
+        self.server.gui.configure_theme(control_width="large", show_share_button=False, show_logo=False,
+                                        brand_color=(40, 110, 230))
+        self.server.gui.main_panel.dock_right()
         self._views: dict[int, _ClientView] = {}
         self._views_lock = threading.Lock()
         self._stop = threading.Event()
@@ -428,6 +431,8 @@ class OperatorConsole:
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=5.0)
+        with self._views_lock:
+            self._views.clear()
         try:
             self.session.close()
         finally:
