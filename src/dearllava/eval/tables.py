@@ -201,12 +201,16 @@ def _fmt(x: float | None, digits: int = 4) -> str:
     return "not run" if x is None else f"{x:.{digits}f}"
 
 
-def spl_table(runs: dict[str, PaperRun], labels: tuple[str, ...], paper: dict | None = None) -> str:
-    """Markdown SPL table: one row per label, the 4 paper scenarios and the mean; paper values beside."""
+def spl_table(runs: dict[str, PaperRun], labels: tuple[str, ...], paper: dict | None = None,
+              skip_missing: bool = False) -> str:
+    """Markdown SPL table: one row per label, the 4 paper scenarios and the mean; paper values beside.
+    ``skip_missing``: leave out labels without a run (else they read "not run")."""
     head = "| model | " + " | ".join(PAPER_COLUMNS) + " | mean | episodes |"
     lines = [head, "|---|" + "---:|" * (len(PAPER_COLUMNS) + 2)]
     for label in labels:
         run = runs.get(label)
+        if run is None and skip_missing:
+            continue
         cells = [_fmt(run.spl.get(s) if run else None) for s in PAPER_SCENARIOS]
         cells.append(_fmt(run.mean_spl if run else None))
         cells.append(str(run.summary.get("episodes", "?")) if run else "-")
@@ -305,18 +309,23 @@ def write_results(runs: Path, out_md: Path, figures: Path | None = None, command
     parts += ["## Targets", "", targets_section(paper, realworld), ""]
     if notes is not None and Path(notes).is_file():
         parts += [Path(notes).read_text(encoding="utf-8").strip(), ""]
+    parts += ["## The planner learns its loss", "",
+              loss_section(paper, load_loss_gaps(runs), load_paper_runs(runs, "paper_hunter")), ""]
+    missing = [label for label in ("iplanner", "vlm", "vlm-mean", "vlm-rgb", *EXTRA_ROWS) if label not in paper]
     parts += ["## SPL on the `paper` suite (168 episodes: 2 indoor + 2 forest scenarios, 42 goals each)", "",
-              spl_table(paper, ("iplanner", "vlm", "vlm-mean", *(x for x in EXTRA_ROWS if x in paper),
-                                "oracle", "straight"),
-                        {k: PAPER_SPL[k] for k in ("iplanner", "vlm", "vlm-mean")}), "",
-              "Paper rows (italic) are the paper's figures on its own simulator and 7B model, for reading only.", ""]
+              spl_table(paper, ("iplanner", "vlm", "vlm-mean", *EXTRA_ROWS, *(x for x in LOSS_ROWS if x in paper
+                                                                              and x not in ("oracle", "straight", "vlm-sim"))
+                                , "oracle", "straight"),
+                        {k: PAPER_SPL[k] for k in ("iplanner", "vlm", "vlm-mean")}, skip_missing=True), "",
+              "Paper rows (italic) are the paper's figures on its own simulator and 7B model, for reading only."
+              + (f" Rows without a run in this runs folder ({', '.join(f'`{m}`' for m in missing)}) are in "
+                 "`docs/results_history.md` with the session that measured them." if missing else ""), ""]
     ratio = ratio_to_iplanner(paper, "vlm")
     if ratio:
         parts += ["VLM SPL as a share of iPlanner's: "
                   + ", ".join(f"{c} {100 * ratio[s]:.1f}%" for c, s in zip(PAPER_COLUMNS, PAPER_SCENARIOS)), ""]
-    parts += ["## The planner learns its loss", "",
-              loss_section(paper, load_loss_gaps(runs), load_paper_runs(runs, "paper_hunter")), ""]
-    parts += ["## Depth vs RGB input (SPL)", "", spl_table(paper, ("vlm-rgb", "vlm"), PAPER_RGB), ""]
+    if "vlm-rgb" in paper or "vlm" in paper:
+        parts += ["## Depth vs RGB input (SPL)", "", spl_table(paper, ("vlm-rgb", "vlm"), PAPER_RGB), ""]
     parts += ["## `realworld` suite (the paper's real-world trials, in simulation)", ""]
     parts += [realworld_table(realworld) if realworld else "not run", ""]
     if realworld:
