@@ -16,6 +16,27 @@ fi
 PY="$VENV/bin/python"
 stamp="$VENV/.dearllava-installed"
 
+# The console's browser test drives the system Chromium (Playwright downloads no browser). Install
+# Debian's `chromium` where it is missing and apt can (root, or sudo without a password); otherwise
+# say so and go on: that test then skips with the reason.
+if ! command -v chromium >/dev/null 2>&1 && ! command -v chromium-browser >/dev/null 2>&1; then
+  if command -v apt-get >/dev/null 2>&1; then
+    SUDO=""
+    if [ "$(id -u)" != "0" ]; then
+      if command -v sudo >/dev/null 2>&1 && sudo -n true 2>/dev/null; then SUDO="sudo -n"; else SUDO="none"; fi
+    fi
+    if [ "$SUDO" != "none" ]; then
+      echo "[setup] installing chromium (apt) for the console's browser test"
+      { $SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq chromium; } \
+        >/dev/null 2>&1 || echo "[setup] could not install chromium with apt: the browser test will skip"
+    else
+      echo "[setup] chromium missing and apt needs root: the console's browser test will skip"
+    fi
+  else
+    echo "[setup] chromium missing and no apt: the console's browser test will skip"
+  fi
+fi
+
 if [ -f "$stamp" ] && [ "$stamp" -nt pyproject.toml ] && "$PY" -c "import dearllava, torch" 2>/dev/null; then
   exit 0
 fi
@@ -36,5 +57,6 @@ fi
 
 echo "[setup] installing dearllava and its dependencies"
 "$PY" -m pip install -q -e ".[dev]"
+
 touch "$stamp"
 echo "[setup] done: $VENV"

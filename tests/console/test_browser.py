@@ -95,7 +95,6 @@ def _run_twice(page, console, session, shot, tmp_path, phases):
     page.goto(console.url)
     page.get_by_role("button", name="Start").wait_for(timeout=30_000)
     _wait(lambda: console.clients >= 1, 10, "the page's view")
-    _dismiss_notifications(page)
 
     # --- run 1: to the goal
     box = _query_input(page)
@@ -118,7 +117,8 @@ def _run_twice(page, console, session, shot, tmp_path, phases):
     assert len(track) >= 5
     assert np.hypot(*(track[0] - DEFAULT_SCENARIO.start[:2])) < 0.3
     assert np.hypot(*(track[-1] - (x, y))) < 0.5
-    time.sleep(1.0)  # one more render of the page (the last path and status)
+    _dismiss_notifications(page)
+    time.sleep(0.5)  # one more render of the page (the last path and status)
     page.screenshot(path=str(shot))
     if os.environ.get("DEARLLAVA_CONSOLE_SCREENSHOT"):
         shutil.copyfile(shot, os.environ["DEARLLAVA_CONSOLE_SCREENSHOT"])
@@ -132,11 +132,15 @@ def _run_twice(page, console, session, shot, tmp_path, phases):
 
 
 def _dismiss_notifications(page) -> None:
-    """Close viser's notice about software WebGL (it covers the top view)."""
-    for close in page.locator(".mantine-Notification-root button").all():
+    """Close viser's notice about software WebGL, if shown (it covers part of the top view)."""
+    notes = page.locator(".mantine-Notification-root")
+    for _ in range(3):
+        if notes.count() == 0:
+            return
         try:
-            close.click(timeout=2_000)
-        except Exception:  # noqa: BLE001 - gone already
+            notes.first.locator("button.mantine-Notification-closeButton").click(force=True, timeout=3_000)
+            notes.first.wait_for(state="detached", timeout=3_000)
+        except Exception:  # noqa: BLE001, S110 - gone already, or closing slowly
             pass
 
 
@@ -152,34 +156,94 @@ def _stop_mid_way(page, session, tmp_path) -> bool:
     _wait(back_at_start, 20, "the robot back at the start")
     _wait(lambda: _query_input(page).input_value() == "injured person", 5, "the scenario's query in the box")
     stop_btn = page.get_by_role("button", name="Stop")
-    stop_btn.hover()  # the pointer waits over Stop, as an operator's would
+    bb = stop_btn.bounding_box()
     page.get_by_role("button", name="Start").click()
-    _wait(lambda: (s := session.feed.snapshot().status) is not None and s.phase == "driving" and s.driven_m > 0.1,
+    page.mouse.move(bb["x"] + bb["width"] / 2, bb["y"] + bb["height"] / 2)  # the pointer waits over Stop
+    _wait(lambda: (s := session.feed.snapshot().status) is not None and s.phase == "driving" and s.driven_m > 0.05,
           40, "the robot driving", poll_s=0.02)
     assert [c for c in session.feed.commands_since(time.time() - 0.5) if c[1] != 0.0], "no motion before Stop"
     n_stops = len(session.stop_stamps)
-    stop_btn.click(force=True)  # a real mouse click, without waiting for the WebGL canvas to settle
+    t_click = time.time()
+    page.mouse.down()  # a real mouse click where the pointer is (no waiting for the WebGL canvas to settle)
+    page.mouse.up()
     _wait(lambda: len(session.stop_stamps) > n_stops, 5, "the Stop click to arrive", poll_s=0.02)
+    print(f"Stop click to the console: {session.stop_stamps[-1] - t_click:.2f} s")
     t_stop = session.stop_stamps[-1]
     _wait(lambda: session.feed.commands_since(t_stop), 2.0, "a control tick after Stop", poll_s=0.01)
     st = session.feed.snapshot().status
-    if st.reason == "success":
+    if st.phase == "idle":  # the run had ended (at the goal) before the click arrived: nothing to stop
         return False
-    # within one control cycle: the first tick that starts after the Stop commands zero, so does every later one
+    # within one control cycle: the first tick that starts after the Stop commands zero, so does every later
+    # one, and no command sent after the Stop arrived moves the robot (not even one planned just before it)
     first = session.feed.commands_since(t_stop)[0]
     assert first[1] == 0.0 and first[2] == 0.0, first
     assert first[0] - t_stop <= session.control_period_s + 0.25, (first[0] - t_stop, session.control_period_s)
+    sent = session.feed.commands_since(t_stop, emitted=True)
+    assert sent and all(c[1] == 0.0 and c[2] == 0.0 for c in sent), sent[:3]
     page.get_by_text("query cancelled").first.wait_for(timeout=10_000)
     time.sleep(0.3)
     p1 = session.sim_pose()
     time.sleep(1.0)
     p2 = session.sim_pose()
     after = session.feed.commands_since(t_stop)
-    assert after and all(v == 0.0 and w == 0.0 for _, v, w in after), after[:5]
+    assert after and all(c[1] == 0.0 and c[2] == 0.0 for c in after), after[:5]
     assert math.hypot(p2[0] - p1[0], p2[1] - p1[1]) < 0.01, (p1, p2)  # the robot stands
     st = session.feed.snapshot().status
     assert st.phase == "stopped" and st.reason == "cancelled", st
-    driven = session.bridge.state.driven_m  # since the scenario was loaded
-    assert 0.1 < driven < 2.0, driven  # it had started, and stopped short of the goal (2.1 m away)
+    assert session.bridge.state.driven_m > 0.05  # it had started (since the scenario was loaded) ...
+    goal = session.feed.snapshot().grounding.goal_odom  # ... and stopped short of the goal
+    assert math.hypot(p2[0] - goal[0], p2[1] - goal[1]) > session.runtime.config.success_radius
+    _dismiss_notifications(page)
     page.screenshot(path=str(tmp_path / "console_stopped.png"))
     return True
+
+
+def test_access_token_gates_every_control(tmp_path):
+    """Off loopback the page asks for the token first: without it a browser gets no view and no button."""
+    chromium = find_chromium()
+    if chromium is None:
+        pytest.skip("no system Chromium found (install Debian's `chromium`; or set DEARLLAVA_CHROMIUM)")
+    from robot.helpers import T_BASE_CAMERA, FakeAgent  # tests/robot/helpers.py
+
+    from dearllava.console.app import OperatorConsole
+    from dearllava.console.session import ConsoleSession
+    from dearllava.control.vehicle import HunterSEConfig
+    from dearllava.robot.config import RobotRunConfig
+    from dearllava.robot.runtime import AgentRuntime
+    from dearllava.robot.zenoh_node import ZenohSessionConfig, open_session
+
+    z = open_session(ZenohSessionConfig(connect=(), listen=(), mode="peer"))
+    rt = AgentRuntime(FakeAgent(), HunterSEConfig(), T_BASE_CAMERA)
+    session = ConsoleSession(RobotRunConfig(), rt, z, description="robot (test)")
+    console = OperatorConsole(session, port=free_port(), token="s3cret-token")
+    console.start()
+    try:
+        with sync_api.sync_playwright() as pw:
+            browser = pw.chromium.launch(executable_path=chromium, headless=True, args=CHROMIUM_ARGS)
+            page = browser.new_page()
+            page.goto(console.url)
+            page.get_by_role("button", name="Enter").wait_for(timeout=30_000)
+            token_box = page.locator("xpath=//label[normalize-space()='Access token']/ancestor::div[2]//input").first
+            assert page.get_by_role("button", name="Start").count() == 0 and console.clients == 0
+            token_box.fill("wrong-token")
+            token_box.press("Enter")
+            time.sleep(0.3)
+            page.get_by_role("button", name="Enter").click()
+            page.get_by_text("wrong access token").first.wait_for(timeout=10_000)
+            assert page.get_by_role("button", name="Start").count() == 0 and console.clients == 0
+            other = browser.new_page()  # a second browser, never given the token
+            other.goto(console.url)
+            other.get_by_role("button", name="Enter").wait_for(timeout=30_000)
+            token_box.fill("s3cret-token")
+            token_box.press("Enter")
+            time.sleep(0.3)
+            page.get_by_role("button", name="Enter").click()
+            page.get_by_role("button", name="Start").wait_for(timeout=10_000)
+            page.get_by_role("button", name="Stop").wait_for(timeout=5_000)
+            assert console.clients == 1
+            time.sleep(0.5)
+            assert other.get_by_role("button", name="Start").count() == 0  # still gated
+            browser.close()
+    finally:
+        console.close()
+        z.close()

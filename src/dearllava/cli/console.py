@@ -95,22 +95,23 @@ def run(args) -> int:
         print(f"[console] {signal.Signals(signum).name}: stopping (zero command)", file=sys.stderr, flush=True)
         done.set()
 
-    signal.signal(signal.SIGINT, handler)
-    signal.signal(signal.SIGTERM, handler)
-    console.start()
-    print(f"[console] {session.description}; ready in {time.perf_counter() - tic:.1f} s", flush=True)
-    if not is_loopback(args.host):
-        print(f"[console] WARNING: the page listens on {args.host}: whoever reaches port {console.port} sees the "
-              f"camera and can drive the robot.", file=sys.stderr, flush=True)
-        if token is None:
-            print("[console] WARNING: no access token (--no-token): anyone on the network can use it.",
-                  file=sys.stderr, flush=True)
-    if token is not None:
-        print(f"[console] access token: {token}", flush=True)
-    print(f"[console] open {console.url} in a browser (Ctrl-C stops)", flush=True)
+    previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
+        console.start()
+        print(f"[console] {session.description}; ready in {time.perf_counter() - tic:.1f} s", flush=True)
+        if not is_loopback(args.host):
+            print(f"[console] WARNING: the page listens on {args.host}: whoever reaches port {console.port} sees "
+                  f"the camera and can drive the robot.", file=sys.stderr, flush=True)
+            if token is None:
+                print("[console] WARNING: no access token (--no-token): anyone on the network can use it.",
+                      file=sys.stderr, flush=True)
+        if token is not None:
+            print(f"[console] access token: {token}", flush=True)
+        print(f"[console] open {console.url} in a browser (Ctrl-C stops)", flush=True)
         done.wait(args.duration)
     finally:
-        console.close()
+        console.close()  # zero command, then the node leaves
+        for sig, h in previous.items():
+            signal.signal(sig, h)
     print("[console] stopped: the last command was zero", flush=True)
     return 0

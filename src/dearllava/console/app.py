@@ -43,6 +43,8 @@ PLAN_COLOUR = (250, 140, 20)
 GOAL_COLOUR = (30, 180, 60)
 PEDESTRIAN_COLOUR = (220, 40, 40)
 ROBOT_COLOUR = (60, 60, 200)
+#: The top view first shows this many metres around the robot (zoom with the mouse wheel).
+VIEW_SPAN_M = 24.0
 
 
 def is_loopback(host: str) -> bool:
@@ -80,11 +82,43 @@ def _yaw_wxyz(yaw: float) -> tuple[float, float, float, float]:
     return (float(np.cos(yaw / 2)), 0.0, 0.0, float(np.sin(yaw / 2)))
 
 
+def top_view_camera(session) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """``(position, look_at)`` of a camera looking down on the scenario's start (or the robot, or the map's
+    centre) from high enough to see :data:`VIEW_SPAN_M` metres (world frame)."""
+    m = session.world_map()
+    pose = session.scenario.start if session.scenario is not None else session.robot_pose()
+    span = VIEW_SPAN_M if m is None else min(max(m.size), VIEW_SPAN_M)
+    if pose is not None:
+        cx, cy = float(pose[0]), float(pose[1])
+    elif m is not None:
+        cx, cy = m.centre
+    else:
+        cx, cy = 0.0, 0.0
+    height = max(10.0, span * 0.8)
+    return (cx, cy - 0.02 * height, height), (cx, cy, 0.0)
+
+
 class _Frame:
     """What the render thread composed this round (shared by every browser's view)."""
 
-    __slots__ = ("rgb", "rgb_key", "depth", "depth_key", "status_md", "answer_md", "latency_md", "plan",
-                 "plan_key", "goal", "track", "track_key", "pose", "pedestrians", "world_key", "world")
+    __slots__ = (
+        "answer_md",
+        "depth",
+        "depth_key",
+        "goal",
+        "latency_md",
+        "pedestrians",
+        "plan",
+        "plan_key",
+        "pose",
+        "rgb",
+        "rgb_key",
+        "status_md",
+        "track",
+        "track_key",
+        "world",
+        "world_key",
+    )
 
     def __init__(self) -> None:
         for k in self.__slots__:
@@ -129,6 +163,7 @@ class _ClientView:
             self.depth_img = gui.add_image(blank, label="depth (blue near, red far, black: no return)",
                                            format="jpeg", jpeg_quality=85)
         panel.dock_left()
+        panel.set_width(400)
         self.panel = panel
 
         self.start_btn.on_click(lambda ev: self._guard(self._start))
@@ -146,7 +181,6 @@ class _ClientView:
         scene.add_box("/robot/body", color=ROBOT_COLOUR, dimensions=(length, width, 0.25), opacity=0.5,
                       position=(0.0, 0.0, 0.125))
         self.goal = scene.add_icosphere("/goal", radius=0.35, color=GOAL_COLOUR, visible=False)
-        self._centre_camera()
 
     def _title_text(self) -> str:
         s = self.console.session
@@ -154,21 +188,13 @@ class _ClientView:
         return f"{s.description}{sc}"
 
     def _centre_camera(self) -> None:
-        session = self.console.session
-        m = session.world_map()
-        pose = session.robot_pose() or (session.scenario.start if session.scenario is not None else None)
-        if m is not None:
-            cx, cy = m.centre
-            span = max(m.size)
-        elif pose is not None:
-            cx, cy, span = pose[0], pose[1], 20.0
-        else:
-            cx, cy, span = 0.0, 0.0, 20.0
+        """Move this browser's camera over the (new) start; a browser that has not reported its camera yet
+        gets the server's initial camera instead (set by the console before it connects)."""
+        position, look_at = top_view_camera(self.console.session)
         cam = self.client.camera
-        height = max(10.0, span * 1.05)
-        cam.look_at = (cx, cy, 0.0)
-        cam.position = (cx, cy - 0.02 * height, height)
-        cam.up_direction = (0.0, 0.0, 1.0)
+        if getattr(cam, "update_timestamp", 0.0):
+            cam.look_at = look_at
+            cam.position = position
 
     # ------------------------------------------------------------------ buttons
     def _guard(self, fn) -> None:
@@ -176,7 +202,7 @@ class _ClientView:
             fn()
         except ConfigError as exc:
             self.client.add_notification("dearllava", str(exc), color="yellow", auto_close_seconds=5.0)
-        except Exception as exc:  # noqa: BLE001 - a button never takes the console down
+        except Exception as exc:
             log.exception("console action failed")
             self.client.add_notification("dearllava: error", f"{type(exc).__name__}: {exc}", color="red",
                                          auto_close_seconds=8.0)
@@ -223,17 +249,21 @@ class _ClientView:
             self.title.content = title
             a["title"] = title
         if a.get("world") != f.world_key:
+            first = "world" not in a  # this view's first update (its camera starts at the initial camera)
             a["world"] = f.world_key
             m = f.world
             if m is not None:
                 w, h = m.size
                 cx, cy = m.centre
-                scene.add_image("/map", render.occupancy_rgb(m.occupied), render_width=w, render_height=h,
+                # viser's image frame has y down: its first row lies at -y, so the map goes in bottom row first
+                scene.add_image("/map", np.ascontiguousarray(render.occupancy_rgb(m.occupied)[::-1]),
+                                render_width=w, render_height=h,
                                 format="png", position=(cx, cy, -0.02), cast_shadow=False, receive_shadow=False)
-            if self.scenario is not None and self.console.session.scenario is not None:
-                if self.scenario.value != self.console.session.scenario.name:
-                    self.scenario.value = self.console.session.scenario.name
-            self._centre_camera()
+            current = self.console.session.scenario
+            if self.scenario is not None and current is not None and self.scenario.value != current.name:
+                self.scenario.value = current.name
+            if not first:  # a scenario was loaded: over its start
+                self._centre_camera()
         if a.get("plan") != f.plan_key:
             a["plan"] = f.plan_key
             scene.add_line_segments("/plan", _segments(f.plan, 0.08) if f.plan is not None else
@@ -294,6 +324,8 @@ class OperatorConsole:
         self.server.gui.configure_theme(control_width="large", show_share_button=False, show_logo=False,
                                         brand_color=(40, 110, 230))
         self.server.gui.main_panel.dock_right()
+        self.server.scene.set_up_direction("+z")
+        self._set_initial_camera()
         self._views: dict[int, _ClientView] = {}
         self._views_lock = threading.Lock()
         self._stop = threading.Event()
@@ -303,6 +335,11 @@ class OperatorConsole:
         self._keys: dict = {}
         self.server.on_client_connect(self._on_connect)
         self.server.on_client_disconnect(self._on_disconnect)
+
+    def _set_initial_camera(self) -> None:
+        position, look_at = top_view_camera(self.session)
+        cam = self.server.initial_camera
+        cam.position, cam.look_at, cam.up = position, look_at, (0.0, 0.0, 1.0)
 
     @property
     def port(self) -> int:
@@ -369,7 +406,7 @@ class OperatorConsole:
             tic = time.perf_counter()
             try:
                 self.render_once()
-            except Exception:  # noqa: BLE001 - a drawing bug must not end the page
+            except Exception:
                 log.exception("console render failed")
             self._stop.wait(max(period - (time.perf_counter() - tic), 0.01))
 
@@ -398,42 +435,59 @@ class OperatorConsole:
         f.answer_md = render.answer_markdown(g)
         f.latency_md = render.latency_markdown(st.latencies_s if st is not None else None,
                                                {"console_render": self.render_s})
-        f.plan = None if snap.path is None else np.asarray(snap.path.points_odom)[:, :2]
-        f.plan_key = snap.path_version
+        active = st is not None and st.phase in ("grounding", "driving", "holding")
+        # the plan is shown while it is followed (not after a stop, nor one that finished after the Stop)
+        f.plan = None if snap.path is None or not active else np.asarray(snap.path.points_odom)[:, :2]
+        f.plan_key = (snap.path_version, active)
         f.goal = None if st is None or st.goal_odom is None else st.goal_odom
         if odom is not None:
             x, y, yaw = odom.xy_yaw
             f.pose = (round(x, 3), round(y, 3), round(yaw, 3))
-            if st is not None and st.phase in ("grounding", "driving", "holding"):
-                s.track.add(x, y)
         f.track, f.track_key = s.track.array(), s.track.version
         f.pedestrians = s.pedestrians()
         f.world = s.world_map()
         f.world_key = s.world_version
+        if k.get("world_key") != f.world_key:
+            k["world_key"] = f.world_key
+            self._set_initial_camera()  # for browsers that connect later
         return f
 
+    def _record_track(self) -> None:
+        """Add the newest odometry to the driven path while a query runs (also with no browser open)."""
+        s = self.session
+        st = s.feed.snapshot().status
+        _, _, odom = s.runtime.latest_inputs()
+        if odom is not None and st is not None and st.phase in ("grounding", "driving", "holding"):
+            x, y, _ = odom.xy_yaw
+            s.track.add(x, y)
+
     def render_once(self) -> None:
+        """One round: record the driven path; draw and send the page to every browser (none open: no drawing)."""
         tic = time.perf_counter()
-        frame = self.compose()
+        self._record_track()
         with self._views_lock:
             views = list(self._views.values())
+        if not views:
+            return
+        frame = self.compose()
         for v in views:
             try:
                 v.apply(frame)
-            except Exception:  # noqa: BLE001 - a browser that went away mid-update
+            except Exception:
                 log.debug("console view update failed", exc_info=True)
         self.renders += 1
         self.render_s = time.perf_counter() - tic
 
     # ------------------------------------------------------------------ end
-    def close(self) -> None:
-        """Stop rendering, stop the control loop (zero command) and the web server."""
+    def close(self, session: bool = True) -> None:
+        """Stop rendering and the web server; with ``session`` also the control loop (zero command first)."""
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=5.0)
         with self._views_lock:
             self._views.clear()
         try:
-            self.session.close()
+            if session:
+                self.session.close()
         finally:
             self.server.stop()

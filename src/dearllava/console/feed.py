@@ -76,14 +76,15 @@ class ConsoleFeed:
 
     Args:
         runtime: an :class:`~dearllava.robot.runtime.AgentRuntime`.
-        command_history: commands kept as ``(stamp_s, v, yaw_rate)`` for :meth:`commands_since`.
+        command_history: commands kept as ``(stamp_s, v, yaw_rate, emitted_s)`` for :meth:`commands_since`
+            (``emitted_s``: the runtime clock when the command left the tick, as the node publishes it).
     """
 
     def __init__(self, runtime, command_history: int = 4000) -> None:
         self.runtime = runtime
         self._lock = threading.Lock()
         self._snap = FeedSnapshot()
-        self._commands: deque[tuple[float, float, float]] = deque(maxlen=command_history)
+        self._commands: deque[tuple[float, float, float, float]] = deque(maxlen=command_history)
         self._unsubscribe = runtime.subscribe(self._on_event)
 
     def _on_event(self, ev) -> None:  # the tick thread: references only
@@ -92,7 +93,8 @@ class ConsoleFeed:
             s.events += 1
             if ev.kind == "command":
                 s.command = ev.data
-                self._commands.append((float(ev.data.stamp_s), float(ev.data.v), float(ev.data.yaw_rate)))
+                self._commands.append((float(ev.data.stamp_s), float(ev.data.v), float(ev.data.yaw_rate),
+                                       float(self.runtime.clock())))
             elif ev.kind == "status":
                 s.status = ev.data
             elif ev.kind == "path":
@@ -109,18 +111,22 @@ class ConsoleFeed:
             return FeedSnapshot(s.grounding, s.path, s.command, s.status, s.events, s.path_version,
                                 s.grounding_version)
 
-    def clear_plan(self) -> None:
-        """Forget the shown plan and grounding (a new query, a stop, another scenario)."""
+    def clear_plan(self, grounding: bool = True) -> None:
+        """Forget the shown plan (a stop) and, with ``grounding``, the last grounding too (a new query,
+        another scenario)."""
         with self._lock:
             self._snap.path = None
             self._snap.path_version += 1
-            self._snap.grounding = None
-            self._snap.grounding_version += 1
+            if grounding:
+                self._snap.grounding = None
+                self._snap.grounding_version += 1
 
-    def commands_since(self, stamp_s: float) -> list[tuple[float, float, float]]:
-        """Commands ``(stamp_s, v, yaw_rate)`` of ticks stamped after ``stamp_s`` (runtime clock)."""
+    def commands_since(self, t_s: float, emitted: bool = False) -> list[tuple[float, float, float, float]]:
+        """Commands ``(stamp_s, v, yaw_rate, emitted_s)`` of ticks that started after ``t_s`` (runtime clock),
+        or with ``emitted``, that were sent after it."""
+        k = 3 if emitted else 0
         with self._lock:
-            return [c for c in self._commands if c[0] > stamp_s]
+            return [c for c in self._commands if c[k] > t_s]
 
     def close(self) -> None:
         self._unsubscribe()

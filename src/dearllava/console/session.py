@@ -105,7 +105,7 @@ class ConsoleSession:
         self.runtime.cancel()
         t = float(self.runtime.clock())
         self.stop_stamps.append(t)
-        self.feed.clear_plan()
+        self.feed.clear_plan(grounding=False)
         return t
 
     def reground(self, query: str | None = None) -> str:

@@ -20,7 +20,7 @@ Safety rules (each has a test in ``tests/robot/test_runtime.py``):
 * the grounding answers "not found" (or the box holds no target) -> no motion (``not_found``);
 * within ``success_radius`` (0.8 m) of the goal -> stop (``success``);
 * a new query pre-empts the current one at once (zero command while it is grounded); an empty query
-  cancels;
+  cancels; one that arrives while a tick is planning turns that tick's command to zero already;
 * :meth:`shutdown` emits a zero command (the node publishes it on SIGINT/SIGTERM before it exits);
 * depth is sanitised as the training data is (:func:`dearllava.data.dataset.clean_depth`: NaN, inf,
   negative and > ``max_depth`` -> 0) before grounding or planning sees it.
@@ -357,6 +357,11 @@ class AgentRuntime:
             self._start_query(pending[0], pending[1])
 
         cmd = self._step(now_s, rgb, depth, cam, odom)
+        with self._lock:
+            arrived = self._pending_query
+        if arrived is not None and not cmd.is_zero:
+            # a stop (or a new query) arrived while this tick planned: its command is stale, send zero
+            cmd = VelocityCommand(now_s, reason="preempted" if arrived[0].strip() else "cancelled")
         self.latencies_s["tick"] = time.perf_counter() - tic
         self._emit("command", now_s, cmd)
         self._emit("status", now_s, self._status(now_s, rgb, depth, odom, cmd))

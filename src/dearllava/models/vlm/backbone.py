@@ -168,12 +168,15 @@ def _quantization_config(quantization: str | None, dtype: torch.dtype):
         raise ConfigError(f"quantization must be None, '4bit' or '8bit', got {quantization!r}")
     if importlib.util.find_spec("bitsandbytes") is None:
         raise ConfigError(
-            f"{quantization} quantization needs bitsandbytes (and a CUDA GPU): pip install 'dearllava[quant]'"
+            f"{quantization} quantization needs the bitsandbytes package, which is not installed: "
+            f"pip install 'dearllava[quant]' (its CPU backend runs the tiny backbone; the 7B needs a CUDA GPU)"
         )
     from transformers import BitsAndBytesConfig
 
     # The vision tower and projector stay unquantised: they are small and kept bit-identical.
-    skip = ["vision_tower", "multi_modal_projector", "lm_head"]
+    # transformers 5 matches these from the start of the module name (or as a suffix): the
+    # "model."-prefixed forms are what it needs, the short ones what earlier versions matched.
+    skip = ["model.vision_tower", "model.multi_modal_projector", "vision_tower", "multi_modal_projector", "lm_head"]
     if quantization == "4bit":
         return BitsAndBytesConfig(
             load_in_4bit=True,
@@ -228,9 +231,28 @@ def build_backbone(
         else AutoModelForImageTextToText
     )
     model = cls.from_pretrained(source, **kwargs)
+    if qconfig is not None:
+        keep_4bit_trainable_on_cpu(model)
     processor = AutoProcessor.from_pretrained(source)
     model.eval()
     return model, processor
+
+
+def keep_4bit_trainable_on_cpu(model: nn.Module) -> int:
+    """Stop bitsandbytes' 4-bit layers from repacking their weights for CPU inference; returns how many.
+
+    On a CPU with AVX512-BF16, ``bnb.nn.Linear4bit`` converts its weight on the first eval-mode,
+    no-grad forward pass (e.g. the planner's pooling initialisation) to a packed layout whose kernel
+    (``gemv_4bit``) has no backward: no gradient flows back through the frozen base any more, and
+    every LoRA gradient of the tiny planner came out zero (bitsandbytes 0.50.2). Without the repacking
+    the layers use the dequantise-and-matmul path, which is differentiable (no effect on a GPU).
+    """
+    n = 0
+    for module in model.modules():
+        if hasattr(module, "support_avx512bf16_for_cpu"):
+            module.support_avx512bf16_for_cpu = False
+            n += 1
+    return n
 
 
 def language_model_prefix(model: nn.Module) -> str:
