@@ -2,13 +2,16 @@
 VENV ?= .venv
 PY := $(VENV)/bin/python
 
-.PHONY: setup demo test bench clean
+.PHONY: setup demo console test bench clean
 
 setup:
 	@bash scripts/setup.sh
 
 demo: setup
 	$(VENV)/bin/dearllava demo --out outputs/demo
+
+console: setup
+	$(VENV)/bin/dearllava console
 
 test: setup
 	$(PY) -m pytest -n 2 -q tests

@@ -7,11 +7,12 @@ whole call: watchdogs, the planner call when one is due, every subscriber's call
 goal. Three conditions, interleaved, ``--repeats`` times each:
 
 * ``no console``: no console subscriber, no web server (what ``robot run`` + ``robot sim`` do);
-* ``console``: the console's feed subscribed and its page served and rendered at 5 Hz, no browser;
+* ``console``: the console's feed subscribed and its page served, no browser (the driven path is
+  recorded; nothing is drawn while no browser is connected);
+* ``console + client``: the same with a client that takes the page's messages and renders nothing (a
+  websocket in this process): the console's whole own work (drawing, encoding and sending at 5 Hz);
 * ``console + browser``: the same with a headless Chromium showing the page (software WebGL; it runs on
   the same CPU cores, as a laptop's browser would);
-* ``console + browser, nice 19``: the same with the browser at the lowest CPU priority (what is left is
-  the console's own share).
 
 Ticks are split into those that planned (the model runs inside them) and the others. ``period`` is the
 time between tick starts (the loop's rate: 50 ms at 20 Hz).
@@ -26,6 +27,7 @@ import itertools
 import shutil
 import socket
 import statistics
+import threading
 import time
 
 
@@ -38,6 +40,37 @@ def _free_port() -> int:
 def _pct(values, q):
     v = sorted(values)
     return v[min(len(v) - 1, round(q * (len(v) - 1)))] if v else float("nan")
+
+
+class PageClient:
+    """A websocket client of the page that receives everything and renders nothing."""
+
+    def __init__(self, url: str) -> None:
+        import msgspec
+        import viser
+        from websockets.sync.client import connect
+
+        self.ws = connect(url.replace("http://", "ws://"), subprotocols=[f"viser-v{viser.__version__}"],
+                          max_size=None, compression=None)
+        # viser builds a client's page once the client has reported its camera (as the browser does)
+        self.ws.send(msgspec.msgpack.encode({
+            "type": "ViewerCameraMessage", "wxyz": [1.0, 0.0, 0.0, 0.0], "position": [0.0, 0.0, 20.0], "fov": 1.3,
+            "near": 0.01, "far": 1000.0, "image_height": 900, "image_width": 1000, "look_at": [0.0, 0.0, 0.0],
+            "up_direction": [0.0, 0.0, 1.0]}))
+        self.bytes = 0
+        self._thread = threading.Thread(target=self._read, daemon=True)
+        self._thread.start()
+
+    def _read(self) -> None:
+        try:
+            for msg in self.ws:
+                self.bytes += len(msg)
+        except Exception:  # noqa: BLE001, S110 - closed
+            pass
+
+    def close(self) -> None:
+        self.ws.close()
+        self._thread.join(timeout=5.0)
 
 
 class TickTimer:
@@ -117,17 +150,9 @@ def main() -> int:
     timer = TickTimer(session.runtime)
     session.start_loop()
     chromium = None if args.no_browser else (shutil.which("chromium") or shutil.which("chromium-browser"))
-    conditions = ["no console", "console"] + (["console + browser", "browser nice 19"] if chromium else [])
-    niced = None
-    if chromium:
-        import tempfile
-        from pathlib import Path
-
-        niced = Path(tempfile.mkdtemp()) / "chromium-nice"
-        niced.write_text(f'#!/bin/sh\nexec nice -n 19 "{chromium}" "$@"\n')
-        niced.chmod(0o755)
+    conditions = ["no console", "console", "console + client"] + (["console + browser"] if chromium else [])
     results: dict[str, list[dict]] = {c: [] for c in conditions}
-    console = None
+    console = client = None
     pw = browser = None
     try:
         for rep in range(args.repeats):
@@ -138,12 +163,16 @@ def main() -> int:
                     session.feed = ConsoleFeed(session.runtime)
                     console = OperatorConsole(session, port=_free_port())
                     console.start()  # the render thread (the session's loop runs already)
+                    client = PageClient(console.url) if cond == "console + client" else None
+                    if client is not None:
+                        deadline = time.monotonic() + 10
+                        while console.clients == 0 and time.monotonic() < deadline:
+                            time.sleep(0.05)
                     if "browser" in cond:
                         from playwright.sync_api import sync_playwright
 
                         pw = sync_playwright().start()
-                        exe = str(niced) if "nice" in cond else chromium
-                        browser = pw.chromium.launch(executable_path=exe, headless=True,
+                        browser = pw.chromium.launch(executable_path=chromium, headless=True,
                                                      args=["--use-angle=swiftshader", "--enable-unsafe-swiftshader",
                                                            "--no-sandbox", "--disable-dev-shm-usage"])
                         page = browser.new_page(viewport={"width": 1440, "height": 900})
@@ -157,6 +186,10 @@ def main() -> int:
                     browser.close()
                     pw.stop()
                     browser = pw = None
+                if client is not None:
+                    print(f"{'':>24}the client received {client.bytes / 1e6:.1f} MB", flush=True)
+                    client.close()
+                    client = None
                 if console is not None:
                     console.close(session=False)
                     session.feed.close()

@@ -28,10 +28,10 @@ refs() {  # the references, point robot and Hunter SE
 learned() {
   local label=$1 kind=vlm ckpt="$RUNS/train/$1/best"
   case "$label" in iplanner*) kind=iplanner ;; esac
-  "$DL" eval --planner "$kind:$ckpt" --scenario paper --workers 2 --image-scale 0.5 --out "$RUNS/eval/paper/$label"
-  "$DL" eval --planner "$kind:$ckpt" --scenario paper --robot hunter --workers 2 --image-scale 0.5 \
+  "$DL" eval --planner "$kind:$ckpt" --scenario paper --batch-episodes 8 --image-scale 0.5 --out "$RUNS/eval/paper/$label"
+  "$DL" eval --planner "$kind:$ckpt" --scenario paper --robot hunter --batch-episodes 8 --image-scale 0.5 \
       --out "$RUNS/eval/paper_hunter/$label"
   "$DL" loss-gap --planner "$kind:$ckpt" --data "$RUNS"/data_unseen/* --out "$RUNS/eval/loss_gap/$label.json"
 }
-refs
+[ "${LEARNED_ONLY:-0}" = 1 ] || refs
 [ "${REFS_ONLY:-0}" = 1 ] || for l in "${labels[@]}"; do learned "$l"; done

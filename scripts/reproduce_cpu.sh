@@ -53,22 +53,25 @@ train_vlm_sim()   { train_one vlm-sim  --planner vlm --backbone tiny-sim --pooli
 # the lossopt reference (gamma, see LOSS), distillation of the loss's own optimum, best/ by closed-loop
 # SPL on the val suite. Time-boxed: it resumes where it stopped (checkpoint every epoch).
 LOSS=(${LOSS:---loss-gamma 0.5})
-RECIPE=(--goal-source mixed --goal-max-distance 15 "${LOSS[@]}" --optimum-weight 1 --select-suite val)
-train_planning_sim() {
-  local out="$RUNS/train/planning-sim" resume=()
+RECIPE=(--goal-source mixed --goal-max-distance 15 "${LOSS[@]}" --select-suite val)
+train_planning_sim() {  # label [optimum weight]: with distillation (planning-sim) or without (-labelfree)
+  local label=${1:-planning-sim} weight=${2:-1}
+  local out="$RUNS/train/$label" resume=()
   [ -d "$out/last" ] && resume=(--resume)
   "$DL" train --planner vlm --backbone tiny-sim --pooling attention --goal-encoding embedding --modality depth \
-      --head-keypoints straight_residual --head-goal-skip --grid 1 1 --prompt short "${RECIPE[@]}" \
+      --head-keypoints straight_residual --head-goal-skip --grid 1 1 --prompt short "${RECIPE[@]}" --optimum-weight "$weight" \
       --data $(data_dirs) --out "$out" --epochs "${EPOCHS:-20}" --batch-size 16 --lr 1e-3 --max-val-steps 20 \
       --num-workers 0 --seed 0 --no-progress "${resume[@]}"
 }
 train_iplanner_recipe() {  # PlannerNet on the same data, goals, loss and distillation (same wall time)
   local out="$RUNS/train/iplanner-recipe" resume=()
   [ -d "$out/last" ] && resume=(--resume)
-  "$DL" train --planner iplanner --image-size 144 256 "${RECIPE[@]}" \
+  "$DL" train --planner iplanner --image-size 144 256 "${RECIPE[@]}" --optimum-weight 1 \
       --data $(data_dirs) --out "$out" --epochs "${EPOCHS:-20}" --batch-size 16 --lr 1e-4 --max-val-steps 20 \
       --num-workers 0 --seed 0 --no-progress "${resume[@]}"
 }
+
+train_planning_sim_labelfree() { train_planning_sim planning-sim-labelfree 0; }  # the shipped planning adapter
 
 grounding() {
   local data="$RUNS/grounding_data"
@@ -82,9 +85,10 @@ grounding() {
       --out "$RUNS/train/grounding-sim" --epochs 40 --batch-size 8 --lr 1e-3 --patience 4 --max-minutes 40 --seed 0 --cpu
 }
 
-checkpoints() {  # the agent's checkpoint root: planning = the VLM run's final weights, grounding = best epoch
+checkpoints() {  # the agent's checkpoint root: planning = the label-free run's best epoch (closed-loop SPL on
+  # the val suite), grounding = best epoch
   rm -rf "$RUNS/checkpoints" && mkdir -p "$RUNS/checkpoints"
-  cp -r "$RUNS/train/vlm-sim/last" "$RUNS/checkpoints/planning" && rm -f "$RUNS/checkpoints/planning/trainer_state.pt"
+  cp -r "$RUNS/train/planning-sim-labelfree/best" "$RUNS/checkpoints/planning"
   cp -r "$RUNS/train/grounding-sim/best" "$RUNS/checkpoints/grounding"
   echo "[checkpoints] $RUNS/checkpoints (copy to src/dearllava/assets/checkpoints to ship them)"
 }
@@ -105,8 +109,10 @@ eval_realworld() {
   "$DL" navigate --suite realworld --checkpoint "$RUNS/checkpoints" --traces --out "$RUNS/eval/realworld"
 }
 
+evaluate_planning() { bash scripts/evaluate_planning.sh planning-sim planning-sim-labelfree; }
+
 results() { "$DL" results --runs "$RUNS" --out docs/RESULTS.md --figures docs/results; }
 
 steps=("$@")
-[ ${#steps[@]} -gt 0 ] || steps=(collect train_iplanner train_vlm train_vlm_mean train_vlm_rgb pretrain_tiny train_vlm_sim grounding checkpoints eval_paper eval_realworld results)
+[ ${#steps[@]} -gt 0 ] || steps=(collect train_iplanner train_vlm train_vlm_mean train_vlm_rgb pretrain_tiny train_vlm_sim train_planning_sim train_planning_sim_labelfree grounding checkpoints eval_paper evaluate_planning eval_realworld results)
 for s in "${steps[@]}"; do echo "== $s"; "$s"; done

@@ -294,3 +294,37 @@ def test_cli_off_loopback_warns_and_prints_a_token(monkeypatch, capsys):
     assert main(["console", "--duration", "0"]) == 0  # loopback: no warning, no token
     out, err = capsys.readouterr()
     assert "WARNING" not in err and "access token" not in out and made["host"] == "127.0.0.1"
+
+
+def test_scenario_picker_moves_the_simulated_robot_to_another_world():
+    """Load scenario: the running query is cancelled, the simulated robot starts over in the other world
+    (its map, its start) on the same in-process Zenoh session, and its sensors reach the runtime."""
+    import time
+
+    from dearllava.console.session import SimConsoleSession
+    from dearllava.robot.config import RobotRunConfig
+
+    rt = AgentRuntime(FakeAgent(), HunterSEConfig(), T_BASE_CAMERA)
+    office = next(sc for sc in BUILTIN_SCENARIOS if sc.world == "office:1000")
+    session = SimConsoleSession(RobotRunConfig(), rt, DEFAULT_SCENARIO)
+    try:
+        assert session.scenario is DEFAULT_SCENARIO and session.world_version == 1
+        assert session.description == "simulator campus:1007"
+        first_map = session.world_map()
+        session.load_scenario(office.name)
+        assert session.scenario is office and session.world_version == 2
+        assert session.bridge.env.spec == "office:1000" and session.world_map() is not first_map
+        assert session.sim_pose() == pytest.approx(office.start)
+        assert session.stop_stamps  # the query (if any) was cancelled first
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline:
+            odom = rt.latest_inputs()[2]
+            if odom is not None and np.hypot(odom.xy_yaw[0] - office.start[0], odom.xy_yaw[1] - office.start[1]) < 1e-3:
+                break
+            time.sleep(0.05)
+        else:
+            raise AssertionError("no odometry from the new world")
+        with pytest.raises(ConfigError, match="unknown scenario"):
+            session.load_scenario("nowhere")
+    finally:
+        session.close()

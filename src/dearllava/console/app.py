@@ -181,6 +181,7 @@ class _ClientView:
         scene.add_box("/robot/body", color=ROBOT_COLOUR, dimensions=(length, width, 0.25), opacity=0.5,
                       position=(0.0, 0.0, 0.125))
         self.goal = scene.add_icosphere("/goal", radius=0.35, color=GOAL_COLOUR, visible=False)
+        self._centre_camera()  # a browser let in by its token has reported its camera by now
 
     def _title_text(self) -> str:
         s = self.console.session
@@ -337,6 +338,8 @@ class OperatorConsole:
         self.server.on_client_disconnect(self._on_disconnect)
 
     def _set_initial_camera(self) -> None:
+        if self.token is not None:
+            return  # nothing about the robot before the token (views centre their own camera once built)
         position, look_at = top_view_camera(self.session)
         cam = self.server.initial_camera
         cam.position, cam.look_at, cam.up = position, look_at, (0.0, 0.0, 1.0)
@@ -447,9 +450,6 @@ class OperatorConsole:
         f.pedestrians = s.pedestrians()
         f.world = s.world_map()
         f.world_key = s.world_version
-        if k.get("world_key") != f.world_key:
-            k["world_key"] = f.world_key
-            self._set_initial_camera()  # for browsers that connect later
         return f
 
     def _record_track(self) -> None:
@@ -465,6 +465,9 @@ class OperatorConsole:
         """One round: record the driven path; draw and send the page to every browser (none open: no drawing)."""
         tic = time.perf_counter()
         self._record_track()
+        if self._keys.get("world_key") != self.session.world_version:
+            self._keys["world_key"] = self.session.world_version
+            self._set_initial_camera()  # another scenario: for browsers that connect later
         with self._views_lock:
             views = list(self._views.values())
         if not views:

@@ -34,8 +34,8 @@ ROW_NAMES = {
     "vlm-rgb": "Ours (RGB)",
     "vlm-2x": "Ours, twice the budget (24,000 samples; extra)",
     "vlm-sim": "Ours on `tiny-sim`, session-2 recipe (the agent's previous planning adapter)",
-    "planning-sim": "Ours on `tiny-sim`, recipe that learns its loss (the agent's planning adapter)",
-    "planning-sim-labelfree": "same recipe without optimum distillation (label-free loss only)",
+    "planning-sim": "Ours on `tiny-sim`, new recipe with optimum distillation",
+    "planning-sim-labelfree": "Ours on `tiny-sim`, new recipe, label-free loss only (the agent's planning adapter)",
     "iplanner-recipe": "iPlanner (PlannerNet), same data, goals, loss and distillation",
     "lossopt-g0.5": "loss optimum, gamma 0.5 (privileged; the new recipe's loss)",
     "lossopt": "loss optimum, paper weights (privileged)",
@@ -48,10 +48,11 @@ EXTRA_ROWS = ("vlm-2x", "vlm-sim")
 
 # The learning-the-loss table: learned rows, their reference (the optimum of the loss they were
 # trained on) and the bounds. LOSS_REFERENCE is the row targets are measured against.
-LOSS_ROWS = ("planning-sim", "planning-sim-labelfree", "iplanner-recipe", "vlm-sim", "lossopt-g0.5", "lossopt",
+LOSS_ROWS = ("planning-sim-labelfree", "planning-sim", "iplanner-recipe", "vlm-sim", "lossopt-g0.5", "lossopt",
              "oracle", "straight")
 LOSS_REFERENCE = "lossopt-g0.5"
-LOSS_LEARNED = "planning-sim"
+LOSS_LEARNED = "planning-sim-labelfree"  # the shipped planning adapter
+LOSS_VARIANTS = ("planning-sim",)
 LOSS_BASELINE = "iplanner-recipe"
 
 # The paper's figures, for side-by-side reading (Tables "SPL" and "RGB vs depth", real-world summary).
@@ -136,7 +137,7 @@ def loss_section(paper: dict[str, PaperRun], gaps: dict[str, dict], robot: dict[
                  f"{_target(learned.mean_spl >= 0.97 * base.mean_spl)} |")
     else:
         t.append("| VLM >= 0.97 x PlannerNet (same recipe) | not run | not measured |")
-    for label in (LOSS_LEARNED, LOSS_BASELINE):
+    for label in (LOSS_LEARNED, *LOSS_VARIANTS, LOSS_BASELINE):
         g = gaps.get(label)
         if g is not None:
             t.append(f"| `{label}` loss on unseen-world frames <= 1.5 x optimum | {g['ratio']:.2f} x "

@@ -34,7 +34,18 @@ def _lora_b(planner) -> dict[str, torch.Tensor]:
     return {n: p.detach().clone() for n, p in planner.named_parameters() if "lora_B" in n}
 
 
-def test_bf16_autocast_training_through_the_trainer(iplanner_env_factory, tmp_path):
+@pytest.fixture
+def fresh_accelerator_state():
+    """accelerate keeps one process-wide state: a Trainer built earlier in this worker process with
+    another mixed-precision setting would make this one refuse bf16. Reset it before and after."""
+    from accelerate.state import AcceleratorState
+
+    AcceleratorState._reset_state(reset_partial_state=True)
+    yield
+    AcceleratorState._reset_state(reset_partial_state=True)
+
+
+def test_bf16_autocast_training_through_the_trainer(iplanner_env_factory, tmp_path, fresh_accelerator_state):
     from dearllava.data.dataset import DatasetConfig, PlannerDataset
     from dearllava.train.config import TrainConfig
     from dearllava.train.trainer import Trainer
