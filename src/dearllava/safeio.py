@@ -26,7 +26,11 @@ def unreadable(path: str | os.PathLike, what: str, exc: BaseException | None = N
         why = exc.strerror.lower()
     else:
         why = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-    return f"{path}: cannot read {what} ({why})"
+    text = str(path)
+    if len(text) > 200:  # e.g. "file name too long": do not echo the whole name
+        text = f"{text[:120]}... ({len(text)} characters)"
+        why = why if len(why) <= 200 else why[:120] + "..."
+    return f"{text}: cannot read {what} ({why})"
 
 
 def contained_path(root: str | os.PathLike, name, what: str = "file", where: str | None = None,

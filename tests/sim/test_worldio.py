@@ -186,3 +186,16 @@ def test_world_cli_shows_one_line_for_a_bad_bound(tmp_path, capsys):
     assert main(["world", "show", str(d)]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "'bounds' must be" in err
+
+
+def test_a_mesh_name_too_long_for_the_file_system_is_one_capped_line(tmp_path):
+    import json as _json
+
+    from dearllava.errors import DearLlavaError
+    from dearllava.sim.worldio import load_world
+
+    (tmp_path / "world.json").write_text(_json.dumps(
+        {"format": "dearllava-world/1", "bounds": [[0, 0], [10, 10]], "objects": [{"mesh": "a" * 5000 + ".ply"}]}))
+    with pytest.raises(DearLlavaError, match="cannot read mesh file") as info:
+        load_world(tmp_path)
+    assert len(str(info.value)) < 400 and "\n" not in str(info.value)

@@ -214,13 +214,7 @@ def negative_queries(world_facts: list[EntityFacts], in_view: list[EntityFacts])
     cands.append(QuerySpec("person lying on the ground", 2, "person", pose="lying"))
     for color, c in NEGATIVE_VOCAB:
         cands.append(QuerySpec(f"{color} {c}" if color else c, 1, c, color=color))
-    seen, out = set(), []
-    for q in cands:
-        if q.text in seen or any(q.matches(f) for f in in_view):
-            continue
-        seen.add(q.text)
-        out.append(q)
-    return out
+    return _unique_absent(cands, in_view)
 
 
 def normalise_query(text: str) -> str:
@@ -264,13 +258,7 @@ def hard_negative_queries(in_view: list[EntityFacts]) -> list[QuerySpec]:
                     cands.append(QuerySpec(f"{pose} person", 1 if pose != "lying" else 2, "person", pose=pose))
             if not f.injured:
                 cands.append(QuerySpec("injured person", 2, "person", injured=True))
-    seen, out = set(), []
-    for q in cands:
-        if q.text in seen or any(q.matches(f) for f in in_view):
-            continue
-        seen.add(q.text)
-        out.append(q)
-    return out
+    return _unique_absent(cands, in_view)
 
 
 # ---------------------------------------------------------------------------------------- view-relative (level 2)
@@ -490,4 +478,15 @@ def resolve_target(world, query: str) -> list:
         f = EntityFacts.from_entity(e)
         if any(q in said_forms(spec.text) for spec in queries_for(f)):
             out.append(e)
+    return out
+
+
+def _unique_absent(cands, in_view) -> list:
+    """``cands`` without repeated texts and without queries that describe an entity in view."""
+    seen, out = set(), []
+    for q in cands:
+        if q.text in seen or any(q.matches(f) for f in in_view):
+            continue
+        seen.add(q.text)
+        out.append(q)
     return out

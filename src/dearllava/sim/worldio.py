@@ -104,8 +104,12 @@ def load_mesh(path: Path, max_extent: float | None = None) -> trimesh.Trimesh:
     and that it spans at most ``max_extent`` m in x and y (default :func:`max_extent_m`)."""
     limit = max_extent_m(max_extent)
     path = Path(path)
-    if not path.is_file():  # missing and unreadable files read the same: "PATH: cannot read mesh file (why)"
-        raise WorldError(unreadable(path, "mesh file", IsADirectoryError() if path.is_dir() else None))
+    try:
+        is_file, is_dir = path.is_file(), path.is_dir()
+    except OSError as exc:  # e.g. a name longer than the file system allows
+        raise WorldError(unreadable(path, "mesh file", exc)) from None
+    if not is_file:  # missing and unreadable files read the same: "PATH: cannot read mesh file (why)"
+        raise WorldError(unreadable(path, "mesh file", IsADirectoryError() if is_dir else None))
     try:
         mesh = trimesh.load(path, force="mesh", process=False)
     except Exception as exc:  # trimesh raises many types on corrupt files
