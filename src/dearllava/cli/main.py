@@ -27,6 +27,7 @@ SUBCOMMAND_MODULES = [
     "dearllava.cli.model",
     "dearllava.cli.results",
     "dearllava.cli.robot",
+    "dearllava.cli.replay",
     "dearllava.cli.console",
 ]
 
