@@ -25,17 +25,6 @@ import numpy as np
 import torch
 
 
-class _WithLabels(torch.utils.data.Dataset):
-    def __init__(self, base, labels):
-        self.base, self.labels = base, labels
-
-    def __len__(self):
-        return len(self.base)
-
-    def __getitem__(self, i):
-        return dict(self.base[i], optimum_keypoints=self.labels[i])
-
-
 def _parse_option(text: str):
     key, sep, value = text.partition("=")
     if not sep:
@@ -97,19 +86,13 @@ def main(argv=None) -> int:
                         generator=torch.Generator().manual_seed(args.seed))
 
     labels = None
-    if args.distill > 0:
-        from dearllava.losses.optimum import optimise_keypoints
+    if args.distill > 0:  # the trainer's own targets (dearllava.train.optimum_targets), uncached
+        from dearllava.train.optimum_targets import WithOptimumTargets, optimum_targets
 
         t_label = time.perf_counter()
-        goals = torch.stack([train[i]["goal"] for i in range(len(train))])
-        odoms = torch.stack([train[i]["odom"] for i in range(len(train))])
-        index = torch.stack([train[i]["map_index"] for i in range(len(train))])
-        labels = torch.cat([
-            optimise_keypoints(goals[a:a + 256], odoms[a:a + 256], bank, index[a:a + 256], loss_config).keypoints
-            for a in range(0, len(train), 256)
-        ])
+        labels = optimum_targets(train, loss_config, progress=False)
         print(f"labelled {len(train)} samples with the loss optimum in {time.perf_counter() - t_label:.1f} s")
-        train = _WithLabels(train, labels)
+        train = WithOptimumTargets(train, labels)
         loader = DataLoader(train, batch_size=args.batch_size, shuffle=True, num_workers=0, drop_last=True,
                             generator=torch.Generator().manual_seed(args.seed))
     curve, steps, samples = [], 0, 0

@@ -50,7 +50,7 @@ def test_bad_images_name_the_problem():
     Image = codec.types[rm.IMAGE]
     m = Image(header=codec.header(0, "c"), height=4, width=4, encoding="32FC1", is_bigendian=0, step=16,
               data=np.zeros(10, np.uint8))
-    with pytest.raises(DataFormatError, match="do not hold 4x4"):
+    with pytest.raises(DataFormatError, match="32FC1 image 4x4 .step 16. needs 64 bytes, has 10"):
         rm.depth_from_image(m)
     m = Image(header=codec.header(0, "c"), height=1, width=1, encoding="yuv422", is_bigendian=0, step=2,
               data=np.zeros(2, np.uint8))

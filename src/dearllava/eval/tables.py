@@ -313,10 +313,9 @@ def write_results(runs: Path, out_md: Path, figures: Path | None = None, command
     parts += ["## The planner learns its loss", "",
               loss_section(paper, load_loss_gaps(runs), load_paper_runs(runs, "paper_hunter")), ""]
     missing = [label for label in ("iplanner", "vlm", "vlm-mean", "vlm-rgb", *EXTRA_ROWS) if label not in paper]
+    learned_rows = [x for x in LOSS_ROWS if x not in (*EXTRA_ROWS, "oracle", "straight")]
     parts += ["## SPL on the `paper` suite (168 episodes: 2 indoor + 2 forest scenarios, 42 goals each)", "",
-              spl_table(paper, ("iplanner", "vlm", "vlm-mean", *EXTRA_ROWS, *(x for x in LOSS_ROWS if x in paper
-                                                                              and x not in ("oracle", "straight", "vlm-sim"))
-                                , "oracle", "straight"),
+              spl_table(paper, ("iplanner", "vlm", "vlm-mean", *EXTRA_ROWS, *learned_rows, "oracle", "straight"),
                         {k: PAPER_SPL[k] for k in ("iplanner", "vlm", "vlm-mean")}, skip_missing=True), "",
               "Paper rows (italic) are the paper's figures on its own simulator and 7B model, for reading only."
               + (f" Rows without a run in this runs folder ({', '.join(f'`{m}`' for m in missing)}) are in "

@@ -17,6 +17,7 @@ import math
 
 import numpy as np
 
+from dearllava.data.bag import messages as bag_messages
 from dearllava.errors import DataFormatError, echo
 from dearllava.robot.rmw_zenoh import typestore
 
@@ -27,8 +28,6 @@ TWIST = "geometry_msgs/msg/Twist"
 PATH = "nav_msgs/msg/Path"
 STRING = "std_msgs/msg/String"
 
-COLOUR_ENCODINGS = {"rgb8": (3, [0, 1, 2]), "bgr8": (3, [2, 1, 0]), "rgba8": (4, [0, 1, 2]),
-                    "bgra8": (4, [2, 1, 0]), "mono8": (1, [0, 0, 0])}
 DEPTH_ENCODINGS = ("16UC1", "mono16", "32FC1")
 
 
@@ -141,72 +140,29 @@ def stamp_of(msg) -> float:
     return float(st.sec) + 1e-9 * float(st.nanosec)
 
 
-def _pixels(msg, channels: int, dtype) -> np.ndarray:
-    h, w = int(msg.height), int(msg.width)
-    item = np.dtype(dtype).itemsize
-    data = np.asarray(msg.data, dtype=np.uint8)
-    step = int(msg.step) or w * channels * item
-    if h <= 0 or w <= 0 or step < w * channels * item or data.size < step * (h - 1) + w * channels * item:
-        raise DataFormatError(f"{IMAGE} {msg.encoding}: {data.size} bytes do not hold {w}x{h} pixels "
-                              f"(step {msg.step})")
-    if data.size < step * h:
-        data = np.concatenate([data, np.zeros(step * h - data.size, np.uint8)])
-    rows = data[: step * h].reshape(h, step)[:, : w * channels * item]
-    dt = np.dtype(dtype).newbyteorder(">" if msg.is_bigendian else "<")
-    return np.ascontiguousarray(rows).view(dt).reshape(h, w, channels).astype(np.dtype(dtype).newbyteorder("="))
-
-
 def rgb_from_image(msg) -> np.ndarray:
-    """``uint8 [H, W, 3]`` RGB from a colour (or mono) Image."""
-    enc = str(msg.encoding).lower()
-    if enc not in COLOUR_ENCODINGS:
-        raise DataFormatError(f"{IMAGE}: colour encoding {echo(msg.encoding)} not supported "
-                              f"(use one of {', '.join(COLOUR_ENCODINGS)})")
-    channels, order = COLOUR_ENCODINGS[enc]
-    px = _pixels(msg, channels, np.uint8)
-    return np.ascontiguousarray(px[..., order])
+    """``uint8 [H, W, 3]`` RGB from a colour (or mono) Image (the bag reader's decoder)."""
+    return bag_messages.decode_rgb(msg, IMAGE, IMAGE)
 
 
 def depth_from_image(msg) -> np.ndarray:
     """``float32 [H, W]`` metres from a ``16UC1``/``mono16`` (mm) or ``32FC1`` (m) Image (NaN/inf kept:
     the runtime sanitises them)."""
     enc = str(msg.encoding)
-    if enc in ("16UC1", "mono16"):
-        return _pixels(msg, 1, np.uint16)[..., 0].astype(np.float32) / np.float32(1000.0)
-    if enc == "32FC1":
-        return _pixels(msg, 1, np.float32)[..., 0].astype(np.float32)
-    raise DataFormatError(f"{IMAGE}: depth encoding {echo(enc)} not supported (16UC1 millimetres or 32FC1 metres)")
+    if enc not in DEPTH_ENCODINGS:
+        raise DataFormatError(f"{IMAGE}: depth encoding {echo(enc)} not supported (16UC1 millimetres or 32FC1 metres)")
+    arr = bag_messages.image_to_array(msg, IMAGE)
+    return arr.astype(np.float32) / np.float32(1000.0) if arr.dtype == np.uint16 else arr.astype(np.float32)
 
 
 def camera_from_info(msg):
     """:class:`~dearllava.geometry.camera.PinholeCamera` from a CameraInfo (``k``; ``p`` when ``k`` is zero)."""
-    from dearllava.geometry.camera import PinholeCamera
-
-    k = np.asarray(msg.k, dtype=np.float64).reshape(-1)
-    if k.size != 9 or not np.isfinite(k).all() or k[0] <= 0 or k[4] <= 0:
-        p = np.asarray(msg.p, dtype=np.float64).reshape(-1)
-        if p.size != 12 or p[0] <= 0 or p[5] <= 0:
-            raise DataFormatError(f"{CAMERA_INFO}: neither k nor p holds positive focal lengths")
-        k = np.array([p[0], p[1], p[2], p[4], p[5], p[6], p[8], p[9], p[10]])
-    w, h = int(msg.width), int(msg.height)
-    if w <= 0 or h <= 0:
-        raise DataFormatError(f"{CAMERA_INFO}: image size {w}x{h} is not positive")
-    return PinholeCamera(w, h, float(k[0]), float(k[4]), float(k[2]), float(k[5]))
+    return bag_messages.camera_from_info(msg, CAMERA_INFO)
 
 
 def matrix_from_pose(p) -> np.ndarray:
     """4x4 from a ``geometry_msgs/Pose`` (a zero quaternion is rejected)."""
-    from scipy.spatial.transform import Rotation
-
-    q = np.array([p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w], dtype=np.float64)
-    t = np.array([p.position.x, p.position.y, p.position.z], dtype=np.float64)
-    n = np.linalg.norm(q)
-    if not (np.isfinite(q).all() and np.isfinite(t).all()) or n < 1e-6:
-        raise DataFormatError(f"{ODOMETRY}: pose is not finite or its quaternion is zero")
-    T = np.eye(4)
-    T[:3, :3] = Rotation.from_quat(q / n).as_matrix()
-    T[:3, 3] = t
-    return T
+    return bag_messages.transform_matrix(p.position, p.orientation, ODOMETRY)
 
 
 def pose_from_odometry(msg) -> np.ndarray:

@@ -59,10 +59,13 @@ def test_straight_residual_head_starts_on_the_straight_line_and_reads_the_goal()
     expected = torch.tensor([0.2, 0.4, 0.6, 0.8, 1.0])[None, :, None] * goal[:, None, :]
     assert torch.allclose(kp, expected)  # untrained: evenly spaced on the line to the goal
     assert fear.shape == (2,)
-    # the goal reaches fc1 directly: once fc3 is non-zero, two goals give different offsets
+    # the goal reaches fc1 directly: once fc3 is non-zero, the same hidden states with two goals give
+    # different offsets from the straight line
     torch.nn.init.normal_(head.fc3.weight)
-    a, _ = head(h[:1].expand(2, -1, -1), mask, torch.tensor([[1.0, 0.0, 0.0], [1.0, 3.0, 0.0]]))
-    assert not torch.allclose(a[0] - 0.0, a[1] - torch.tensor([0.2, 0.4, 0.6, 0.8, 1.0])[:, None] * torch.tensor([0.0, 3.0, 0.0]))
+    goals = torch.tensor([[1.0, 0.0, 0.0], [1.0, 3.0, 0.0]])
+    a, _ = head(h[:1].expand(2, -1, -1), mask, goals)
+    offsets = a - torch.tensor([0.2, 0.4, 0.6, 0.8, 1.0])[None, :, None] * goals[:, None, :]
+    assert (offsets[0] - offsets[1]).abs().max() > 1e-3
     with pytest.raises(ConfigError, match="needs the goal"):
         head(h, mask)
     with pytest.raises(ConfigError, match="keypoints must be"):

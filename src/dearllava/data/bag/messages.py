@@ -194,21 +194,27 @@ def _field(msg, *names):
 def camera_from_info(msg, topic: str):
     """``sensor_msgs/CameraInfo`` -> :class:`~dearllava.geometry.camera.PinholeCamera` (K, width, height).
 
-    Distortion is ignored (depth images are rectified); a zero K (uncalibrated) is an error.
+    Distortion is ignored (depth images are rectified); a zero K (uncalibrated) falls back on the
+    projection matrix P; neither usable is an error.
     """
     from dearllava.geometry.camera import PinholeCamera
 
     ns = stamp_ns(msg)
     K = np.asarray(_field(msg, "k", "K"), dtype=np.float64).reshape(-1)
     if K.size != 9 or not np.isfinite(K).all() or K[0] <= 0 or K[4] <= 0:
-        raise DataFormatError(f"{where(topic, ns)}: CameraInfo has no usable K (fx, fy must be > 0): {K.tolist()}")
+        P = np.asarray(_field(msg, "p", "P"), dtype=np.float64).reshape(-1)
+        if P.size != 12 or not np.isfinite(P).all() or P[0] <= 0 or P[5] <= 0:
+            raise DataFormatError(f"{where(topic, ns)}: CameraInfo has no usable K or P (fx, fy must be > 0): "
+                                  f"{K.tolist()}")
+        K = np.array([P[0], P[1], P[2], P[4], P[5], P[6], P[8], P[9], P[10]])
     w, h = int(msg.width), int(msg.height)
     if w <= 0 or h <= 0:
         raise DataFormatError(f"{where(topic, ns)}: CameraInfo image size {w}x{h} is not positive")
     return PinholeCamera(width=w, height=h, fx=float(K[0]), fy=float(K[4]), cx=float(K[2]), cy=float(K[5]))
 
 
-def _transform_matrix(translation, rotation, what: str) -> np.ndarray:
+def transform_matrix(translation, rotation, what: str) -> np.ndarray:
+    """4x4 (metres) from a ROS translation + quaternion (a zero or non-finite one: DataFormatError naming ``what``)."""
     from scipy.spatial.transform import Rotation
 
     q = np.array([rotation.x, rotation.y, rotation.z, rotation.w], dtype=np.float64)
@@ -236,7 +242,7 @@ def pose_from_message(msg, msgtype: str, topic: str) -> tuple[str, str, np.ndarr
         pose, child = msg.pose, ""
     else:
         raise DataFormatError(f"{topic}: odometry topic has type {msgtype}, expected {' or '.join(POSE_TYPES)}")
-    T = _transform_matrix(pose.position, pose.orientation, where(topic, ns))
+    T = transform_matrix(pose.position, pose.orientation, where(topic, ns))
     return frame_name(msg.header.frame_id), child, T
 
 
@@ -245,7 +251,7 @@ def tf_edges(msg, topic: str) -> list[tuple[str, str, np.ndarray]]:
     out = []
     for tr in msg.transforms:
         ns = stamp_ns(tr)
-        T = _transform_matrix(tr.transform.translation, tr.transform.rotation, where(topic, ns))
+        T = transform_matrix(tr.transform.translation, tr.transform.rotation, where(topic, ns))
         out.append((frame_name(tr.header.frame_id), frame_name(tr.child_frame_id), T))
     return out
 
