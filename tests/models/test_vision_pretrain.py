@@ -96,3 +96,19 @@ def test_shipped_tiny_sim_is_tiny_with_a_pretrained_vision_tower():
     assert changed and all("vision_tower" in k for k in changed)
     record = json.loads((sim_dir / "vision_pretrain.json").read_text())
     assert record["result"]["final"]["class_accuracy"] > 0.85 and record["result"]["final"]["colour_accuracy"] > 0.95
+
+
+def test_pretraining_with_depth_learns_both_tasks(tmp_path, tiny_backbone_dir, iplanner_env_factory):
+    from dearllava.models.vlm.vision_pretrain import VisionPretrainConfig
+    from dearllava.train.vision_pretrain import pretrain_tiny_backbone
+
+    env = iplanner_env_factory("env0", num_frames=12)
+    cfg = VisionPretrainConfig(max_seconds=120, max_steps=30, batch_size=8, log_every=0, val_fraction=0.25)
+    rec = pretrain_tiny_backbone(["office:1"], tmp_path / "bb", backbone=str(tiny_backbone_dir), views_per_world=8,
+                                 config=cfg, progress=False, depth_data=[env], depth_grid=(1, 1))
+    first, last = rec["result"]["history"][0], rec["result"]["final"]
+    assert {"class_accuracy", "colour_accuracy", "surface_accuracy", "depth_bin_accuracy"} <= set(last)
+    assert last["surface_accuracy"] > first["surface_accuracy"] + 0.2
+    assert last["class_accuracy"] > first["class_accuracy"]
+    assert rec["depth"]["grid"] == [1, 1] and rec["depth"]["label_classes"] == {"surface": 3, "depth_bin": 9}
+    assert rec["depth"]["images"] == 11  # the training split of 12 frames (val fraction 0.1: one held out)

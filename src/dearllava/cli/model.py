@@ -52,6 +52,13 @@ def register(subparsers) -> None:
     pre.add_argument("--minutes", type=float, default=6.0, help="training wall-clock budget in minutes (6)")
     pre.add_argument("--max-steps", type=int, default=None, help="optional step cap")
     pre.add_argument("--seed", type=int, default=0)
+    pre.add_argument("--depth-data", nargs="+", default=None, metavar="DIR",
+                     help="iPlanner folders whose depth images the tower also learns (floor/obstacle and "
+                          "depth-bin labels from the camera geometry; training split only)")
+    pre.add_argument("--depth-every", type=int, default=1, help="use every N-th depth training image (1)")
+    pre.add_argument("--depth-grid", type=int, nargs=2, default=(1, 1), metavar=("ROWS", "COLS"),
+                     help="the depth planner's Any-Res grid the depth images are laid out on (1 1)")
+    pre.add_argument("--max-depth", type=float, default=10.0, help="the depth planner's depth clip, metres (10)")
     pre.set_defaults(func=run_pretrain_tiny)
 
     parser.set_defaults(func=lambda args: (parser.print_help(), 1)[1])
@@ -111,10 +118,13 @@ def run_pretrain_tiny(args: argparse.Namespace) -> int:
 
     cfg = VisionPretrainConfig(max_seconds=args.minutes * 60.0, max_steps=args.max_steps, seed=args.seed)
     rec = pretrain_tiny_backbone(args.worlds, args.out, backbone=args.backbone, views_per_world=args.views,
-                                 image_hw=(args.size[1], args.size[0]), seed=args.seed, config=cfg)
+                                 image_hw=(args.size[1], args.size[0]), seed=args.seed, config=cfg,
+                                 depth_data=args.depth_data, depth_every=args.depth_every,
+                                 depth_grid=tuple(args.depth_grid), max_depth=args.max_depth)
     first, last = rec["result"]["history"][0], rec["result"]["final"]
-    print(f"vision tower pretrained on {len(args.worlds) * args.views} views in {rec['result']['seconds']:.0f} s "
-          f"({rec['result']['steps']} steps): held-out token accuracy class {first['class_accuracy']:.3f} -> "
-          f"{last['class_accuracy']:.3f}, colour {first['colour_accuracy']:.3f} -> {last['colour_accuracy']:.3f}")
+    views = f"{len(args.worlds) * args.views} views" + (f" + {rec['depth']['images']} depth images" if "depth" in rec else "")
+    accs = ", ".join(f"{k[:-len('_accuracy')]} {first[k]:.3f} -> {last[k]:.3f}" for k in last if k.endswith("_accuracy"))
+    print(f"vision tower pretrained on {views} in {rec['result']['seconds']:.0f} s "
+          f"({rec['result']['steps']} steps): held-out token accuracy {accs}")
     print(f"backbone written to {args.out} (train with --backbone {args.out})")
     return 0

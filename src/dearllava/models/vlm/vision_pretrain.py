@@ -121,47 +121,89 @@ def _features(model, tower, pixel_values: torch.Tensor) -> torch.Tensor:
     return h[:, 1:] if model.config.vision_feature_select_strategy == "default" else h
 
 
+@dataclass
+class TokenTask:
+    """One labelled view set of vision pretraining: ``pixel_values`` ``[N, crops, 3, S, S]`` (processor
+    layout) and per-token ``labels`` (name -> int64 ``[N, crops, tokens]``, ``-100`` = no label) into
+    ``classes`` (name -> vocabulary size). Each label gets its own linear probe; the held-out
+    accuracy is logged as ``<name>_accuracy``."""
+
+    name: str
+    pixel_values: torch.Tensor
+    labels: dict[str, torch.Tensor]
+    classes: dict[str, int]
+
+    def __post_init__(self) -> None:
+        n = len(self.pixel_values)
+        if n < 2 or not self.labels or set(self.labels) != set(self.classes):
+            raise ConfigError(f"vision pretraining task {self.name!r} needs >= 2 views and one vocabulary per "
+                              f"label, got {n} views, labels {sorted(self.labels)}, vocabularies {sorted(self.classes)}")
+        for key, lab in self.labels.items():
+            if lab.shape[:2] != self.pixel_values.shape[:2]:
+                raise ConfigError(f"vision pretraining task {self.name!r}: label {key!r} has shape "
+                                  f"{tuple(lab.shape)}, the views {tuple(self.pixel_values.shape)}")
+
+
 def pretrain_vision_tower(model, pixel_values: torch.Tensor, class_labels: torch.Tensor, colour_labels: torch.Tensor,
                           n_classes: int, n_colours: int, config: VisionPretrainConfig = VisionPretrainConfig(),
                           progress: bool = True) -> VisionPretrainResult:
-    """Train ``model``'s vision tower in place on per-token labels.
+    """Train ``model``'s vision tower in place on per-token class and colour labels (one RGB task of
+    :func:`pretrain_vision_tower_tasks`)."""
+    task = TokenTask("rgb", pixel_values, {"class": class_labels, "colour": colour_labels},
+                     {"class": n_classes, "colour": n_colours})
+    return pretrain_vision_tower_tasks(model, [task], config, progress)
 
-    ``pixel_values`` ``[N, crops, 3, S, S]`` (processor output), ``class_labels`` / ``colour_labels``
-    ``[N, crops, tokens]`` int64 (``-100`` = no label). Returns the held-out accuracies.
+
+def pretrain_vision_tower_tasks(model, tasks: list[TokenTask], config: VisionPretrainConfig = VisionPretrainConfig(),
+                                progress: bool = True) -> VisionPretrainResult:
+    """Train ``model``'s vision tower in place on several labelled view sets at once.
+
+    Every step takes ``config.batch_size`` views of each task and sums the cross-entropies of all
+    probes, so the tower keeps serving every task (the grounding adapter reads RGB, the planner
+    depth, through the same frozen tower). Each task holds out ``val_fraction`` of its views; the
+    history logs ``val_loss`` (sum over tasks) and every label's held-out accuracy.
     """
     from tqdm.auto import tqdm
 
-    n = len(pixel_values)
-    if n < 2 or class_labels.shape[:2] != pixel_values.shape[:2] or colour_labels.shape != class_labels.shape:
-        raise ConfigError(f"vision pretraining needs >= 2 labelled views with matching shapes, got "
-                          f"{tuple(pixel_values.shape)}, {tuple(class_labels.shape)}, {tuple(colour_labels.shape)}")
+    if not tasks:
+        raise ConfigError("vision pretraining needs at least one task")
     tower = _tower(model)
     gen = torch.Generator().manual_seed(config.seed)
-    perm = torch.randperm(n, generator=gen)
-    n_val = max(1, int(round(n * config.val_fraction)))
-    val, train = perm[:n_val], perm[n_val:]
-    probe = nn.Linear(tower.config.hidden_size, n_classes + n_colours)
-    params = [p for p in tower.parameters()] + list(probe.parameters())
+    splits = []
+    for task in tasks:
+        perm = torch.randperm(len(task.pixel_values), generator=gen)
+        n_val = max(1, int(round(len(perm) * config.val_fraction)))
+        splits.append((perm[n_val:], perm[:n_val]))
+    width = tower.config.hidden_size
+    probes = nn.ModuleDict({f"{t.name}__{k}": nn.Linear(width, n) for t in tasks for k, n in t.classes.items()})
+    params = list(tower.parameters()) + list(probes.parameters())
     for p in params:
         p.requires_grad_(True)
     opt = torch.optim.AdamW(params, lr=config.lr, weight_decay=config.weight_decay)
 
-    def loss_and_acc(idx):
-        z = probe(_features(model, tower, pixel_values[idx]))
-        zc, zo = z[..., :n_classes].reshape(-1, n_classes), z[..., n_classes:].reshape(-1, n_colours)
-        tc, to = class_labels[idx].reshape(-1), colour_labels[idx].reshape(-1)
-        loss = nn.functional.cross_entropy(zc, tc, ignore_index=IGNORE) + nn.functional.cross_entropy(zo, to, ignore_index=IGNORE)
-        k = tc != IGNORE
-        return loss, (zc.argmax(1)[k] == tc[k]).float().mean(), (zo.argmax(1)[k] == to[k]).float().mean()
+    def loss_and_acc(task: TokenTask, idx) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        feats = _features(model, tower, task.pixel_values[idx])
+        loss, accs = feats.new_zeros(()), {}
+        for key, n in task.classes.items():
+            z = probes[f"{task.name}__{key}"](feats).reshape(-1, n)
+            t = task.labels[key][idx].reshape(-1)
+            loss = loss + nn.functional.cross_entropy(z, t, ignore_index=IGNORE)
+            k = t != IGNORE
+            accs[key] = (z.argmax(1)[k] == t[k]).float().mean()
+        return loss, accs
 
     @torch.no_grad()
     def evaluate(step: int, seconds: float) -> dict:
         tower.eval()
-        rows = [loss_and_acc(val[s:s + 64]) for s in range(0, len(val), 64)]
+        row = {"step": step, "seconds": round(seconds, 1), "val_loss": 0.0}
+        for task, (_, val) in zip(tasks, splits):
+            parts = [loss_and_acc(task, val[s:s + 64]) for s in range(0, len(val), 64)]
+            row["val_loss"] += float(np.mean([float(p[0]) for p in parts]))
+            for key in task.classes:
+                row[f"{key}_accuracy"] = round(float(np.mean([float(p[1][key]) for p in parts])), 4)
+        row["val_loss"] = round(row["val_loss"], 4)
         tower.train()
-        loss, acc_c, acc_o = (float(np.mean([float(r[i]) for r in rows])) for i in range(3))
-        return {"step": step, "seconds": round(seconds, 1), "val_loss": round(loss, 4),
-                "class_accuracy": round(acc_c, 4), "colour_accuracy": round(acc_o, 4)}
+        return row
 
     res = VisionPretrainResult()
     res.history.append(evaluate(0, 0.0))
@@ -169,24 +211,29 @@ def pretrain_vision_tower(model, pixel_values: torch.Tensor, class_labels: torch
     tower.train()
     t0 = time.perf_counter()
     bar = tqdm(total=int(config.max_seconds), desc="vision pretraining", unit="s", disable=not progress)
-    done = False
-    while not done:
-        order = train[torch.randperm(len(train), generator=gen)]
-        for s in range(0, len(order), config.batch_size):
-            loss, _, _ = loss_and_acc(order[s:s + config.batch_size])
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            opt.step()
-            res.steps += 1
-            elapsed = time.perf_counter() - t0
-            bar.set_postfix(loss=f"{float(loss.detach()):.3f}", refresh=False)
-            bar.update(min(int(elapsed), bar.total) - bar.n)
-            if config.log_every and res.steps % config.log_every == 0:
-                res.history.append(evaluate(res.steps, elapsed))
-                log.info("vision pretraining %s", res.history[-1])
-            if elapsed >= config.max_seconds or (config.max_steps is not None and res.steps >= config.max_steps):
-                done = True
-                break
+    orders = [train[torch.randperm(len(train), generator=gen)] for train, _ in splits]
+    cursors = [0] * len(tasks)
+    while True:
+        loss = None
+        for i, task in enumerate(tasks):  # each task cycles through its own training views
+            if cursors[i] >= len(orders[i]):
+                orders[i], cursors[i] = splits[i][0][torch.randperm(len(splits[i][0]), generator=gen)], 0
+            idx = orders[i][cursors[i]:cursors[i] + config.batch_size]
+            cursors[i] += config.batch_size
+            part, _ = loss_and_acc(task, idx)
+            loss = part if loss is None else loss + part
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        res.steps += 1
+        elapsed = time.perf_counter() - t0
+        bar.set_postfix(loss=f"{float(loss.detach()):.3f}", refresh=False)
+        bar.update(min(int(elapsed), bar.total) - bar.n)
+        if config.log_every and res.steps % config.log_every == 0:
+            res.history.append(evaluate(res.steps, elapsed))
+            log.info("vision pretraining %s", res.history[-1])
+        if elapsed >= config.max_seconds or (config.max_steps is not None and res.steps >= config.max_steps):
+            break
     bar.close()
     res.seconds = time.perf_counter() - t0
     if res.history[-1]["step"] != res.steps:
@@ -197,8 +244,40 @@ def pretrain_vision_tower(model, pixel_values: torch.Tensor, class_labels: torch
     return res
 
 
+def depth_token_task(model, processor, views, grid: tuple[int, int] | None, max_depth: float) -> TokenTask:
+    """The depth views as a :class:`TokenTask`: images made exactly as the depth planner makes them
+    (``depth / max_depth`` replicated to 3 channels, :class:`~dearllava.models.vlm.inputs.AnyResSplitter`
+    on the planner's ``grid``; None = the backbone's pinpoints), labels sampled at the token centres
+    of that layout.
+
+    ``views``: a sized iterable with ``depth`` float ``[H, W]`` metres and ``label_maps`` (name ->
+    ``[H, W]`` label indices), all of size ``views.image_hw``; ``views.label_classes`` (name ->
+    vocabulary size).
+    """
+    from dearllava.models.vlm.inputs import AnyResSplitter, depth_to_image
+    from dearllava.models.vlm.planner import anyres_grid, grid_pinpoints
+
+    pinpoints = None if grid is None else grid_pinpoints(model, processor, *grid)
+    with anyres_grid(model, processor, pinpoints):
+        splitter = AnyResSplitter(processor.image_processor)
+        xs, ys = token_centres(model.config, tuple(views.image_hw))
+    pixels, labels = [], {k: [] for k in views.label_classes}
+    for v in views:
+        pv, _ = splitter(depth_to_image(torch.as_tensor(v.depth, dtype=torch.float32)[None, None], max_depth))
+        pixels.append(pv[0])
+        for k in labels:
+            labels[k].append(token_labels(v.label_maps[k], xs, ys))
+    pv = torch.stack(pixels)
+    if pv.shape[1] != xs.shape[0]:
+        raise ConfigError(f"the depth split made {pv.shape[1]} crops, the token layout expects {xs.shape[0]}")
+    return TokenTask("depth", pv, {k: torch.from_numpy(np.stack(v)) for k, v in labels.items()},
+                     dict(views.label_classes))
+
+
 def pretrain_backbone_on_views(views, out_dir, backbone: str = "tiny", seed: int = 0,
-                               config: VisionPretrainConfig = VisionPretrainConfig(), progress: bool = True) -> dict:
+                               config: VisionPretrainConfig = VisionPretrainConfig(), progress: bool = True,
+                               depth_views=None, depth_grid: tuple[int, int] | None = (1, 1),
+                               max_depth: float = 10.0) -> dict:
     """Pretrain ``backbone``'s vision tower on labelled ``views`` and ``save_pretrained`` model +
     processor into ``out_dir`` (with ``vision_pretrain.json``).
 
@@ -206,7 +285,11 @@ def pretrain_backbone_on_views(views, out_dir, backbone: str = "tiny", seed: int
     ``colour_map`` ``[H, W]`` label indices, all of size ``views.image_hw``, into the vocabularies
     ``views.classes`` / ``views.colours``; ``views.describe()`` (a dict) goes into the record. Views
     are drawn while the backbone is already built (``torch.manual_seed(seed)`` first).
-    Returns the JSON record (base, the views' description, seed, config, vocabularies, accuracies).
+    ``depth_views`` (optional, see :func:`depth_token_task`): depth images with per-pixel geometric
+    labels, trained jointly with the RGB views so the one frozen tower serves both the grounding
+    adapter (RGB) and the depth planner; ``depth_grid`` / ``max_depth`` are the planner's
+    (``--grid``, ``--max-depth``). Returns the JSON record (base, the views' description, seed,
+    config, vocabularies, accuracies).
     """
     from tqdm.auto import tqdm
 
@@ -228,8 +311,11 @@ def pretrain_backbone_on_views(views, out_dir, backbone: str = "tiny", seed: int
     if pv.shape[1] != xs.shape[0]:
         raise ConfigError(f"the processor made {pv.shape[1]} crops, the token layout expects {xs.shape[0]}")
     classes, colours = tuple(views.classes), tuple(views.colours)
-    result = pretrain_vision_tower(model, pv, torch.from_numpy(np.stack(cls)), torch.from_numpy(np.stack(col)),
-                                   len(classes), len(colours), config, progress)
+    tasks = [TokenTask("rgb", pv, {"class": torch.from_numpy(np.stack(cls)), "colour": torch.from_numpy(np.stack(col))},
+                       {"class": len(classes), "colour": len(colours)})]
+    if depth_views is not None:
+        tasks.append(depth_token_task(model, processor, depth_views, depth_grid, max_depth))
+    result = pretrain_vision_tower_tasks(model, tasks, config, progress)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     model.eval()
@@ -237,6 +323,9 @@ def pretrain_backbone_on_views(views, out_dir, backbone: str = "tiny", seed: int
     processor.save_pretrained(out)
     record = {"base": backbone, **views.describe(), "seed": seed, "config": asdict(config), "classes": list(classes),
               "colours": list(colours), "result": result.to_dict()}
+    if depth_views is not None:
+        record["depth"] = {**depth_views.describe(), "grid": None if depth_grid is None else list(depth_grid),
+                           "max_depth": max_depth, "label_classes": dict(depth_views.label_classes)}
     (out / "vision_pretrain.json").write_text(json.dumps(record, indent=2) + "\n")
     build = Path(resolve_backbone(backbone)) / "tiny_build.json"
     if build.is_file():  # still a tiny backbone (its sizes): keep the record
