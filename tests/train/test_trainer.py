@@ -179,3 +179,42 @@ def test_capped_validation_runs_on_the_seeded_subset(iplanner_env_dir, tmp_path)
     res = Trainer(GoalScaler(), train, val, tmp_path / "run", cfg(max_val_steps=1, batch_size=2)).fit()
     assert res.epochs_done == 1
     assert len(Trainer(GoalScaler(), train, val, tmp_path / "r2", cfg(max_val_steps=1, batch_size=2)).val_loader) == 1
+
+
+def _cosine(step, span, lr=1e-2, min_lr=1e-4):
+    import math
+
+    floor = min_lr / lr
+    return lr * (floor + (1 - floor) * 0.5 * (1 + math.cos(math.pi * step / span)))
+
+
+def test_cosine_schedule_decays_per_step_and_survives_a_resume(iplanner_env_dir, tmp_path):
+    train, val = small_sets(iplanner_env_dir)  # 35 samples, batch 8: 5 optimizer steps per epoch
+    out = tmp_path / "run"
+    torch.manual_seed(0)
+    Trainer(GoalScaler(), train, val, out, cfg(epochs=2, lr_schedule="cosine", min_lr=1e-4)).fit()
+    trainer = Trainer(GoalScaler(), train, val, out, cfg(epochs=3, lr_schedule="cosine", min_lr=1e-4, resume=True))
+    trainer.fit()
+    lrs = [float(x["lr"]) for x in rows(out / "metrics.csv")]
+    # The resumed run keeps its step count; the longer run stretches what is left of the curve.
+    assert lrs[:2] == pytest.approx([1e-2, _cosine(5, 10)])
+    assert lrs[2] < lrs[1] and trainer.lr == pytest.approx(1e-4)  # ends at min_lr
+
+
+def test_resume_can_switch_a_plateau_run_to_cosine(iplanner_env_dir, tmp_path, caplog):
+    train, val = small_sets(iplanner_env_dir)
+    out = tmp_path / "run"
+    torch.manual_seed(0)
+    Trainer(GoalScaler(), train, val, out, cfg(epochs=1, lr=1e-6, min_lr=1e-8, patience=0)).fit()
+    with caplog.at_level("WARNING"):
+        trainer = Trainer(GoalScaler(), train, val, out, cfg(epochs=3, lr_schedule="cosine", min_lr=1e-4, resume=True))
+    assert "plateau learning-rate schedule; cosine starts now, after epoch 1" in caplog.text
+    trainer.fit()
+    lrs = [float(x["lr"]) for x in rows(out / "metrics.csv")]
+    assert lrs == pytest.approx([1e-6, 1e-2, _cosine(5, 10)])  # the cosine runs over the 2 epochs left
+    assert trainer.lr == pytest.approx(1e-4)
+
+
+def test_unknown_lr_schedule_is_refused():
+    with pytest.raises(ConfigError, match="lr_schedule"):
+        TrainConfig(lr_schedule="linear")

@@ -50,6 +50,8 @@ def register(subparsers) -> None:
     g.add_argument("--batch-size", type=int, default=128, help="samples per step per process (128)")
     g.add_argument("--lr", type=float, default=1e-4, help="AdamW learning rate (1e-4)")
     g.add_argument("--weight-decay", type=float, default=1e-3, help="AdamW weight decay (1e-3)")
+    g.add_argument("--lr-schedule", choices=("plateau", "cosine"), default="plateau",
+                   help="plateau: ReduceLROnPlateau on the val loss (iPlanner's); cosine: per step down to --min-lr over --epochs")
     g.add_argument("--patience", type=int, default=4, help="ReduceLROnPlateau / early-stop patience in epochs (4)")
     g.add_argument("--min-lr", type=float, default=1e-6, help="learning-rate floor (1e-6)")
     g.add_argument("--max-steps", type=int, default=None, help="cut each epoch after this many steps")
@@ -252,6 +254,7 @@ def run(args: argparse.Namespace) -> int:
         lr=args.lr,
         weight_decay=args.weight_decay,
         patience=args.patience,
+        lr_schedule=args.lr_schedule,
         min_lr=args.min_lr,
         max_steps_per_epoch=args.max_steps,
         max_val_steps=args.max_val_steps,

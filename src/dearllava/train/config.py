@@ -7,6 +7,7 @@ from dataclasses import asdict, dataclass
 from dearllava.errors import ConfigError
 
 MIXED_PRECISION = ("no", "fp16", "bf16")
+LR_SCHEDULES = ("plateau", "cosine")
 
 
 @dataclass
@@ -18,8 +19,11 @@ class TrainConfig:
         batch_size: samples per step per process (128).
         lr: AdamW learning rate (1e-4).
         weight_decay: AdamW weight decay (1e-3).
+        lr_schedule: ``"plateau"`` (iPlanner's: ReduceLROnPlateau on the validation loss) or
+            ``"cosine"`` (per optimizer step from ``lr`` down to ``min_lr`` over all ``epochs``,
+            torch's ``CosineAnnealingLR``; no plateau early stop, ``early_stop_patience`` still applies).
         lr_factor: ReduceLROnPlateau factor (0.1).
-        min_lr: ReduceLROnPlateau floor (1e-6).
+        min_lr: ReduceLROnPlateau / cosine floor (1e-6).
         patience: epochs without validation improvement before the learning rate drops (4). Early
             stopping follows iPlanner's rule: a plateau while the learning rate is already at
             ``min_lr`` ends training.
@@ -46,6 +50,7 @@ class TrainConfig:
     batch_size: int = 128
     lr: float = 1e-4
     weight_decay: float = 1e-3
+    lr_schedule: str = "plateau"
     lr_factor: float = 0.1
     min_lr: float = 1e-6
     patience: int = 4
@@ -70,6 +75,8 @@ class TrainConfig:
             raise ConfigError("epochs, batch_size and grad_accum_steps must be >= 1")
         if not self.lr > 0 or self.min_lr < 0 or not 0 < self.lr_factor < 1:
             raise ConfigError(f"bad learning-rate settings: lr={self.lr}, min_lr={self.min_lr}, factor={self.lr_factor}")
+        if self.lr_schedule not in LR_SCHEDULES:
+            raise ConfigError(f"lr_schedule must be one of {LR_SCHEDULES}, got {self.lr_schedule!r}")
         if self.mixed_precision not in MIXED_PRECISION:
             raise ConfigError(f"mixed_precision must be one of {MIXED_PRECISION}, got {self.mixed_precision!r}")
         for name in ("max_steps_per_epoch", "max_val_steps", "early_stop_patience"):

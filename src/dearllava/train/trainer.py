@@ -72,6 +72,15 @@ log = logging.getLogger(__name__)
 BATCH_KEYS = ("depth", "rgb", "goal", "odom", "map_index")
 
 
+def _schedule_kind(state: dict | None) -> str | None:
+    """Which learning-rate schedule a saved scheduler state belongs to (``plateau``/``cosine``), or None."""
+    if not isinstance(state, dict):
+        return None
+    if "patience" in state and "num_bad_epochs" in state:
+        return "plateau"
+    return "cosine" if "lr_lambdas" in state else None
+
+
 @dataclass
 class TrainResult:
     """What :meth:`Trainer.fit` returns.
@@ -173,7 +182,7 @@ class Trainer:
         # best_val: lowest monitored loss (LR schedule, early stop); best_epoch: the epoch in best/;
         # best_score / best_score_val: the selector's score of best/ and that epoch's loss (tie-break).
         self.state = {"epoch": 0, "best_val": math.inf, "bad_epochs": 0, "global_step": 0,
-                      "best_epoch": 0, "best_score": -math.inf, "best_score_val": math.inf}
+                      "best_epoch": 0, "best_score": -math.inf, "best_score_val": math.inf, "cosine_start_step": 0}
         resume_from = find_checkpoint(self.last_dir) if self.config.resume else None
         trainer_state = None
         if self.config.resume and resume_from is None:
@@ -189,9 +198,11 @@ class Trainer:
         if not params:
             raise ConfigError(f"{type(model).__name__} has no trainable parameters")
         optimizer = torch.optim.AdamW(params, lr=self.config.lr, weight_decay=self.config.weight_decay)
-        self.scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(
-            optimizer, mode="min", factor=self.config.lr_factor, patience=self.config.patience, min_lr=self.config.min_lr
-        )
+        if self.config.lr_schedule == "plateau":
+            self.scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(
+                optimizer, mode="min", factor=self.config.lr_factor, patience=self.config.patience,
+                min_lr=self.config.min_lr
+            )
         loader_kw = {
             "batch_size": self.config.batch_size,
             "num_workers": self.config.num_workers,
@@ -210,9 +221,20 @@ class Trainer:
         else:
             self.model, self.optimizer, self.train_loader = self.accelerator.prepare(model, optimizer, train_loader)
             self.val_loader = None
+        saved_schedule = None if trainer_state is None else _schedule_kind(trainer_state.get("scheduler"))
+        if self.config.lr_schedule == "cosine":  # per optimizer step; the run's length is known only now
+            if saved_schedule != "cosine":  # a fresh run, or a resumed run switching schedule: start here
+                self.state["cosine_start_step"] = self.state["epoch"] * self._optimizer_steps_per_epoch()
+            self.scheduler = torch.optim.lr_scheduler.LambdaLR(self.optimizer, self._cosine_factor())
         if trainer_state is not None:
             self.optimizer.load_state_dict(trainer_state["optimizer"])
-            self.scheduler.load_state_dict(trainer_state["scheduler"])
+            if saved_schedule == self.config.lr_schedule:
+                self.scheduler.load_state_dict(trainer_state["scheduler"])
+            else:
+                log.warning("--resume: the saved run used the %s learning-rate schedule; %s starts now, after "
+                            "epoch %d", saved_schedule, self.config.lr_schedule, self.state["epoch"])
+                for group in self.optimizer.param_groups:
+                    group["lr"] = self.config.lr
             self._set_rng_state(trainer_state.get("rng"))
 
         device = self.accelerator.device
@@ -294,15 +316,35 @@ class Trainer:
         return {k: float(total[i]) / n for i, k in enumerate(self.term_names)} | {"samples": float(total[-1])}
 
     # ------------------------------------------------------------------ epochs
+    def _cosine_factor(self):
+        """The cosine schedule's ``step -> lr / base lr``: from 1 down to ``min_lr / lr`` over the
+        optimizer steps left between ``state["cosine_start_step"]`` and the end of ``epochs``
+        (a closure of plain numbers, so the scheduler's state saves without code)."""
+        total = self.config.epochs * self._optimizer_steps_per_epoch()
+        span = max(1, total - int(self.state.get("cosine_start_step", 0)))
+        floor = min(1.0, self.config.min_lr / self.config.lr)
+
+        def factor(step: int) -> float:
+            return floor + (1.0 - floor) * 0.5 * (1.0 + math.cos(math.pi * min(step, span) / span))
+
+        return factor
+
+    def _steps_per_epoch(self) -> int:
+        steps = len(self.train_loader)
+        if self.config.max_steps_per_epoch is not None:
+            steps = min(steps, self.config.max_steps_per_epoch)
+        return steps
+
+    def _optimizer_steps_per_epoch(self) -> int:
+        return max(1, -(-self._steps_per_epoch() // self.config.grad_accum_steps))
+
     def train_epoch(self, epoch: int) -> dict[str, float]:
         """One training epoch (1-based ``epoch``); returns mean terms over all processes + samples/s."""
         from tqdm.auto import tqdm
 
         self.model.train()
         self.train_loader.set_epoch(epoch)
-        steps = len(self.train_loader)
-        if self.config.max_steps_per_epoch is not None:
-            steps = min(steps, self.config.max_steps_per_epoch)
+        steps = self._steps_per_epoch()
         sums = torch.zeros(len(self.term_names) + 1, device=self.accelerator.device)
         bar = tqdm(
             total=steps, desc=f"epoch {epoch}/{self.config.epochs}", leave=False,
@@ -324,6 +366,8 @@ class Trainer:
                     self.accelerator.clip_grad_norm_(self.model.parameters(), self.config.grad_clip)
                 self.optimizer.step()
                 self.optimizer.zero_grad(set_to_none=True)
+                if self.config.lr_schedule == "cosine" and self.accelerator.sync_gradients:
+                    self.scheduler.step()
             n = int(batch["goal"].shape[0])
             sums += self._terms_vector(terms, n)
             self.state["global_step"] += 1
@@ -438,22 +482,24 @@ class Trainer:
             self.out_dir.mkdir(parents=True, exist_ok=True)
         start = self.state["epoch"] + 1
         for epoch in range(start, cfg.epochs + 1):
+            lr_before = self.lr  # the rate the epoch starts with (cosine lowers it within the epoch)
             train = self.train_epoch(epoch)
             val = self.validate()
             samples_per_s = train["samples_per_s"]
             monitored = (val or train)["total"]
-            lr_before = self.lr
             improved = monitored < self.state["best_val"]
             if improved:
                 self.state["best_val"] = monitored
                 self.state["bad_epochs"] = 0
             else:
                 self.state["bad_epochs"] += 1
-            sched_best = self.scheduler.best
-            self.scheduler.step(monitored)
-            # iPlanner's rule: a plateau (the scheduler's patience ran out) that can no longer lower
-            # the learning rate, because it is already at min_lr, ends training.
-            plateau = self.scheduler.best == sched_best and self.scheduler.num_bad_epochs == 0
+            plateau = False
+            if cfg.lr_schedule == "plateau":
+                sched_best = self.scheduler.best
+                self.scheduler.step(monitored)
+                # iPlanner's rule: a plateau (the scheduler's patience ran out) that can no longer lower
+                # the learning rate, because it is already at min_lr, ends training.
+                plateau = self.scheduler.best == sched_best and self.scheduler.num_bad_epochs == 0
             if (plateau and self.lr >= lr_before * (1 - 1e-9)) or (
                 cfg.early_stop_patience is not None and self.state["bad_epochs"] >= cfg.early_stop_patience
             ):
