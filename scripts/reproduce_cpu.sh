@@ -45,6 +45,13 @@ TINY_SIM=src/dearllava/assets/tiny-sim-llava-next
 pretrain_tiny() {
   [ -f "$TINY_SIM/vision_pretrain.json" ] || "$DL" model pretrain-tiny --out "$TINY_SIM" --minutes 6
 }
+# The same tower also taught depth (floor/obstacle and depth-bin labels from the camera geometry of the
+# training folders' depth images, laid out on the planner's 1x1 grid), RGB semantics kept: 8 minutes.
+TINY_SIM_DEPTH="$RUNS/backbones/tiny-sim-depth"
+pretrain_tiny_depth() {
+  [ -f "$TINY_SIM_DEPTH/vision_pretrain.json" ] || "$DL" model pretrain-tiny --backbone tiny-sim --out "$TINY_SIM_DEPTH" \
+      --minutes 8 --depth-data $(data_dirs)
+}
 train_vlm_sim()   { train_one vlm-sim  --planner vlm --backbone tiny-sim --pooling attention --goal-encoding embedding --modality depth --lr 1e-3; }
 
 # The planning recipe that learns its loss (docs/vlm-planner.md, "Learning the loss"): on tiny-sim,

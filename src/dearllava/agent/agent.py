@@ -265,14 +265,15 @@ class Agent:
     @classmethod
     def from_checkpoints(cls, planning_dir, grounding_dir, device: str = "cpu", config: AgentConfig | None = None):
         """Load the VLM planner (its backbone built once) and add the grounding adapter to that backbone."""
-        from dearllava.models.grounding.checkpoint import check_grounding_files, load_grounding_checkpoint
+        from dearllava.models.grounding.adapter import GroundingAdapter
+        from dearllava.models.grounding.checkpoint import check_grounding_files
         from dearllava.models.inference import ModulePlanner
-        from dearllava.models.vlm.planner import load_vlm_planner
+        from dearllava.models.vlm.planner import VLMPlanner
 
         check_grounding_files(grounding_dir)  # a corrupt adapter fails before the backbone loads
-        vlm = load_vlm_planner(planning_dir, device=device)
+        vlm = VLMPlanner.from_pretrained(planning_dir, device=device)
         bb = vlm.backbone
-        load_grounding_checkpoint(bb, grounding_dir)
+        GroundingAdapter.from_pretrained(grounding_dir, backbone=bb)
         bb.use(PLANNING_ADAPTER)
         bb.model.eval()
         agent = cls(bb, ModulePlanner(vlm, name="vlm", device=device), config)

@@ -19,6 +19,10 @@ Differences from the original, on purpose:
 * ``forward`` takes the batch dict and returns :class:`~dearllava.models.outputs.PlannerOutput`
   with the spline trajectory (iPlanner builds it outside the network); fear is ``[B]`` not ``[B, 1]``.
 
+Checkpoints: ``PlannerNet.from_pretrained(dir)`` / ``net.save_pretrained(dir)`` (``config.json`` with
+``{"planner": "iplanner", "format_version": 1, "config": {...}}`` + ``model.safetensors``; the API
+and the version key are described in :mod:`dearllava.models.pretrained`).
+
 Input handling mirrors iPlanner: depth in **metres** (0 = no return, clipped to ``max_depth`` by
 the data pipeline), not normalised, resized bilinearly to the network's size, and repeated to 3
 channels (the original's ``expand(3, -1, -1)``).
@@ -36,10 +40,14 @@ from torch import nn
 
 from dearllava.errors import CheckpointError, ConfigError
 from dearllava.models.outputs import PlannerOutput
+from dearllava.models.pretrained import FORMAT_KEY, format_version
 
 PLANNER_NAME = "iplanner"
 CONFIG_FILE = "config.json"
 WEIGHTS_FILE = "model.safetensors"
+#: Layout version of a PlannerNet checkpoint folder (``config.json["format_version"]``; see
+#: :mod:`dearllava.models.pretrained`).
+FORMAT_VERSION = 1
 
 
 @dataclass
@@ -212,18 +220,43 @@ class PlannerNet(nn.Module):
         return PlannerOutput(keypoints=keypoints, trajectory=trajectory, fear=fear.reshape(-1))
 
     # ------------------------------------------------------------------ checkpoints
-    def save_checkpoint(self, directory: str | os.PathLike) -> Path:
-        """Write ``config.json`` (``{"planner": "iplanner", "config": {...}}``) and ``model.safetensors``."""
+    def save_pretrained(self, directory: str | os.PathLike) -> Path:
+        """Write ``config.json`` (``{"planner": "iplanner", "format_version": 1, "config": {...}}``) and
+        ``model.safetensors`` into ``directory`` (created); returns it."""
         from safetensors.torch import save_file
 
         directory = Path(directory)
         directory.mkdir(parents=True, exist_ok=True)
-        meta = {"planner": PLANNER_NAME, "format_version": 1, "config": asdict(self.config)}
+        meta = {"planner": PLANNER_NAME, FORMAT_KEY: FORMAT_VERSION, "config": asdict(self.config)}
         with open(directory / CONFIG_FILE, "w", encoding="utf-8") as f:
             json.dump(meta, f, indent=2)
         state = {k: v.detach().contiguous().cpu() for k, v in self.state_dict().items()}
         save_file(state, str(directory / WEIGHTS_FILE), metadata={"planner": PLANNER_NAME})
         return directory
+
+    @classmethod
+    def from_pretrained(cls, directory: str | os.PathLike, device: str | torch.device = "cpu") -> PlannerNet:
+        """Build a PlannerNet from a folder written by :meth:`save_pretrained`."""
+        directory = Path(directory)
+        cfg_path = directory / CONFIG_FILE
+        if not cfg_path.is_file():
+            raise CheckpointError(f"{cfg_path}: checkpoint config missing")
+        try:
+            with open(cfg_path, encoding="utf-8") as f:
+                meta = json.load(f)
+        except json.JSONDecodeError as exc:
+            raise CheckpointError(f"{cfg_path}: invalid JSON ({exc})") from None
+        if not isinstance(meta, dict) or meta.get("planner") != PLANNER_NAME:
+            found = meta.get("planner") if isinstance(meta, dict) else None
+            raise CheckpointError(f"{cfg_path}: planner is {found!r}, not {PLANNER_NAME!r}")
+        format_version(meta, cfg_path, FORMAT_VERSION)
+        try:
+            config = PlannerNetConfig(**meta.get("config", {}))
+        except TypeError as exc:
+            raise CheckpointError(f"{cfg_path}: bad PlannerNet config ({exc})") from None
+        model = cls(config)
+        model.load_weights(directory)
+        return model.to(device)
 
     def load_weights(self, directory: str | os.PathLike) -> None:
         """Load ``model.safetensors`` from a checkpoint folder into this instance (strict)."""
@@ -238,32 +271,19 @@ class PlannerNet(nn.Module):
         except RuntimeError as exc:
             raise CheckpointError(f"{path}: does not match this PlannerNet ({str(exc).splitlines()[0]})") from None
 
+    def save_checkpoint(self, directory: str | os.PathLike) -> Path:
+        """Alias of :meth:`save_pretrained` (the trainer's name)."""
+        return self.save_pretrained(directory)
+
     @classmethod
     def load_checkpoint(cls, directory: str | os.PathLike, device: str | torch.device = "cpu") -> PlannerNet:
-        """Build a PlannerNet from a folder written by :meth:`save_checkpoint`."""
-        directory = Path(directory)
-        cfg_path = directory / CONFIG_FILE
-        if not cfg_path.is_file():
-            raise CheckpointError(f"{cfg_path}: checkpoint config missing")
-        try:
-            with open(cfg_path, encoding="utf-8") as f:
-                meta = json.load(f)
-        except json.JSONDecodeError as exc:
-            raise CheckpointError(f"{cfg_path}: invalid JSON ({exc})") from None
-        if meta.get("planner") != PLANNER_NAME:
-            raise CheckpointError(f"{cfg_path}: planner is {meta.get('planner')!r}, not {PLANNER_NAME!r}")
-        try:
-            config = PlannerNetConfig(**meta.get("config", {}))
-        except TypeError as exc:
-            raise CheckpointError(f"{cfg_path}: bad PlannerNet config ({exc})") from None
-        model = cls(config)
-        model.load_weights(directory)
-        return model.to(device)
+        """Alias of :meth:`from_pretrained`."""
+        return cls.from_pretrained(directory, device)
 
 
 def load_plannernet(directory: str | os.PathLike, device: str | torch.device = "cpu") -> PlannerNet:
     """Registry loader for ``iplanner:DIR`` checkpoints (see :mod:`dearllava.models.registry`)."""
-    return PlannerNet.load_checkpoint(directory, device)
+    return PlannerNet.from_pretrained(directory, device)
 
 
 def load_iplanner_state_dict(state_dict: dict[str, torch.Tensor], config: PlannerNetConfig | None = None) -> PlannerNet:

@@ -37,6 +37,9 @@ state) can only produce logits a few units apart, which caps how confident *any*
 Planning never uses ``lm_head`` (its trajectory head reads hidden states). With every copy, peft
 keeps the original module for every other adapter and swaps the copy in only while ``grounding``
 is active.
+
+Checkpoints: :class:`GroundingAdapter` (``from_pretrained(dir, backbone=None)`` /
+``save_pretrained(dir)``, :mod:`dearllava.models.pretrained`); the folder format is :mod:`.checkpoint`.
 """
 
 from __future__ import annotations
@@ -178,3 +181,81 @@ def add_grounding_adapter(backbone, config: GroundingAdapterConfig = GroundingAd
         from dearllava.models.grounding.position import PositionCodeConfig, attach_position_code
 
         attach_position_code(backbone, name, PositionCodeConfig(config.position_freqs))
+
+
+def grounding_backbone(name: str = "tiny", device: str = "cpu"):
+    """A :class:`VLMBackbone` prepared like the planner's: Any-Resolution grid and ``<goal>`` token.
+
+    The planner adds ``<goal>`` to the tokenizer (resizing the embeddings and ``lm_head`` of the tiny
+    backbone by one row); doing the same here keeps the vocabulary, and so the grounding adapter's
+    ``lm_head`` copy, identical whichever adapter is loaded first.
+    """
+    import torch
+
+    from dearllava.models.vlm.backbone import VLMBackbone
+    from dearllava.models.vlm.prompt import ensure_goal_token
+
+    dev = torch.device(device)
+    bb = VLMBackbone.from_name(name, device_map={"": dev} if dev.type == "cuda" else None)
+    ensure_goal_token(bb.processor.tokenizer, bb.model)
+    for p in bb.model.parameters():
+        p.requires_grad_(False)
+    return bb
+
+
+class GroundingAdapter:
+    """The ``grounding`` LoRA adapter attached to a :class:`~dearllava.models.vlm.backbone.VLMBackbone`.
+
+    ``GroundingAdapter(backbone, config)`` adds a fresh adapter (:func:`add_grounding_adapter`);
+    :meth:`from_pretrained` attaches a saved one and :meth:`save_pretrained` writes it
+    (:mod:`.checkpoint`, :mod:`dearllava.models.pretrained`). The weights live in ``backbone``: this
+    object names them (``name``) and keeps their ``config`` and the loaded ``config.json`` (``info``).
+
+    Args:
+        backbone: the VLMBackbone to attach to (shared with the planner).
+        config: :class:`GroundingAdapterConfig` (defaults when None).
+        name: the adapter's name in the backbone (``"grounding"``).
+        new_adapter: add a freshly initialised adapter (False: ``name`` is already in ``backbone``).
+    """
+
+    def __init__(self, backbone, config: GroundingAdapterConfig | None = None, name: str = GROUNDING_ADAPTER,
+                 new_adapter: bool = True):
+        self.backbone = backbone
+        self.config = config or GroundingAdapterConfig()
+        self.name = name
+        self.info: dict = {}
+        if new_adapter:
+            add_grounding_adapter(backbone, self.config, name)
+
+    @classmethod
+    def from_pretrained(cls, directory, backbone=None, device: str = "cpu",
+                        name: str = GROUNDING_ADAPTER) -> GroundingAdapter:
+        """Attach the adapter saved in ``directory`` (or a training run folder's ``best/``) to
+        ``backbone`` as ``name`` and activate it. Without a backbone, builds the one its
+        ``config.json`` names (:func:`grounding_backbone`) on ``device``; a given backbone must be that one.
+
+        Raises :class:`~dearllava.errors.CheckpointError` for a missing, corrupt or newer-format
+        folder before any backbone is built.
+        """
+        from dearllava.models.grounding.checkpoint import check_grounding_files, load_grounding_checkpoint
+
+        cfg = check_grounding_files(directory)
+        if backbone is None:
+            backbone = grounding_backbone(cfg.get("backbone", "tiny"), device)
+        cfg = load_grounding_checkpoint(backbone, directory, name)
+        adapter = cls(backbone, GroundingAdapterConfig.from_dict(cfg.get("adapter", {})), name, new_adapter=False)
+        adapter.info = cfg
+        return adapter
+
+    def save_pretrained(self, directory, extra: dict | None = None):
+        """Write the adapter and ``config.json`` (its config under ``"adapter"``, plus ``extra`` keys)
+        into ``directory`` (created); returns its path."""
+        from dearllava.models.grounding.checkpoint import save_grounding_checkpoint
+
+        return save_grounding_checkpoint(self.backbone, directory, {"adapter": self.config.to_dict(), **(extra or {})},
+                                         self.name)
+
+    def use(self) -> None:
+        """Activate this adapter in the backbone (no-op when active)."""
+        if self.backbone.active != self.name:
+            self.backbone.use(self.name)

@@ -1,8 +1,11 @@
 """Grounding checkpoints: ``config.json`` + the peft adapter files of the ``grounding`` adapter.
 
-Layout of ``<dir>``::
+Written by ``GroundingAdapter.save_pretrained`` (= :func:`save_grounding_checkpoint`), read by
+``GroundingAdapter.from_pretrained`` (:mod:`.adapter`; = :func:`load_grounding_checkpoint` on a given
+backbone). Layout of ``<dir>``::
 
-    config.json                {"planner": "grounding", "backbone": "tiny", "adapter": {...}, ...}
+    config.json                {"planner": "grounding", "format_version": 1, "backbone": "tiny",
+                                "adapter": {...}, ...}
     adapter_config.json        peft LoraConfig of the adapter
     adapter_model.safetensors  LoRA (and, with train_projector, the projector copy) weights
     position_code.safetensors  the adapter's image-wide position code (optional, :mod:`.position`)
@@ -10,7 +13,9 @@ Layout of ``<dir>``::
 
 The backbone is not stored: ``config.json["backbone"]`` names it for
 ``dearllava.models.vlm.backbone.build_backbone``. A training run folder (holding ``best/``
-and ``last/``) may be given in place of its ``best/``.
+and ``last/``) may be given in place of its ``best/``. ``format_version`` is described in
+:mod:`dearllava.models.pretrained`; folders written before it have none and load as version 1.
+This module never imports :mod:`.adapter` (it imports this one).
 """
 
 from __future__ import annotations
@@ -19,16 +24,24 @@ import json
 from pathlib import Path
 
 from dearllava.errors import CheckpointError
-from dearllava.models.grounding.adapter import GROUNDING_ADAPTER
+from dearllava.models.pretrained import FORMAT_KEY, format_version
+from dearllava.models.vlm.adapters import GROUNDING_ADAPTER
 
 CONFIG_FILE = "config.json"
+#: Layout version of a grounding checkpoint folder (``config.json["format_version"]``).
+FORMAT_VERSION = 1
 
 
 def save_grounding_checkpoint(backbone, out_dir, extra: dict | None = None, adapter: str = GROUNDING_ADAPTER) -> Path:
-    """Write ``adapter`` of the VLMBackbone and a ``config.json`` naming the backbone into ``out_dir``."""
+    """Write ``adapter`` of the VLMBackbone and a ``config.json`` naming the backbone into ``out_dir``.
+
+    ``extra``: more config.json keys (adapter config, training record); it cannot change the
+    planner name or the format version.
+    """
     out = Path(out_dir)
     backbone.save_lora(adapter, out)
-    cfg = {"planner": "grounding", "adapter_name": adapter, "backbone": backbone.name, **(extra or {})}
+    cfg = {"planner": "grounding", FORMAT_KEY: FORMAT_VERSION, "adapter_name": adapter, "backbone": backbone.name}
+    cfg.update({k: v for k, v in (extra or {}).items() if k not in ("planner", FORMAT_KEY)})
     from dearllava.models.grounding.position import POSITION_FILE, position_code
 
     code = position_code(backbone, adapter)
@@ -63,8 +76,10 @@ def read_grounding_config(ckpt_dir) -> dict:
         cfg = json.loads(path.read_text())
     except json.JSONDecodeError as exc:
         raise CheckpointError(f"{path}: invalid JSON ({exc.msg})") from None
-    if cfg.get("planner") != "grounding":
-        raise CheckpointError(f"{path}: adapter 'grounding' missing (checkpoint is {cfg.get('planner')!r})")
+    if not isinstance(cfg, dict) or cfg.get("planner") != "grounding":
+        found = cfg.get("planner") if isinstance(cfg, dict) else None
+        raise CheckpointError(f"{path}: adapter 'grounding' missing (checkpoint is {found!r})")
+    format_version(cfg, path, FORMAT_VERSION)
     if not (ckpt / "adapter_config.json").is_file() or not (ckpt / "adapter_model.safetensors").is_file():
         raise CheckpointError(f"{ckpt}: adapter 'grounding' missing (adapter_config.json / adapter_model.safetensors)")
     return cfg

@@ -15,9 +15,10 @@ import numpy as np
 
 from dearllava.errors import ConfigError
 from dearllava.models.grounding.adapter import (
-    GROUNDING_ADAPTER,
+    GroundingAdapter,
     GroundingAdapterConfig,
     add_grounding_adapter,
+    grounding_backbone,
 )
 from dearllava.models.grounding.checkpoint import load_grounding_checkpoint, save_grounding_checkpoint
 from dearllava.models.grounding.inference import GenerationConfig, Grounder
@@ -28,26 +29,6 @@ log = logging.getLogger(__name__)
 
 #: Sub-folders of a training run (as the planners' trainer writes them).
 LAST_DIR, BEST_DIR = "last", "best"
-
-
-def grounding_backbone(name: str = "tiny", device: str = "cpu"):
-    """A :class:`VLMBackbone` prepared like the planner's: Any-Resolution grid and ``<goal>`` token.
-
-    The planner adds ``<goal>`` to the tokenizer (resizing the embeddings and ``lm_head`` of the tiny
-    backbone by one row); doing the same here keeps the vocabulary, and so the grounding adapter's
-    ``lm_head`` copy, identical whichever adapter is loaded first.
-    """
-    import torch
-
-    from dearllava.models.vlm.backbone import VLMBackbone
-    from dearllava.models.vlm.prompt import ensure_goal_token
-
-    dev = torch.device(device)
-    bb = VLMBackbone.from_name(name, device_map={"": dev} if dev.type == "cuda" else None)
-    ensure_goal_token(bb.processor.tokenizer, bb.model)
-    for p in bb.model.parameters():
-        p.requires_grad_(False)
-    return bb
 
 
 def eval_indices(n: int, limit: int | None) -> list[int]:
@@ -157,9 +138,5 @@ def evaluate_checkpoint(ckpt_dir, data_dirs, limit: int | None = None, device: s
 
 def load_grounder(ckpt_dir, device: str = "cpu", generation: GenerationConfig = GenerationConfig()) -> Grounder:
     """A :class:`Grounder` for a saved grounding checkpoint, on the backbone its config names."""
-    from dearllava.models.grounding.checkpoint import read_grounding_config
-
-    cfg = read_grounding_config(ckpt_dir)
-    bb = grounding_backbone(cfg.get("backbone", "tiny"), device)
-    load_grounding_checkpoint(bb, ckpt_dir)
-    return Grounder(bb, GROUNDING_ADAPTER, generation)
+    adapter = GroundingAdapter.from_pretrained(ckpt_dir, device=device)
+    return Grounder(adapter.backbone, adapter.name, generation)

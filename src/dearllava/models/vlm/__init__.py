@@ -36,6 +36,7 @@ _OPTION_FIELDS = {
     "grid": "grid",
     "head_keypoints": "head_keypoints",
     "head_goal_skip": "head_goal_skip",
+    "pool_queries": "pool_queries",
 }
 
 

@@ -1,8 +1,8 @@
 """VLM planner checkpoints: only what was trained, plus a config naming the base model.
 
-Folder layout (``save_vlm_checkpoint``)::
+Folder layout (``VLMPlanner.save_pretrained`` = ``save_vlm_checkpoint``)::
 
-    config.json              {"planner": "vlm", "format": 1, "backbone": "tiny" | HF name | path,
+    config.json              {"planner": "vlm", "format_version": 1, "backbone": "tiny" | HF name | path,
                               "config": VLMPlannerConfig fields, "hidden_size", "goal_token",
                               "goal_token_id", "parameter_counts", ...}
     adapter/                 the "planning" LoRA in peft's save_pretrained layout
@@ -10,9 +10,12 @@ Folder layout (``save_vlm_checkpoint``)::
     head.safetensors         trajectory head
     goal.safetensors         <goal> token embedding (+ goal projection for goal_encoding=embedding)
 
-Loading (:func:`dearllava.models.vlm.planner.load_vlm_planner`) = base backbone from its name + ``<goal>``
-token + adapter + head. This module holds the folder format only and never imports the planner
-(the planner imports it).
+Loading (``VLMPlanner.from_pretrained``, alias :func:`dearllava.models.vlm.planner.load_vlm_planner`) =
+base backbone from its name + ``<goal>`` token + adapter + head. This module holds the folder format
+only and never imports the planner (the planner imports it).
+
+``format_version`` is described in :mod:`dearllava.models.pretrained`. Folders written before it
+hold ``"format": 1`` instead and load as version 1.
 A tiny checkpoint is ~3 MB (mostly the head); a 7B one ~70 MB (12.6 M LoRA + 4.9 M head parameters in float32).
 """
 
@@ -24,9 +27,13 @@ from pathlib import Path
 import torch
 
 from dearllava.errors import CheckpointError
+from dearllava.models.pretrained import FORMAT_KEY, format_version
 from dearllava.models.vlm.adapters import PLANNING_ADAPTER
 
+#: Layout version of a VLM planner checkpoint folder (``config.json["format_version"]``).
 FORMAT_VERSION = 1
+#: The key that held the version before ``format_version`` (read, never written).
+LEGACY_FORMAT_KEY = "format"
 ADAPTER_DIR = "adapter"
 HEAD_FILE = "head.safetensors"
 GOAL_FILE = "goal.safetensors"
@@ -49,7 +56,7 @@ def save_vlm_checkpoint(planner, directory: str | Path) -> Path:
     save_file(_cpu(planner.goal_encoder.state_dict()), str(out / GOAL_FILE))
     cfg = {
         "planner": "vlm",
-        "format": FORMAT_VERSION,
+        FORMAT_KEY: FORMAT_VERSION,
         "backbone": planner.config.backbone,
         "config": planner.config.to_dict(),
         "hidden_size": planner.hidden_size,
@@ -63,7 +70,7 @@ def save_vlm_checkpoint(planner, directory: str | Path) -> Path:
 
 
 def read_vlm_config(directory: str | Path) -> dict:
-    """``config.json`` of a VLM checkpoint (checked: planner name, format, files present)."""
+    """``config.json`` of a VLM checkpoint (checked: planner name, format version, files present)."""
     d = Path(directory)
     path = d / "config.json"
     if not path.is_file():
@@ -72,10 +79,10 @@ def read_vlm_config(directory: str | Path) -> dict:
         cfg = json.loads(path.read_text())
     except json.JSONDecodeError as exc:
         raise CheckpointError(f"{path}: invalid JSON ({exc})") from None
-    if cfg.get("planner") != "vlm":
-        raise CheckpointError(f"{path}: planner is {cfg.get('planner')!r}, not 'vlm'")
-    if cfg.get("format") != FORMAT_VERSION:
-        raise CheckpointError(f"{path}: unsupported VLM checkpoint format {cfg.get('format')!r}")
+    if not isinstance(cfg, dict) or cfg.get("planner") != "vlm":
+        found = cfg.get("planner") if isinstance(cfg, dict) else None
+        raise CheckpointError(f"{path}: planner is {found!r}, not 'vlm'")
+    format_version(cfg, path, FORMAT_VERSION, legacy_key=LEGACY_FORMAT_KEY)
     for name in (HEAD_FILE, GOAL_FILE, f"{ADAPTER_DIR}/adapter_model.safetensors"):
         if not (d / name).is_file():
             raise CheckpointError(f"{d / name}: missing from the VLM checkpoint")

@@ -68,6 +68,12 @@ def add_train_arguments(group) -> None:
         help="the head also reads the goal directly, beside the pooled hidden state (off: the paper)",
     )
     group.add_argument(
+        "--pool-queries",
+        type=int,
+        default=None,
+        help="attention-pooling queries whose pooled vectors the head reads (1: the paper)",
+    )
+    group.add_argument(
         "--dtype",
         choices=("float32", "bfloat16", "float16"),
         default=None,

@@ -34,13 +34,26 @@ KEYPOINT_MODES = ("absolute", "straight_residual")
 
 
 class AttentionPooling(nn.Module):
-    """A learned score per token, softmax over the (unpadded) sequence, weighted sum of the states."""
+    """A learned score per token, softmax over the (unpadded) sequence, weighted sum of the states.
 
-    def __init__(self, hidden: int):
+    With ``queries`` > 1 (beyond the paper), ``queries`` independent score vectors each pool the
+    sequence and the pooled vectors are concatenated (``[B, queries * d]``): a small backbone's
+    hidden size is a narrow channel for a whole depth image, and each query can gather another
+    region. Query 0 starts as the masked mean (or on ``<goal>``, :meth:`anchor`); the others start
+    from small random scores so that they differ.
+    """
+
+    def __init__(self, hidden: int, queries: int = 1):
         super().__init__()
-        self.score = nn.Linear(hidden, 1)
+        if queries < 1:
+            raise ConfigError(f"pooling queries must be >= 1, got {queries}")
+        self.queries = queries
+        self.score = nn.Linear(hidden, queries)
         nn.init.zeros_(self.score.weight)  # start as the masked mean; the scores are learned
         nn.init.zeros_(self.score.bias)
+        if queries > 1:
+            with torch.no_grad():
+                self.score.weight[1:].normal_(0.0, hidden ** -0.5)
 
     @torch.no_grad()
     def anchor(self, h: torch.Tensor, index: int, weight: float = 0.5) -> float:
@@ -67,15 +80,15 @@ class AttentionPooling(nn.Module):
         for _ in range(50):
             mid = 0.5 * (lo + hi)
             lo, hi = (mid, hi) if w_at(mid) < weight else (lo, mid)
-        self.score.weight.copy_((hi * u).to(self.score.weight).unsqueeze(0))
-        self.score.bias.zero_()
+        self.score.weight[0].copy_((hi * u).to(self.score.weight))
+        self.score.bias[0].zero_()
         return hi
 
     def forward(self, h: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-        """``h [B, T, d]``, ``mask [B, T]`` (1 = real token) -> ``[B, d]``."""
-        scores = self.score(h).squeeze(-1).masked_fill(~mask.bool(), float("-inf"))
-        weights = torch.softmax(scores, dim=-1)
-        return torch.einsum("bt,btd->bd", weights, h)
+        """``h [B, T, d]``, ``mask [B, T]`` (1 = real token) -> ``[B, queries * d]``."""
+        scores = self.score(h).masked_fill(~mask.bool()[..., None], float("-inf"))  # [B, T, Q]
+        weights = torch.softmax(scores, dim=1)
+        return torch.einsum("btq,btd->bqd", weights, h).flatten(1)
 
 
 class MeanPooling(nn.Module):
@@ -98,6 +111,7 @@ class HeadConfig:
             ``"straight_residual"`` (offsets from the straight line to the goal; see module doc).
         goal_skip: feed ``goal / goal_scale`` to ``fc1`` beside the pooled vector (False: the paper).
         goal_scale: metres per unit of the skipped goal (5.0).
+        pool_queries: attention-pooling queries (1: the paper; more: see :class:`AttentionPooling`).
     """
 
     hidden: int
@@ -108,8 +122,12 @@ class HeadConfig:
     keypoints: str = "absolute"
     goal_skip: bool = False
     goal_scale: float = 5.0
+    pool_queries: int = 1
 
     def __post_init__(self) -> None:
+        if self.pool_queries < 1 or (self.pool_queries > 1 and self.pooling != "attention"):
+            raise ConfigError(f"pool_queries must be 1, or > 1 with attention pooling; got {self.pool_queries} "
+                              f"with {self.pooling!r} pooling")
         if self.keypoints not in KEYPOINT_MODES:
             raise ConfigError(f"keypoints must be one of {KEYPOINT_MODES}, got {self.keypoints!r}")
         if self.goal_scale <= 0:
@@ -129,8 +147,8 @@ class TrajectoryHead(nn.Module):
         self.config = config
         d = config.hidden
         w1, w2 = config.widths
-        self.pool = AttentionPooling(d) if config.pooling == "attention" else MeanPooling()
-        self.fc1 = nn.Linear(d + (3 if config.goal_skip else 0), w1)
+        self.pool = AttentionPooling(d, config.pool_queries) if config.pooling == "attention" else MeanPooling()
+        self.fc1 = nn.Linear(d * config.pool_queries + (3 if config.goal_skip else 0), w1)
         self.fc2 = nn.Linear(w1, w2)
         self.fc3 = nn.Linear(w2, config.num_keypoints * 3)
         self.fear1 = nn.Linear(w1, config.fear_width)

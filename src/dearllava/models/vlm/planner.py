@@ -12,7 +12,8 @@
 5. keypoints -> :func:`dearllava.geometry.spline.spline_trajectory` -> ``trajectory [B, M, 3]``.
 
 Only the LoRA weights, the head and the goal encoder are trainable; see :mod:`.checkpoint` for
-what is saved; :func:`load_vlm_planner` rebuilds a planner from a checkpoint folder.
+what is saved. ``VLMPlanner.from_pretrained(dir)`` rebuilds a planner from a checkpoint folder and
+``planner.save_pretrained(dir)`` writes one (:mod:`dearllava.models.pretrained`).
 """
 
 from __future__ import annotations
@@ -61,6 +62,8 @@ class VLMPlannerConfig:
             ``"uniform"`` (zero scores = the masked mean). Ignored for mean pooling and when
             weights are loaded from a checkpoint.
         pool_init_weight: the ``<goal>`` token's initial pooling weight (0.5).
+        pool_queries: attention-pooling queries whose pooled vectors the head concatenates (1: the
+            paper; see :class:`~dearllava.models.vlm.head.AttentionPooling`).
         max_depth: depth clip in metres; depth/max_depth is the image intensity (10.0, iPlanner's).
         image_size: ``(H, W)`` the input image is resized to before the Any-Resolution split, or
             None to use the batch's size (the dataset already resizes).
@@ -86,6 +89,7 @@ class VLMPlannerConfig:
     pooling: str = "attention"
     pool_init: str = "goal"
     pool_init_weight: float = 0.5
+    pool_queries: int = 1
     max_depth: float = 10.0
     image_size: tuple[int, int] | None = None
     grid: tuple[int, int] | None = (2, 2)
@@ -127,7 +131,7 @@ class VLMPlannerConfig:
         if not 0.0 < self.pool_init_weight < 1.0:
             raise ConfigError(f"pool_init_weight must be in (0, 1), got {self.pool_init_weight}")
         resolve_dtype(self.dtype)
-        HeadConfig(hidden=1, pooling=self.pooling, keypoints=self.head_keypoints)  # validates both
+        HeadConfig(hidden=1, pooling=self.pooling, keypoints=self.head_keypoints, pool_queries=self.pool_queries)  # validates
 
     def lora_spec(self) -> LoraSpec:
         return LoraSpec(
@@ -210,7 +214,7 @@ class VLMPlanner(nn.Module):
         backbone: an existing :class:`VLMBackbone` to share (e.g. with the grounding adapter); built
             from ``config.backbone`` when None.
         new_adapter: add a freshly initialised ``planning`` adapter (False when the caller loads a
-            saved one, see :func:`load_vlm_planner`).
+            saved one, see :meth:`from_pretrained`).
         device_map: passed to ``from_pretrained`` when the backbone is built here.
     """
 
@@ -255,6 +259,7 @@ class VLMPlanner(nn.Module):
                 fear_width=config.fear_width,
                 keypoints=config.head_keypoints,
                 goal_skip=config.head_goal_skip,
+                pool_queries=config.pool_queries,
             )
         )
         dev = emb.device
@@ -376,28 +381,41 @@ class VLMPlanner(nn.Module):
         return {"image": n_img, "text": total - n_img, "total": total}
 
     # ------------------------------------------------------------------ checkpoints
-    def save_checkpoint(self, directory: str | Path) -> Path:
+    def save_pretrained(self, directory: str | Path) -> Path:
+        """Write the trained parts and ``config.json`` into ``directory`` (created); returns it."""
         return save_vlm_checkpoint(self, directory)
 
+    @classmethod
+    def from_pretrained(
+        cls, directory: str | Path, device: str | torch.device = "cpu", backbone: VLMBackbone | None = None
+    ) -> VLMPlanner:
+        """Rebuild a planner from a checkpoint folder (:mod:`.checkpoint`), in eval mode.
+
+        The base backbone is loaded by the name in ``config.json`` (``"tiny"`` from package data), then
+        the saved ``planning`` adapter, the head and the goal encoder. ``backbone``: an existing
+        :class:`~dearllava.models.vlm.backbone.VLMBackbone` to add the adapter to (shared with grounding).
+        """
+        d = Path(directory)
+        cfg = read_vlm_config(d)
+        config = VLMPlannerConfig.from_dict(cfg["config"])
+        device = torch.device(device)
+        device_map = {"": device} if device.type == "cuda" else None
+        check_vlm_files(d)  # a corrupt file fails before the backbone is loaded
+        planner = cls(config, backbone=backbone, new_adapter=False, device_map=device_map)
+        load_vlm_parts(planner, d, cfg)
+        planner.to(device)
+        return planner.eval()
+
     def load_weights(self, directory: str | Path) -> None:
+        """Load a checkpoint's adapter, head and goal encoder into this planner (same config)."""
         load_vlm_weights(self, directory)
+
+    def save_checkpoint(self, directory: str | Path) -> Path:
+        """Alias of :meth:`save_pretrained` (the trainer's name)."""
+        return self.save_pretrained(directory)
 
 
 def load_vlm_planner(directory: str | Path, device: str | torch.device = "cpu", backbone=None) -> VLMPlanner:
-    """Rebuild a :class:`VLMPlanner` from a checkpoint folder (:mod:`.checkpoint`).
-
-    The base backbone is loaded by the name in ``config.json`` (``"tiny"`` from package data), then
-    the saved ``planning`` adapter, the head and the goal encoder. ``backbone``: an existing
-    :class:`~dearllava.models.vlm.backbone.VLMBackbone` to add the adapter to (shared with grounding).
-    Registered as the ``vlm`` loader of :func:`dearllava.models.registry.load_planner`.
-    """
-    d = Path(directory)
-    cfg = read_vlm_config(d)
-    config = VLMPlannerConfig.from_dict(cfg["config"])
-    device = torch.device(device)
-    device_map = {"": device} if device.type == "cuda" else None
-    check_vlm_files(d)  # a corrupt file fails before the backbone is loaded
-    planner = VLMPlanner(config, backbone=backbone, new_adapter=False, device_map=device_map)
-    load_vlm_parts(planner, d, cfg)
-    planner.to(device)
-    return planner.eval()
+    """Alias of :meth:`VLMPlanner.from_pretrained`; the ``vlm`` loader of
+    :func:`dearllava.models.registry.load_planner`."""
+    return VLMPlanner.from_pretrained(directory, device, backbone=backbone)
