@@ -79,3 +79,31 @@ def test_paper_head_ignores_the_goal_argument():
     a, _ = head(h, mask)
     b, _ = head(h, mask, torch.randn(2, 3))
     assert torch.equal(a, b)
+
+
+def test_multi_query_pooling_concatenates_distinct_pooled_vectors():
+    torch.manual_seed(0)
+    pool = AttentionPooling(16, queries=4)
+    h = torch.randn(2, 6, 16)
+    mask = torch.tensor([[1, 1, 1, 1, 0, 0], [1, 1, 1, 1, 1, 1]])
+    out = pool(h, mask)
+    assert out.shape == (2, 4 * 16)
+    parts = out.view(2, 4, 16)
+    assert torch.allclose(parts[0, 0], h[0, :4].mean(0), atol=1e-6)  # query 0 starts as the masked mean
+    assert (parts[:, 1] - parts[:, 2]).abs().max() > 1e-3  # the other queries differ from each other
+    h2 = h.clone()
+    h2[0, 4:] = 1e3
+    assert torch.allclose(pool(h2, mask), out)  # padding ignored by every query
+    # anchoring moves query 0 only
+    before = pool.score.weight[1:].clone()
+    pool.anchor(h[1], index=2, weight=0.5)
+    assert float(torch.softmax(pool.score(h[1])[:, 0], 0)[2]) == pytest.approx(0.5, abs=1e-3)
+    assert torch.equal(pool.score.weight[1:], before)
+    head = TrajectoryHead(HeadConfig(hidden=16, pool_queries=4, goal_skip=True, keypoints="straight_residual"))
+    assert head.fc1.in_features == 4 * 16 + 3
+    kp, _ = head(h, mask, torch.randn(2, 3))
+    assert kp.shape == (2, 5, 3)
+    with pytest.raises(ConfigError, match="pool_queries"):
+        HeadConfig(hidden=16, pooling="mean", pool_queries=4)
+    with pytest.raises(ConfigError, match="pool_queries"):
+        HeadConfig(hidden=16, pool_queries=0)
