@@ -82,7 +82,7 @@ def main() -> int:
             from dearllava.agent.agent import GroundedPlanner
 
             rt._goal_odom = np.array([5.0, 0.0, 0.0])
-            rt._planner = GroundedPlanner(agent, "injured person", rt._goal_odom, cam, rt.T_base_camera)
+            rt._planner = GroundedPlanner(agent, "injured person", cam, rt.T_base_camera)
             rt._phase = "driving"
         des, san, tick_other, ser, model = [], [], [], [], []
         for i in range(args.repeats + 2):

@@ -61,20 +61,25 @@ train_vlm_sim()   { train_one vlm-sim  --planner vlm --backbone tiny-sim --pooli
 # SPL on the val suite. Time-boxed: it resumes where it stopped (checkpoint every epoch).
 LOSS=(${LOSS:---loss-gamma 0.5})
 RECIPE=(--goal-source mixed --goal-max-distance 15 "${LOSS[@]}" --select-suite val)
-train_planning_sim() {  # label [optimum weight]: with distillation (planning-sim) or without (-labelfree)
-  local label=${1:-planning-sim} weight=${2:-1}
+train_planning_sim() {  # label [optimum weight [backbone [extra args...]]]
+  local label=${1:-planning-sim} weight=${2:-1} backbone=${3:-tiny-sim}
+  shift $(( $# < 3 ? $# : 3 ))
   local out="$RUNS/train/$label" resume=()
   [ -d "$out/last" ] && resume=(--resume)
-  "$DL" train --planner vlm --backbone tiny-sim --pooling attention --goal-encoding embedding --modality depth \
+  "$DL" train --planner vlm --backbone "$backbone" --pooling attention --goal-encoding embedding --modality depth \
       --head-keypoints straight_residual --head-goal-skip --grid 1 1 --prompt short "${RECIPE[@]}" --optimum-weight "$weight" \
       --data $(data_dirs) --out "$out" --epochs "${EPOCHS:-20}" --batch-size 16 --lr 1e-3 --max-val-steps 20 \
-      --num-workers 0 --seed 0 --no-progress "${resume[@]}"
+      --num-workers 0 --seed 0 --no-progress "$@" "${resume[@]}"
 }
-train_iplanner_recipe() {  # PlannerNet on the same data, goals, loss and distillation (same wall time)
+# Session 4: the same label-free recipe on the depth-pretrained tower with a cosine learning rate, 10 epochs.
+train_planning_depth() {
+  EPOCHS=10 train_planning_sim planning-depth-cosine 0 "$TINY_SIM_DEPTH" --lr-schedule cosine --min-lr 1e-5
+}
+train_iplanner_recipe() {  # PlannerNet on the same data, goals and label-free loss (4 x 350 steps: ~45 min here)
   local out="$RUNS/train/iplanner-recipe" resume=()
   [ -d "$out/last" ] && resume=(--resume)
-  "$DL" train --planner iplanner --image-size 144 256 "${RECIPE[@]}" --optimum-weight 1 \
-      --data $(data_dirs) --out "$out" --epochs "${EPOCHS:-20}" --batch-size 16 --lr 1e-4 --max-val-steps 20 \
+  "$DL" train --planner iplanner --image-size 144 256 "${RECIPE[@]}" --optimum-weight 0 \
+      --data $(data_dirs) --out "$out" --epochs "${EPOCHS:-4}" --max-steps 350 --batch-size 16 --lr 1e-4 --max-val-steps 20 \
       --num-workers 0 --seed 0 --no-progress "${resume[@]}"
 }
 
@@ -121,5 +126,5 @@ evaluate_planning() { bash scripts/evaluate_planning.sh planning-sim planning-si
 results() { "$DL" results --runs "$RUNS" --out docs/RESULTS.md --figures docs/results; }
 
 steps=("$@")
-[ ${#steps[@]} -gt 0 ] || steps=(collect train_iplanner train_vlm train_vlm_mean train_vlm_rgb pretrain_tiny train_vlm_sim train_planning_sim train_planning_sim_labelfree grounding checkpoints eval_paper evaluate_planning eval_realworld results)
+[ ${#steps[@]} -gt 0 ] || steps=(collect train_iplanner train_vlm train_vlm_mean train_vlm_rgb pretrain_tiny train_vlm_sim train_planning_sim train_planning_sim_labelfree pretrain_tiny_depth train_planning_depth train_iplanner_recipe grounding checkpoints eval_paper evaluate_planning eval_realworld results)
 for s in "${steps[@]}"; do echo "== $s"; "$s"; done

@@ -49,11 +49,7 @@ SAME_LAYER = {
     ("losses", "costmap"),  # the imperative loss looks up cost maps
 }
 #: Cycles being broken elsewhere, each with its owner; the test fails once one is gone (remove it).
-KNOWN_CYCLES: dict[frozenset[str], str] = {
-    # run_episode imports EpisodeStepper in a function; stepper imports episode's dataclasses
-    # (batched evaluation, in progress: move EpisodeConfig/EpisodeResult/... below both).
-    frozenset({"dearllava.eval.episode", "dearllava.eval.stepper"}): "batched evaluation (eval/)",
-}
+KNOWN_CYCLES: dict[frozenset[str], str] = {}
 
 LAZY_STRING = re.compile(r"dearllava(?:\.\w+)+(?::\w+)?")
 ADAPTER_HOME = "dearllava.models.vlm.adapters"

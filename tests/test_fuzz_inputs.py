@@ -1,6 +1,7 @@
 """Property-based fuzzing of the input readers (Hypothesis, derandomized: the same examples every run).
 
-Odometry lines, intrinsics files, ``world.json`` and scenario JSON are mutated from valid ones; every
+Odometry lines, intrinsics files, ``world.json`` and scenario JSON are mutated from valid ones, and
+depth queries are drawn in any dtype, rank and values (:mod:`dearllava.data.processor`); every
 load must either succeed with sane numbers (finite poses, unit quaternions, positive focal lengths,
 bounds inside the size limit, ...) or raise the package's own error
 (:class:`dearllava.errors.DearLlavaError`), with a one-line message. Any other exception, or a
@@ -14,6 +15,7 @@ import math
 
 import numpy as np
 import pytest
+import torch
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -239,3 +241,33 @@ def test_scenario_json_loads_finite_episodes_or_raises_own_error(work, spec, raw
         for ep in sc.episodes:
             assert len(ep.start) == 3 and len(ep.goal) == 3
             assert all(isinstance(v, float) and math.isfinite(v) for v in (*ep.start, *ep.goal))
+
+
+# ------------------------------------------------------------------------------------ depth queries
+@st.composite
+def depth_queries(draw):
+    """A depth query as a caller might hand it over: any dtype, rank 0-4, any values."""
+    from hypothesis.extra import numpy as hnp
+
+    dtype = draw(st.sampled_from([np.float32, np.float64, np.float16, np.uint16, np.int32, np.bool_]))
+    shape = draw(hnp.array_shapes(min_dims=0, max_dims=4, min_side=0, max_side=5))
+    kind, bits = np.dtype(dtype).kind, 8 * np.dtype(dtype).itemsize
+    elements = st.floats(allow_nan=True, allow_infinity=True, width=bits) if kind == "f" else None
+    arr = draw(hnp.arrays(dtype, shape, elements=elements))
+    return arr if draw(st.integers(0, 4)) else arr.tolist()
+
+
+@FUZZ
+@given(depth=depth_queries(), size=st.sampled_from([None, (3, 4), (7, 2)]),
+       max_depth_m=st.sampled_from([0.5, 10.0]))
+def test_depth_query_is_clean_or_raises_own_error(depth, size, max_depth_m):
+    from dearllava.data.processor import Processor, ProcessorConfig
+
+    proc = Processor(ProcessorConfig(max_depth_m=max_depth_m, image_size=size))
+    out = _load_or_own_error(proc.depth, depth)
+    if out is not None:
+        assert out.dtype == torch.float32 and out.dim() in (3, 4) and out.shape[-3] == 1
+        if size is not None:
+            assert tuple(out.shape[-2:]) == size
+        assert bool(torch.isfinite(out).all()) and float(out.min()) >= 0.0
+        assert float(out.max()) <= max_depth_m * (1 + 1e-5)

@@ -67,14 +67,23 @@ def test_backbone_without_grounding_adapter_is_rejected(tiny_backbone):
         Agent(tiny_backbone, StraightPlanner())
 
 
-def test_goal_kept_in_world_and_reexpressed_in_base_frame(agent):
+def test_goal_kept_in_world_by_the_loop_and_reexpressed_in_base_frame(agent):
     from dearllava.eval.episode import PlannerState
+    from dearllava.eval.stepper import PlanRequest, base_goal, replan
 
-    gp = GroundedPlanner(agent, "injured person", [5.0, 3.0, 0.3], None, np.eye(4))
+    gp = GroundedPlanner(agent, "injured person", None, np.eye(4))
     pose = RobotState(2.0, 3.0, np.pi / 2)  # facing +y: the goal 3 m to the +x side is on the right
-    plan = gp.plan(np.zeros((4, 4), np.float32), np.zeros(3), state=PlannerState(pose, None, 0.0, None, None))
-    np.testing.assert_allclose(plan.trajectory[0, -1], [0.0, -3.0, 0.3], atol=1e-5)
+    goal_world = np.array([5.0, 3.0, 0.3])
+    state = PlannerState(pose, goal_world, 0.0, None, None)
+    req = PlanRequest(np.zeros((4, 4), np.float32), base_goal(pose, goal_world), {"state": state}, goal_world)
+    answer = replan(gp, req)  # the loop's re-plan step: update_goal (no re-grounding here), then plan
+    assert answer.error is None and np.array_equal(answer.goal_world, goal_world)
+    np.testing.assert_allclose(answer.plan.trajectory[0, -1], [0.0, -3.0, 0.3], atol=1e-5)
     assert agent.backbone.active == "planning"
+    # the planner plans to the goal it is given, never to one of its own
+    plan = gp.plan(np.zeros((4, 4), np.float32), np.array([1.0, 2.0, 0.0], np.float32), state=state)
+    np.testing.assert_allclose(plan.trajectory[0, -1], [1.0, 2.0, 0.0], atol=1e-5)
+    assert not hasattr(gp, "goal_world")
 
 
 def test_resolve_target_and_missing_checkpoints(tmp_path):

@@ -104,36 +104,37 @@ def test_jump_rejection_keeps_the_goal_against_another_object(agent):
     world, person, box = corridor_world()
     pose, frame = _view(world, 3.0)  # 4 m from the person
     kept = person.position_at(0.0) + np.array([0.2, 0.1, 0.0])
-    gp = GroundedPlanner(agent, "red person", kept, IPLANNER_SIM_CAMERA, MOUNT, reground=RegroundConfig())
+    gp = GroundedPlanner(agent, "red person", IPLANNER_SIM_CAMERA, MOUNT, reground=RegroundConfig())
 
-    def reground(grounder):
+    def reground(grounder, goal):
         agent.grounder = grounder
-        return gp.consider(agent.ground(frame.rgb, frame.depth, IPLANNER_SIM_CAMERA, pose, MOUNT, "red person"))
+        g = agent.ground(frame.rgb, frame.depth, IPLANNER_SIM_CAMERA, pose, MOUNT, "red person")
+        return g, gp.consider(g, goal)  # the decision, and the goal to keep
 
-    g = reground(RedPixelsGrounder())  # the person again, from nearer: a small jump, taken
+    g, kept = reground(RedPixelsGrounder(), kept)  # the person again, from nearer: a small jump, taken
     assert g.decision == "accepted" and g.jump_m <= g.gate_radius_m
-    assert np.allclose(gp.goal_world, g.goal.goal_world)
-    assert np.linalg.norm(gp.goal_world[:2] - person.position_at(0.0)[:2]) < 0.5
-    before = gp.goal_world.copy()
-    g = reground(FixedGrounder(format_answer(true_box(frame.instance, box.id))))  # the box 3 m away: rejected
+    assert np.allclose(kept, g.goal.goal_world)
+    assert np.linalg.norm(kept[:2] - person.position_at(0.0)[:2]) < 0.5
+    before = kept.copy()
+    g, kept = reground(FixedGrounder(format_answer(true_box(frame.instance, box.id))), kept)  # the box: rejected
     assert g.decision == "rejected_jump" and g.jump_m > 2.5 and g.gate_radius_m <= 2.0
-    assert np.array_equal(gp.goal_world, before)
-    g = reground(FixedGrounder("not found"))
-    assert g.decision == "kept" and np.array_equal(gp.goal_world, before)
+    assert np.array_equal(kept, before)
+    g, kept = reground(FixedGrounder("not found"), kept)
+    assert g.decision == "kept" and np.array_equal(kept, before)
     # without the gate (the older behaviour) the jump is taken
     gp.reground = RegroundConfig(gate=False)
-    g = reground(FixedGrounder(format_answer(true_box(frame.instance, box.id))))
+    g, kept = reground(FixedGrounder(format_answer(true_box(frame.instance, box.id))), kept)
     assert g.decision == "accepted" and g.gate_radius_m is None
-    assert np.linalg.norm(gp.goal_world[:2] - box.position_at(0.0)[:2]) < 0.6
+    assert np.linalg.norm(kept[:2] - box.position_at(0.0)[:2]) < 0.6
 
 
 def test_near_target_trigger_fires_once_per_threshold_crossed(agent):
-    gp = GroundedPlanner(agent, "q", [10.0, 0.0, 0.0], None, MOUNT, reground=RegroundConfig())
+    gp = GroundedPlanner(agent, "q", None, MOUNT, reground=RegroundConfig())
     assert gp.reground.near_m == (4.0, 2.5)
 
     def step(remaining):
         got = gp.reground_trigger(remaining)
-        if got is not None:  # what plan() does after a re-grounding
+        if got is not None:  # what update_goal() does after a re-grounding
             gp._ground_remaining_m = remaining
         return got
 
@@ -145,22 +146,23 @@ def test_near_target_trigger_fires_once_per_threshold_crossed(agent):
     assert [step(d) for d in (3.0, 1.2)] == [None, None]
     gp.reset()  # both thresholds crossed at once: one re-grounding, named after the nearer one
     assert [step(d) for d in (5.0, 2.4, 2.0)] == [None, "near<2.5", None]
-    off = GroundedPlanner(agent, "q", [10.0, 0.0, 0.0], None, MOUNT, reground=RegroundConfig.off())
+    off = GroundedPlanner(agent, "q", None, MOUNT, reground=RegroundConfig.off())
     assert not off.reground.enabled
-    every = GroundedPlanner(agent, "q", [10.0, 0.0, 0.0], None, MOUNT, reground_every_m=2.0,
-                            reground=RegroundConfig.off())
+    every = GroundedPlanner(agent, "q", None, MOUNT, reground_every_m=2.0, reground=RegroundConfig.off())
     every._since_ground_m = 2.1
     assert every.reground_trigger(8.0) == "every"
 
 
 def test_near_target_trigger_waits_until_the_goal_is_in_view(agent):
     cam = IPLANNER_SIM_CAMERA
-    gp = GroundedPlanner(agent, "q", [3.0, 0.0, 0.0], cam, MOUNT, reground=RegroundConfig())
+    goal = np.array([3.0, 0.0, 0.0])
+    gp = GroundedPlanner(agent, "q", cam, MOUNT, reground=RegroundConfig())
     gp._ground_remaining_m = 6.0
     ahead, behind, side = RobotState(0.0, 0.0, 0.0), RobotState(0.0, 0.0, math.pi), RobotState(0.0, 0.0, 1.2)
-    assert gp.goal_in_view(ahead, cam) and not gp.goal_in_view(behind, cam) and not gp.goal_in_view(side, cam)
-    assert gp.reground_trigger(3.0, behind, cam) is None
-    assert gp.reground_trigger(3.0, ahead, cam) == "near<4"
+    assert gp.goal_in_view(goal, ahead, cam) and not gp.goal_in_view(goal, behind, cam)
+    assert not gp.goal_in_view(goal, side, cam)
+    assert gp.reground_trigger(3.0, goal, behind, cam) is None
+    assert gp.reground_trigger(3.0, goal, ahead, cam) == "near<4"
 
 
 def test_closed_loop_regrounds_near_the_target_and_follows_the_kept_goal(agent):
@@ -184,30 +186,69 @@ def test_closed_loop_regrounds_near_the_target_and_follows_the_kept_goal(agent):
     assert res.status == "success" and len(res.groundings) == 1
 
 
+def test_grounded_planner_same_in_the_sequential_and_lock_step_loops(agent):
+    """The agent's re-plan step (re-ground, keep the goal, plan to it) is the loop's shared step:
+    run_episode and run_batched drive the same path, re-ground at the same points and end at the same goal."""
+    from dearllava.eval.batched import run_batched
+    from dearllava.eval.episode import ObservationSource
+    from dearllava.eval.stepper import EpisodeStepper
+
+    world, person, _ = corridor_world()
+    env = EvalWorld(world)
+    agent.grounder = RedPixelsGrounder()
+    config = EpisodeConfig()
+    obs = ObservationSource(env, config)
+    first = person.position_at(0.0) + np.array([0.3, -0.2, 0.0])  # a first goal a little off the person
+    runs = []
+    for lock_step in (False, True):
+        planner = GroundedPlanner(agent, "person in red", obs.camera, obs.renderer.T_base_camera,
+                                  reground=RegroundConfig())
+        args = (env, (0.0, 0.0, 0.0), first, planner, PointRobotConfig(), config)
+        if lock_step:
+            (_, ep, _), = run_batched([(0, lambda a=args: EpisodeStepper(*a, shortest_m=7.0, observations=obs))],
+                                      planner, 4)
+        else:
+            ep = run_episode(*args, shortest_m=7.0, observations=obs)
+        runs.append((ep, [(g.trigger, g.decision, g.goal.goal_world.tolist()) for g in planner.regroundings]))
+    (a, ga), (b, gb) = runs
+    assert a.reason == b.reason == "success" and ga == gb and [t for t, _, _ in ga] == ["near<4", "near<2.5"]
+    assert np.array_equal(a.driven_path, b.driven_path) and a.num_plans == b.num_plans
+    assert np.array_equal(a.goal_world, b.goal_world) and np.array_equal(a.goal_world, ga[-1][2])
+    assert not np.array_equal(a.goal_world, first)
+
+
 class MovingGoalPlanner(StraightPlanner):
-    """The straight-line planner towards a goal that it moves after its first call (as re-grounding does)."""
+    """The straight-line planner; at its second re-plan it moves the loop's goal (as re-grounding does)."""
 
     moves_goal = True
 
-    def __init__(self, first, moved):
+    def __init__(self, moved):
         super().__init__()
-        self.goal_world, self.moved, self.calls = np.asarray(first, float), np.asarray(moved, float), 0
+        self.moved, self.calls, self.given = np.asarray(moved, float), 0, []
+
+    def update_goal(self, goal_world, depth, state=None, **kwargs):
+        self.calls += 1
+        self.given.append(np.asarray(goal_world).copy())
+        return self.moved if self.calls == 2 else goal_world
 
     def plan(self, depth, goal, state=None, **kwargs):
-        self.calls += 1
-        if self.calls == 2:
-            self.goal_world = self.moved
-        return super().plan(depth, state.pose.to_base(self.goal_world[None])[0].astype(np.float32), **kwargs)
+        # the loop re-expressed the goal update_goal returned; state says the same goal
+        np.testing.assert_allclose(goal, state.pose.to_base(state.goal_world[None])[0], atol=1e-6)
+        return super().plan(depth, goal, **kwargs)
 
 
 def test_episode_follows_a_planner_that_moves_its_goal():
     world, _, _ = corridor_world()
     env = EvalWorld(world)
-    planner = MovingGoalPlanner([4.0, 0.0, 0.0], [3.0, 2.0, 0.0])
+    planner = MovingGoalPlanner([3.0, 2.0, 0.0])
     ep = run_episode(env, (0.0, 0.0, 0.0), [4.0, 0.0, 0.0], planner, PointRobotConfig(), EpisodeConfig(),
                      shortest_m=4.0)
     fx, fy, _ = ep.final_pose
     assert ep.reason == "success" and math.hypot(fx - 3.0, fy - 2.0) <= 0.8 < math.hypot(fx - 4.0, fy)
+    assert np.array_equal(ep.goal_world, [3.0, 2.0, 0.0])
+    # the loop carries the moved goal: every later call is given it back
+    assert np.array_equal(planner.given[1], [4.0, 0.0, 0.0])
+    assert all(np.array_equal(g, [3.0, 2.0, 0.0]) for g in planner.given[2:]) and len(planner.given) > 3
 
 
 def test_config_validation_and_agent_shorthand():

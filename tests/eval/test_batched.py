@@ -84,6 +84,7 @@ def assert_same_episode(a, b, atol=0.0):
         np.testing.assert_allclose(pa, pb, rtol=0, atol=atol)
     assert a.fear_max == pytest.approx(b.fear_max, abs=max(atol, 1e-12))
     assert a.spl == pytest.approx(b.spl, abs=1e-12) and a.time_s == b.time_s
+    assert np.array_equal(a.goal_world, b.goal_world)
 
 
 @pytest.mark.parametrize("batch", [2, 3, 8])
@@ -141,6 +142,44 @@ def test_planner_without_batching_runs_one_episode_at_a_time(small_scenario):
         assert_same_episode(got[i], ref)
 
 
+class RegoalPlanner(DepthSteerPlanner):
+    """Moves the episode's goal once, 2 s into the episode (as the agent's re-grounding does), then
+    steers by depth to the moved goal. ``batch_planning`` is kept: a goal-moving planner is still
+    planned one request at a time."""
+
+    name = "regoal"
+    moves_goal = True
+
+    def reset(self):
+        self.moved = False
+
+    def update_goal(self, goal_world, depth, state=None, **kwargs):
+        if self.moved or state.time_s < 2.0:
+            return goal_world
+        self.moved = True
+        return np.asarray(goal_world) + np.array([-1.0, 1.5, 0.0])
+
+
+def test_goal_moving_planner_same_in_both_loops(small_scenario):
+    """The re-plan step is shared: a planner that moves the goal moves it in the lock-step loop as in
+    the sequential one, and both follow (and stop at) the moved goal."""
+    from dearllava.eval.batched import supports_batch
+
+    env, episodes = small_scenario.env, small_scenario.episodes
+    seq = _sequential(env, episodes, RegoalPlanner())
+    moved = [not np.array_equal(r.goal_world, e.goal) for r, e in zip(seq, episodes)]
+    assert sum(moved) >= 2 and len({r.reason for r in seq}) >= 2
+    for r, e, m in zip(seq, episodes, moved):  # where it moved, exactly as planned
+        assert not m or np.array_equal(r.goal_world, np.asarray(e.goal) + [-1.0, 1.5, 0.0])
+    planner = RegoalPlanner()
+    assert not supports_batch(planner)
+    for batch in (1, 3):
+        got = {k: r for k, r, _ in run_batched(_steppers(env, episodes, planner), planner, batch)}
+        for i, ref in enumerate(seq):
+            assert_same_episode(got[i], ref)
+    assert set(planner.batches) == {1}
+
+
 def test_plan_requests_keeps_order_and_latency_share(small_scenario):
     env, episodes = small_scenario.env, small_scenario.episodes
     planner = DepthSteerPlanner()
@@ -148,9 +187,10 @@ def test_plan_requests_keeps_order_and_latency_share(small_scenario):
     out = plan_requests(planner, reqs)
     assert planner.batches == [len(reqs)]
     singles = [planner.plan(r.depth, r.goal) for r in reqs]
-    for (plan, exc, latency), single in zip(out, singles):
-        assert exc is None and latency >= 0
-        np.testing.assert_array_equal(plan.trajectory, single.trajectory)
+    for answer, req, single in zip(out, reqs, singles):
+        assert answer.error is None and answer.latency_s >= 0
+        assert np.array_equal(answer.goal_world, req.goal_world)  # a batched planner never moves the goal
+        np.testing.assert_array_equal(answer.plan.trajectory, single.trajectory)
 
 
 def test_batch_size_must_be_positive():

@@ -12,9 +12,10 @@ Phases (paper, Sec. III-A):
    pole), ends the run with no motion (status ``not_found``). No valid depth at the target: re-render and re-ground up to
    ``max_ground_attempts`` times, then end with reason ``no_valid_depth`` (never a goal at the origin).
 2. **Planning**: :func:`dearllava.eval.episode.run_episode` drives the robot with
-   :class:`GroundedPlanner` as its planner. At every re-planning step the kept world goal is
-   re-expressed in the current base frame (from odometry) and the ``planning`` adapter plans from
-   depth. The target is grounded again on the way as :class:`RegroundConfig` says (default: when the
+   :class:`GroundedPlanner` as its planner. The loop keeps the world goal; at every re-planning step
+   it passes it to :meth:`GroundedPlanner.update_goal` (re-grounding, below), keeps the goal that
+   returns, re-expresses it in the current base frame (from odometry) and the ``planning`` adapter
+   plans from depth to it (:meth:`GroundedPlanner.plan`). The target is grounded again on the way as :class:`RegroundConfig` says (default: when the
    remaining distance to the goal falls below 4 m and 2.5 m, so that the box is larger; optionally
    every N metres driven, the older rule). A re-grounded goal replaces the kept one only when it
    lies within the re-grounding's own uncertainty radius of it (box half-width and depth spread,
@@ -346,8 +347,8 @@ class Agent:
         if first.status != "found":
             return AgentResult(q, first.status, groundings, None, None, list(self.switch_s), first.message)
         self.use(PLANNING_ADAPTER)
-        planner = GroundedPlanner(self, q, first.goal.goal_world, observations.camera,
-                                  observations.renderer.T_base_camera, reground=self.config.reground)
+        planner = GroundedPlanner(self, q, observations.camera, observations.renderer.T_base_camera,
+                                  reground=self.config.reground)
         goal_world = first.goal.goal_world
         try:
             shortest_m = env.shortest_path(s0.as_array()[:2], goal_world[:2], robot.geodesic_radius)
@@ -360,30 +361,34 @@ class Agent:
                               observations=observations, seed=seed, record_frames=record_frames,
                               progress=progress)
         groundings.extend(planner.regroundings)
-        return AgentResult(q, episode.reason, groundings, planner.goal_world, episode, list(self.switch_s),
+        # the goal the episode followed at its end: the first grounding's, or where re-grounding moved it
+        return AgentResult(q, episode.reason, groundings, episode.goal_world, episode, list(self.switch_s),
                            episode.message)
 
 
 class GroundedPlanner:
     """The agent's planning phase as a :class:`dearllava.planning.Planner` for the episode loop.
 
-    It keeps the goal in the world frame and, at each call, re-expresses it in the current base frame
-    from the odometry pose (``state.pose``); the ``goal`` argument (the loop's own expression of the
-    first goal) is used only when no pose is given. Re-grounding on the way follows ``reground``
-    (:class:`RegroundConfig`; default the agent's ``config.reground``); ``reground_every_m``, when
-    given, sets its periodic rule (older callers). ``goal_world`` is the kept goal: the episode loop
-    (``moves_goal``) and the robot runtime read it after every call.
+    It owns no goal: the loop keeps the goal in the world frame and passes it in. At each re-plan the
+    loop first asks :meth:`update_goal` which world goal to plan to (the one it keeps, or a re-grounded
+    one; ``moves_goal``), keeps the answer, and calls :meth:`plan` with that goal re-expressed in the
+    current base frame (odometry pose); :meth:`plan` plans to exactly the goal it is given. Both loops
+    work so: :func:`dearllava.eval.episode.run_episode` (through :func:`dearllava.eval.stepper.replan`)
+    and the robot runtime (:class:`dearllava.robot.runtime.AgentRuntime`).
+
+    Re-grounding on the way follows ``reground`` (:class:`RegroundConfig`; default the agent's
+    ``config.reground``); ``reground_every_m``, when given, sets its periodic rule (older callers).
+    Every re-grounding is appended to :attr:`regroundings`.
     """
 
     needs_observations = True
     moves_goal = True
 
-    def __init__(self, agent: Agent, query: str, goal_world, camera, T_base_camera, reground_every_m=None,
+    def __init__(self, agent: Agent, query: str, camera, T_base_camera, reground_every_m=None,
                  reground: RegroundConfig | None = None):
         self.agent = agent
         self.name = f"agent[{getattr(agent.planner, 'name', 'planner')}]"
         self.query = query
-        self.goal_world = np.asarray(goal_world, dtype=np.float64).copy()
         self.camera = camera
         self.T_base_camera = np.asarray(T_base_camera, dtype=np.float64)
         policy = reground if reground is not None else getattr(getattr(agent, "config", None), "reground", None)
@@ -400,75 +405,85 @@ class GroundedPlanner:
         self._ground_remaining_m: float | None = None  # remaining distance when the kept goal was last grounded
 
     # ------------------------------------------------------------------ re-grounding rules
-    def goal_in_view(self, pose, camera) -> bool:
-        """Whether the kept goal projects into ``camera``'s image from ``pose``, ``view_margin`` of the
-        width inside its left and right edges, in front of the camera."""
+    def goal_in_view(self, goal_world, pose, camera) -> bool:
+        """Whether the world point ``goal_world`` projects into ``camera``'s image from ``pose``,
+        ``view_margin`` of the width inside its left and right edges, in front of the camera."""
         if camera is None:
             return False
         from dearllava.geometry.frames import invert_transform, transform_points
 
         T_cw = invert_transform(pose.matrix() @ self.T_base_camera)
-        p = transform_points(T_cw, self.goal_world[None])[0]
+        p = transform_points(T_cw, np.asarray(goal_world, dtype=np.float64)[None])[0]
         if not p[2] > 0.1:
             return False
         uv, _ = camera.project(p[None])
         m = self.reground.view_margin * camera.width
         return bool(m <= uv[0, 0] <= camera.width - m)
 
-    def reground_trigger(self, remaining_m: float, pose=None, camera=None) -> str | None:
+    def reground_trigger(self, remaining_m: float, goal_world=None, pose=None, camera=None) -> str | None:
         """Which rule asks for a re-grounding now (``near<D`` / ``every``), or None.
 
-        ``near<D``: ``remaining_m`` is below threshold D (the smallest one crossed), the last grounding
-        was made beyond D, ``remaining_m >= min_remaining_m`` and the goal is in view (``pose`` and
-        ``camera`` given; without them the view is not checked). ``every``: ``every_m`` driven since the
-        last grounding.
+        ``near<D``: ``remaining_m`` (to the kept goal) is below threshold D (the smallest one crossed),
+        the last grounding was made beyond D, ``remaining_m >= min_remaining_m`` and the kept goal
+        ``goal_world`` is in view from ``pose`` (checked when ``goal_world``, ``pose`` and ``camera`` are
+        all given). ``every``: ``every_m`` driven since the last grounding.
         """
         r = self.reground
         if self._ground_remaining_m is None:
             self._ground_remaining_m = remaining_m  # the first grounding was made from here
         crossed = [d for d in r.near_m if remaining_m < d < self._ground_remaining_m]
         if crossed and remaining_m >= r.min_remaining_m:
-            if pose is None or camera is None or self.goal_in_view(pose, camera):
+            if goal_world is None or pose is None or camera is None or self.goal_in_view(goal_world, pose, camera):
                 return f"near<{min(crossed):g}"
         if r.every_m is not None and self._since_ground_m >= r.every_m:
             return "every"
         return None
 
-    def consider(self, g: GroundingOutcome) -> GroundingOutcome:
-        """Apply the gate to a re-grounding: take its goal, or keep the current one (records why)."""
+    def consider(self, g: GroundingOutcome, goal_world) -> np.ndarray:
+        """Apply the gate to a re-grounding ``g`` against the kept ``goal_world``: returns the goal to
+        keep (``g``'s when taken, else ``goal_world``) and records the decision on ``g``."""
+        goal_world = np.asarray(goal_world, dtype=np.float64)
         if g.status != "found":
             g.decision = "kept"
-            return g
-        jump = float(np.hypot(*(g.goal.goal_world[:2] - self.goal_world[:2])))
+            return goal_world
+        jump = float(np.hypot(*(g.goal.goal_world[:2] - goal_world[:2])))
         g.jump_m = jump
         if self.reground.gate:
             g.gate_radius_m = self.reground.gate_radius(g.goal)
             if jump > g.gate_radius_m:
                 g.decision = "rejected_jump"
-                return g
+                return goal_world
         g.decision = "accepted"
-        self.goal_world = g.goal.goal_world.copy()
-        return g
+        return g.goal.goal_world.copy()
+
+    # ------------------------------------------------------------------ the loop's two calls
+    def update_goal(self, goal_world, depth, rgb=None, camera=None, state=None, **kwargs) -> np.ndarray:
+        """The world goal to plan to from ``state.pose``: the loop's kept ``goal_world`` or, when a
+        re-grounding rule fires (RGB-D of this re-plan given), the re-grounded goal if the gate takes
+        it. The loop keeps what this returns. Without a pose (no ``state``) the goal stays."""
+        goal_world = np.asarray(goal_world, dtype=np.float64)
+        pose = getattr(state, "pose", None)
+        if pose is None:
+            return goal_world
+        xy = np.array([pose.x, pose.y])
+        if self._last_xy is not None:
+            self._since_ground_m += float(np.hypot(*(xy - self._last_xy)))
+        self._last_xy = xy
+        remaining = float(np.hypot(*(goal_world[:2] - xy)))
+        cam = camera or self.camera
+        trigger = self.reground_trigger(remaining, goal_world, pose, cam) if self.reground.enabled else None
+        if trigger is not None and rgb is not None and depth is not None:
+            g = self.agent.ground(rgb, depth, cam, pose.matrix(), self.T_base_camera,
+                                  self.query, float(getattr(state, "time_s", 0.0)), keep_images=False)
+            g.trigger, g.remaining_m = trigger, remaining
+            goal_world = self.consider(g, goal_world)
+            self.regroundings.append(g)
+            self._since_ground_m = 0.0
+            self._ground_remaining_m = remaining
+        return goal_world
 
     def plan(self, depth, goal, rgb=None, camera=None, state=None, **kwargs) -> Plan:
-        pose = getattr(state, "pose", None)
-        if pose is not None:
-            xy = np.array([pose.x, pose.y])
-            if self._last_xy is not None:
-                self._since_ground_m += float(np.hypot(*(xy - self._last_xy)))
-            self._last_xy = xy
-            remaining = float(np.hypot(*(self.goal_world[:2] - xy)))
-            cam = camera or self.camera
-            trigger = self.reground_trigger(remaining, pose, cam) if self.reground.enabled else None
-            if trigger is not None and rgb is not None and depth is not None:
-                g = self.agent.ground(rgb, depth, cam, pose.matrix(), self.T_base_camera,
-                                      self.query, float(getattr(state, "time_s", 0.0)), keep_images=False)
-                g.trigger, g.remaining_m = trigger, remaining
-                self.regroundings.append(self.consider(g))
-                self._since_ground_m = 0.0
-                self._ground_remaining_m = remaining
-            goal_base = pose.to_base(self.goal_world[None])[0].astype(np.float32)
-        else:
-            goal_base = np.asarray(goal, dtype=np.float32)
+        """Plan to ``goal`` (robot base frame, as given) with the ``planning`` adapter."""
         self.agent.use(PLANNING_ADAPTER)
-        return self.agent.planner.plan(depth, goal_base, rgb=rgb, camera=camera, state=state, **kwargs)
+        return self.agent.planner.plan(depth, np.asarray(goal, dtype=np.float32), rgb=rgb, camera=camera,
+                                       state=state, **kwargs)

@@ -47,11 +47,17 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 from torch.utils.data import Dataset
 
 from dearllava.data.goals import GOAL_SOURCES, FreeSpaceSampling, freespace_goals, goal_statistics
 from dearllava.data.iplanner_format import EnvFolder, read_env_folder
+from dearllava.data.processor import (  # clean_depth, resize_image: re-exported for older imports
+    MODALITIES,
+    Processor,
+    ProcessorConfig,
+    clean_depth,  # noqa: F401
+    resize_image,  # noqa: F401
+)
 from dearllava.errors import ConfigError, DataFormatError
 
 if TYPE_CHECKING:
@@ -59,7 +65,6 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 
-MODALITIES = ("depth", "rgb", "both")
 
 
 @dataclass
@@ -69,11 +74,12 @@ class DatasetConfig:
     Attributes:
         max_episode: furthest goal, in frames ahead (25).
         goal_step: frames between successive goals of one image (5).
-        max_depth: metres; depth beyond it (and non-finite depth) becomes 0 = no return (10.0).
+        max_depth: metres; depth beyond it (and non-finite or negative depth) becomes 0 = no return
+            (10.0; :mod:`dearllava.data.processor` does it).
         val_fraction: share of images in the validation split (0.1).
         seed: seed of the split (0); the split file is ``split_seed<seed>.json``.
-        image_size: ``(H, W)`` to resize images to, or None to keep the stored size.
-            Depth is resized bilinearly with anti-aliasing, as iPlanner's PIL/torchvision resize.
+        image_size: ``(H, W)`` pixels to resize images to, or None to keep the stored size.
+            Images are resized bilinearly with anti-aliasing, as iPlanner's PIL/torchvision resize.
         modality: ``"depth"``, ``"rgb"`` or ``"both"``: which images an item carries.
         persist_split: write the split file into the folder (False: draw it in memory only).
         goal_source: ``"odometry"`` (iPlanner: later poses of the path), ``"freespace"`` (goals drawn
@@ -161,6 +167,11 @@ class DatasetConfig:
         return cls(**data)
 
     @property
+    def processor_config(self) -> ProcessorConfig:
+        """The :class:`~dearllava.data.processor.ProcessorConfig` of the items' images."""
+        return ProcessorConfig(max_depth_m=self.max_depth, image_size=self.image_size, modality=self.modality)
+
+    @property
     def aheads(self) -> list[int]:
         """Frame offsets of the goals of one image: ``range(1, max_episode + 1, goal_step)``."""
         return list(range(1, self.max_episode + 1, self.goal_step))
@@ -246,26 +257,6 @@ def load_or_make_split(env: EnvFolder, val_fraction: float, seed: int, persist: 
     return train, val
 
 
-def clean_depth(depth: np.ndarray | torch.Tensor, max_depth: float):
-    """Non-finite and > ``max_depth`` (metres) -> 0 (no return); negative values -> 0 too."""
-    if isinstance(depth, torch.Tensor):
-        bad = ~torch.isfinite(depth) | (depth > max_depth) | (depth < 0)
-        return torch.where(bad, torch.zeros_like(depth), depth)
-    d = np.asarray(depth, dtype=np.float32)
-    bad = ~np.isfinite(d) | (d > max_depth) | (d < 0)
-    return np.where(bad, np.float32(0), d).astype(np.float32)
-
-
-def resize_image(img: torch.Tensor, size: tuple[int, int] | None) -> torch.Tensor:
-    """Bilinear, anti-aliased resize of ``[C, H, W]`` or ``[B, C, H, W]`` to ``size=(H, W)`` (no-op if equal)."""
-    if size is None or tuple(img.shape[-2:]) == tuple(size):
-        return img
-    batched = img.dim() == 4
-    x = img if batched else img.unsqueeze(0)
-    x = F.interpolate(x, size=tuple(size), mode="bilinear", align_corners=False, antialias=True)
-    return x if batched else x[0]
-
-
 class PlannerDataset(Dataset):
     """Image-goal pairs of one or more iPlanner environment folders.
 
@@ -275,7 +266,7 @@ class PlannerDataset(Dataset):
         config: :class:`DatasetConfig`.
         require_maps: every folder must have a cost map (True for training).
 
-    Items (dicts of tensors):
+    Items (dicts of tensors), images made by :attr:`processor` (:mod:`dearllava.data.processor`):
         ``depth [1, H, W]`` float32 metres (0 = no return), when modality is depth/both;
         ``rgb [3, H, W]`` float32 in 0..1, when modality is rgb/both;
         ``goal [3]`` float32 metres in frame i's base frame; ``odom [7]`` float32 T_world_base of frame i;
@@ -399,18 +390,20 @@ class PlannerDataset(Dataset):
         return CostMapBank(self.costmaps, device)
 
     # ---------------------------------------------------------------- items
+    @property
+    def processor(self) -> Processor:
+        """The :class:`~dearllava.data.processor.Processor` that cleans and resizes the items' images."""
+        return Processor(self.config.processor_config)
+
     def __getitem__(self, idx: int) -> dict[str, torch.Tensor]:
         k, i = (int(v) for v in self._rows[idx])
         env = self.envs[k]
         item: dict[str, torch.Tensor] = {}
-        size = self.config.image_size
-        if self.config.modality in ("depth", "both"):
-            depth = clean_depth(env.load_depth(i), self.config.max_depth)
-            d = resize_image(torch.from_numpy(depth)[None], size)
-            item["depth"] = d.contiguous()
-        if self.config.modality in ("rgb", "both"):
-            rgb = torch.from_numpy(env.load_rgb(i)).permute(2, 0, 1).float().div_(255.0)
-            item["rgb"] = resize_image(rgb, size).clamp_(0.0, 1.0).contiguous()
+        proc = self.processor
+        if proc.config.uses_depth:
+            item["depth"] = proc.depth(env.load_depth(i), f"{env.path} depth frame {i}").contiguous()
+        if proc.config.uses_rgb:
+            item["rgb"] = proc.rgb(env.load_rgb(i), f"{env.path} RGB frame {i}").contiguous()
         item["goal"] = torch.from_numpy(self._goals[idx].copy())
         item["odom"] = torch.from_numpy(env.odom[i].astype(np.float32))
         item["map_index"] = torch.tensor(k, dtype=torch.int64)

@@ -8,7 +8,8 @@ episode ``i``. An episode that ends drops out and the next waiting one takes its
 stays full until the queue runs dry.
 
 Results equal the sequential loop's (:func:`dearllava.eval.episode.run_episode`): both drive the
-same stepper, every episode has its own seed and follower, and a batched planner computes each row
+same stepper and settle the same answers (a request planned alone goes through the same re-plan step,
+:func:`dearllava.eval.stepper.replan`), every episode has its own seed and follower, and a batched planner computes each row
 from that row's inputs only (:class:`~dearllava.models.inference.ModulePlanner` in eval mode). On
 the CPU the batched call also runs under :func:`dearllava.models.batch_invariant.batch_invariant`,
 so each row is rounded exactly as a call with that row alone (without it, kernels that change with
@@ -18,10 +19,11 @@ equal the sequential ones only statistically. ``latencies_s`` of a batched episo
 of each call's wall time (call time / rows), so the report's latency column is the planner's time
 per plan.
 
-Batching is used for planners that say so (``batch_planning = True``: the checkpoint planners).
+Batching is used for planners that say so (``batch_planning = True``: the checkpoint planners) and
+do not move the goal (``moves_goal``: the agent's re-grounding planner runs one request at a time).
 Others (``oracle``, ``straight``, ``lossopt``, test planners) keep per-episode state between calls or
 read the privileged ``state``, so they run one episode at a time through the same loop, with one
-``planner.plan`` call per request as in the sequential run. A batched call that raises, or returns
+re-plan step per request as in the sequential run. A batched call that raises, or returns
 something other than a ``Plan`` with one row per request, is redone request by request, so every
 episode ends as it would alone (e.g. ``planner_error`` with its own message).
 """
@@ -38,8 +40,8 @@ from typing import Any
 import numpy as np
 
 from dearllava.errors import ConfigError
-from dearllava.eval.episode import EpisodeResult
-from dearllava.eval.stepper import EpisodeStepper, PlanRequest
+from dearllava.eval.episode_types import EpisodeResult
+from dearllava.eval.stepper import EpisodeStepper, PlanAnswer, PlanRequest, moves_goal, replan
 from dearllava.planning import Plan
 
 log = logging.getLogger(__name__)
@@ -47,8 +49,9 @@ log = logging.getLogger(__name__)
 
 def supports_batch(planner) -> bool:
     """True when ``planner.plan`` takes ``[B, H, W]`` depth and ``[B, 3]`` goals and holds no
-    per-episode state (its ``batch_planning`` attribute)."""
-    return bool(getattr(planner, "batch_planning", False))
+    per-episode state (its ``batch_planning`` attribute), and never moves the goal (``moves_goal``:
+    its re-plan step is more than one ``plan`` call)."""
+    return bool(getattr(planner, "batch_planning", False)) and not moves_goal(planner)
 
 
 def _invariant_mode(planner):
@@ -62,15 +65,6 @@ def _invariant_mode(planner):
     return batch_invariant()
 
 
-def _plan_one(planner, req: PlanRequest) -> tuple[Any, BaseException | None, float]:
-    tic = time.perf_counter()
-    try:
-        plan = planner.plan(req.depth, req.goal, **req.kwargs)
-    except Exception as exc:  # noqa: BLE001 - any planner failure ends that episode only
-        return None, exc, time.perf_counter() - tic
-    return plan, None, time.perf_counter() - tic
-
-
 def _batch_key(req: PlanRequest):
     if req.depth is None:
         return None
@@ -78,34 +72,34 @@ def _batch_key(req: PlanRequest):
     return (tuple(req.depth.shape), None if rgb is None else tuple(np.shape(rgb)), id(req.kwargs.get("camera")))
 
 
-def plan_requests(planner, requests: list[PlanRequest], batched: bool = True
-                  ) -> list[tuple[Any, BaseException | None, float]]:
-    """Plan ``requests``: ``(plan, exception, latency_s)`` per request, in order.
+def plan_requests(planner, requests: list[PlanRequest], batched: bool = True) -> list[PlanAnswer]:
+    """Plan ``requests``: one :class:`~dearllava.eval.stepper.PlanAnswer` per request, in order.
 
     With ``batched`` (and a planner that :func:`supports_batch`), requests with images of one size
     are stacked into one call (``state`` is not passed: batched planners do not read it); otherwise,
-    and as the fallback of a failed batched call, one call per request with its own keywords.
+    and as the fallback of a failed batched call, the re-plan step (:func:`~dearllava.eval.stepper.replan`)
+    per request with its own keywords.
     """
-    out: list[tuple[Any, BaseException | None, float] | None] = [None] * len(requests)
+    out: list[PlanAnswer | None] = [None] * len(requests)
     groups: dict[Any, list[int]] = {}
     for i, req in enumerate(requests):
         key = _batch_key(req) if batched and supports_batch(planner) else None
         if key is None:
-            out[i] = _plan_one(planner, req)
+            out[i] = replan(planner, req)
         else:
             groups.setdefault(key, []).append(i)
     for idx in groups.values():
         rows = _plan_stacked(planner, [requests[i] for i in idx]) if len(idx) > 1 else None
         if rows is None:
             for i in idx:
-                out[i] = _plan_one(planner, requests[i])
+                out[i] = replan(planner, requests[i])
         else:
             for i, row in zip(idx, rows):
                 out[i] = row
     return out  # type: ignore[return-value]
 
 
-def _plan_stacked(planner, reqs: list[PlanRequest]) -> list[tuple[Plan, None, float]] | None:
+def _plan_stacked(planner, reqs: list[PlanRequest]) -> list[PlanAnswer] | None:
     """One batched call for ``reqs`` (same image size); None when it raised or returned a plan that
     is not one row per request (the caller then plans them one by one)."""
     b = len(reqs)
@@ -129,7 +123,7 @@ def _plan_stacked(planner, reqs: list[PlanRequest]) -> list[tuple[Plan, None, fl
         log.warning("planner %s returned no plan of %d rows for a batch; planning one by one",
                     getattr(planner, "name", type(planner).__name__), b)
         return None
-    return [(plan[i], None, share) for i in range(b)]
+    return [PlanAnswer(plan[i], None, share, req.goal_world) for i, req in enumerate(reqs)]
 
 
 def run_batched(
@@ -175,11 +169,8 @@ def run_batched(
             return
         answers = plan_requests(planner, [a[3] for a in active], batched=batched)
         still = []
-        for (key, episode, tic, _), (plan, exc, latency) in zip(active, answers):
-            if exc is not None:
-                episode.fail(exc, latency)
-            else:
-                episode.answer(plan, latency)
+        for (key, episode, tic, _), answer in zip(active, answers):
+            episode.settle(answer)
             req = episode.request()
             if req is None:
                 yield key, episode.result(), time.perf_counter() - tic

@@ -1,192 +1,52 @@
 """One closed-loop episode: re-plan every 0.15 m, follow with pure pursuit, check collisions.
 
-Loop (world frame, metres, seconds):
+The loop (world frame, metres, seconds), as :func:`run_episode` reads::
 
-1. At a re-planning point (start, every ``replan_distance`` metres travelled, every
-   ``replan_interval_s`` seconds while turning in place, or when the follower reached the end of its
-   trajectory): render depth/RGB if the planner ``needs_observations``, express the world goal in
-   the current base frame and call ``planner.plan(depth, goal, rgb=..., camera=..., state=...)``.
-2. The trajectory (base frame at planning time) goes to :class:`~dearllava.control.follower.PurePursuit`.
-3. The robot is integrated with step ``dt``; after every step the whole footprint is checked against
-   static obstacles and pedestrians at the current time.
+    episode = EpisodeStepper(...)                        # start pose, goal, rules
+    while (request := episode.request()) is not None:    # 1. drive until a plan is due
+        answer = replan(planner, request)                # 2. the re-plan step
+        episode.settle(answer)                           # 3. take its goal and plan, drive on
+    return episode.result()
+
+1. :meth:`~dearllava.eval.stepper.EpisodeStepper.request` integrates the robot with step ``dt``
+   under the follower's command; after every step the whole footprint is checked against static
+   obstacles and pedestrians at the current time. It stops at a re-planning point (start, every
+   ``replan_distance`` metres travelled, every ``replan_interval_s`` seconds while turning in place,
+   or when the follower reached the end of its trajectory) with a
+   :class:`~dearllava.eval.stepper.PlanRequest`: depth/RGB rendered if the planner
+   ``needs_observations``, the episode's current world goal and that goal in the current base frame.
+2. :func:`~dearllava.eval.stepper.replan`: a planner with ``moves_goal`` (the agent's
+   :class:`~dearllava.agent.agent.GroundedPlanner`, which re-grounds its target on the way) first
+   says which world goal to plan to (``update_goal``); then ``planner.plan(depth, goal, rgb=...,
+   camera=..., state=...)`` with that goal in the base frame.
+3. :meth:`~dearllava.eval.stepper.EpisodeStepper.settle`: the episode takes the answer's goal (so
+   it follows, and stops at, the goal it was planned to), checks the plan (invalid, fear stop) and
+   hands its trajectory (base frame at planning time) to
+   :class:`~dearllava.control.follower.PurePursuit`.
 
 End reasons: ``success`` (within ``success_radius`` of the goal), ``collision``, ``fear_stop``
 (planner's mu > ``fear_threshold``), ``invalid_plan`` (NaN/inf or malformed output),
 ``planner_error`` (the planner raised; message recorded), ``timeout`` (time or plan budget).
 
-The rules are those of :class:`dearllava.eval.stepper.EpisodeStepper`, a state machine that asks
-for plans; :func:`run_episode` is its sequential driver and :func:`dearllava.eval.batched.run_batched`
-the lock-step one that plans many episodes in one batched call, with the same results.
+:func:`dearllava.eval.batched.run_batched` is the lock-step driver of the same stepper and step: it
+plans many episodes' requests in one batched call, with the same results.
+
+The episode's value types live in :mod:`dearllava.eval.episode_types` and are re-exported here.
 """
 
 from __future__ import annotations
 
-import math
-import time
-from dataclasses import asdict, dataclass, field
-
-import numpy as np
-
-from dearllava.control.follower import PurePursuitConfig
-from dearllava.errors import ConfigError
+from dearllava.eval.episode_types import (
+    END_REASONS,
+    EpisodeConfig,
+    EpisodeResult,
+    ObservationSource,
+    PlannerState,
+)
+from dearllava.eval.stepper import EpisodeStepper, replan
 from dearllava.sim.robot import RobotConfig, RobotState
 
-END_REASONS = ("success", "collision", "fear_stop", "invalid_plan", "planner_error", "timeout")
-
-
-@dataclass
-class EpisodeConfig:
-    """Episode rules (metres, seconds).
-
-    Attributes:
-        replan_distance: re-plan after this distance travelled (paper: 0.15 m).
-        replan_interval_s: also re-plan after this long without reaching ``replan_distance``
-            (e.g. while turning in place).
-        success_radius: success when the base origin is within this distance of the goal (xy), 0.8 m.
-        fear_threshold: stop when the planner's collision probability mu exceeds it (paper: 0.5).
-        dt: integration / collision-check step (s); 0.05 s = 5 cm at 1 m/s.
-        time_limit_s: time budget; None: ``time_base_s + time_per_metre_s * p`` (p = shortest path).
-        time_base_s, time_per_metre_s: see ``time_limit_s``.
-        max_plans: planner-call budget.
-        camera_height, camera_tilt: camera mount (m, rad; tilt > 0 looks down) for rendering.
-        image_scale: render at this fraction of iPlanner's 640x360 camera (same field of view, scaled
-            intrinsics); use the scale the planner's training data was collected at (e.g. 0.5).
-        record_plans_every: keep every k-th planned trajectory (world frame) for plots.
-        follower: pure-pursuit settings.
-    """
-
-    replan_distance: float = 0.15
-    replan_interval_s: float = 1.0
-    success_radius: float = 0.8
-    fear_threshold: float = 0.5
-    dt: float = 0.05
-    time_limit_s: float | None = None
-    time_base_s: float = 30.0
-    time_per_metre_s: float = 3.0
-    max_plans: int = 5000
-    camera_height: float = 0.5
-    camera_tilt: float = 0.0
-    image_scale: float = 1.0
-    record_plans_every: int = 3
-    follower: PurePursuitConfig = field(default_factory=PurePursuitConfig)
-
-    def __post_init__(self) -> None:
-        if isinstance(self.follower, dict):
-            self.follower = PurePursuitConfig(**self.follower)
-        for name in ("replan_distance", "success_radius", "dt", "replan_interval_s", "image_scale"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise ConfigError(f"EpisodeConfig.{name} must be positive, got {v!r}")
-
-    def to_dict(self) -> dict:
-        return asdict(self)
-
-
-@dataclass
-class PlannerState:
-    """Privileged simulator information passed to planners as ``state=`` (the oracle uses it).
-
-    Attributes:
-        pose: robot pose (world frame).
-        goal_world: goal ``[3]`` (world frame, m).
-        time_s: episode time (s).
-        env: the :class:`~dearllava.eval.evalworld.EvalWorld`.
-        robot: the robot config.
-        seed: the episode's seed (for stochastic planners).
-    """
-
-    pose: RobotState
-    goal_world: np.ndarray
-    time_s: float
-    env: object
-    robot: RobotConfig
-    seed: int = 0
-
-
-@dataclass
-class EpisodeResult:
-    """Outcome of one episode (world frame, metres, seconds).
-
-    ``driven_path [N, 2]`` is the base origin every step; ``plans`` the recorded planned trajectories
-    ``[M, 2]`` in the world frame; ``latencies_s`` the planner wall time per call.
-    """
-
-    success: bool
-    reason: str
-    message: str
-    shortest_m: float
-    driven_m: float
-    spl: float
-    time_s: float
-    num_plans: int
-    latencies_s: list[float]
-    fear_max: float
-    driven_path: np.ndarray
-    plans: list[np.ndarray]
-    final_pose: tuple[float, float, float]
-    frames: list = field(default_factory=list)
-
-    def to_dict(self, decimals: int = 3) -> dict:
-        """JSON-ready dict (paths rounded to ``decimals``)."""
-        lat = self.latencies_s
-        return {
-            "success": bool(self.success),
-            "reason": self.reason,
-            "message": self.message,
-            "spl": float(self.spl),
-            "shortest_m": float(self.shortest_m),
-            "driven_m": float(self.driven_m),
-            "path_ratio": float(self.driven_m / self.shortest_m) if self.shortest_m > 0 else float("nan"),
-            "collision": self.reason == "collision",
-            "fear_stop": self.reason == "fear_stop",
-            "time_s": float(self.time_s),
-            "num_plans": int(self.num_plans),
-            "latency_mean_s": float(np.mean(lat)) if lat else 0.0,
-            "latency_max_s": float(np.max(lat)) if lat else 0.0,
-            "fear_max": float(self.fear_max),
-            "final_pose": [round(float(v), 4) for v in self.final_pose],
-            "driven_path": _decimate(self.driven_path, 0.05).round(decimals).tolist(),
-            "plans": [np.asarray(p).round(decimals).tolist() for p in self.plans],
-        }
-
-
-def _decimate(path: np.ndarray, min_step: float) -> np.ndarray:
-    """Keep points at least ``min_step`` apart (first and last kept)."""
-    if len(path) < 3:
-        return np.asarray(path)
-    keep = [0]
-    last = path[0]
-    for i in range(1, len(path) - 1):
-        if np.hypot(*(path[i] - last)) >= min_step:
-            keep.append(i)
-            last = path[i]
-    keep.append(len(path) - 1)
-    return np.asarray(path)[keep]
-
-
-class ObservationSource:
-    """Renders camera frames for planners that need them (built lazily: rendering is optional).
-
-    ``camera``: :class:`dearllava.geometry.camera.PinholeCamera` (default iPlanner's 640x360), mounted
-    at ``config.camera_height`` / ``config.camera_tilt``.
-    """
-
-    def __init__(self, env, config: EpisodeConfig, camera=None) -> None:
-        from dearllava.geometry.camera import IPLANNER_SIM_CAMERA
-        from dearllava.geometry.frames import camera_mount
-        from dearllava.sim.camera import Renderer
-
-        if camera is None:
-            camera = IPLANNER_SIM_CAMERA
-            if config.image_scale != 1.0:
-                camera = camera.resized(max(round(camera.width * config.image_scale), 1),
-                                        max(round(camera.height * config.image_scale), 1))
-        self.camera = camera
-        self.renderer = Renderer(env.world, self.camera, camera_mount(config.camera_height, config.camera_tilt))
-
-    def render(self, pose: RobotState, time_s: float):
-        """``Frame`` (depth m, rgb uint8, ...) seen from ``pose`` (world) at ``time_s``."""
-        return self.renderer.render(pose.matrix(), time_s)
+__all__ = ["END_REASONS", "EpisodeConfig", "EpisodeResult", "ObservationSource", "PlannerState", "run_episode"]
 
 
 def run_episode(
@@ -210,8 +70,9 @@ def run_episode(
         goal: world point ``[3]`` (m).
         planner: a :class:`dearllava.planning.Planner`; ``needs_observations`` False skips rendering.
             A planner with ``moves_goal`` True (the agent's :class:`~dearllava.agent.agent.GroundedPlanner`,
-            which may re-ground its target) moves the episode's goal to its ``goal_world`` after every
-            call: the loop follows, and stops at, the goal the planner keeps.
+            which may re-ground its target) is asked at every re-plan which goal to plan to
+            (``update_goal(goal_world, depth, rgb=, camera=, state=) -> goal_world``): the loop
+            follows, and stops at, the goal it returns (``result.goal_world`` at the end).
         robot: robot config (``HunterSEConfig`` / ``PointRobotConfig``).
         config: :class:`EpisodeConfig`.
         shortest_m: geodesic p (m); computed here if None.
@@ -221,19 +82,9 @@ def run_episode(
             keep ``(frame, pose, index into driven_path)`` in ``result.frames`` (for GIFs).
         progress: show a tqdm bar of the distance driven (metres) against the shortest path.
     """
-    # The loop's rules live in the stepper (shared with the batched loop); it imports this module.
-    from dearllava.eval.stepper import EpisodeStepper
-
     episode = EpisodeStepper(env, start, goal, planner, robot, config, shortest_m=shortest_m,
                              observations=observations, seed=seed, record_frames=record_frames, progress=progress)
-    while (req := episode.request()) is not None:
-        tic = time.perf_counter()
-        try:
-            plan = planner.plan(req.depth, req.goal, **req.kwargs)
-        except Exception as exc:  # noqa: BLE001 - any planner failure ends this episode only
-            episode.fail(exc, time.perf_counter() - tic)
-            continue
-        if getattr(planner, "moves_goal", False) and getattr(planner, "goal_world", None) is not None:
-            episode.goal = np.asarray(planner.goal_world, dtype=np.float64).reshape(-1)[:3].copy()
-        episode.answer(plan, time.perf_counter() - tic)
+    while (request := episode.request()) is not None:
+        answer = replan(planner, request)
+        episode.settle(answer)
     return episode.result()

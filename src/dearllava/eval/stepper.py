@@ -1,36 +1,40 @@
-"""One closed-loop episode as a state machine that asks for plans instead of calling the planner.
+"""One closed-loop episode as a state machine that asks for plans, and the re-plan step that answers.
 
 :class:`EpisodeStepper` holds the rules of :mod:`dearllava.eval.episode` (re-planning schedule,
-plan checks, fear stop, collision and success tests, time and plan budgets) and nothing about how
-a plan is obtained. Both loops drive it:
+plan checks, fear stop, collision and success tests, time and plan budgets, the goal it follows) and
+nothing about how a plan is obtained; :func:`replan` is the one re-plan step (re-grounding for a
+``moves_goal`` planner, then ``planner.plan``). Both loops drive them:
 
-* :func:`dearllava.eval.episode.run_episode` (sequential): ``request()`` -> ``planner.plan(...)`` ->
-  ``answer(plan)`` until ``request()`` returns None;
+* :func:`dearllava.eval.episode.run_episode` (sequential): ``request()`` -> ``replan(planner, request)``
+  -> ``settle(answer)`` until ``request()`` returns None;
 * :func:`dearllava.eval.batched.run_batched` (lock step): the requests of N episodes are planned in
-  one batched call and each episode gets its own row back.
+  one batched call and each episode settles its own row (planners that batch never move the goal;
+  the others go through :func:`replan` one request at a time).
 
-So an episode's course depends only on the plans it is given, never on which loop ran it::
+So an episode's course depends only on the answers it is given, never on which loop ran it::
 
     ep = EpisodeStepper(env, start, goal, planner, robot, config)
     while (req := ep.request()) is not None:
-        ep.answer(planner.plan(req.depth, req.goal, **req.kwargs), latency_s)  # or ep.fail(exc, latency_s)
+        ep.settle(replan(planner, req))
     result = ep.result()
 
-World frame, metres, seconds; the request's ``goal`` is in the robot base frame at planning time.
+World frame, metres, seconds; the request's ``goal`` is in the robot base frame at planning time,
+its ``goal_world`` in the world frame.
 """
 
 from __future__ import annotations
 
 import math
+import time
 import traceback
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from dearllava.control.follower import PurePursuit
 from dearllava.control.loop import replan_due
 from dearllava.errors import ConfigError
-from dearllava.eval.episode import EpisodeConfig, EpisodeResult, ObservationSource, PlannerState
+from dearllava.eval.episode_types import EpisodeConfig, EpisodeResult, ObservationSource, PlannerState
 from dearllava.eval.metrics import episode_spl
 from dearllava.planning import check_plan
 from dearllava.sim.robot import RobotConfig, RobotState, make_robot
@@ -43,14 +47,77 @@ class PlanRequest:
     Attributes:
         depth: float32 metres ``[H, W]`` (None when the planner needs no observations and no frames
             are recorded).
-        goal: float32 ``[3]``, robot base frame at planning time (m).
-        kwargs: ``state`` (:class:`PlannerState`), and with observations ``rgb`` (uint8 ``[H, W, 3]``)
-            and ``camera``.
+        goal: float32 ``[3]``, ``goal_world`` in the robot base frame at planning time (m).
+        kwargs: ``state`` (:class:`PlannerState`: the pose, ``goal_world``, ...), and with observations
+            ``rgb`` (uint8 ``[H, W, 3]``) and ``camera``.
+        goal_world: float64 ``[3]``, the goal the plan is asked for (world frame, m).
     """
 
     depth: np.ndarray | None
     goal: np.ndarray
     kwargs: dict
+    goal_world: np.ndarray
+
+    @property
+    def pose(self) -> RobotState:
+        """The robot pose the request was made from (world frame)."""
+        return self.kwargs["state"].pose
+
+    def toward(self, goal_world) -> PlanRequest:
+        """This request for another world goal (same pose, images and time): ``goal`` re-expressed in
+        the base frame, ``state.goal_world`` and ``goal_world`` replaced."""
+        goal_world = np.asarray(goal_world, dtype=np.float64).reshape(-1)[:3].copy()
+        kwargs = dict(self.kwargs, state=replace(self.kwargs["state"], goal_world=goal_world.copy()))
+        return PlanRequest(self.depth, base_goal(self.pose, goal_world), kwargs, goal_world)
+
+
+@dataclass
+class PlanAnswer:
+    """What the re-plan step gives back for one :class:`PlanRequest`.
+
+    Attributes:
+        plan: the :class:`~dearllava.planning.Plan` (None when the planner raised).
+        error: the exception the planner raised (None when it returned a plan).
+        latency_s: the planner's wall time for it (s; re-grounding included).
+        goal_world: float64 ``[3]``, the world goal the plan was made for: the request's own, or the
+            one a ``moves_goal`` planner's re-grounding moved it to. The episode follows it from now on.
+    """
+
+    plan: object
+    error: BaseException | None
+    latency_s: float
+    goal_world: np.ndarray
+
+
+def base_goal(pose: RobotState, goal_world: np.ndarray) -> np.ndarray:
+    """``goal_world [3]`` in ``pose``'s base frame, float32 (what planners get as ``goal``)."""
+    return pose.to_base(goal_world[None])[0].astype(np.float32)
+
+
+def moves_goal(planner) -> bool:
+    """True for a planner that may move the episode's goal (re-grounding): its ``moves_goal``
+    attribute; such a planner has ``update_goal(goal_world, depth, rgb=, camera=, state=)``."""
+    return bool(getattr(planner, "moves_goal", False))
+
+
+def replan(planner, request: PlanRequest) -> PlanAnswer:
+    """The re-plan step for one request: the goal (a ``moves_goal`` planner may move it, e.g. by
+    grounding its target again in ``request``'s images), then ``planner.plan`` toward that goal.
+
+    Never raises: a planner that raises gives an answer with ``error`` set (the episode then ends as
+    ``planner_error``). ``latency_s`` covers both calls.
+    """
+    tic = time.perf_counter()
+    goal_world = request.goal_world
+    try:
+        if moves_goal(planner):
+            goal_world = np.asarray(planner.update_goal(request.goal_world, request.depth, **request.kwargs),
+                                    dtype=np.float64).reshape(-1)[:3].copy()
+            request = request.toward(goal_world)
+        plan = planner.plan(request.depth, request.goal, **request.kwargs)
+    except Exception as exc:  # noqa: BLE001 - any planner failure ends this episode only
+        return PlanAnswer(None, exc, time.perf_counter() - tic, goal_world)
+    return PlanAnswer(plan, None, time.perf_counter() - tic, goal_world)
 
 
 class EpisodeStepper:
@@ -61,9 +128,12 @@ class EpisodeStepper:
 
     * :meth:`request` drives the robot until a plan is due and returns the :class:`PlanRequest`
       (the same one again until it is answered), or None once the episode has ended;
-    * :meth:`answer` gives it the plan (and the planner's wall time for it), :meth:`fail` the
-      exception the planner raised instead (the episode ends as ``planner_error``);
+    * :meth:`settle` takes the :class:`PlanAnswer` of the re-plan step (:func:`replan`): the goal
+      it was planned to becomes :attr:`goal`, then its plan is followed (:meth:`answer`) or its
+      error ends the episode as ``planner_error`` (:meth:`fail`);
     * :meth:`result` is the :class:`EpisodeResult` once :attr:`done`.
+
+    :attr:`goal` (float64 ``[3]``, world frame) is the goal the episode follows and stops at.
     """
 
     def __init__(
@@ -162,7 +232,6 @@ class EpisodeStepper:
         return None
 
     def _make_request(self, s: RobotState) -> PlanRequest:
-        goal_base = s.to_base(self.goal[None])[0].astype(np.float32)
         kwargs = {"state": PlannerState(s, self.goal.copy(), self.t, self.env, self.robot, self.seed)}
         depth = None
         if self.render:
@@ -171,13 +240,25 @@ class EpisodeStepper:
             kwargs.update(rgb=frame.rgb, camera=self.observations.camera)
             if self.record_frames:
                 self.frames.append((frame, RobotState(s.x, s.y, s.yaw), len(self.path) - 1))
-        return PlanRequest(depth, goal_base, kwargs)
+        return PlanRequest(depth, base_goal(s, self.goal), kwargs, self.goal.copy())
 
     def _take_pending(self) -> PlanRequest:
         if self._pending is None:
             raise ConfigError("EpisodeStepper: no plan was requested (call request() first)")
         req, self._pending = self._pending, None
         return req
+
+    def settle(self, answer: PlanAnswer) -> None:
+        """The re-plan step's answer to the pending request: from now on the episode follows
+        ``answer.goal_world`` (moved by re-grounding, or the request's own); then the plan is
+        followed (:meth:`answer`) or the planner's error ends the episode (:meth:`fail`)."""
+        if self._pending is None:
+            raise ConfigError("EpisodeStepper: no plan was requested (call request() first)")
+        self.goal = np.asarray(answer.goal_world, dtype=np.float64).reshape(-1)[:3].copy()
+        if answer.error is not None:
+            self.fail(answer.error, answer.latency_s)
+        else:
+            self.answer(answer.plan, answer.latency_s)
 
     def answer(self, plan, latency_s: float) -> None:
         """The plan for the pending request (took ``latency_s`` seconds of planner wall time): it is
@@ -251,4 +332,5 @@ class EpisodeStepper:
             plans=self.plans,
             final_pose=(final.x, final.y, final.yaw),
             frames=self.frames,
+            goal_world=self.goal.copy(),
         )

@@ -23,9 +23,10 @@ Checkpoints: ``PlannerNet.from_pretrained(dir)`` / ``net.save_pretrained(dir)`` 
 ``{"planner": "iplanner", "format_version": 1, "config": {...}}`` + ``model.safetensors``; the API
 and the version key are described in :mod:`dearllava.models.pretrained`).
 
-Input handling mirrors iPlanner: depth in **metres** (0 = no return, clipped to ``max_depth`` by
-the data pipeline), not normalised, resized bilinearly to the network's size, and repeated to 3
-channels (the original's ``expand(3, -1, -1)``).
+Input handling mirrors iPlanner: depth in **metres** (0 = no return; non-finite, negative and
+beyond ``max_depth`` values already set to 0 and the image resized bilinearly to the network's size
+where it entered, by :mod:`dearllava.data.processor`: the dataset or ``ModulePlanner``), not
+normalised, and repeated to 3 channels here (the original's ``expand(3, -1, -1)``).
 """
 
 from __future__ import annotations
@@ -60,7 +61,7 @@ class PlannerNetConfig:
         goal_channels: width of the goal encoding ``fg`` (iPlanner's ``in-channel`` = 16).
         num_keypoints: K keypoints (5).
         spline_step: sampling step of the spline in keypoint-index units (0.1).
-        max_depth: metres; inference clips depth beyond it to 0 like the training data (10.0).
+        max_depth: metres; ``ModulePlanner`` sets depth beyond it to 0 like the training data (10.0).
     """
 
     image_size: tuple[int, int] = (360, 640)
@@ -181,7 +182,8 @@ class Decoder(nn.Module):
 class PlannerNet(nn.Module):
     """iPlanner's planner network; ``forward(batch) -> PlannerOutput`` (base frame, metres).
 
-    ``batch["depth"]``: ``[B, 1, H, W]`` (or ``[B, 3, H, W]``) float metres at ``config.image_size``;
+    ``batch["depth"]``: ``[B, 1, H, W]`` (or ``[B, 3, H, W]``) clean float metres at ``config.image_size``
+    (:mod:`dearllava.data.processor`; the forward checks shapes only);
     ``batch["goal"]``: ``[B, 3]`` metres in the image's robot base frame. Other keys are ignored.
     """
 

@@ -9,6 +9,6 @@
 * :mod:`.config`: ``robot.yaml``; :mod:`.node`: ``dearllava robot run``; :mod:`.simbridge`: ``dearllava robot sim``.
 
 Import order: ``robot`` sits above ``agent``/``eval`` and below ``cli``; the runtime itself imports only
-``control``, ``data.dataset.clean_depth``, ``planning`` and (lazily) ``agent``. Zenoh, rosbags and xxhash
+``control``, ``data.processor.clean_depth``, ``planning`` and (lazily) ``agent``. Zenoh, rosbags and xxhash
 (the ``robot`` extra) are needed only by the ROS 2 modules. See docs/robot.md.
 """

@@ -2,12 +2,14 @@
 
 It is the closed loop of :func:`dearllava.eval.episode.run_episode` with the simulator taken out: the
 same grounding (:meth:`dearllava.agent.agent.Agent.ground`), the same grounded planner
-(:class:`dearllava.agent.agent.GroundedPlanner`: world goal re-expressed in the base frame at every
-plan), the same re-planning rule (:func:`dearllava.control.loop.replan_due`: every 0.15 m driven, or on
-a timer while the robot stands), the same plan check (:func:`dearllava.planning.check_plan`) and the
-same pure-pursuit follower (:class:`dearllava.control.follower.PurePursuit`). Sensors arrive
-asynchronously (``on_rgb`` / ``on_depth`` / ``on_camera_info`` / ``on_odometry`` / ``on_query``, from any
-thread); :meth:`AgentRuntime.tick` (one thread, the control loop, ``RuntimeConfig.control_rate_hz``)
+(:class:`dearllava.agent.agent.GroundedPlanner`: at every plan the runtime passes its kept odom-frame
+goal to ``update_goal`` (re-grounding may move it) and plans to the goal that returns, re-expressed
+in the base frame), the same re-planning rule (:func:`dearllava.control.loop.replan_due`: every
+0.15 m driven, or on a timer while the robot stands), the same plan check
+(:func:`dearllava.planning.check_plan`) and the same pure-pursuit follower
+(:class:`dearllava.control.follower.PurePursuit`). Sensors arrive asynchronously (``on_rgb`` /
+``on_depth`` / ``on_camera_info`` / ``on_odometry`` / ``on_query``, from any thread);
+:meth:`AgentRuntime.tick` (one thread, the control loop, ``RuntimeConfig.control_rate_hz``)
 decides, plans and commands. What it produces goes to every subscriber as :class:`RuntimeEvent`
 (``grounding``, ``path``, ``command``, ``status``): the ROS 2 node publishes them, a console can show
 them, for the robot and the simulator alike.
@@ -22,7 +24,7 @@ Safety rules (each has a test in ``tests/robot/test_runtime.py``):
 * a new query pre-empts the current one at once (zero command while it is grounded); an empty query
   cancels; one that arrives while a tick is planning turns that tick's command to zero already;
 * :meth:`shutdown` emits a zero command (the node publishes it on SIGINT/SIGTERM before it exits);
-* depth is sanitised as the training data is (:func:`dearllava.data.dataset.clean_depth`: NaN, inf,
+* depth is sanitised as the training data is (:func:`dearllava.data.processor.clean_depth`: NaN, inf,
   negative and > ``max_depth`` -> 0) before grounding or planning sees it.
 
 Frames: odometry ``T_odom_base``; the camera mount ``T_base_camera``; goals and paths odom frame; the
@@ -48,7 +50,7 @@ from dearllava.control.vehicle import (
     RobotState,
     ackermann_yaw_rate,
 )
-from dearllava.data.dataset import clean_depth
+from dearllava.data.processor import clean_depth
 from dearllava.errors import ConfigError
 from dearllava.planning import check_plan
 from dearllava.robot.messages import (
@@ -508,8 +510,7 @@ class AgentRuntime:
         from dearllava.agent.agent import GroundedPlanner
 
         self._goal_odom = goal
-        self._planner = GroundedPlanner(self.agent, self._query, goal, camera, self.T_base_camera,
-                                        cfg.reground_every_m)
+        self._planner = GroundedPlanner(self.agent, self._query, camera, self.T_base_camera, cfg.reground_every_m)
         self._regroundings_seen = 0
         self._phase, self._reason, self._message = "driving", "", ""
         self._need_fresh_plan = True
@@ -546,8 +547,10 @@ class AgentRuntime:
         rgb_img = rgb.rgb if rgb is not None and abs(rgb.stamp_s - depth.stamp_s) <= cfg.rgb_depth_tolerance_s else None
         self._last_depth_used = depth.stamp_s
         t = time.perf_counter()
-        try:
-            plan = self._planner.plan(d, None, rgb=rgb_img, camera=camera, state=state)
+        try:  # the goal (re-grounding may move it), then the plan to it in the depth image's base frame
+            goal_odom = self._planner.update_goal(self._goal_odom, d, rgb=rgb_img, camera=camera, state=state)
+            goal_base = pose.to_base(np.asarray(goal_odom, dtype=np.float64)[None])[0].astype(np.float32)
+            plan = self._planner.plan(d, goal_base, rgb=rgb_img, camera=camera, state=state)
         except Exception as exc:  # noqa: BLE001
             self.latencies_s["plan"] = time.perf_counter() - t
             return self._stop(now_s, "planner_error", f"{type(exc).__name__}: {exc}")
@@ -565,8 +568,7 @@ class AgentRuntime:
         problem = check_plan(plan)
         if problem:
             return self._stop(now_s, "invalid_plan", problem)
-        if self._planner.goal_world is not None:
-            self._goal_odom = np.asarray(self._planner.goal_world, dtype=np.float64)  # re-grounding may move it
+        self._goal_odom = np.asarray(goal_odom, dtype=np.float64)  # the goal this plan was made for
         mu = float(plan.fear[0])
         self._mu = mu
         traj = np.asarray(plan.trajectory[0], dtype=np.float64)

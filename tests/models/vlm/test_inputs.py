@@ -11,11 +11,19 @@ from dearllava.models.vlm.inputs import AnyResSplitter, batch_images, depth_to_i
 from dearllava.models.vlm.prompt import format_goal
 
 
-def test_depth_to_image_clips_scales_replicates():
-    d = torch.tensor([[[[0.0, 5.0, 20.0, float("nan")]]]])
-    img = depth_to_image(d, max_depth=10.0)
+def test_depth_to_image_scales_replicates_clean_depth():
+    # 10.0005 m: the few-ulp overshoot an anti-aliased resize of clean depth can give, clamped to 1
+    d = torch.tensor([[[[0.0, 5.0, 10.0, 10.0005]]]])
+    img = depth_to_image(d, max_depth_m=10.0)
     assert img.shape == (1, 3, 1, 4)
-    assert torch.allclose(img[0, :, 0], torch.tensor([0.0, 0.5, 1.0, 0.0]).expand(3, 4))
+    assert torch.equal(img[0, :, 0], torch.tensor([0.0, 0.5, 1.0, 1.0]).expand(3, 4))
+
+
+@pytest.mark.parametrize("bad", [20.0, float("nan"), float("inf"), -1.0])
+def test_depth_to_image_refuses_unclean_depth(bad):
+    """Depth is cleaned where it enters (dataset, ModulePlanner), not again in the model."""
+    with pytest.raises(ConfigError, match="clean"):
+        depth_to_image(torch.tensor([[[[0.0, 5.0, bad]]]]), 10.0)
 
 
 def test_splitter_matches_the_backbone_processor():

@@ -1,10 +1,12 @@
 """Planner batch -> backbone inputs: Any-Resolution tiles of the depth (or RGB) image and the prompt.
 
-Image path (``[B, 1, H, W]`` depth metres, or ``[B, 3, H, W]`` RGB 0..1):
+Image path (``[B, 1, H, W]`` clean depth metres, or ``[B, 3, H, W]`` RGB 0..1):
 
-1. depth: non-finite -> 0 (no return), clipped to ``[0, max_depth]``, divided by ``max_depth``
-   (so 1 = ``max_depth`` metres or further, 0 = no return / touching), replicated to 3 channels;
-   RGB is used as is. Both then take the same path.
+1. :func:`dearllava.data.processor.backbone_image`: depth (already cleaned where it entered, by the
+   dataset or ``ModulePlanner``: 0 = no return, nothing beyond ``max_depth``) divided by
+   ``max_depth`` (so 1 = ``max_depth`` metres, 0 = no return / touching), replicated to 3 channels;
+   unclean depth raises ``ConfigError`` rather than being cleaned again. RGB is used as is. Both then
+   take the same path.
 2. Any-Resolution split with the backbone image processor's own settings (tile size, grid
    pinpoints, mean/std): the image is resized (aspect kept) and zero-padded to the best pinpoint,
    cut into tiles row-major, and preceded by the whole image resized to one tile (the global view):
@@ -30,48 +32,23 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from dearllava.data.processor import (
+    ProcessorConfig,
+    backbone_image,
+    depth_to_image,  # noqa: F401 - re-exported (vision pretraining, tests)
+)
 from dearllava.errors import ConfigError
 from dearllava.models.vlm.prompt import GOAL_TOKEN, build_prompt, format_goal
 
 MODALITIES = ("depth", "rgb")
 
 
-def depth_to_image(depth: torch.Tensor, max_depth: float) -> torch.Tensor:
-    """Depth ``[B, 1, H, W]`` (or ``[B, H, W]``) metres -> ``[B, 3, H, W]`` in ``[0, 1]``.
-
-    Non-finite values become 0 (no return); values are clipped to ``[0, max_depth]`` and scaled by
-    ``1 / max_depth``; the single channel is replicated for the RGB-trained CLIP tower. (The data
-    pipeline and ``ModulePlanner`` already turn returns beyond ``max_depth`` into 0, iPlanner's
-    convention, so the clip only matters for direct callers.)
-    """
-    if depth.dim() == 3:
-        depth = depth.unsqueeze(1)
-    if depth.dim() != 4 or depth.shape[1] != 1:
-        raise ConfigError(f"depth must be [B, 1, H, W] metres, got shape {tuple(depth.shape)}")
-    d = torch.nan_to_num(depth.float(), nan=0.0, posinf=0.0, neginf=0.0)
-    d = d.clamp(0.0, float(max_depth)) / float(max_depth)
-    return d.expand(-1, 3, -1, -1)
-
-
 def batch_images(batch: dict, modality: str, max_depth: float) -> torch.Tensor:
-    """The ``[B, 3, H, W]`` 0..1 image of a planner batch for ``modality`` (``depth`` or ``rgb``)."""
+    """The ``[B, 3, H, W]`` 0..1 image of a clean planner batch for ``modality`` (``depth`` or ``rgb``,
+    ``max_depth`` metres): :func:`dearllava.data.processor.backbone_image` at the batch's own size."""
     if modality not in MODALITIES:
         raise ConfigError(f"modality must be one of {MODALITIES}, got {modality!r}")
-    if modality == "depth":
-        if "depth" not in batch:
-            raise ConfigError("the batch has no 'depth' (needed by a depth-modality VLM planner)")
-        return depth_to_image(batch["depth"], max_depth)
-    rgb = batch.get("rgb")
-    if rgb is None:
-        raise ConfigError(
-            "the batch has no 'rgb' (needed by an RGB-modality VLM planner; load RGB in the dataset)"
-        )
-    rgb = rgb.float()
-    if rgb.dim() != 4 or rgb.shape[1] != 3:
-        raise ConfigError(f"rgb must be [B, 3, H, W] in 0..1, got shape {tuple(rgb.shape)}")
-    if rgb.numel() and float(rgb.max()) > 1.0 + 1e-3:
-        raise ConfigError("rgb must be scaled to 0..1 (got values above 1)")
-    return rgb
+    return backbone_image(batch, ProcessorConfig(max_depth_m=max_depth, modality=modality))
 
 
 @dataclass(frozen=True)

@@ -2,8 +2,9 @@
 
 ``forward(batch) -> PlannerOutput`` in one multimodal forward pass (no text generation):
 
-1. ``batch["depth"] [B, 1, H, W]`` metres (or ``batch["rgb"] [B, 3, H, W]`` 0..1 for the RGB
-   ablation) -> 3-channel image -> Any-Resolution tiles ``[B, 1 + rows*cols, 3, tile, tile]``;
+1. ``batch["depth"] [B, 1, H, W]`` clean metres (or ``batch["rgb"] [B, 3, H, W]`` 0..1 for the RGB
+   ablation) -> 3-channel image at ``config.image_size`` (:meth:`VLMPlanner.processor`,
+   :mod:`dearllava.data.processor`) -> Any-Resolution tiles ``[B, 1 + rows*cols, 3, tile, tile]``;
 2. ``batch["goal"] [B, 3]`` (robot base frame, metres) -> planning prompt with ``<goal>``
    (coordinates as text, or as a learned embedding);
 3. backbone with the ``planning`` adapter active (vision tower frozen, its adapters off) -> last
@@ -25,9 +26,9 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import torch
-import torch.nn.functional as F
 from torch import nn
 
+from dearllava.data.processor import Processor, ProcessorConfig
 from dearllava.errors import ConfigError
 from dearllava.models.outputs import PlannerOutput
 from dearllava.models.vlm.adapters import PLANNING_ADAPTER
@@ -41,7 +42,7 @@ from dearllava.models.vlm.checkpoint import (
 )
 from dearllava.models.vlm.goal import GoalEncoder
 from dearllava.models.vlm.head import HeadConfig, TrajectoryHead
-from dearllava.models.vlm.inputs import MODALITIES, AnyResSplitter, PromptEncoder, batch_images
+from dearllava.models.vlm.inputs import MODALITIES, AnyResSplitter, PromptEncoder
 from dearllava.models.vlm.prompt import DEFAULT_TEMPLATE, GOAL_ENCODINGS, ensure_goal_token
 
 log = logging.getLogger(__name__)
@@ -64,9 +65,10 @@ class VLMPlannerConfig:
         pool_init_weight: the ``<goal>`` token's initial pooling weight (0.5).
         pool_queries: attention-pooling queries whose pooled vectors the head concatenates (1: the
             paper; see :class:`~dearllava.models.vlm.head.AttentionPooling`).
-        max_depth: depth clip in metres; depth/max_depth is the image intensity (10.0, iPlanner's).
-        image_size: ``(H, W)`` the input image is resized to before the Any-Resolution split, or
-            None to use the batch's size (the dataset already resizes).
+        max_depth: metres; depth beyond it is no return (0, cleaned where the query enters) and
+            depth/max_depth is the image intensity (10.0, iPlanner's).
+        image_size: ``(H, W)`` pixels the input image is resized to before the Any-Resolution split,
+            or None to use the batch's size (the dataset and ``ModulePlanner`` already resize).
         grid: ``(rows, cols)`` of the sub-patch grid; sets the grid pinpoint to
             ``[rows * tile, cols * tile]`` on the model and processor ((2, 2): global view + 4 tiles,
             the paper's ``5 x 3 x 336 x 336``). None keeps the backbone's own pinpoints.
@@ -308,6 +310,13 @@ class VLMPlanner(nn.Module):
         return self.config.image_size
 
     @property
+    def processor(self) -> Processor:
+        """The :class:`~dearllava.data.processor.Processor` of this planner's inputs (``max_depth``
+        metres, ``image_size``, ``modality``): :meth:`encode_inputs` takes its backbone image."""
+        c = self.config
+        return Processor(ProcessorConfig(max_depth_m=c.max_depth, image_size=c.image_size, modality=c.modality))
+
+    @property
     def hidden_size(self) -> int:
         return self.head.config.hidden
 
@@ -329,11 +338,7 @@ class VLMPlanner(nn.Module):
     # ------------------------------------------------------------------ forward
     def encode_inputs(self, batch: dict):
         """Batch -> (pixel_values, image_sizes, TokenizedPrompts) on the backbone's device."""
-        images = batch_images(batch, self.config.modality, self.config.max_depth)
-        if self.config.image_size is not None and tuple(images.shape[-2:]) != self.config.image_size:
-            images = F.interpolate(
-                images, size=self.config.image_size, mode="bilinear", antialias=True, align_corners=False
-            )
+        images = self.processor.backbone_image(batch)
         device = self.backbone.input_embeddings().weight.device
         pixels, sizes = self.splitter(images.to(device))
         h, w = images.shape[-2:]
