@@ -24,8 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
-from dearllava.data.dataset import clean_depth, load_or_make_split
+from dearllava.data.dataset import load_or_make_split
 from dearllava.data.iplanner_format import read_env_folder
+from dearllava.data.processor import clean_depth
 from dearllava.errors import ConfigError, DataFormatError
 
 #: ``surface`` label vocabulary.

@@ -254,7 +254,8 @@ def depth_token_task(model, processor, views, grid: tuple[int, int] | None, max_
     ``[H, W]`` label indices), all of size ``views.image_hw``; ``views.label_classes`` (name ->
     vocabulary size).
     """
-    from dearllava.models.vlm.inputs import AnyResSplitter, depth_to_image
+    from dearllava.data.processor import depth_to_image
+    from dearllava.models.vlm.inputs import AnyResSplitter
     from dearllava.models.vlm.planner import anyres_grid, grid_pinpoints
 
     pinpoints = None if grid is None else grid_pinpoints(model, processor, *grid)
