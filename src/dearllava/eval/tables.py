@@ -36,7 +36,8 @@ ROW_NAMES = {
     "vlm-sim": "Ours on `tiny-sim`, session-2 recipe (the agent's previous planning adapter)",
     "planning-sim": "Ours on `tiny-sim`, new recipe with optimum distillation",
     "planning-sim-labelfree": "Ours on `tiny-sim`, new recipe, label-free loss only (the agent's planning adapter)",
-    "iplanner-recipe": "iPlanner (PlannerNet), same data, goals, loss and distillation",
+    "planning-depth-cosine": "Ours on `tiny-sim-depth` (tower also pretrained on depth), new recipe, label-free, cosine LR, 10 epochs",
+    "iplanner-recipe": "iPlanner (PlannerNet), same data, goals and label-free loss (4 x 350 steps)",
     "lossopt-g0.5": "loss optimum, gamma 0.5 (privileged; the new recipe's loss)",
     "lossopt": "loss optimum, paper weights (privileged)",
     "oracle": "oracle (geodesic, upper reference)",
@@ -48,7 +49,7 @@ EXTRA_ROWS = ("vlm-2x", "vlm-sim")
 
 # The learning-the-loss table: learned rows, their reference (the optimum of the loss they were
 # trained on) and the bounds. LOSS_REFERENCE is the row targets are measured against.
-LOSS_ROWS = ("planning-sim-labelfree", "planning-sim", "iplanner-recipe", "vlm-sim", "lossopt-g0.5", "lossopt",
+LOSS_ROWS = ("planning-depth-cosine", "planning-sim-labelfree", "planning-sim", "iplanner-recipe", "vlm-sim", "lossopt-g0.5", "lossopt",
              "oracle", "straight")
 LOSS_REFERENCE = "lossopt-g0.5"
 LOSS_LEARNED = "planning-sim-labelfree"  # the shipped planning adapter

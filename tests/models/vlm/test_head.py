@@ -97,7 +97,7 @@ def test_multi_query_pooling_concatenates_distinct_pooled_vectors():
     # anchoring moves query 0 only
     before = pool.score.weight[1:].clone()
     pool.anchor(h[1], index=2, weight=0.5)
-    assert float(torch.softmax(pool.score(h[1])[:, 0], 0)[2]) == pytest.approx(0.5, abs=1e-3)
+    assert float(torch.softmax(pool.score(h[1]).detach()[:, 0], 0)[2]) == pytest.approx(0.5, abs=1e-3)
     assert torch.equal(pool.score.weight[1:], before)
     head = TrajectoryHead(HeadConfig(hidden=16, pool_queries=4, goal_skip=True, keypoints="straight_residual"))
     assert head.fc1.in_features == 4 * 16 + 3
