@@ -53,7 +53,7 @@ LOSS_ROWS = ("planning-depth-cosine", "planning-sim-labelfree", "planning-sim", 
              "oracle", "straight")
 LOSS_REFERENCE = "lossopt-g0.5"
 LOSS_LEARNED = "planning-sim-labelfree"  # the shipped planning adapter
-LOSS_VARIANTS = ("planning-sim",)
+LOSS_VARIANTS = ("planning-depth-cosine", "planning-sim")
 LOSS_BASELINE = "iplanner-recipe"
 
 # The paper's figures, for side-by-side reading (Tables "SPL" and "RGB vs depth", real-world summary).
