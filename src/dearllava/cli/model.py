@@ -12,6 +12,11 @@ import json
 
 
 def register(subparsers) -> None:
+    from dearllava.cli.options import add_option
+    from dearllava.models.vlm.tiny import TinyBackboneConfig
+    from dearllava.models.vlm.vision_pretrain import VisionPretrainConfig
+    from dearllava.train.vision_pretrain import pretrain_tiny_backbone
+
     parser = subparsers.add_parser(
         "model", help="VLM backbone info (parameter/token counts), build the tiny backbone"
     )
@@ -35,7 +40,7 @@ def register(subparsers) -> None:
 
     build = sub.add_parser("build-tiny", help="regenerate the tiny random-init LLaVA-NeXT backbone")
     build.add_argument("--out", required=True, help="output folder")
-    build.add_argument("--seed", type=int, default=0, help="torch seed of the random initialisation (0)")
+    add_option(build, TinyBackboneConfig, "seed", "--seed", "torch seed of the random initialisation")
     build.set_defaults(func=run_build_tiny)
 
     pre = sub.add_parser(
@@ -43,22 +48,24 @@ def register(subparsers) -> None:
         help="pretrain the tiny backbone's vision tower on simulator class/colour labels (a backbone folder)",
     )
     pre.add_argument("--out", required=True, help="output backbone folder (use it as --backbone OUT)")
-    pre.add_argument("--backbone", default="tiny", help="backbone to start from (tiny)")
+    # Defaults from VisionPretrainConfig and pretrain_tiny_backbone's parameters (what run_pretrain_tiny passes).
+    add_option(pre, pretrain_tiny_backbone, "backbone", "--backbone", "backbone to start from")
     pre.add_argument("--worlds", nargs="+", default=list(PRETRAIN_WORLDS),
                      help="built-in worlds NAME:SEED to render (the grounding training worlds)")
-    pre.add_argument("--views", type=int, default=200, help="labelled views per world (200)")
-    pre.add_argument("--size", type=int, nargs=2, default=(320, 180), metavar=("W", "H"),
-                     help="render size in pixels (320 180)")
-    pre.add_argument("--minutes", type=float, default=6.0, help="training wall-clock budget in minutes (6)")
-    pre.add_argument("--max-steps", type=int, default=None, help="optional step cap")
-    pre.add_argument("--seed", type=int, default=0)
+    add_option(pre, pretrain_tiny_backbone, "views_per_world", "--views", "labelled views per world")
+    add_option(pre, pretrain_tiny_backbone, "image_hw", "--size", "render size in pixels",
+               to_flag=lambda hw: (hw[1], hw[0]), metavar=("W", "H"))
+    add_option(pre, VisionPretrainConfig, "max_seconds", "--minutes", "training wall-clock budget in minutes",
+               to_flag=lambda seconds: seconds / 60.0)
+    add_option(pre, VisionPretrainConfig, "max_steps", "--max-steps", "optional step cap")
+    add_option(pre, VisionPretrainConfig, "seed", "--seed", "seeds the views, the split and the training")
     pre.add_argument("--depth-data", nargs="+", default=None, metavar="DIR",
                      help="iPlanner folders whose depth images the tower also learns (floor/obstacle and "
                           "depth-bin labels from the camera geometry; training split only)")
-    pre.add_argument("--depth-every", type=int, default=1, help="use every N-th depth training image (1)")
-    pre.add_argument("--depth-grid", type=int, nargs=2, default=(1, 1), metavar=("ROWS", "COLS"),
-                     help="the depth planner's Any-Res grid the depth images are laid out on (1 1)")
-    pre.add_argument("--max-depth", type=float, default=10.0, help="the depth planner's depth clip, metres (10)")
+    add_option(pre, pretrain_tiny_backbone, "depth_every", "--depth-every", "use every N-th depth training image")
+    add_option(pre, pretrain_tiny_backbone, "depth_grid", "--depth-grid",
+               "the depth planner's Any-Res grid the depth images are laid out on", metavar=("ROWS", "COLS"))
+    add_option(pre, pretrain_tiny_backbone, "max_depth", "--max-depth", "the depth planner's depth clip, metres")
     pre.set_defaults(func=run_pretrain_tiny)
 
     parser.set_defaults(func=lambda args: (parser.print_help(), 1)[1])
