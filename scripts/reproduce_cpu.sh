@@ -75,6 +75,9 @@ train_planning_sim() {  # label [optimum weight [backbone [extra args...]]]
 train_planning_depth() {
   EPOCHS=10 train_planning_sim planning-depth-cosine 0 "$TINY_SIM_DEPTH" --lr-schedule cosine --min-lr 1e-5
 }
+train_planning_depth_distill() {  # the same with distillation of the loss's optimum, 8 epochs
+  EPOCHS=8 train_planning_sim planning-depth-distill 1 "$TINY_SIM_DEPTH" --lr-schedule cosine --min-lr 1e-5
+}
 train_iplanner_recipe() {  # PlannerNet on the same data, goals and label-free loss (4 x 350 steps: ~45 min here)
   local out="$RUNS/train/iplanner-recipe" resume=()
   [ -d "$out/last" ] && resume=(--resume)
@@ -126,5 +129,5 @@ evaluate_planning() { bash scripts/evaluate_planning.sh planning-sim planning-si
 results() { "$DL" results --runs "$RUNS" --out docs/RESULTS.md --figures docs/results; }
 
 steps=("$@")
-[ ${#steps[@]} -gt 0 ] || steps=(collect train_iplanner train_vlm train_vlm_mean train_vlm_rgb pretrain_tiny train_vlm_sim train_planning_sim train_planning_sim_labelfree pretrain_tiny_depth train_planning_depth train_iplanner_recipe grounding checkpoints eval_paper evaluate_planning eval_realworld results)
+[ ${#steps[@]} -gt 0 ] || steps=(collect train_iplanner train_vlm train_vlm_mean train_vlm_rgb pretrain_tiny train_vlm_sim train_planning_sim train_planning_sim_labelfree pretrain_tiny_depth train_planning_depth train_planning_depth_distill train_iplanner_recipe grounding checkpoints eval_paper evaluate_planning eval_realworld results)
 for s in "${steps[@]}"; do echo "== $s"; "$s"; done

@@ -37,6 +37,7 @@ ROW_NAMES = {
     "planning-sim": "Ours on `tiny-sim`, new recipe with optimum distillation",
     "planning-sim-labelfree": "Ours on `tiny-sim`, new recipe, label-free loss only (the agent's planning adapter)",
     "planning-depth-cosine": "Ours on `tiny-sim-depth` (tower also pretrained on depth), new recipe, label-free, cosine LR, 10 epochs",
+    "planning-depth-distill": "Ours on `tiny-sim-depth`, new recipe with optimum distillation, cosine LR, 8 epochs",
     "iplanner-recipe": "iPlanner (PlannerNet), same data, goals and label-free loss (4 x 350 steps)",
     "lossopt-g0.5": "loss optimum, gamma 0.5 (privileged; the new recipe's loss)",
     "lossopt": "loss optimum, paper weights (privileged)",
@@ -49,11 +50,11 @@ EXTRA_ROWS = ("vlm-2x", "vlm-sim")
 
 # The learning-the-loss table: learned rows, their reference (the optimum of the loss they were
 # trained on) and the bounds. LOSS_REFERENCE is the row targets are measured against.
-LOSS_ROWS = ("planning-depth-cosine", "planning-sim-labelfree", "planning-sim", "iplanner-recipe", "vlm-sim", "lossopt-g0.5", "lossopt",
+LOSS_ROWS = ("planning-depth-distill", "planning-depth-cosine", "planning-sim-labelfree", "planning-sim", "iplanner-recipe", "vlm-sim", "lossopt-g0.5", "lossopt",
              "oracle", "straight")
 LOSS_REFERENCE = "lossopt-g0.5"
 LOSS_LEARNED = "planning-sim-labelfree"  # the shipped planning adapter
-LOSS_VARIANTS = ("planning-depth-cosine", "planning-sim")
+LOSS_VARIANTS = ("planning-depth-distill", "planning-depth-cosine", "planning-sim")
 LOSS_BASELINE = "iplanner-recipe"
 
 # The paper's figures, for side-by-side reading (Tables "SPL" and "RGB vs depth", real-world summary).
