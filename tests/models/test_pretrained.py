@@ -22,14 +22,6 @@ from dearllava.models.vlm.planner import VLMPlanner, VLMPlannerConfig, load_vlm_
 SMALL = (144, 256)
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
 def _edit_config(directory, **changes) -> None:
     """Set (value) or drop (None) keys of ``directory/config.json``."""
     path = directory / "config.json"

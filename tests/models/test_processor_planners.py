@@ -25,14 +25,6 @@ from dearllava.models.registry import load_planner
 SHIPPED = Path(dearllava.__file__).resolve().parent / "assets" / "checkpoints" / "planning"
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
 def dirty_depth(shape, rng) -> np.ndarray:
     """Metres in [-1, 14) with NaN, +inf, -inf and exact zeros sprinkled in."""
     d = rng.uniform(-1.0, 14.0, shape).astype(np.float32)

@@ -1,21 +1,9 @@
-"""Fixtures for the VLM planner tests (tiny backbone, CPU).
-
-Torch runs single-threaded here: on the shared 2-core machine two spinning threads per process
-make these small models several times slower, not faster.
-"""
+"""Fixtures for the VLM planner tests (tiny backbone, CPU; one torch thread: ../conftest.py)."""
 
 from __future__ import annotations
 
 import pytest
 import torch
-
-
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
 
 
 def _make_batch(b: int = 2, h: int = 72, w: int = 128, seed: int = 0, rgb: bool = False) -> dict:
