@@ -74,6 +74,7 @@ class DepthViewSet:
         every: take every N-th training image (1). max_depth: metres; deeper returns are no return
             (10.0, the planner's). floor_height_m: points below this are floor (0.1).
         bin_m: depth-bin width in metres (1.25). val_fraction / seed: the trainer's split (0.1, 0).
+        image_hw: ``(H, W)`` of the images (read from the folders).
     """
 
     env_dirs: Sequence[str | os.PathLike]
@@ -83,7 +84,8 @@ class DepthViewSet:
     bin_m: float = 1.25
     val_fraction: float = 0.1
     seed: int = 0
-    _items: list[tuple[object, int]] = field(default_factory=list, repr=False)
+    image_hw: tuple[int, int] = field(init=False)
+    _items: list[tuple[object, int]] = field(default_factory=list, init=False, repr=False)
 
     def __post_init__(self) -> None:
         if not self.env_dirs:

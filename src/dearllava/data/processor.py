@@ -88,6 +88,17 @@ def _is_int(v) -> bool:
     return isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_))
 
 
+def _as_array(x, what: str, expected: str) -> np.ndarray:
+    """``x`` (a NumPy array, a tensor on any device, nested lists) as a NumPy array, or a
+    :class:`~dearllava.errors.ConfigError` naming ``what``."""
+    if isinstance(x, torch.Tensor):
+        x = x.detach().cpu()
+    try:
+        return np.asarray(x)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"{what}: not {expected} ({type(x).__name__}: {exc})") from None
+
+
 # --------------------------------------------------------------------------------------- depth
 def check_depth(depth, what: str = "depth") -> np.ndarray:
     """Validate a depth image (or batch) where it enters; return it as float32 metres.
@@ -100,12 +111,7 @@ def check_depth(depth, what: str = "depth") -> np.ndarray:
     """
     if depth is None:
         raise ConfigError(f"{what}: no depth image (None); expected float metres [H, W] or [B, H, W]")
-    if isinstance(depth, torch.Tensor):
-        depth = depth.detach().cpu()
-    try:
-        arr = np.asarray(depth)
-    except (TypeError, ValueError) as exc:
-        raise ConfigError(f"{what}: not an array of depths ({type(depth).__name__}: {exc})") from None
+    arr = _as_array(depth, what, "an array of depths")
     if arr.dtype.kind != "f":
         hint = " (millimetres? divide by 1000 for metres)" if arr.dtype.kind in "iu" else ""
         raise ConfigError(f"{what}: depth must be float metres, got dtype {arr.dtype}{hint}")
@@ -138,12 +144,7 @@ def check_rgb(rgb, what: str = "rgb") -> np.ndarray:
     Returns it as a NumPy uint8 array; :class:`~dearllava.errors.ConfigError` otherwise (float
     images are refused: 0..1 floats would be divided by 255 again).
     """
-    if isinstance(rgb, torch.Tensor):
-        rgb = rgb.detach().cpu()
-    try:
-        arr = np.asarray(rgb)
-    except (TypeError, ValueError) as exc:
-        raise ConfigError(f"{what}: not an image array ({type(rgb).__name__}: {exc})") from None
+    arr = _as_array(rgb, what, "an image array")
     if arr.dtype != np.uint8:
         raise ConfigError(f"{what}: RGB must be uint8 [H, W, 3] or [B, H, W, 3], got dtype {arr.dtype}")
     if arr.ndim not in (3, 4) or arr.shape[-1] != 3 or arr.size == 0:

@@ -2,7 +2,8 @@
 
 The same code runs on CPU, one GPU, or many GPUs/nodes (``accelerate launch ... -m
 dearllava.cli.main train ...``). Per epoch: train (AdamW over the trainable parameters only),
-validate, step ReduceLROnPlateau on the validation loss, write ``out/best`` when it improved and
+validate, step the learning-rate schedule (``TrainConfig.lr_schedule``: ReduceLROnPlateau on the
+validation loss, iPlanner's; or a cosine stepped per optimizer step), write ``out/best`` when it improved and
 ``out/last`` always, append a row to ``out/metrics.csv`` and TensorBoard (``out/tb``).
 
 Model contract (see docs/INTERFACES.md): ``forward(batch) -> PlannerOutput``,
@@ -32,7 +33,7 @@ under ``torch.no_grad``, with every sub-module's train/eval mode and the RNG sta
 and ``best/`` is the scored epoch with the highest score (ties: lower validation loss). Every numeric
 value it returns goes to ``metrics.csv`` / TensorBoard as ``select_<key>`` (NaN in epochs without a
 selection). The best score so far is part of ``trainer_state.pt``, so ``resume`` keeps it. The
-learning-rate schedule and early stopping always follow the validation loss.
+plateau schedule and early stopping always follow the validation loss, never the selector.
 """
 
 from __future__ import annotations
