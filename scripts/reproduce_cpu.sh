@@ -78,6 +78,13 @@ train_planning_depth() {
 train_planning_depth_distill() {  # the same with distillation of the loss's optimum, 8 epochs
   EPOCHS=8 train_planning_sim planning-depth-distill 1 "$TINY_SIM_DEPTH" --lr-schedule cosine --min-lr 1e-5
 }
+train_planning_depth_distill_w4() {  # session 5: the distillation weighted 4x (the optimum pulls harder), 8 epochs
+  EPOCHS=8 train_planning_sim planning-depth-distill-w4 4 "$TINY_SIM_DEPTH" --lr-schedule cosine --min-lr 1e-5
+}
+train_planning_depth_hard() {  # session 5: distillation + worst-plan weighting (the worst quarter's obstacle cost again)
+  EPOCHS=8 train_planning_sim planning-depth-hard 1 "$TINY_SIM_DEPTH" --lr-schedule cosine --min-lr 1e-5 \
+      --hard-fraction 0.25 --hard-weight 1
+}
 train_iplanner_recipe() {  # PlannerNet on the same data, goals and label-free loss (4 x 350 steps: ~45 min here)
   local out="$RUNS/train/iplanner-recipe" resume=()
   [ -d "$out/last" ] && resume=(--resume)
@@ -100,11 +107,27 @@ grounding() {
       --out "$RUNS/train/grounding-sim" --epochs 40 --batch-size 8 --lr 1e-3 --patience 4 --max-minutes 40 --seed 0 --cpu
 }
 
-checkpoints() {  # the agent's checkpoint root: planning = the label-free run's best epoch (closed-loop SPL on
-  # the val suite), grounding = best epoch
+grounding_depth() {  # session 4: the grounding adapter on tiny-sim-depth, samples with every query kind (the shipped one)
+  local data="$RUNS/grounding_data2"
+  local worlds="office:1 office:2 office:3 office:4 campus:1 campus:2 campus:3 campus:4 indoor:1 indoor:2 indoor:3 warehouse:1 forest:1 maze:1"
+  [ -d "$data/train" ] || "$DL" grounding collect --worlds $worlds --val-worlds office:900 campus:900 indoor:900 \
+      --out "$data" --views 250 --size 320 180 --seed 11 --paraphrase-split
+  [ -d "$RUNS/train/grounding-depthtower/best" ] || "$DL" train --planner grounding --backbone "$TINY_SIM_DEPTH" \
+      --data "$data/train" --val-data "$data/val" --out "$RUNS/train/grounding-depthtower" --epochs 40 --batch-size 8 \
+      --lr 1e-3 --patience 4 --max-minutes 45 --seed 0 --cpu
+}
+
+checkpoints() {  # the agent's checkpoint root (what src/dearllava/assets/checkpoints holds since session 5):
+  # planning = the depth-distilled run's best epoch (closed-loop SPL on the val suite), grounding = the
+  # depth-tower grounding run's best epoch; both name their backbone by the `tiny-sim-depth` alias when
+  # the backbone they were trained on is the shipped one (else by its path).
   rm -rf "$RUNS/checkpoints" && mkdir -p "$RUNS/checkpoints"
-  cp -r "$RUNS/train/planning-sim-labelfree/best" "$RUNS/checkpoints/planning"
-  cp -r "$RUNS/train/grounding-sim/best" "$RUNS/checkpoints/grounding"
+  cp -r "$RUNS/train/planning-depth-distill/best" "$RUNS/checkpoints/planning"
+  cp -r "$RUNS/train/grounding-depthtower/best" "$RUNS/checkpoints/grounding"
+  rm -f "$RUNS/checkpoints"/*/trainer_state.pt
+  if cmp -s "$TINY_SIM_DEPTH/model.safetensors" src/dearllava/assets/tiny-sim-depth-llava-next/model.safetensors; then
+    grep -rl --include='*config.json' "\"$TINY_SIM_DEPTH\"" "$RUNS/checkpoints" | xargs -r sed -i "s#\"$TINY_SIM_DEPTH\"#\"tiny-sim-depth\"#g"
+  fi
   echo "[checkpoints] $RUNS/checkpoints (copy to src/dearllava/assets/checkpoints to ship them)"
 }
 
@@ -129,5 +152,5 @@ evaluate_planning() { bash scripts/evaluate_planning.sh planning-sim planning-si
 results() { "$DL" results --runs "$RUNS" --out docs/RESULTS.md --figures docs/results; }
 
 steps=("$@")
-[ ${#steps[@]} -gt 0 ] || steps=(collect train_iplanner train_vlm train_vlm_mean train_vlm_rgb pretrain_tiny train_vlm_sim train_planning_sim train_planning_sim_labelfree pretrain_tiny_depth train_planning_depth train_planning_depth_distill train_iplanner_recipe grounding checkpoints eval_paper evaluate_planning eval_realworld results)
+[ ${#steps[@]} -gt 0 ] || steps=(collect train_iplanner train_vlm train_vlm_mean train_vlm_rgb pretrain_tiny train_vlm_sim train_planning_sim train_planning_sim_labelfree pretrain_tiny_depth train_planning_depth train_planning_depth_distill train_iplanner_recipe grounding grounding_depth checkpoints eval_paper evaluate_planning eval_realworld results)
 for s in "${steps[@]}"; do echo "== $s"; "$s"; done

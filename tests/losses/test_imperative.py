@@ -197,3 +197,19 @@ def test_reduction_none_gives_per_sample_terms_whose_mean_is_the_batch_loss():
     assert as_matrix.total.item() == pytest.approx(mean.total.item(), rel=1e-6)
     with pytest.raises(ConfigError, match="reduction"):
         imperative_loss(traj, fear, goal, odom, bank, index, cfg, reduction="sum")
+    # LossTerms.mean() of the per-sample terms is the "mean" result
+    for name in ("total", "obstacle", "fear"):
+        assert getattr(none.mean(), name).item() == pytest.approx(getattr(mean, name).item(), rel=1e-6)
+
+
+def test_worst_mean_is_the_mean_of_the_largest_fraction():
+    from dearllava.losses.imperative import worst_mean
+
+    x = torch.tensor([0.0, 5.0, 1.0, 3.0, 0.5, 0.0, 0.0, 2.0], requires_grad=True)
+    assert worst_mean(x, 0.25).item() == pytest.approx(4.0)  # ceil(0.25 * 8) = 2: (5 + 3) / 2
+    assert worst_mean(x, 0.01).item() == pytest.approx(5.0)  # at least one sample
+    assert worst_mean(x, 1.0).item() == pytest.approx(x.mean().item())
+    worst_mean(x, 0.25).backward()
+    assert x.grad.tolist() == [0.0, 0.5, 0.0, 0.5, 0.0, 0.0, 0.0, 0.0]  # only the worst samples move
+    with pytest.raises(ConfigError, match="fraction"):
+        worst_mean(x, 0.0)

@@ -98,6 +98,39 @@ def test_shipped_tiny_sim_is_tiny_with_a_pretrained_vision_tower():
     assert record["result"]["final"]["class_accuracy"] > 0.85 and record["result"]["final"]["colour_accuracy"] > 0.95
 
 
+def test_shipped_tiny_sim_depth_is_tiny_sim_with_a_depth_taught_tower():
+    """The backbone of the shipped adapters: only tiny-sim's vision tower changed, and it was taught
+    both the RGB semantics and the depth labels (its record says so and how well)."""
+    import json
+
+    from safetensors.torch import load_file
+
+    from dearllava.models.vlm.backbone import is_tiny_backbone, resolve_backbone
+    from dearllava.models.vlm.tiny import tiny_sim_asset_dir, tiny_sim_depth_asset_dir
+
+    depth_dir = tiny_sim_depth_asset_dir()
+    assert resolve_backbone("tiny-sim-depth") == str(depth_dir) and is_tiny_backbone("tiny-sim-depth")
+    sim, dep = load_file(str(tiny_sim_asset_dir() / "model.safetensors")), load_file(str(depth_dir / "model.safetensors"))
+    assert sim.keys() == dep.keys()
+    changed = {k for k in sim if not torch.equal(sim[k], dep[k])}
+    assert changed and all("vision_tower" in k for k in changed)
+    record = json.loads((depth_dir / "vision_pretrain.json").read_text())
+    final = record["result"]["final"]
+    assert record["base"] == "tiny-sim" and record["depth"]["grid"] == [1, 1] and record["depth"]["images"] > 1000
+    assert final["surface_accuracy"] > 0.95 and final["depth_bin_accuracy"] > 0.9 and final["class_accuracy"] > 0.85
+
+
+def test_a_missing_tiny_asset_names_the_command_that_rebuilds_it(monkeypatch, tmp_path):
+    from dearllava.errors import CheckpointError
+    from dearllava.models.vlm import backbone
+
+    monkeypatch.setattr(backbone, "tiny_backbone_asset_dir", lambda name: tmp_path / name)
+    with pytest.raises(CheckpointError, match="pretrain-tiny --backbone tiny-sim --depth-data"):
+        backbone.resolve_backbone("tiny-sim-depth")
+    with pytest.raises(CheckpointError, match="build-tiny"):
+        backbone.resolve_backbone("tiny")
+
+
 def test_pretraining_with_depth_learns_both_tasks(tmp_path, tiny_backbone_dir, iplanner_env_factory):
     from dearllava.models.vlm.vision_pretrain import VisionPretrainConfig
     from dearllava.train.vision_pretrain import pretrain_tiny_backbone

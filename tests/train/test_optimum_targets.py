@@ -6,6 +6,7 @@ from __future__ import annotations
 import csv
 import json
 
+import pytest
 import torch
 
 from dearllava.losses import ImperativeLossConfig
@@ -50,6 +51,24 @@ def test_trainer_minimises_the_distillation_term_but_logs_the_imperative_loss(ip
     assert float(rows[0]["val_optimum"]) == 0.0  # validation: the imperative loss only
     saved = json.loads((tmp_path / "run" / "last" / "loss_config.json").read_text())
     assert saved["gamma"] == 0.5 and saved["alpha"] == 0.5
+
+
+def test_worst_plan_weighting_adds_the_worst_obstacle_costs_to_the_objective_only(iplanner_env_dir, tmp_path):
+    from dearllava.errors import ConfigError
+
+    train, val = small_sets(iplanner_env_dir)
+    torch.manual_seed(0)
+    cfg = TrainConfig(epochs=1, batch_size=8, max_steps_per_epoch=3, num_workers=0, progress=False, lr=1e-2,
+                      hard_fraction=0.25, hard_weight=2.0)
+    trainer = Trainer(GoalScaler(), train, val, tmp_path / "run", cfg)
+    trainer.fit()
+    with open(tmp_path / "run" / "metrics.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    # the worst quarter's mean obstacle cost is at least the batch mean, and it is logged
+    assert float(rows[0]["train_hard"]) >= float(rows[0]["train_obstacle"]) > 0
+    assert json.loads((tmp_path / "run" / "last" / "train_config.json").read_text())["hard_fraction"] == 0.25
+    with pytest.raises(ConfigError, match="hard_fraction"):
+        TrainConfig(hard_fraction=1.5)
 
 
 def test_train_cli_distills_with_the_given_weights_and_resume_keeps_them(iplanner_env_dir, tmp_path, capsys):

@@ -76,6 +76,11 @@ def register(subparsers) -> None:
     lo.add_argument("--optimum-weight", type=float, default=0.0,
                     help="beyond the paper: weight of a Huber term pulling the keypoints to the loss's own "
                          "per-sample optimum, computed once before training (0: off, the paper's label-free loss)")
+    lo.add_argument("--hard-fraction", type=float, default=0.0,
+                    help="beyond the paper: fraction of each batch, the plans with the highest obstacle cost, "
+                         "whose obstacle cost is added again (a CVaR term; 0: off)")
+    lo.add_argument("--hard-weight", type=float, default=1.0,
+                    help="weight of that term relative to alpha (1.0)")
     d = p.add_argument_group("data")
     d.add_argument("--image-size", nargs=2, type=int, metavar=("H", "W"), default=None,
                    help="resize images to H W (default: the stored size)")
@@ -271,6 +276,8 @@ def run(args: argparse.Namespace) -> int:
         resume=args.resume,
         progress=not args.no_progress,
         optimum_weight=_optimum_weight(args),
+        hard_fraction=args.hard_fraction,
+        hard_weight=args.hard_weight,
     )
     loss_cfg = _loss_config(args)
     if args.optimum_weight > 0:

@@ -158,7 +158,10 @@ def rgb_to_tensor(rgb: np.ndarray) -> torch.Tensor:
     Channels first over channels-last memory (the layout the resize has always read: a batch is
     ``torch.channels_last``, whatever the input's strides).
     """
-    t = torch.from_numpy(np.asarray(rgb))
+    arr = np.asarray(rgb)
+    if not arr.flags.writeable:  # e.g. a decoded ROS message's buffer: torch wants writable memory
+        arr = arr.copy()
+    t = torch.from_numpy(arr)
     if t.dim() == 3:
         return t.permute(2, 0, 1).float().div_(255.0)
     return t.permute(0, 3, 1, 2).to(torch.float32, memory_format=torch.channels_last).div_(255.0)

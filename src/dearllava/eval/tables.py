@@ -35,9 +35,9 @@ ROW_NAMES = {
     "vlm-2x": "Ours, twice the budget (24,000 samples; extra)",
     "vlm-sim": "Ours on `tiny-sim`, session-2 recipe (the agent's previous planning adapter)",
     "planning-sim": "Ours on `tiny-sim`, new recipe with optimum distillation",
-    "planning-sim-labelfree": "Ours on `tiny-sim`, new recipe, label-free loss only (the agent's planning adapter)",
+    "planning-sim-labelfree": "Ours on `tiny-sim`, new recipe, label-free loss only (the agent's planning adapter in sessions 3-4)",
     "planning-depth-cosine": "Ours on `tiny-sim-depth` (tower also pretrained on depth), new recipe, label-free, cosine LR, 10 epochs",
-    "planning-depth-distill": "Ours on `tiny-sim-depth`, new recipe with optimum distillation, cosine LR, 8 epochs",
+    "planning-depth-distill": "Ours on `tiny-sim-depth`, new recipe with optimum distillation, cosine LR, 8 epochs (the agent's planning adapter)",
     "iplanner-recipe": "iPlanner (PlannerNet), same data, goals and label-free loss (4 x 350 steps)",
     "lossopt-g0.5": "loss optimum, gamma 0.5 (privileged; the new recipe's loss)",
     "lossopt": "loss optimum, paper weights (privileged)",
@@ -53,8 +53,8 @@ EXTRA_ROWS = ("vlm-2x", "vlm-sim")
 LOSS_ROWS = ("planning-depth-distill", "planning-depth-cosine", "planning-sim-labelfree", "planning-sim", "iplanner-recipe", "vlm-sim", "lossopt-g0.5", "lossopt",
              "oracle", "straight")
 LOSS_REFERENCE = "lossopt-g0.5"
-LOSS_LEARNED = "planning-sim-labelfree"  # the shipped planning adapter
-LOSS_VARIANTS = ("planning-depth-distill", "planning-depth-cosine", "planning-sim")
+LOSS_LEARNED = "planning-depth-distill"  # the shipped planning adapter (session 5)
+LOSS_VARIANTS = ("planning-sim-labelfree", "planning-depth-cosine", "planning-sim")
 LOSS_BASELINE = "iplanner-recipe"
 
 # The paper's figures, for side-by-side reading (Tables "SPL" and "RGB vs depth", real-world summary).

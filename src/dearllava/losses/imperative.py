@@ -21,6 +21,7 @@ Divisions and norms are guarded so that finite inputs never give NaN values or g
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, fields
 
 import torch
@@ -80,6 +81,11 @@ class LossTerms:
     height: torch.Tensor
     fear_labels: torch.Tensor
 
+    def mean(self) -> "LossTerms":
+        """The batch means of per-sample terms (what ``reduction="mean"`` gives; ``fear_labels`` kept)."""
+        return LossTerms(*(t if f.name == "fear_labels" else t.mean() for f, t in
+                           ((f, getattr(self, f.name)) for f in fields(self))))
+
     def as_dict(self) -> dict[str, float]:
         """Terms as Python floats for logging (batch means; ``fear_labels`` as their mean)."""
         return {f.name: float(getattr(self, f.name).detach().float().mean()) for f in fields(self)}
@@ -116,6 +122,15 @@ def fear_labels_from_costs(
         arc = torch.cumsum(spacing, dim=1)  # path length from the origin to points 1..M-1
         ahead = torch.where(arc <= ahead_dist, costs[:, 1:], torch.zeros_like(arc))
         return (ahead.max(dim=1).values > threshold).to(costs.dtype)
+
+
+def worst_mean(per_sample: torch.Tensor, fraction: float) -> torch.Tensor:
+    """Mean of the largest ``ceil(fraction * B)`` of ``per_sample`` ``[B]`` values (at least one):
+    the batch's worst samples, for weighting hard examples (a CVaR of the term)."""
+    if not 0 < fraction <= 1:
+        raise ConfigError(f"fraction must be in (0, 1], got {fraction}")
+    k = max(1, math.ceil(fraction * per_sample.shape[0]))
+    return per_sample.topk(k).values.mean()
 
 
 def imperative_loss(

@@ -44,6 +44,13 @@ class TrainConfig:
             only): a Huber loss, summed over keypoints and coordinates, between the predicted
             keypoints and the imperative loss's own per-sample optimum (items need
             ``optimum_keypoints``, see :mod:`dearllava.train.optimum_targets`). Beyond the paper.
+        hard_fraction: worst-plan weighting (0.0: off, the paper's mean loss): the obstacle costs of
+            the ``ceil(hard_fraction * B)`` samples of each batch whose plans cost most are added
+            again, their mean times ``alpha * hard_weight`` (a CVaR of the obstacle term), so the
+            rare plan through an obstacle, which ends a closed-loop episode, weighs more than its
+            share of the mean. Logged as the ``hard`` term; the validation loss stays the imperative
+            loss alone. Beyond the paper.
+        hard_weight: weight of that term relative to the obstacle term's alpha (1.0).
     """
 
     epochs: int = 50
@@ -67,8 +74,13 @@ class TrainConfig:
     cpu: bool = False
     resume: bool = False
     optimum_weight: float = 0.0
+    hard_fraction: float = 0.0
+    hard_weight: float = 1.0
 
     def __post_init__(self) -> None:
+        if not 0 <= self.hard_fraction <= 1 or not (0 <= self.hard_weight < float("inf")):
+            raise ConfigError(f"hard_fraction must be in [0, 1] and hard_weight finite >= 0, got "
+                              f"{self.hard_fraction}, {self.hard_weight}")
         if not (self.optimum_weight >= 0 and self.optimum_weight < float("inf")):
             raise ConfigError(f"optimum_weight must be a finite number >= 0, got {self.optimum_weight}")
         if self.epochs < 1 or self.batch_size < 1 or self.grad_accum_steps < 1:

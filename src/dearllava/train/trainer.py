@@ -241,7 +241,8 @@ class Trainer:
         device = self.accelerator.device
         self.train_bank = train_set.bank(device)
         self.val_bank = val_set.bank(device) if self.has_val else None
-        self.term_names = loss_term_names() + (["optimum"] if self.config.optimum_weight > 0 else [])
+        self.term_names = (loss_term_names() + (["optimum"] if self.config.optimum_weight > 0 else [])
+                           + (["hard"] if self.config.hard_fraction > 0 else []))
         self.metrics = MetricsLogger(self.out_dir, tensorboard=True) if self.accelerator.is_main_process else None
 
     # ------------------------------------------------------------------ helpers
@@ -279,6 +280,7 @@ class Trainer:
 
     def _loss(self, batch: dict, bank):
         from dearllava.losses import imperative_loss
+        from dearllava.losses.imperative import worst_mean
 
         model_batch = {k: batch[k] for k in BATCH_KEYS if k in batch}
         with self.accelerator.autocast():
@@ -292,7 +294,12 @@ class Trainer:
             bank,
             batch["map_index"],
             self.loss_config,
+            reduction="none",
         )
+        hard = worst_mean(terms.obstacle, self.config.hard_fraction) if self.config.hard_fraction > 0 else None
+        terms = terms.mean()
+        if hard is not None:  # worst-plan weighting (TrainConfig.hard_fraction), training objective only
+            terms.hard = hard
         if self.config.optimum_weight > 0:
             # Distillation variant (TrainConfig.optimum_weight): only items that carry targets (the
             # training set); the validation loss stays the imperative loss alone.
@@ -303,7 +310,8 @@ class Trainer:
                     out.keypoints.float(), target.float().to(out.keypoints.device), reduction="none"
                 ).sum((1, 2)).mean()
         # What is minimised; ``total`` (logged, validated, selected on) stays the imperative loss.
-        terms.objective = terms.total + self.config.optimum_weight * getattr(terms, "optimum", 0.0)
+        terms.objective = (terms.total + self.config.optimum_weight * getattr(terms, "optimum", 0.0)
+                           + self.loss_config.alpha * self.config.hard_weight * getattr(terms, "hard", 0.0))
         return terms
 
     def _terms_vector(self, terms, n: int) -> torch.Tensor:

@@ -37,12 +37,9 @@ import torch
 from torch import nn
 
 from dearllava.errors import CheckpointError, ConfigError
+from dearllava.models.vlm.tiny import TINY_BACKBONES, tiny_backbone_asset_dir
 
 log = logging.getLogger(__name__)
-
-TINY = "tiny"
-#: The tiny backbone with its vision tower pretrained on simulator labels (``dearllava model pretrain-tiny``).
-TINY_SIM = "tiny-sim"
 
 #: Short names accepted wherever a backbone is named (CLI ``--backbone``, checkpoint configs).
 BACKBONE_ALIASES: dict[str, str] = {
@@ -76,24 +73,19 @@ def resolve_dtype(dtype: str | torch.dtype) -> torch.dtype:
 
 def resolve_backbone(name_or_path: str) -> str:
     """Backbone name -> what ``from_pretrained`` gets: the tiny asset folder, an alias target, or as is."""
-    if name_or_path in (TINY, TINY_SIM):
-        from dearllava.models.vlm.tiny import tiny_asset_dir, tiny_sim_asset_dir
-
-        path = tiny_asset_dir() if name_or_path == TINY else tiny_sim_asset_dir()
+    if name_or_path in TINY_BACKBONES:
+        path = tiny_backbone_asset_dir(name_or_path)
         if not (path / "config.json").is_file():
-            how = "build-tiny" if name_or_path == TINY else "pretrain-tiny"
-            raise CheckpointError(
-                f"the {name_or_path} backbone is missing at {path}; regenerate it with "
-                f"`dearllava model {how} --out {path}`"
-            )
+            how = TINY_BACKBONES[name_or_path][1].format(path=path)
+            raise CheckpointError(f"the {name_or_path} backbone is missing at {path}; regenerate it with `{how}`")
         return str(path)
     return BACKBONE_ALIASES.get(name_or_path, name_or_path)
 
 
 def is_tiny_backbone(name_or_path: str) -> bool:
-    """True for the built-in tiny backbones (``tiny``, ``tiny-sim``) and folders built from them
+    """True for the built-in tiny backbones (``TINY_BACKBONES``) and folders built from them
     (they carry ``tiny_build.json``): the tiny-scale training defaults apply to these."""
-    if name_or_path in (TINY, TINY_SIM):
+    if name_or_path in TINY_BACKBONES:
         return True
     return (Path(str(name_or_path)) / "tiny_build.json").is_file()
 

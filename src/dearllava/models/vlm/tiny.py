@@ -34,6 +34,8 @@ from pathlib import Path
 
 import torch
 
+from dearllava.errors import ConfigError
+
 #: Special tokens of the tiny tokenizer. ``<goal>`` is *not* among them: the planner adds it at
 #: load time (:func:`dearllava.models.vlm.prompt.ensure_goal_token`) exactly as for the 7B model.
 PAD_TOKEN, BOS_TOKEN, EOS_TOKEN, UNK_TOKEN, IMAGE_TOKEN = "<pad>", "<s>", "</s>", "<unk>", "<image>"
@@ -256,12 +258,44 @@ def build_tiny_backbone(out_dir: str | Path, cfg: TinyBackboneConfig | None = No
     return out
 
 
+TINY = "tiny"
+#: The tiny backbone with its vision tower pretrained on simulator labels (``dearllava model pretrain-tiny``).
+TINY_SIM = "tiny-sim"
+#: ``tiny-sim`` whose vision tower was also taught depth (floor/obstacle and depth-bin labels from the
+#: camera geometry; ``dearllava model pretrain-tiny --backbone tiny-sim --depth-data DIR...``): the
+#: backbone of the shipped planning and grounding adapters.
+TINY_SIM_DEPTH = "tiny-sim-depth"
+
+#: Built-in tiny backbones -> (package asset folder under ``dearllava/assets``, command that rebuilds it).
+TINY_BACKBONES: dict[str, tuple[str, str]] = {
+    TINY: ("tiny-llava-next", "dearllava model build-tiny --out {path}"),
+    TINY_SIM: ("tiny-sim-llava-next", "dearllava model pretrain-tiny --out {path}"),
+    TINY_SIM_DEPTH: (
+        "tiny-sim-depth-llava-next",
+        "dearllava model pretrain-tiny --backbone tiny-sim --depth-data DIR... --out {path}",
+    ),
+}
+
+
+def tiny_backbone_asset_dir(name: str) -> Path:
+    """Package-data folder of a built-in tiny backbone (``tiny``, ``tiny-sim``, ``tiny-sim-depth``)."""
+    if name not in TINY_BACKBONES:
+        raise ConfigError(f"no built-in tiny backbone named {name!r}; known: {sorted(TINY_BACKBONES)}")
+    return Path(str(resources.files("dearllava") / "assets" / TINY_BACKBONES[name][0]))
+
+
 def tiny_asset_dir() -> Path:
     """Folder of the shipped tiny backbone (package data ``dearllava/assets/tiny-llava-next``)."""
-    return Path(str(resources.files("dearllava") / "assets" / "tiny-llava-next"))
+    return tiny_backbone_asset_dir("tiny")
 
 
 def tiny_sim_asset_dir() -> Path:
     """Folder of the shipped ``tiny-sim`` backbone: the tiny backbone with its vision tower pretrained
     on simulator labels (package data ``dearllava/assets/tiny-sim-llava-next``)."""
-    return Path(str(resources.files("dearllava") / "assets" / "tiny-sim-llava-next"))
+    return tiny_backbone_asset_dir("tiny-sim")
+
+
+def tiny_sim_depth_asset_dir() -> Path:
+    """Folder of the shipped ``tiny-sim-depth`` backbone: ``tiny-sim`` with its vision tower also taught
+    depth (package data ``dearllava/assets/tiny-sim-depth-llava-next``)."""
+    return tiny_backbone_asset_dir("tiny-sim-depth")
