@@ -85,6 +85,12 @@ train_planning_depth_hard() {  # session 5: distillation + worst-plan weighting 
   EPOCHS=8 train_planning_sim planning-depth-hard 1 "$TINY_SIM_DEPTH" --lr-schedule cosine --min-lr 1e-5 \
       --hard-fraction 0.25 --hard-weight 1
 }
+train_planning_depth_distill_16() {  # session 5: the distilled run continued to 16 epochs (a second cosine
+  # from half the base rate: the schedule spans the 16 epochs, the first 8 of them already done)
+  local src="$RUNS/train/planning-depth-distill" dst="$RUNS/train/planning-depth-distill-16"
+  [ -d "$dst" ] || { mkdir -p "$dst" && cp -r "$src/last" "$src/best" "$src/metrics.csv" "$src/optimum_targets.npz" "$dst/"; }
+  EPOCHS=16 train_planning_sim planning-depth-distill-16 1 "$TINY_SIM_DEPTH" --lr-schedule cosine --min-lr 1e-5
+}
 train_iplanner_recipe() {  # PlannerNet on the same data, goals and label-free loss (4 x 350 steps: ~45 min here)
   local out="$RUNS/train/iplanner-recipe" resume=()
   [ -d "$out/last" ] && resume=(--resume)
@@ -114,6 +120,16 @@ grounding_depth() {  # session 4: the grounding adapter on tiny-sim-depth, sampl
       --out "$data" --views 250 --size 320 180 --seed 11 --paraphrase-split
   [ -d "$RUNS/train/grounding-depthtower/best" ] || "$DL" train --planner grounding --backbone "$TINY_SIM_DEPTH" \
       --data "$data/train" --val-data "$data/val" --out "$RUNS/train/grounding-depthtower" --epochs 40 --batch-size 8 \
+      --lr 1e-3 --patience 4 --max-minutes 45 --seed 0 --cpu
+}
+
+grounding_lm256() {  # session 5: is the language model the cap? The same grounding run on a tiny backbone whose
+  # language model is 2 x 256 wide (tiny-sim-depth's vision tower copied in, projector random)
+  local bb="$RUNS/backbones/tiny-sim-depth-lm256" data="$RUNS/grounding_data2"
+  [ -f "$bb/config.json" ] || "$DL" model build-tiny --out "$bb" --text-hidden 256 --text-heads 8 --text-intermediate 1024 \
+      --vision-from "$TINY_SIM_DEPTH"
+  [ -d "$RUNS/train/grounding-lm256/best" ] || "$DL" train --planner grounding --backbone "$bb" \
+      --data "$data/train" --val-data "$data/val" --out "$RUNS/train/grounding-lm256" --epochs 40 --batch-size 8 \
       --lr 1e-3 --patience 4 --max-minutes 45 --seed 0 --cpu
 }
 

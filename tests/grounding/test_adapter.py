@@ -11,8 +11,9 @@ from dearllava.models.grounding.adapter import (
 from dearllava.models.grounding.checkpoint import load_grounding_checkpoint, save_grounding_checkpoint
 from dearllava.models.grounding.inference import Grounder
 from dearllava.models.grounding.prompt import IGNORE_INDEX, encode_training_batch
-from dearllava.models.grounding.train import GroundingTrainConfig, evaluate_loss, train_grounding
+from dearllava.models.grounding.train import evaluate_loss
 from dearllava.models.vlm.backbone import LoraSpec
+from dearllava.train.grounding import GroundingTrainConfig, train_grounding
 
 
 def _image(seed=0, box=(20, 10, 60, 40)):

@@ -61,7 +61,7 @@ def test_pointer_loss_trains_the_grounding_lora(tiny_backbone):
 
 
 def test_training_with_the_pointer_records_its_loss_and_keeps_no_probe(tiny_backbone):
-    from dearllava.models.grounding.train import GroundingTrainConfig, train_grounding
+    from dearllava.train.grounding import GroundingTrainConfig, train_grounding
 
     torch.manual_seed(0)  # LoRA and probe initialisation: the same run whatever ran before in this process
     bb = tiny_backbone
@@ -76,8 +76,7 @@ def test_training_with_the_pointer_records_its_loss_and_keeps_no_probe(tiny_back
 
 def test_training_continues_from_a_checkpoint(tmp_path, tiny_backbone_dir):
     from dearllava.data.grounding import GroundingSample, GroundingSampleWriter
-    from dearllava.models.grounding.pipeline import train_from_folders
-    from dearllava.models.grounding.train import GroundingTrainConfig
+    from dearllava.train.grounding import GroundingTrainConfig, train_from_folders
 
     w = GroundingSampleWriter(tmp_path / "data")
     for i, (q, b) in enumerate([("red box", [0.1, 0.2, 0.4, 0.8]), ("person", [0.5, 0.1, 0.9, 0.9]),

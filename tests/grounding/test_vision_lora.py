@@ -15,7 +15,7 @@ from dearllava.models.grounding.adapter import (
     vision_lora_regex,
 )
 from dearllava.models.grounding.inference import Grounder
-from dearllava.models.grounding.train import GroundingTrainConfig, train_grounding
+from dearllava.train.grounding import GroundingTrainConfig, train_grounding
 
 
 def _image(seed=0, box=(20, 10, 60, 40)):

@@ -74,10 +74,11 @@ def test_agent_drives_the_simulated_hunter_to_the_goal_through_zenoh(tmp_path):
                             text=True)
     out = ""
     try:
-        # the agent's node announces its subscriptions: wait for the query subscription's token
+        # the agent's node announces its subscriptions: wait for the query subscription's token (it comes
+        # once the backbone and both adapters are loaded: seconds alone, over 40 s on a loaded 2-core machine)
         query_key = rz.mangle(cfg.topics.query.name)
         tokens = wait_for_tokens(session, "@ros2_lv/42/**",
-                                 lambda ts: any(f"/MS/%/%/dearllava_agent/{query_key}/" in t for t in ts), 40.0)
+                                 lambda ts: any(f"/MS/%/%/dearllava_agent/{query_key}/" in t for t in ts), 120.0)
         agent_tokens = [t for t in tokens if "/dearllava_agent" in t]
         assert any(f"/MS/%/%/dearllava_agent/{query_key}/" in t for t in agent_tokens), (tokens, proc.poll())
         node_tok = [rz.parse_token(t) for t in agent_tokens if "/NN/" in t]

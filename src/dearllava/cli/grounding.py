@@ -4,9 +4,13 @@
   render grounding samples (images + JSONL) from built-in worlds into ``DIR/train`` (and ``DIR/val``).
 * ``dearllava train --planner grounding --data DIR/train --val-data DIR/val --out RUN``: train the
   ``grounding`` LoRA into ``RUN/last`` (every epoch) and ``RUN/best``; prints and writes held-out
-  accuracy at IoU >= 0.5 and "not found" precision/recall (``RUN/best/metrics.json``). Shared
-  options used: ``--epochs --batch-size --lr --weight-decay --patience --max-steps --seed`` and the
-  VLM group's ``--backbone --lora-r --lora-alpha --lora-dropout --lora-targets``. The tiny-scale
+  accuracy at IoU >= 0.5 and "not found" precision/recall (``RUN/best/metrics.json``). It runs on
+  the shared trainer (:mod:`dearllava.train.grounding`), so the shared options mean what they mean
+  for the planners (``--resume --grad-accum --mixed-precision --num-workers --max-val-steps
+  --max-steps --lr-schedule --min-lr --seed --cpu --no-progress``), except ``--patience``: the
+  early-stop patience here (``--lr-patience`` is the plateau's); plus the VLM group's ``--backbone
+  --lora-r --lora-alpha --lora-dropout --lora-targets``. Any other ``train`` option is refused with
+  a :class:`~dearllava.errors.ConfigError` (:data:`NOT_FOR_GROUNDING`). The tiny-scale
   options (vision LoRA, position code, soft coordinate targets, pointer probe) default on for the
   tiny backbones (``tiny``, ``tiny-sim``) and off otherwise; see docs/grounding.md (recommended on
   ``tiny-sim``: ``--batch-size 8 --lr 1e-3``).
@@ -76,11 +80,72 @@ def grounding_options(args: argparse.Namespace) -> dict:
     return {k: (getattr(args, k, None) if getattr(args, k, None) is not None else v) for k, v in defaults.items()}
 
 
+#: ``dearllava train`` options that ``--planner grounding`` honours (argparse dests).
+GROUNDING_TRAIN_OPTIONS = frozenset({
+    "planner", "data", "out", "epochs", "batch_size", "lr", "weight_decay", "lr_schedule", "patience", "min_lr",
+    "max_steps", "max_val_steps", "grad_accum", "num_workers", "mixed_precision", "seed", "cpu", "resume",
+    "no_progress", "backbone", "lora_r", "lora_alpha", "lora_dropout", "lora_targets",
+    "val_data", "no_train_projector", "no_train_output_head", "vision_lora", "position_code", "coord_sigma",
+    "vision_lr_scale", "curriculum_epochs", "lr_patience", "pointer_weight", "max_minutes", "init_from", "eval_limit",
+})
+
+#: ``dearllava train`` options that ``--planner grounding`` cannot honour, with their neutral (default)
+#: values: any other value is a ConfigError (the loss weights, iPlanner data and goal options, the
+#: planners' heads and closed-loop selection, the VLM planner's backbone loading options).
+NOT_FOR_GROUNDING: dict[str, object] = {
+    "modality": None, "image_size": None, "max_episode": None, "goal_step": None, "max_depth": None,
+    "val_fraction": None, "goal_source": None, "freespace_fraction": None, "goal_min_distance": None,
+    "goal_max_distance": None, "loss_alpha": None, "loss_beta": None, "loss_gamma": None, "fear_weight": None,
+    "optimum_weight": 0.0, "hard_fraction": 0.0, "hard_weight": 1.0, "select_suite": None, "select_every": 1,
+    "select_episodes": None, "select_image_scale": None, "goal_channels": None, "num_keypoints": None,
+    "pooling": None, "goal_encoding": None, "grid": None, "prompt": None, "head_keypoints": None,
+    "head_goal_skip": None, "pool_queries": None, "dtype": None, "quantization": None,
+    "gradient_checkpointing": None,
+}
+
+
+def check_grounding_train_options(args: argparse.Namespace) -> None:
+    """Raise :class:`ConfigError` (one line) for a ``train`` option ``--planner grounding`` cannot honour."""
+    from dearllava.errors import ConfigError
+
+    given = [k for k, neutral in NOT_FOR_GROUNDING.items() if getattr(args, k, neutral) != neutral]
+    if given:
+        flags = ", ".join("--" + k.replace("_", "-") for k in given)
+        raise ConfigError(f"{flags}: not used by --planner grounding (it trains on grounding sample folders "
+                          "with the answer-token loss); leave {} out".format("it" if len(given) == 1 else "them"))
+
+
+def grounding_train_config(args: argparse.Namespace):
+    """The :class:`~dearllava.train.grounding.GroundingTrainConfig` and the further trainer options of
+    ``dearllava train --planner grounding`` ``args``."""
+    from dearllava.errors import ConfigError
+    from dearllava.train.grounding import GroundingTrainConfig
+
+    opts = grounding_options(args)
+    lr_patience = opts["lr_patience"]
+    if args.lr_schedule != "plateau":  # cosine / constant: no plateau patience (not even the tiny default)
+        if getattr(args, "lr_patience", None) is not None:
+            raise ConfigError(f"--lr-patience applies to --lr-schedule plateau, not {args.lr_schedule}")
+        lr_patience = None
+    train = GroundingTrainConfig(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
+                                 weight_decay=args.weight_decay, patience=args.patience, seed=args.seed,
+                                 coord_sigma=opts["coord_sigma"], vision_lr_scale=opts["vision_lr_scale"],
+                                 curriculum_epochs=opts["curriculum_epochs"], lr_patience=lr_patience,
+                                 min_lr=args.min_lr, pointer_weight=opts["pointer_weight"],
+                                 lr_schedule=None if args.lr_schedule == "plateau" else args.lr_schedule,
+                                 max_seconds=None if args.max_minutes is None else 60.0 * args.max_minutes)
+    trainer = {"max_steps_per_epoch": args.max_steps, "max_val_steps": args.max_val_steps,
+               "grad_accum_steps": args.grad_accum, "num_workers": args.num_workers,
+               "mixed_precision": args.mixed_precision, "cpu": bool(args.cpu), "resume": bool(args.resume),
+               "progress": not args.no_progress}
+    return train, trainer
+
+
 def run_train(args: argparse.Namespace) -> int:
     from dearllava.models.grounding.adapter import GroundingAdapterConfig
-    from dearllava.models.grounding.pipeline import train_from_folders
-    from dearllava.models.grounding.train import GroundingTrainConfig
+    from dearllava.train.grounding import train_from_folders
 
+    check_grounding_train_options(args)
     opts = grounding_options(args)
     a = {}
     for key, field in (("lora_r", "r"), ("lora_alpha", "alpha"), ("lora_dropout", "dropout")):
@@ -92,20 +157,16 @@ def run_train(args: argparse.Namespace) -> int:
                                      train_output_head=not args.no_train_output_head,
                                      vision_lora=opts["vision_lora"], train_vision_positions=opts["vision_lora"],
                                      position_code=opts["position_code"], **a)
-    train = GroundingTrainConfig(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
-                                 weight_decay=args.weight_decay, patience=args.patience,
-                                 max_steps=args.max_steps, seed=args.seed, coord_sigma=opts["coord_sigma"],
-                                 vision_lr_scale=opts["vision_lr_scale"], curriculum_epochs=opts["curriculum_epochs"],
-                                 lr_patience=opts["lr_patience"], min_lr=args.min_lr,
-                                 pointer_weight=opts["pointer_weight"],
-                                 max_seconds=None if args.max_minutes is None else 60.0 * args.max_minutes)
-    device = "cuda" if not getattr(args, "cpu", False) and _cuda() else "cpu"
-    print(f"grounding adapter: {adapter}\ntraining: {train}")
+    train, trainer = grounding_train_config(args)
+    print(f"grounding adapter: {adapter}\ntraining: {train}\ntrainer: {trainer}")
     result = train_from_folders(args.data, args.val_data, args.out, getattr(args, "backbone", None) or "tiny",
-                                adapter, train, args.eval_limit, device, init_from=args.init_from)
+                                adapter, train, args.eval_limit, device="cpu" if args.cpu else "auto",
+                                init_from=args.init_from, trainer_options=trainer)
     h = result["history"]
-    print(f"grounding: {result['train_samples']} training samples, {h['steps']} steps in "
-          f"{result['train_seconds']:.0f} s; answer-token loss {h['train_loss'][0]:.3f} -> {h['train_loss'][-1]:.3f}")
+    losses = (f"; answer-token loss {h['train_loss'][0]:.3f} -> {h['train_loss'][-1]:.3f}"
+              if h["train_loss"] else "")
+    print(f"grounding: {result['train_samples']} training samples, {h['steps']} optimizer steps, "
+          f"{result['epochs']} epochs ({result['stop_reason']}) in {result['train_seconds']:.0f} s{losses}")
     if result["heldout"]:
         from dearllava.models.grounding.metrics import GroundingMetrics
 

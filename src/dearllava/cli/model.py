@@ -1,7 +1,7 @@
 """``dearllava model``: the VLM backbone's parameter counts and token counts; rebuild the tiny backbone.
 
 dearllava model info --backbone llava-v1.6-vicuna-7b|tiny [--json] [--height 360 --width 640]
-dearllava model build-tiny --out DIR [--seed 0]
+dearllava model build-tiny --out DIR [--seed 0] [--text-hidden 128 --text-layers 2 ...] [--vision-from tiny-sim-depth]
 dearllava model pretrain-tiny --out DIR [--worlds office:1 ...] [--views 200] [--minutes 6]
 """
 
@@ -41,6 +41,14 @@ def register(subparsers) -> None:
     build = sub.add_parser("build-tiny", help="regenerate the tiny random-init LLaVA-NeXT backbone")
     build.add_argument("--out", required=True, help="output folder")
     add_option(build, TinyBackboneConfig, "seed", "--seed", "torch seed of the random initialisation")
+    add_option(build, TinyBackboneConfig, "text_hidden", "--text-hidden", "language model width")
+    add_option(build, TinyBackboneConfig, "text_layers", "--text-layers", "language model decoder layers")
+    add_option(build, TinyBackboneConfig, "text_heads", "--text-heads", "language model attention heads")
+    add_option(build, TinyBackboneConfig, "text_intermediate", "--text-intermediate", "language model MLP width")
+    build.add_argument("--vision-from", default=None, metavar="BACKBONE",
+                       help="copy the (pretrained) vision tower of this tiny backbone (name or folder, same "
+                            "vision sizes), e.g. tiny-sim-depth; the projector stays random (its output width "
+                            "is the language model's)")
     build.set_defaults(func=run_build_tiny)
 
     pre = sub.add_parser(
@@ -113,9 +121,18 @@ def run_info(args: argparse.Namespace) -> int:
 def run_build_tiny(args: argparse.Namespace) -> int:
     from dearllava.models.vlm.tiny import TinyBackboneConfig, build_tiny_backbone
 
-    out = build_tiny_backbone(args.out, TinyBackboneConfig(seed=args.seed))
+    cfg = TinyBackboneConfig(seed=args.seed, text_hidden=args.text_hidden, text_layers=args.text_layers,
+                             text_heads=args.text_heads, text_intermediate=args.text_intermediate)
+    out = build_tiny_backbone(args.out, cfg)
+    if args.vision_from:
+        from dearllava.models.vlm.backbone import resolve_backbone
+        from dearllava.models.vlm.tiny import transplant_vision_tower
+
+        n = transplant_vision_tower(resolve_backbone(args.vision_from), out)
+        print(f"vision tower ({n} tensors) copied from {args.vision_from}")
     size = sum(p.stat().st_size for p in out.iterdir() if p.is_file())
-    print(f"tiny backbone (seed {args.seed}) written to {out} ({size / 1e6:.1f} MB)")
+    print(f"tiny backbone (seed {args.seed}, language model {cfg.text_layers} x {cfg.text_hidden}) written to "
+          f"{out} ({size / 1e6:.1f} MB)")
     return 0
 
 

@@ -28,22 +28,27 @@ PLANNER_ARGUMENTS = {
     "iplanner": _add_iplanner_arguments,
     # The VLM planner adds its options (backbone, LoRA rank, ...) here; keep that module light to import.
     "vlm": "dearllava.models.vlm.cli:add_train_arguments",
-    # The grounding adapter is trained on grounding sample folders (not iPlanner env folders) by
-    # its own supervised loop; see dearllava.cli.grounding.
+    # The grounding adapter is trained on grounding sample folders (not iPlanner env folders) by the
+    # same trainer with its own task (dearllava.train.grounding); see dearllava.cli.grounding.
     "grounding": "dearllava.cli.grounding:add_train_arguments",
 }
 
 DEFAULT_MODALITY = {"iplanner": "depth", "vlm": "depth"}
+
+DATA_OPTIONS = ("max_episode", "goal_step", "max_depth", "val_fraction")
+"""iPlanner data options whose flags default to None, so that ``--planner grounding``, which does not
+use them, can tell that one was given; the planners get ``DatasetConfig``'s defaults for them."""
 
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
         "train",
         help="train a planner on iPlanner-format folders",
-        description="Train a planner with the imperative loss. Runs on CPU, one GPU, or many via accelerate launch.",
+        description="Train a planner with the imperative loss (--planner grounding: the VLM's grounding adapter with "
+                    "the answer-token loss). Runs on CPU, one GPU, or many via accelerate launch.",
     )
     p.add_argument("--planner", default="iplanner", help="planner to train: iplanner (PlannerNet), vlm, or grounding (the VLM's grounding adapter)")
-    p.add_argument("--data", nargs="+", type=Path, required=True, help="iPlanner env folders (each with its cost map)")
+    p.add_argument("--data", nargs="+", type=Path, required=True, help="iPlanner env folders (each with its cost map); grounding sample folders for --planner grounding")
     p.add_argument("--out", type=Path, required=True, help="output folder (last/, best/, metrics.csv, tb/)")
     from dearllava.cli.options import add_option
     from dearllava.train.config import LR_SCHEDULES, MIXED_PRECISION, TrainConfig
@@ -55,7 +60,7 @@ def register(subparsers) -> None:
     add_option(g, TrainConfig, "lr", "--lr", "AdamW learning rate")
     add_option(g, TrainConfig, "weight_decay", "--weight-decay", "AdamW weight decay")
     add_option(g, TrainConfig, "lr_schedule", "--lr-schedule", "plateau: ReduceLROnPlateau on the val loss "
-               "(iPlanner's); cosine: per step down to --min-lr over --epochs", choices=LR_SCHEDULES)
+               "(iPlanner's); cosine: per step down to --min-lr over --epochs; constant", choices=LR_SCHEDULES)
     add_option(g, TrainConfig, "patience", "--patience", "ReduceLROnPlateau / early-stop patience in epochs")
     add_option(g, TrainConfig, "min_lr", "--min-lr", "learning-rate floor")
     add_option(g, TrainConfig, "max_steps_per_epoch", "--max-steps", "cut each epoch after this many steps")
@@ -84,10 +89,10 @@ def register(subparsers) -> None:
     d = p.add_argument_group("data")
     d.add_argument("--image-size", nargs=2, type=int, metavar=("H", "W"), default=None,
                    help="resize images to H W (default: the stored size)")
-    d.add_argument("--max-episode", type=int, default=25, help="furthest goal in frames (25)")
-    d.add_argument("--goal-step", type=int, default=5, help="frames between goals (5)")
-    d.add_argument("--max-depth", type=float, default=10.0, help="depth beyond this (m) becomes 0 (10)")
-    d.add_argument("--val-fraction", type=float, default=0.1, help="validation share of images (0.1)")
+    d.add_argument("--max-episode", type=int, default=None, help="furthest goal in frames (25)")
+    d.add_argument("--goal-step", type=int, default=None, help="frames between goals (5)")
+    d.add_argument("--max-depth", type=float, default=None, help="depth beyond this (m) becomes 0 (10)")
+    d.add_argument("--val-fraction", type=float, default=None, help="validation share of images (0.1)")
     d.add_argument("--modality", choices=("depth", "rgb", "both"), default=None,
                    help="images the dataset loads and the planner sees: depth (default), rgb (vlm only: the "
                         "RGB ablation; iplanner refuses it) or both (loads RGB too; both planners still plan "
@@ -239,7 +244,12 @@ def run(args: argparse.Namespace) -> int:
         return run_train(args)
     from accelerate.utils import set_seed
 
+    from dearllava.cli.options import source_default
     from dearllava.data.dataset import DatasetConfig, PlannerDataset
+
+    for key in DATA_OPTIONS:
+        if getattr(args, key, None) is None:
+            setattr(args, key, source_default(DatasetConfig, key))
     from dearllava.train.config import TrainConfig
     from dearllava.train.factory import build_planner_model, check_planner_modality
     from dearllava.train.trainer import Trainer

@@ -7,7 +7,7 @@ from dataclasses import asdict, dataclass
 from dearllava.errors import ConfigError
 
 MIXED_PRECISION = ("no", "fp16", "bf16")
-LR_SCHEDULES = ("plateau", "cosine")
+LR_SCHEDULES = ("plateau", "cosine", "constant")
 
 
 @dataclass
@@ -21,7 +21,8 @@ class TrainConfig:
         weight_decay: AdamW weight decay (1e-3).
         lr_schedule: ``"plateau"`` (iPlanner's: ReduceLROnPlateau on the validation loss) or
             ``"cosine"`` (per optimizer step from ``lr`` down to ``min_lr`` over all ``epochs``,
-            torch's ``CosineAnnealingLR``; no plateau early stop, ``early_stop_patience`` still applies).
+            torch's ``CosineAnnealingLR``; no plateau early stop, ``early_stop_patience`` still applies)
+            or ``"constant"`` (``lr`` throughout; only ``early_stop_patience`` stops early).
         lr_factor: ReduceLROnPlateau factor (0.1).
         min_lr: ReduceLROnPlateau / cosine floor (1e-6).
         patience: epochs without validation improvement before the learning rate drops (4). Early
@@ -32,6 +33,10 @@ class TrainConfig:
         num_workers: DataLoader worker processes (2).
         max_steps_per_epoch: cut each training epoch after this many steps (None: full epoch).
         max_val_steps: cut validation after this many batches (None: full validation split).
+        max_steps: stop training after this many optimizer steps in total, resumes included (None:
+            no limit); the epoch in progress ends there and is validated and saved.
+        max_seconds: wall-clock box of one ``fit`` call, in seconds (None: no limit); the epoch in
+            progress ends at the first step past it and is validated and saved, then training stops.
         grad_accum_steps: gradient accumulation steps (1).
         grad_clip: max gradient norm, or None for no clipping (iPlanner does not clip).
         mixed_precision: ``"no"``, ``"fp16"`` or ``"bf16"`` (accelerate's autocast around the model).
@@ -65,6 +70,8 @@ class TrainConfig:
     num_workers: int = 2
     max_steps_per_epoch: int | None = None
     max_val_steps: int | None = None
+    max_steps: int | None = None
+    max_seconds: float | None = None
     grad_accum_steps: int = 1
     grad_clip: float | None = None
     mixed_precision: str = "no"
@@ -91,7 +98,9 @@ class TrainConfig:
             raise ConfigError(f"lr_schedule must be one of {LR_SCHEDULES}, got {self.lr_schedule!r}")
         if self.mixed_precision not in MIXED_PRECISION:
             raise ConfigError(f"mixed_precision must be one of {MIXED_PRECISION}, got {self.mixed_precision!r}")
-        for name in ("max_steps_per_epoch", "max_val_steps", "early_stop_patience"):
+        if self.max_seconds is not None and not self.max_seconds >= 0:
+            raise ConfigError(f"max_seconds must be >= 0 or None, got {self.max_seconds}")
+        for name in ("max_steps_per_epoch", "max_val_steps", "max_steps", "early_stop_patience"):
             v = getattr(self, name)
             if v is not None and v < 1:
                 raise ConfigError(f"{name} must be >= 1 or None, got {v}")

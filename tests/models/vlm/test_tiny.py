@@ -66,3 +66,30 @@ def test_build_tiny_reproduces_shipped_weights(tmp_path):
     assert all(torch.equal(new[k], shipped[k]) for k in new)
     size = sum(p.stat().st_size for p in tiny_asset_dir().iterdir())
     assert size < 5e6  # package data stays a few MB
+
+
+def test_a_wider_language_model_takes_a_pretrained_vision_tower(tmp_path, capsys):
+    """``model build-tiny --text-hidden 64 --vision-from DIR``: the tower is the source's, tensor for
+    tensor; the language model has the asked width; a tower of other sizes is refused."""
+    import json
+
+    import pytest
+
+    from dearllava.cli.main import main
+    from dearllava.errors import ConfigError
+    from dearllava.models.vlm.tiny import TinyBackboneConfig, transplant_vision_tower
+
+    src = build_tiny_backbone(tmp_path / "src", TinyBackboneConfig(seed=3))
+    (src / "vision_pretrain.json").write_text(json.dumps({"base": "tiny", "result": {"final": {}}}))
+    assert main(["model", "build-tiny", "--out", str(tmp_path / "wide"), "--text-hidden", "64", "--text-heads", "2",
+                 "--text-intermediate", "128", "--vision-from", str(src)]) == 0
+    assert "vision tower (" in capsys.readouterr().out
+    a, b = load_file(str(src / "model.safetensors")), load_file(str(tmp_path / "wide" / "model.safetensors"))
+    tower = [k for k in b if "vision_tower" in k]
+    assert tower and all(torch.equal(a[k], b[k]) for k in tower)
+    assert b["language_model.model.embed_tokens.weight"].shape[1] == 64
+    assert json.loads((tmp_path / "wide" / "tiny_build.json").read_text())["text_hidden"] == 64
+    assert json.loads((tmp_path / "wide" / "vision_pretrain.json").read_text())["transplanted_from"] == str(src)
+    other = build_tiny_backbone(tmp_path / "other", TinyBackboneConfig(vision_hidden=32, vision_intermediate=64))
+    with pytest.raises(ConfigError, match="vision towers differ"):
+        transplant_vision_tower(src, other)

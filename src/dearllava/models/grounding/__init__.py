@@ -7,7 +7,8 @@
   (it renders with the simulator, which models never import).
 * :mod:`.prompt`: prompt = the user's query in the LLaVA conversation format; labels on the answer only.
 * :mod:`.adapter`: :class:`GroundingAdapterConfig`, :func:`add_grounding_adapter` (peft LoRA next to ``planning``).
-* :mod:`.train`: :func:`train_grounding` (answer-token cross-entropy).
+* :mod:`.train`: the answer-token loss and the adapter's parameter groups (the loop is the shared trainer's:
+  :mod:`dearllava.train.grounding`).
 * :mod:`.inference`: :class:`Grounder` (greedy ``generate`` + parse).
 * :mod:`.metrics`: accuracy at IoU >= 0.5, "not found" precision / recall.
 * :mod:`.checkpoint`: save / load the adapter with a ``config.json``.
@@ -23,7 +24,12 @@ from dearllava.models.grounding.answer import (
     iou,
     parse_answer,
 )
-from dearllava.models.grounding.projection import PROJECTION_RULES, ProjectedGoal, ProjectionConfig, project_box
+from dearllava.models.grounding.projection import (
+    PROJECTION_RULES,
+    ProjectedGoal,
+    ProjectionConfig,
+    project_box,
+)
 
 __all__ = [
     "NOT_FOUND",

@@ -2,7 +2,8 @@
 
 Written by ``GroundingAdapter.save_pretrained`` (= :func:`save_grounding_checkpoint`), read by
 ``GroundingAdapter.from_pretrained`` (:mod:`.adapter`; = :func:`load_grounding_checkpoint` on a given
-backbone). Layout of ``<dir>``::
+backbone); :func:`load_grounding_weights` loads a folder into an adapter the backbone already has
+(the trainer's ``--resume``). Layout of ``<dir>``::
 
     config.json                {"planner": "grounding", "format_version": 1, "backbone": "tiny",
                                 "adapter": {...}, ...}
@@ -129,4 +130,44 @@ def load_grounding_checkpoint(backbone, ckpt_dir, adapter: str = GROUNDING_ADAPT
                                                     what="grounding position code"))
         except RuntimeError as exc:
             raise CheckpointError(f"{path}: does not fit the position code ({exc})") from None
+    return cfg
+
+
+def load_grounding_weights(backbone, ckpt_dir, adapter: str = GROUNDING_ADAPTER) -> dict:
+    """Load the checkpoint's weights into ``adapter``, which ``backbone`` already has (same
+    configuration), in place: the parameter objects stay the same (an optimizer built on them keeps
+    working). Used to resume training. Returns the checkpoint's config.json.
+
+    Raises :class:`CheckpointError` for a missing/corrupt folder, another backbone, or weights that
+    do not fit the adapter (e.g. trained with other adapter options).
+    """
+    from peft.utils import set_peft_model_state_dict
+
+    from dearllava.safeio import load_safetensors
+
+    ckpt_dir = resolve_grounding_dir(ckpt_dir)
+    cfg = check_grounding_files(ckpt_dir)
+    want = cfg.get("backbone")
+    if want is not None and want != backbone.name:
+        raise CheckpointError(f"{ckpt_dir}: grounding adapter trained on backbone {want!r}, not {backbone.name!r}")
+    if adapter not in backbone.adapters:
+        raise CheckpointError(f"no adapter {adapter!r} on this backbone to load {ckpt_dir} into")
+    state = load_safetensors(ckpt_dir / "adapter_model.safetensors", what="grounding adapter")
+    result = set_peft_model_state_dict(backbone.peft, state, adapter_name=adapter)
+    missing = [k for k in result.missing_keys if f".{adapter}." in k and "grounding_position" not in k]
+    if result.unexpected_keys or missing:
+        raise CheckpointError(f"{ckpt_dir}: weights do not fit adapter {adapter!r} "
+                              f"(missing {missing[:3]}, unexpected {list(result.unexpected_keys)[:3]})")
+    from dearllava.models.grounding.position import POSITION_FILE, position_code
+
+    code = position_code(backbone, adapter)
+    if (code is None) != ("position_code" not in cfg):
+        raise CheckpointError(f"{ckpt_dir}: position code {'missing' if code is not None else 'unexpected'} "
+                              "for this adapter")
+    if code is not None:
+        try:
+            code.load_state_dict(load_safetensors(ckpt_dir / POSITION_FILE, device=str(next(code.parameters()).device),
+                                                  what="grounding position code"))
+        except RuntimeError as exc:
+            raise CheckpointError(f"{ckpt_dir / POSITION_FILE}: does not fit the position code ({exc})") from None
     return cfg

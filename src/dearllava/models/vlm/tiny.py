@@ -277,6 +277,39 @@ TINY_BACKBONES: dict[str, tuple[str, str]] = {
 }
 
 
+def transplant_vision_tower(source_dir: str | Path, target_dir: str | Path) -> int:
+    """Copy the vision tower weights of the tiny backbone in ``source_dir`` into the one in
+    ``target_dir`` (same vision sizes; the language model, projector and ``image_newline`` of the
+    target stay as built). The source's ``vision_pretrain.json`` record, if any, is copied too, with
+    ``"transplanted_from"`` added. Returns the number of tensors copied.
+
+    Raises :class:`ConfigError` when the vision configurations differ.
+    """
+    from safetensors.torch import load_file, save_file
+
+    src, dst = Path(source_dir), Path(target_dir)
+    src_cfg = json.loads((src / "config.json").read_text(encoding="utf-8"))["vision_config"]
+    dst_cfg = json.loads((dst / "config.json").read_text(encoding="utf-8"))["vision_config"]
+    sizes = ("hidden_size", "intermediate_size", "num_hidden_layers", "num_attention_heads", "image_size", "patch_size")
+    if any(src_cfg.get(k) != dst_cfg.get(k) for k in sizes):
+        raise ConfigError(f"vision towers differ: {src} has {[src_cfg.get(k) for k in sizes]}, "
+                          f"{dst} {[dst_cfg.get(k) for k in sizes]} ({', '.join(sizes)})")
+    source, target = load_file(str(src / "model.safetensors")), load_file(str(dst / "model.safetensors"))
+    tower = [k for k in target if "vision_tower" in k]
+    missing = [k for k in tower if k not in source or source[k].shape != target[k].shape]
+    if missing or not tower:
+        raise ConfigError(f"{src} lacks vision tower tensors of {dst}: {missing[:3] or 'none found'}")
+    for k in tower:
+        target[k] = source[k].clone()
+    save_file(target, str(dst / "model.safetensors"), metadata={"format": "pt"})
+    record_file = src / "vision_pretrain.json"
+    if record_file.is_file():
+        record = json.loads(record_file.read_text(encoding="utf-8"))
+        record["transplanted_from"] = str(src)
+        (dst / "vision_pretrain.json").write_text(json.dumps(record, indent=2) + "\n")
+    return len(tower)
+
+
 def tiny_backbone_asset_dir(name: str) -> Path:
     """Package-data folder of a built-in tiny backbone (``tiny``, ``tiny-sim``, ``tiny-sim-depth``)."""
     if name not in TINY_BACKBONES:
