@@ -11,7 +11,7 @@ import argparse
 import pytest
 
 from dearllava.cli.main import build_parser
-from dearllava.cli.options import SOURCE_ATTR, add_option, format_default, source_default
+from dearllava.cli.options import SOURCE_ATTR, UNSET_ATTR, add_option, format_default, source_default
 
 
 def _parsers(parser: argparse.ArgumentParser, prefix: tuple[str, ...] = ()):
@@ -72,8 +72,11 @@ def test_the_config_options_are_built_from_the_library():
                          ids=[f"{' '.join(p)} {a.option_strings[0]}" for p, _, a, _ in BUILT])
 def test_no_option_gives_the_library_default_and_help_shows_it(path, parser, action, expected):
     args = parser.parse_args(_required_argv(parser))
-    assert getattr(args, action.dest) == expected
-    assert type(getattr(args, action.dest)) is type(expected)
+    if getattr(action, UNSET_ATTR):  # left out parses to None; the command fills in the library default
+        assert getattr(args, action.dest) is None and action.type is type(expected)
+    else:
+        assert getattr(args, action.dest) == expected
+        assert type(getattr(args, action.dest)) is type(expected)
     if expected is not None and expected is not False:
         text = format_default(expected)
         assert f"({text})" in action.help

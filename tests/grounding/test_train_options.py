@@ -95,7 +95,17 @@ def test_run_folder_resolves_to_best(tmp_path):
 
 
 def test_cli_defaults_depend_on_the_backbone():
-    from dearllava.cli.grounding import NEUTRAL_DEFAULTS, TINY_DEFAULTS, grounding_options
+    from dearllava.cli.grounding import grounding_options
+    from dearllava.train.grounding import GroundingTrainConfig, tiny_scale_defaults
+
+    TINY_DEFAULTS, NEUTRAL_DEFAULTS = tiny_scale_defaults(True), tiny_scale_defaults(False)
+    # the shipped adapters' recipe on the tiny backbones; elsewhere the library's own defaults
+    assert TINY_DEFAULTS == {"vision_lora": True, "position_code": True, "coord_sigma": 2.0, "vision_lr_scale": 1.0,
+                             "curriculum_epochs": 0, "lr_patience": 1, "pointer_weight": 1.0}
+    lib = GroundingTrainConfig()
+    assert NEUTRAL_DEFAULTS == {"vision_lora": False, "position_code": False, "coord_sigma": lib.coord_sigma,
+                                "vision_lr_scale": lib.vision_lr_scale, "curriculum_epochs": lib.curriculum_epochs,
+                                "lr_patience": lib.lr_patience, "pointer_weight": lib.pointer_weight}
 
     def ns(**kw):
         base = {"backbone": None, "vision_lora": None, "coord_sigma": None, "vision_lr_scale": None,

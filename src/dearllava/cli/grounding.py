@@ -29,11 +29,6 @@ import argparse
 import json
 from pathlib import Path
 
-#: Defaults of the tiny-scale options on the ``tiny`` backbone (off / neutral on any other backbone).
-TINY_DEFAULTS = {"vision_lora": True, "position_code": True, "coord_sigma": 2.0, "vision_lr_scale": 1.0, "curriculum_epochs": 0,
-                 "lr_patience": 1, "pointer_weight": 1.0}
-NEUTRAL_DEFAULTS = {"vision_lora": False, "position_code": False, "coord_sigma": 0.0, "vision_lr_scale": 1.0, "curriculum_epochs": 0,
-                    "lr_patience": None, "pointer_weight": 0.0}
 
 
 def add_train_arguments(group) -> None:
@@ -74,9 +69,10 @@ def add_train_arguments(group) -> None:
 def grounding_options(args: argparse.Namespace) -> dict:
     """The tiny-scale options of ``args`` with backbone-dependent defaults filled in."""
     from dearllava.models.vlm.backbone import is_tiny_backbone
+    from dearllava.train.grounding import tiny_scale_defaults
 
     backbone = getattr(args, "backbone", None) or "tiny"
-    defaults = TINY_DEFAULTS if is_tiny_backbone(backbone) else NEUTRAL_DEFAULTS
+    defaults = tiny_scale_defaults(is_tiny_backbone(backbone))
     return {k: (getattr(args, k, None) if getattr(args, k, None) is not None else v) for k, v in defaults.items()}
 
 

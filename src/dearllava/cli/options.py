@@ -16,6 +16,8 @@ from collections.abc import Callable
 
 #: Attribute of every action :func:`add_option` built: ``(source, name, to_flag)`` (read by tests).
 SOURCE_ATTR = "config_default_source"
+#: Attribute of every action :func:`add_option` built: True where the flag parses to None when left out.
+UNSET_ATTR = "config_default_unset"
 
 
 def source_default(source, name: str):
@@ -59,7 +61,7 @@ def _annotated_type(source, name: str):
 
 
 def add_option(group, source, name: str, flag: str, help: str | None = None, *,
-               to_flag: Callable | None = None, **kwargs):
+               to_flag: Callable | None = None, unset: bool = False, **kwargs):
     """Add ``flag`` to ``group`` (a parser or argument group) with the default of ``source.name``.
 
     ``source`` is a dataclass (the field's default) or a function (the parameter's default);
@@ -70,6 +72,9 @@ def add_option(group, source, name: str, flag: str, help: str | None = None, *,
     False default makes a ``store_true`` flag. Other ``kwargs`` (``choices``, ``metavar``, ``dest``,
     ``type``...) go to ``add_argument``. Returns the argparse action (tagged with
     :data:`SOURCE_ATTR`); the option's ``dest`` is argparse's usual one from ``flag`` (not ``name``).
+    ``unset=True``: the parsed default is None instead (the caller tells "left out" from "given", e.g.
+    to keep a resumed run's saved value, and fills in the library default itself); the help text
+    still shows the library default. Such actions are tagged with :data:`UNSET_ATTR`.
     """
     default = source_default(source, name)
     if to_flag is not None:
@@ -91,6 +96,7 @@ def add_option(group, source, name: str, flag: str, help: str | None = None, *,
     if help is not None and default is not None and default is not False:
         text = format_default(default)
         help = help.replace("{default}", text) if "{default}" in help else f"{help} ({text})"
-    action = group.add_argument(flag, default=default, help=help, **kwargs)
+    action = group.add_argument(flag, default=None if unset else default, help=help, **kwargs)
     setattr(action, SOURCE_ATTR, (source, name, to_flag))
+    setattr(action, UNSET_ATTR, bool(unset))
     return action

@@ -74,25 +74,30 @@ def register(subparsers) -> None:
     add_option(g, TrainConfig, "resume", "--resume", "continue from OUT/last")
     g.add_argument("--no-progress", action="store_true", help="no progress bar")
     lo = p.add_argument_group("loss (defaults: the paper's initial weights; saved with the run, kept by --resume)")
-    lo.add_argument("--loss-alpha", type=float, default=None, help="obstacle-cost weight alpha (0.5)")
-    lo.add_argument("--loss-beta", type=float, default=None, help="goal weight beta (5.0)")
-    lo.add_argument("--loss-gamma", type=float, default=None, help="motion weight gamma (2.0)")
-    lo.add_argument("--fear-weight", type=float, default=None, help="fear BCE weight lambda (1.0)")
-    lo.add_argument("--optimum-weight", type=float, default=0.0,
-                    help="beyond the paper: weight of a Huber term pulling the keypoints to the loss's own "
-                         "per-sample optimum, computed once before training (0: off, the paper's label-free loss)")
-    lo.add_argument("--hard-fraction", type=float, default=0.0,
-                    help="beyond the paper: fraction of each batch, the plans with the highest obstacle cost, "
-                         "whose obstacle cost is added again (a CVaR term; 0: off)")
-    lo.add_argument("--hard-weight", type=float, default=1.0,
-                    help="weight of that term relative to alpha (1.0)")
+    from dearllava.losses.imperative import ImperativeLossConfig
+
+    # Left out, a loss weight is the paper's (ImperativeLossConfig) or, with --resume, the run's saved one.
+    add_option(lo, ImperativeLossConfig, "alpha", "--loss-alpha", "obstacle-cost weight alpha", unset=True)
+    add_option(lo, ImperativeLossConfig, "beta", "--loss-beta", "goal weight beta", unset=True)
+    add_option(lo, ImperativeLossConfig, "gamma", "--loss-gamma", "motion weight gamma", unset=True)
+    add_option(lo, ImperativeLossConfig, "fear_weight", "--fear-weight", "fear BCE weight lambda", unset=True)
+    add_option(lo, TrainConfig, "optimum_weight", "--optimum-weight",
+               "beyond the paper: weight of a Huber term pulling the keypoints to the loss's own per-sample "
+               "optimum, computed once before training (0: off, the paper's label-free loss)")
+    add_option(lo, TrainConfig, "hard_fraction", "--hard-fraction",
+               "beyond the paper: fraction of each batch, the plans with the highest obstacle cost, whose "
+               "obstacle cost is added again (a CVaR term; 0: off)")
+    add_option(lo, TrainConfig, "hard_weight", "--hard-weight", "weight of that term relative to alpha")
     d = p.add_argument_group("data")
     d.add_argument("--image-size", nargs=2, type=int, metavar=("H", "W"), default=None,
                    help="resize images to H W (default: the stored size)")
-    d.add_argument("--max-episode", type=int, default=None, help="furthest goal in frames (25)")
-    d.add_argument("--goal-step", type=int, default=None, help="frames between goals (5)")
-    d.add_argument("--max-depth", type=float, default=None, help="depth beyond this (m) becomes 0 (10)")
-    d.add_argument("--val-fraction", type=float, default=None, help="validation share of images (0.1)")
+    from dearllava.data.dataset import DatasetConfig
+
+    # Left out (None): DatasetConfig's default for the planners; --planner grounding refuses them when given.
+    add_option(d, DatasetConfig, "max_episode", "--max-episode", "furthest goal in frames", unset=True)
+    add_option(d, DatasetConfig, "goal_step", "--goal-step", "frames between goals", unset=True)
+    add_option(d, DatasetConfig, "max_depth", "--max-depth", "depth beyond this (m) becomes 0", unset=True)
+    add_option(d, DatasetConfig, "val_fraction", "--val-fraction", "validation share of images", unset=True)
     d.add_argument("--modality", choices=("depth", "rgb", "both"), default=None,
                    help="images the dataset loads and the planner sees: depth (default), rgb (vlm only: the "
                         "RGB ablation; iplanner refuses it) or both (loads RGB too; both planners still plan "

@@ -38,6 +38,9 @@ ROW_NAMES = {
     "planning-sim-labelfree": "Ours on `tiny-sim`, new recipe, label-free loss only (the agent's planning adapter in sessions 3-4)",
     "planning-depth-cosine": "Ours on `tiny-sim-depth` (tower also pretrained on depth), new recipe, label-free, cosine LR, 10 epochs",
     "planning-depth-distill": "Ours on `tiny-sim-depth`, new recipe with optimum distillation, cosine LR, 8 epochs (the agent's planning adapter)",
+    "planning-depth-distill-w4": "Ours on `tiny-sim-depth`, distillation weighted 4x, cosine LR, 8 epochs",
+    "planning-depth-hard": "Ours on `tiny-sim-depth`, distillation + worst-plan weighting (worst quarter's obstacle cost), 8 epochs",
+    "planning-depth-distill-16": "Ours on `tiny-sim-depth`, distillation continued to 16 epochs (second cosine)",
     "iplanner-recipe": "iPlanner (PlannerNet), same data, goals and label-free loss (4 x 350 steps)",
     "lossopt-g0.5": "loss optimum, gamma 0.5 (privileged; the new recipe's loss)",
     "lossopt": "loss optimum, paper weights (privileged)",
@@ -50,11 +53,13 @@ EXTRA_ROWS = ("vlm-2x", "vlm-sim")
 
 # The learning-the-loss table: learned rows, their reference (the optimum of the loss they were
 # trained on) and the bounds. LOSS_REFERENCE is the row targets are measured against.
-LOSS_ROWS = ("planning-depth-distill", "planning-depth-cosine", "planning-sim-labelfree", "planning-sim", "iplanner-recipe", "vlm-sim", "lossopt-g0.5", "lossopt",
+LOSS_ROWS = ("planning-depth-distill", "planning-depth-distill-16", "planning-depth-distill-w4", "planning-depth-hard",
+             "planning-depth-cosine", "planning-sim-labelfree", "planning-sim", "iplanner-recipe", "vlm-sim", "lossopt-g0.5", "lossopt",
              "oracle", "straight")
 LOSS_REFERENCE = "lossopt-g0.5"
 LOSS_LEARNED = "planning-depth-distill"  # the shipped planning adapter (session 5)
-LOSS_VARIANTS = ("planning-sim-labelfree", "planning-depth-cosine", "planning-sim")
+LOSS_VARIANTS = ("planning-depth-distill-16", "planning-depth-distill-w4", "planning-depth-hard",
+                 "planning-sim-labelfree", "planning-depth-cosine", "planning-sim")
 LOSS_BASELINE = "iplanner-recipe"
 
 # The paper's figures, for side-by-side reading (Tables "SPL" and "RGB vs depth", real-world summary).

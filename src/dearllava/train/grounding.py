@@ -24,6 +24,7 @@ Entry points: :func:`train_grounding` (a backbone with a ``grounding`` adapter +
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import tempfile
@@ -140,6 +141,28 @@ class GroundingTrainConfig:
         if unknown:
             raise ConfigError(f"unknown trainer options {unknown}")
         return TrainConfig(**({"num_workers": 0, "progress": False} | mapped | dict(options)))
+
+
+#: The tiny-scale aids of grounding training (docs/grounding.md), by what they configure: adapter
+#: options (:class:`~dearllava.models.grounding.adapter.GroundingAdapterConfig`) and training options
+#: (:class:`GroundingTrainConfig`).
+TINY_SCALE_OPTIONS = ("vision_lora", "position_code", "coord_sigma", "vision_lr_scale", "curriculum_epochs",
+                      "lr_patience", "pointer_weight")
+
+#: Their values on the built-in tiny backbones (what the shipped adapters were trained with).
+TINY_SCALE_ON = {"vision_lora": True, "position_code": True, "coord_sigma": 2.0, "lr_patience": 1,
+                 "pointer_weight": 1.0}
+
+
+def tiny_scale_defaults(tiny: bool) -> dict:
+    """Defaults of :data:`TINY_SCALE_OPTIONS`: :data:`TINY_SCALE_ON` on a tiny backbone (``tiny``: e.g.
+    :func:`dearllava.models.vlm.backbone.is_tiny_backbone`), else the paper's recipe: LoRA on the
+    language model only (no vision LoRA, no position code) and :class:`GroundingTrainConfig`'s own
+    defaults (one-hot answers, constant lr, no pointer probe)."""
+    train_defaults = {f.name: f.default for f in dataclasses.fields(GroundingTrainConfig)}
+    neutral = {"vision_lora": False, "position_code": False}
+    neutral.update({k: train_defaults[k] for k in TINY_SCALE_OPTIONS if k not in neutral})
+    return {**neutral, **TINY_SCALE_ON} if tiny else neutral
 
 
 @dataclass
