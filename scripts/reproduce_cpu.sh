@@ -134,11 +134,11 @@ grounding_lm256() {  # session 5: is the language model the cap? The same ground
 }
 
 checkpoints() {  # the agent's checkpoint root (what src/dearllava/assets/checkpoints holds since session 5):
-  # planning = the depth-distilled run's best epoch (closed-loop SPL on the val suite), grounding = the
+  # planning = the depth-distilled run continued to 16 epochs, its best epoch (closed-loop SPL on the val suite: epoch 10), grounding = the
   # depth-tower grounding run's best epoch; both name their backbone by the `tiny-sim-depth` alias when
   # the backbone they were trained on is the shipped one (else by its path).
   rm -rf "$RUNS/checkpoints" && mkdir -p "$RUNS/checkpoints"
-  cp -r "$RUNS/train/planning-depth-distill/best" "$RUNS/checkpoints/planning"
+  cp -r "$RUNS/train/planning-depth-distill-16/best" "$RUNS/checkpoints/planning"
   cp -r "$RUNS/train/grounding-depthtower/best" "$RUNS/checkpoints/grounding"
   rm -f "$RUNS/checkpoints"/*/trainer_state.pt
   if cmp -s "$TINY_SIM_DEPTH/model.safetensors" src/dearllava/assets/tiny-sim-depth-llava-next/model.safetensors; then
@@ -168,5 +168,5 @@ evaluate_planning() { bash scripts/evaluate_planning.sh planning-sim planning-si
 results() { "$DL" results --runs "$RUNS" --out docs/RESULTS.md --figures docs/results; }
 
 steps=("$@")
-[ ${#steps[@]} -gt 0 ] || steps=(collect train_iplanner train_vlm train_vlm_mean train_vlm_rgb pretrain_tiny train_vlm_sim train_planning_sim train_planning_sim_labelfree pretrain_tiny_depth train_planning_depth train_planning_depth_distill train_iplanner_recipe grounding grounding_depth checkpoints eval_paper evaluate_planning eval_realworld results)
+[ ${#steps[@]} -gt 0 ] || steps=(collect train_iplanner train_vlm train_vlm_mean train_vlm_rgb pretrain_tiny train_vlm_sim train_planning_sim train_planning_sim_labelfree pretrain_tiny_depth train_planning_depth train_planning_depth_distill train_planning_depth_distill_16 train_iplanner_recipe grounding grounding_depth checkpoints eval_paper evaluate_planning eval_realworld results)
 for s in "${steps[@]}"; do echo "== $s"; "$s"; done

@@ -37,10 +37,10 @@ ROW_NAMES = {
     "planning-sim": "Ours on `tiny-sim`, new recipe with optimum distillation",
     "planning-sim-labelfree": "Ours on `tiny-sim`, new recipe, label-free loss only (the agent's planning adapter in sessions 3-4)",
     "planning-depth-cosine": "Ours on `tiny-sim-depth` (tower also pretrained on depth), new recipe, label-free, cosine LR, 10 epochs",
-    "planning-depth-distill": "Ours on `tiny-sim-depth`, new recipe with optimum distillation, cosine LR, 8 epochs (the agent's planning adapter)",
+    "planning-depth-distill": "Ours on `tiny-sim-depth`, new recipe with optimum distillation, cosine LR, 8 epochs (the agent's planning adapter in session 5's first step)",
     "planning-depth-distill-w4": "Ours on `tiny-sim-depth`, distillation weighted 4x, cosine LR, 8 epochs",
     "planning-depth-hard": "Ours on `tiny-sim-depth`, distillation + worst-plan weighting (worst quarter's obstacle cost), 8 epochs",
-    "planning-depth-distill-16": "Ours on `tiny-sim-depth`, distillation continued to 16 epochs (second cosine)",
+    "planning-depth-distill-16": "Ours on `tiny-sim-depth`, distillation continued to 16 epochs (second cosine; the agent's planning adapter)",
     "iplanner-recipe": "iPlanner (PlannerNet), same data, goals and label-free loss (4 x 350 steps)",
     "lossopt-g0.5": "loss optimum, gamma 0.5 (privileged; the new recipe's loss)",
     "lossopt": "loss optimum, paper weights (privileged)",
@@ -53,12 +53,12 @@ EXTRA_ROWS = ("vlm-2x", "vlm-sim")
 
 # The learning-the-loss table: learned rows, their reference (the optimum of the loss they were
 # trained on) and the bounds. LOSS_REFERENCE is the row targets are measured against.
-LOSS_ROWS = ("planning-depth-distill", "planning-depth-distill-16", "planning-depth-distill-w4", "planning-depth-hard",
+LOSS_ROWS = ("planning-depth-distill-16", "planning-depth-distill", "planning-depth-distill-w4", "planning-depth-hard",
              "planning-depth-cosine", "planning-sim-labelfree", "planning-sim", "iplanner-recipe", "vlm-sim", "lossopt-g0.5", "lossopt",
              "oracle", "straight")
 LOSS_REFERENCE = "lossopt-g0.5"
-LOSS_LEARNED = "planning-depth-distill"  # the shipped planning adapter (session 5)
-LOSS_VARIANTS = ("planning-depth-distill-16", "planning-depth-distill-w4", "planning-depth-hard",
+LOSS_LEARNED = "planning-depth-distill-16"  # the shipped planning adapter (session 5)
+LOSS_VARIANTS = ("planning-depth-distill", "planning-depth-distill-w4", "planning-depth-hard",
                  "planning-sim-labelfree", "planning-depth-cosine", "planning-sim")
 LOSS_BASELINE = "iplanner-recipe"
 
@@ -180,6 +180,13 @@ def load_paper_runs(runs: Path, suite: str = "paper") -> dict[str, PaperRun]:
         if path.is_file():
             out[label] = load_paper_run(path, label)
     return out
+
+
+def _is_grounding_run(metrics_csv: Path) -> bool:
+    """True for a grounding adapter's ``metrics.csv`` (its loss column is ``val_answer``)."""
+    with metrics_csv.open(newline="", encoding="utf-8") as f:
+        header = next(csv.reader(f), [])
+    return "val_answer" in header and "val_total" not in header
 
 
 def training_summary(metrics_csv: Path) -> dict:
@@ -339,6 +346,8 @@ def write_results(runs: Path, out_md: Path, figures: Path | None = None, command
         parts += [f"Paper (real robot): SR {100 * PAPER_REALWORLD_SR:.1f}% (23/35).", ""]
     rows = []
     for metrics in sorted((runs / "train").glob("*/metrics.csv")):
+        if _is_grounding_run(metrics):  # answer-token loss, not the imperative loss: docs/grounding.md
+            continue
         t = training_summary(metrics)
         rows.append(f"| {metrics.parent.name} | {t['epochs']} | {t['samples']} | {t['wall_min']:.1f} | "
                     f"{t['samples_per_s']:.1f} | {t['val_first']:.3f} | {t['val_best']:.3f} | "
