@@ -91,6 +91,11 @@ train_planning_depth_distill_16() {  # session 5: the distilled run continued to
   [ -d "$dst" ] || { mkdir -p "$dst" && cp -r "$src/last" "$src/best" "$src/metrics.csv" "$src/optimum_targets.npz" "$dst/"; }
   EPOCHS=16 train_planning_sim planning-depth-distill-16 1 "$TINY_SIM_DEPTH" --lr-schedule cosine --min-lr 1e-5
 }
+train_planning_depth_distill_24() {  # session 5: and on to 24 epochs (the cosine restarts at a quarter of the base rate)
+  local src="$RUNS/train/planning-depth-distill-16" dst="$RUNS/train/planning-depth-distill-24"
+  [ -d "$dst" ] || { mkdir -p "$dst" && cp -r "$src/last" "$src/best" "$src/metrics.csv" "$src/optimum_targets.npz" "$dst/"; }
+  EPOCHS=24 train_planning_sim planning-depth-distill-24 1 "$TINY_SIM_DEPTH" --lr-schedule cosine --min-lr 1e-5
+}
 train_iplanner_recipe() {  # PlannerNet on the same data, goals and label-free loss (4 x 350 steps: ~45 min here)
   local out="$RUNS/train/iplanner-recipe" resume=()
   [ -d "$out/last" ] && resume=(--resume)
