@@ -95,6 +95,12 @@ train_planning_depth_distill_24() {  # session 5: and on to 24 epochs (the cosin
   local src="$RUNS/train/planning-depth-distill-16" dst="$RUNS/train/planning-depth-distill-24"
   [ -d "$dst" ] || { mkdir -p "$dst" && cp -r "$src/last" "$src/best" "$src/metrics.csv" "$src/optimum_targets.npz" "$dst/"; }
   EPOCHS=24 train_planning_sim planning-depth-distill-24 1 "$TINY_SIM_DEPTH" --lr-schedule cosine --min-lr 1e-5
+  # its best/ stayed epoch 10 (= the 16-epoch run's); the last epoch is evaluated as a separate row:
+  local label=planning-depth-distill-24-last ckpt="$RUNS/train/planning-depth-distill-24/last"
+  "$DL" eval --planner "vlm:$ckpt" --scenario paper --batch-episodes 8 --image-scale 0.5 --out "$RUNS/eval/paper/$label"
+  "$DL" eval --planner "vlm:$ckpt" --scenario paper --robot hunter --batch-episodes 8 --image-scale 0.5 \
+      --out "$RUNS/eval/paper_hunter/$label"
+  "$DL" loss-gap --planner "vlm:$ckpt" --data "$RUNS"/data_unseen/* --out "$RUNS/eval/loss_gap/$label.json"
 }
 train_iplanner_recipe() {  # PlannerNet on the same data, goals and label-free loss (4 x 350 steps: ~45 min here)
   local out="$RUNS/train/iplanner-recipe" resume=()
