@@ -48,6 +48,17 @@ def test_val_suite_is_fixed_and_disjoint_from_training_and_evaluation(val_scenar
     assert [[e.to_json() for e in s.episodes] for s in again] == [[e.to_json() for e in s.episodes] for s in val_scenarios]
 
 
+def test_the_large_val_suite_has_96_fixed_episodes_on_unseen_worlds():
+    large = get_suite("val-large")
+    assert len(large) == 8 and sum(len(s.episodes) for s in large) == 96
+    seeds = {int(s.world.split(":")[1]) for s in large}
+    assert seeds == {950, 951, 952, 953} and seeds <= set(SELECTION_SEEDS)
+    assert {s.world.split(":")[0] for s in large} == {"indoor", "forest"} and all(not s.pedestrians for s in large)
+    assert len({(s.world, tuple(e.to_json()["goal"])) for s in large for e in s.episodes}) == 96  # no repeats
+    again = get_suite("val-large")
+    assert [[e.to_json() for e in s.episodes] for s in again] == [[e.to_json() for e in s.episodes] for s in large]
+
+
 def test_selector_runs_the_same_episodes_as_eval(val_scenarios, tmp_path):
     """``selector.run`` == ``dearllava eval --scenario val`` for the same planner and options."""
     from dearllava.eval.planners import StraightPlanner

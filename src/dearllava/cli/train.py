@@ -170,7 +170,8 @@ def _add_selection_arguments(p) -> None:
     )
     s.add_argument("--select-suite", default=None, metavar="SUITE",
                    help="suite name or scenario file to select on; 'val' = 4 unseen worlds (indoor/forest seeds "
-                        "950-951) x 6 episodes, disjoint from training and the paper/realworld suites")
+                        "950-951) x 6 episodes, disjoint from training and the paper/realworld suites; 'val-large' = "
+                        "8 such worlds (950-953) x 12 episodes, to choose between close epochs")
     s.add_argument("--select-every", type=int, default=1, metavar="N", help="score every N epochs (1)")
     s.add_argument("--select-episodes", type=int, default=None, metavar="N",
                    help="only the first N episodes of each scenario (default: all)")

@@ -18,6 +18,9 @@ office/campus seeds from 1000 on), and above the seeds the training recipes coll
 (``scripts/reproduce_cpu.sh``: 1-3; grounding validation: 900). **Do not collect training data from
 seeds 950-999**, or the selection is no longer made on unseen worlds.
 
+Built-in suite ``val-large``: the same for selection between close runs, 8 worlds (indoor and forest
+950-953) x 12 episodes = 96 (``--select-suite val-large``).
+
 Suite ``realworld`` (:mod:`dearllava.eval.suites_realworld`, registered here by name and imported on
 first use): the paper's real-world trials as scenarios; the agent runs them with
 :func:`dearllava.agent.realworld.run_realworld`.
@@ -122,3 +125,24 @@ def val_suite() -> list[Scenario]:
 
 
 register_suite("val", val_suite)
+
+
+VAL_LARGE_WORLDS: tuple[tuple[str, int], ...] = tuple(
+    (family, seed) for family in ("indoor", "forest") for seed in (950, 951, 952, 953))
+VAL_LARGE_EPISODES_PER_SCENARIO = 12
+
+
+def val_large_suite() -> list[Scenario]:
+    """The ``val-large`` model-selection suite: 8 unseen worlds (indoor and forest 950-953) x 12
+    episodes = 96, drawn as ``val`` is. A 24-episode mean SPL has a standard error of about 0.1, too
+    much to choose between epochs whose ``paper`` SPLs differ by a few hundredths (docs/RESULTS.md,
+    session 5); 96 episodes halve it, at four times the selection time."""
+    lo, hi = VAL_DISTANCE_RANGE_M
+    return [
+        sampled_scenario(f"{family}:{seed}", VAL_LARGE_EPISODES_PER_SCENARIO, seed, lo, hi,
+                         name=f"val-large-{family}-{seed}", pedestrians=False)
+        for family, seed in VAL_LARGE_WORLDS
+    ]
+
+
+register_suite("val-large", val_large_suite)
