@@ -145,11 +145,29 @@ grounding_lm256() {  # session 5: is the language model the cap? The same ground
 }
 
 checkpoints() {  # the agent's checkpoint root (what src/dearllava/assets/checkpoints holds since session 5):
-  # planning = the depth-distilled run continued to 16 epochs, its best epoch (closed-loop SPL on the val suite: epoch 10), grounding = the
+  # planning = the depth-distilled run continued to 24 epochs, its last epoch (chosen over the 16-epoch run's best on
+  # the 96-episode val-large suite, selection.json), grounding = the
   # depth-tower grounding run's best epoch; both name their backbone by the `tiny-sim-depth` alias when
   # the backbone they were trained on is the shipped one (else by its path).
   rm -rf "$RUNS/checkpoints" && mkdir -p "$RUNS/checkpoints"
-  cp -r "$RUNS/train/planning-depth-distill-16/best" "$RUNS/checkpoints/planning"
+  cp -r "$RUNS/train/planning-depth-distill-24/last" "$RUNS/checkpoints/planning"
+  local vl="$RUNS/eval/val-large"  # the choice, recorded next to the weights
+  for c in "$RUNS/train/planning-depth-distill-16/best" "$RUNS/train/planning-depth-distill-24/last"; do
+    l=planning-depth-distill-16; [ "$c" = "$RUNS/train/planning-depth-distill-16/best" ] || l=planning-depth-distill-24-last
+    [ -f "$vl/$l/results.json" ] || "$DL" eval --planner "vlm:$c" --scenario val-large --batch-episodes 8 --image-scale 0.5 --out "$vl/$l"
+  done
+  .venv/bin/python - "$vl" "$RUNS/checkpoints/planning/selection.json" <<'PY'
+import json, sys
+vl, out = sys.argv[1], sys.argv[2]
+a, b = (json.load(open(f"{vl}/{l}/results.json"))["summary"] for l in ("planning-depth-distill-24-last", "planning-depth-distill-16"))
+rec = {"criterion": "closed_loop_spl", "suite": "val-large", "epoch": 24, "score": a["spl"], "higher_is_better": True,
+       "compared_with": {"checkpoint": "runs/cpu/train/planning-depth-distill-16/best (epoch 10, chosen on 'val')",
+                         "score": b["spl"]},
+       "how": "dearllava eval --planner vlm:CKPT --scenario val-large --batch-episodes 8 --image-scale 0.5 (96 episodes, "
+              "point robot); the 24-episode 'val' suite preferred epoch 10 (0.666 vs 0.583), the 96-episode 'val-large' epoch 24",
+       "metrics": {k: a[k] for k in ("spl", "success_rate", "collision_rate", "fear_stop_rate", "episodes") if k in a}}
+json.dump(rec, open(out, "w"), indent=2)
+PY
   cp -r "$RUNS/train/grounding-depthtower/best" "$RUNS/checkpoints/grounding"
   rm -f "$RUNS/checkpoints"/*/trainer_state.pt
   if cmp -s "$TINY_SIM_DEPTH/model.safetensors" src/dearllava/assets/tiny-sim-depth-llava-next/model.safetensors; then

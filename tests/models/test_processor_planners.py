@@ -122,15 +122,15 @@ def test_shipped_vlm_plan_equals_the_module_on_the_formula_batch(shipped_vlm):
     with torch.no_grad():
         out = vlm(ref_batch(depth, goal, (180, 320), 10.0))
     assert_same_plan(plan, out)
-    # A recorded output of the shipped planning adapter (session 5: the depth-distilled run continued
-    # to 16 epochs; the processor's code unchanged since the first recording): the trajectory head's
-    # keypoints and fear. A change here means the preprocessing or the checkpoint changed. The
-    # tolerance is for other CPUs' float summation order only.
-    before = np.array([[[0.8201503754, -0.0742855370, 0.0400000028], [1.6201745272, -0.2470125109, 0.0800000057],
-                        [2.4216873646, -0.4472282529, 0.1200000048], [3.2264230251, -0.6890526414, 0.1600000113],
-                        [4.0001296997, -1.0001912117, 0.2000000030]]], np.float32)
+    # A recorded output of the shipped planning adapter (session 5: the depth-distilled run's epoch 24,
+    # chosen on the val-large suite; the processor's code unchanged since the first recording): the
+    # trajectory head's keypoints and fear. A change here means the preprocessing or the checkpoint
+    # changed. The tolerance is for other CPUs' float summation order only.
+    before = np.array([[[0.8053557873, -0.1698157936, 0.0400000028], [1.6042525768, -0.3656682968, 0.0800000057],
+                        [2.4033498764, -0.5662699938, 0.1200000048], [3.2028989792, -0.7703570127, 0.1600000113],
+                        [4.0000085831, -1.0000016689, 0.2000000030]]], np.float32)
     np.testing.assert_allclose(plan.keypoints, before, atol=2e-5)
-    np.testing.assert_allclose(plan.fear, [0.0243679304], atol=2e-5)
+    np.testing.assert_allclose(plan.fear, [0.0224495437], atol=2e-5)
 
 
 def test_shipped_vlm_resizes_a_clean_batch_of_another_size_as_before(shipped_vlm):
