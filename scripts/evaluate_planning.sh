@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Closed-loop and open-loop figures of the planning runs (docs/RESULTS.md, "The planner learns its loss").
 #   bash scripts/evaluate_planning.sh [LABEL ...]    (default: planning-sim planning-sim-labelfree)
-# Each LABEL is a run folder runs/cpu/train/LABEL (its best/ by closed-loop selection is evaluated).
+# Each LABEL is a run folder runs/cpu/train/LABEL (its best/ by closed-loop selection is evaluated), or
+# LABEL=CHECKPOINT for another checkpoint folder (its figures are filed under LABEL).
 # Unseen-world frames for the loss gap: indoor:970, forest:970, office:970 (seeds no suite uses).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -26,7 +27,8 @@ refs() {  # the references, point robot and Hunter SE
       --workers 2 --out "$RUNS/eval/paper/lossopt"
 }
 learned() {
-  local label=$1 kind=vlm ckpt="$RUNS/train/$1/best"
+  local label=${1%%=*} kind=vlm ckpt="$RUNS/train/$1/best"
+  [ "$label" = "$1" ] || ckpt=${1#*=}
   case "$label" in iplanner*) kind=iplanner ;; esac
   "$DL" eval --planner "$kind:$ckpt" --scenario paper --batch-episodes 8 --image-scale 0.5 --out "$RUNS/eval/paper/$label"
   "$DL" eval --planner "$kind:$ckpt" --scenario paper --robot hunter --batch-episodes 8 --image-scale 0.5 \

@@ -85,22 +85,20 @@ train_planning_depth_hard() {  # session 5: distillation + worst-plan weighting 
   EPOCHS=8 train_planning_sim planning-depth-hard 1 "$TINY_SIM_DEPTH" --lr-schedule cosine --min-lr 1e-5 \
       --hard-fraction 0.25 --hard-weight 1
 }
+copy_run() {  # src label -> dst label: a copy of a finished run to resume with more epochs (same targets cache)
+  local src="$RUNS/train/$1" dst="$RUNS/train/$2"
+  [ -d "$dst" ] || { mkdir -p "$dst" && cp -r "$src/last" "$src/best" "$src/metrics.csv" "$src/optimum_targets.npz" "$dst/"; }
+}
 train_planning_depth_distill_16() {  # session 5: the distilled run continued to 16 epochs (a second cosine
   # from half the base rate: the schedule spans the 16 epochs, the first 8 of them already done)
-  local src="$RUNS/train/planning-depth-distill" dst="$RUNS/train/planning-depth-distill-16"
-  [ -d "$dst" ] || { mkdir -p "$dst" && cp -r "$src/last" "$src/best" "$src/metrics.csv" "$src/optimum_targets.npz" "$dst/"; }
+  copy_run planning-depth-distill planning-depth-distill-16
   EPOCHS=16 train_planning_sim planning-depth-distill-16 1 "$TINY_SIM_DEPTH" --lr-schedule cosine --min-lr 1e-5
 }
 train_planning_depth_distill_24() {  # session 5: and on to 24 epochs (the cosine restarts at a quarter of the base rate)
-  local src="$RUNS/train/planning-depth-distill-16" dst="$RUNS/train/planning-depth-distill-24"
-  [ -d "$dst" ] || { mkdir -p "$dst" && cp -r "$src/last" "$src/best" "$src/metrics.csv" "$src/optimum_targets.npz" "$dst/"; }
+  copy_run planning-depth-distill-16 planning-depth-distill-24
   EPOCHS=24 train_planning_sim planning-depth-distill-24 1 "$TINY_SIM_DEPTH" --lr-schedule cosine --min-lr 1e-5
-  # its best/ stayed epoch 10 (= the 16-epoch run's); the last epoch is evaluated as a separate row:
-  local label=planning-depth-distill-24-last ckpt="$RUNS/train/planning-depth-distill-24/last"
-  "$DL" eval --planner "vlm:$ckpt" --scenario paper --batch-episodes 8 --image-scale 0.5 --out "$RUNS/eval/paper/$label"
-  "$DL" eval --planner "vlm:$ckpt" --scenario paper --robot hunter --batch-episodes 8 --image-scale 0.5 \
-      --out "$RUNS/eval/paper_hunter/$label"
-  "$DL" loss-gap --planner "vlm:$ckpt" --data "$RUNS"/data_unseen/* --out "$RUNS/eval/loss_gap/$label.json"
+  # its best/ stayed epoch 10 (= the 16-epoch run's); the last epoch is evaluated as a row of its own
+  LEARNED_ONLY=1 bash scripts/evaluate_planning.sh "planning-depth-distill-24-last=$RUNS/train/planning-depth-distill-24/last"
 }
 train_iplanner_recipe() {  # PlannerNet on the same data, goals and label-free loss (4 x 350 steps: ~45 min here)
   local out="$RUNS/train/iplanner-recipe" resume=()
@@ -151,22 +149,21 @@ checkpoints() {  # the agent's checkpoint root (what src/dearllava/assets/checkp
   # the backbone they were trained on is the shipped one (else by its path).
   rm -rf "$RUNS/checkpoints" && mkdir -p "$RUNS/checkpoints"
   cp -r "$RUNS/train/planning-depth-distill-24/last" "$RUNS/checkpoints/planning"
-  local vl="$RUNS/eval/val-large"  # the choice, recorded next to the weights
-  for c in "$RUNS/train/planning-depth-distill-16/best" "$RUNS/train/planning-depth-distill-24/last"; do
-    l=planning-depth-distill-16; [ "$c" = "$RUNS/train/planning-depth-distill-16/best" ] || l=planning-depth-distill-24-last
-    [ -f "$vl/$l/results.json" ] || "$DL" eval --planner "vlm:$c" --scenario val-large --batch-episodes 8 --image-scale 0.5 --out "$vl/$l"
-  done
-  .venv/bin/python - "$vl" "$RUNS/checkpoints/planning/selection.json" <<'PY'
+  local vl="$RUNS/eval/val-large" new=planning-depth-distill-24-last old=planning-depth-distill-16  # the choice
+  [ -f "$vl/$old/results.json" ] || "$DL" eval --planner "vlm:$RUNS/train/$old/best" --scenario val-large \
+      --batch-episodes 8 --image-scale 0.5 --out "$vl/$old"
+  [ -f "$vl/$new/results.json" ] || "$DL" eval --planner "vlm:$RUNS/train/planning-depth-distill-24/last" \
+      --scenario val-large --batch-episodes 8 --image-scale 0.5 --out "$vl/$new"
+  .venv/bin/python - "$vl/$new/results.json" "$vl/$old/results.json" "$RUNS/checkpoints/planning/selection.json" <<'PY'
 import json, sys
-vl, out = sys.argv[1], sys.argv[2]
-a, b = (json.load(open(f"{vl}/{l}/results.json"))["summary"] for l in ("planning-depth-distill-24-last", "planning-depth-distill-16"))
-rec = {"criterion": "closed_loop_spl", "suite": "val-large", "epoch": 24, "score": a["spl"], "higher_is_better": True,
+new, old = (json.load(open(path))["summary"] for path in sys.argv[1:3])
+rec = {"criterion": "closed_loop_spl", "suite": "val-large", "epoch": 24, "score": new["spl"], "higher_is_better": True,
        "compared_with": {"checkpoint": "runs/cpu/train/planning-depth-distill-16/best (epoch 10, chosen on 'val')",
-                         "score": b["spl"]},
-       "how": "dearllava eval --planner vlm:CKPT --scenario val-large --batch-episodes 8 --image-scale 0.5 (96 episodes, "
-              "point robot); the 24-episode 'val' suite preferred epoch 10 (0.666 vs 0.583), the 96-episode 'val-large' epoch 24",
-       "metrics": {k: a[k] for k in ("spl", "success_rate", "collision_rate", "fear_stop_rate", "episodes") if k in a}}
-json.dump(rec, open(out, "w"), indent=2)
+                         "score": old["spl"]},
+       "how": "dearllava eval --planner vlm:CKPT --scenario val-large --batch-episodes 8 --image-scale 0.5 "
+              "(96 episodes, point robot)",
+       "metrics": {k: new[k] for k in ("spl", "success_rate", "collision_rate", "fear_stop_rate", "episodes") if k in new}}
+json.dump(rec, open(sys.argv[3], "w"), indent=2)
 PY
   cp -r "$RUNS/train/grounding-depthtower/best" "$RUNS/checkpoints/grounding"
   rm -f "$RUNS/checkpoints"/*/trainer_state.pt

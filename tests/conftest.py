@@ -7,11 +7,24 @@
 * ``iplanner_env_factory(name, **kwargs)``: writes more such folders under the test's tmp dir.
 * ``tiny_backbone_dir`` / ``tiny_backbone``: the shipped tiny LLaVA-NeXT (built into a temp dir if
   the asset is absent) and a fresh :class:`~dearllava.models.vlm.backbone.VLMBackbone` on it.
+* ``one_torch_thread`` (module scope): torch single-threaded for a test module's models: on the
+  shared 2-core machine two spinning threads per process make these small models several times
+  slower, not faster.
 """
 
 from __future__ import annotations
 
 import pytest
+
+
+@pytest.fixture(scope="module")
+def one_torch_thread():
+    import torch
+
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
 
 
 @pytest.fixture

@@ -11,11 +11,8 @@ import torch
 
 
 @pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+def _one_thread(one_torch_thread):
+    """Every module here runs torch single-threaded (``one_torch_thread``, tests/conftest.py)."""
 
 
 @pytest.fixture
@@ -23,7 +20,6 @@ def make_planning_batch():
     """``make_planning_batch(b=2)`` -> a VLM planner batch: depth metres [B,1,72,128], goals [B,3] (base frame)."""
 
     def make(b: int = 2, seed: int = 0) -> dict:
-        import torch
 
         g = torch.Generator().manual_seed(seed)
         depth = torch.rand(b, 1, 72, 128, generator=g) * 9.5

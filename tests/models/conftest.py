@@ -7,12 +7,8 @@ make these small models several times slower, not faster.
 from __future__ import annotations
 
 import pytest
-import torch
 
 
 @pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+def _one_thread(one_torch_thread):
+    """Every module here runs torch single-threaded (``one_torch_thread``, tests/conftest.py)."""

@@ -65,14 +65,7 @@ def write_drive_bag(path, rgb=True):
     return path
 
 
-@pytest.fixture(autouse=True)
-def _one_thread(monkeypatch):
-    import torch
-
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def test_replay_grounds_plans_and_commands_without_publishing(tmp_path, capsys):

@@ -70,14 +70,7 @@ from dearllava.train.checkpoint import (
 )
 from dearllava.train.config import TrainConfig
 from dearllava.train.metrics import MetricsLogger
-from dearllava.train.task import (  # noqa: F401 - BATCH_KEYS / loss_term_names: their old home
-    BATCH_KEYS,
-    CheckpointRecord,
-    PlanningTask,
-    StepContext,
-    TrainTask,
-    loss_term_names,
-)
+from dearllava.train.task import CheckpointRecord, PlanningTask, StepContext, TrainTask
 
 log = logging.getLogger(__name__)
 
