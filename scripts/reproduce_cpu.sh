@@ -100,6 +100,20 @@ train_planning_depth_distill_24() {  # session 5: and on to 24 epochs (the cosin
   # its best/ stayed epoch 10 (= the 16-epoch run's); the last epoch is evaluated as a row of its own
   LEARNED_ONLY=1 bash scripts/evaluate_planning.sh "planning-depth-distill-24-last=$RUNS/train/planning-depth-distill-24/last"
 }
+train_planning_depth_distill_36() {  # session 6: on to 36 epochs, best/ chosen on the 96-episode val-large suite
+  # (the trainer drops the val-suite best score on this switch; the cosine resumes at a third of the base rate)
+  copy_run planning-depth-distill-24 planning-depth-distill-36
+  EPOCHS=36 train_planning_sim planning-depth-distill-36 1 "$TINY_SIM_DEPTH" --lr-schedule cosine --min-lr 1e-5 \
+      --select-suite val-large
+}
+fear_sweep() {  # session 6: is the fear head's stop a false alarm? The shipped planner on val-large with the stop
+  # threshold raised (0.5 is the paper's; 1 never stops)
+  for t in 0.65 0.8 1.0; do
+    [ -f "$RUNS/eval/val-large-fear/t$t/results.json" ] || "$DL" eval \
+        --planner "vlm:$RUNS/train/planning-depth-distill-24/last" --scenario val-large --batch-episodes 8 \
+        --image-scale 0.5 --fear-threshold "$t" --out "$RUNS/eval/val-large-fear/t$t"
+  done
+}
 train_iplanner_recipe() {  # PlannerNet on the same data, goals and label-free loss (4 x 350 steps: ~45 min here)
   local out="$RUNS/train/iplanner-recipe" resume=()
   [ -d "$out/last" ] && resume=(--resume)
@@ -130,6 +144,17 @@ grounding_depth() {  # session 4: the grounding adapter on tiny-sim-depth, sampl
   [ -d "$RUNS/train/grounding-depthtower/best" ] || "$DL" train --planner grounding --backbone "$TINY_SIM_DEPTH" \
       --data "$data/train" --val-data "$data/val" --out "$RUNS/train/grounding-depthtower" --epochs 40 --batch-size 8 \
       --lr 1e-3 --patience 4 --max-minutes 45 --seed 0 --cpu
+}
+
+grounding_more() {  # session 6: more views (14 further training worlds, the same held-out phrasings) and 45 more
+  # minutes, continuing from the shipped adapter at half its learning rate
+  local data="$RUNS/grounding_data2" more="$RUNS/grounding_data3"
+  [ -d "$more/train" ] || "$DL" grounding collect --worlds office:5 office:6 office:7 office:8 campus:5 campus:6 \
+      campus:7 campus:8 indoor:4 indoor:5 indoor:6 warehouse:2 forest:2 maze:2 --out "$more" --views 250 --size 320 180 \
+      --seed 13 --paraphrase-split
+  [ -d "$RUNS/train/grounding-more/best" ] || "$DL" train --planner grounding --backbone "$TINY_SIM_DEPTH" \
+      --init-from "$RUNS/train/grounding-depthtower/best" --data "$data/train" "$more/train" --val-data "$data/val" \
+      --out "$RUNS/train/grounding-more" --epochs 40 --batch-size 8 --lr 5e-4 --patience 4 --max-minutes 45 --seed 0 --cpu
 }
 
 grounding_lm256() {  # session 5: is the language model the cap? The same grounding run on a tiny backbone whose
@@ -194,5 +219,5 @@ evaluate_planning() { bash scripts/evaluate_planning.sh planning-sim planning-si
 results() { "$DL" results --runs "$RUNS" --out docs/RESULTS.md --figures docs/results; }
 
 steps=("$@")
-[ ${#steps[@]} -gt 0 ] || steps=(collect train_iplanner train_vlm train_vlm_mean train_vlm_rgb pretrain_tiny train_vlm_sim train_planning_sim train_planning_sim_labelfree pretrain_tiny_depth train_planning_depth train_planning_depth_distill train_planning_depth_distill_16 train_iplanner_recipe grounding grounding_depth checkpoints eval_paper evaluate_planning eval_realworld results)
+[ ${#steps[@]} -gt 0 ] || steps=(collect train_iplanner train_vlm train_vlm_mean train_vlm_rgb pretrain_tiny train_vlm_sim train_planning_sim train_planning_sim_labelfree pretrain_tiny_depth train_planning_depth train_planning_depth_distill train_planning_depth_distill_16 train_planning_depth_distill_24 train_iplanner_recipe grounding grounding_depth checkpoints eval_paper evaluate_planning eval_realworld results)
 for s in "${steps[@]}"; do echo "== $s"; "$s"; done

@@ -29,6 +29,9 @@ def _required_argv(parser: argparse.ArgumentParser) -> list[str]:
         if action.required and action.option_strings:
             n = action.nargs if isinstance(action.nargs, int) else 1
             argv += [action.option_strings[0]] + ["x"] * n
+    for group in parser._mutually_exclusive_groups:  # e.g. eval's --scenario | --world
+        if group.required:
+            argv += [group._group_actions[0].option_strings[0], "x"]
     return argv
 
 
@@ -73,7 +76,13 @@ def test_the_config_options_are_built_from_the_library():
 def test_no_option_gives_the_library_default_and_help_shows_it(path, parser, action, expected):
     args = parser.parse_args(_required_argv(parser))
     if getattr(action, UNSET_ATTR):  # left out parses to None; the command fills in the library default
-        assert getattr(args, action.dest) is None and action.type is type(expected)
+        assert getattr(args, action.dest) is None
+        if isinstance(expected, (tuple, list)):  # nargs=len, typed elements (--grid ROWS COLS)
+            assert action.nargs == len(expected) and action.type is type(expected[0])
+        elif isinstance(expected, bool):  # a switch (store_true, or --x/--no-x)
+            assert action.type is None and (action.nargs == 0 or isinstance(action, argparse.BooleanOptionalAction))
+        elif expected is not None:  # (a None default: the type comes from the annotation)
+            assert action.type is type(expected)
     else:
         assert getattr(args, action.dest) == expected
         assert type(getattr(args, action.dest)) is type(expected)

@@ -121,3 +121,44 @@ def test_short_training_lowers_answer_token_loss(tiny_backbone):
     after = evaluate_loss(tiny_backbone.model, tiny_backbone.processor, data)
     assert hist.steps == 8
     assert after < 0.7 * before, (before, after, hist.train_loss)
+
+
+def test_same_backbone_by_name_alias_or_folder(tmp_path, monkeypatch):
+    from dearllava.models.grounding.checkpoint import same_backbone
+    from dearllava.models.vlm.tiny import tiny_asset_dir
+
+    for name in ("a", "b"):
+        (tmp_path / "bb" / name).mkdir(parents=True)
+        (tmp_path / "bb" / name / "config.json").write_text("{}")
+    monkeypatch.chdir(tmp_path)
+    # A run saved from the repository root names its backbone by a relative path; a user who loads it
+    # by the absolute path (or from a script elsewhere) means the same folder.
+    assert same_backbone("bb/a", str(tmp_path / "bb" / "a"))
+    assert same_backbone(str(tmp_path / "bb" / "a"), "bb/./a")
+    assert not same_backbone("bb/a", "bb/b")
+    assert not same_backbone("bb/missing", str(tmp_path / "bb" / "missing"))  # no folder: names decide
+    if (tiny_asset_dir() / "config.json").is_file():
+        assert same_backbone("tiny", str(tiny_asset_dir()))  # the alias and its asset folder
+    assert not same_backbone("tiny", "llava-hf/llava-v1.6-vicuna-7b-hf")
+
+
+def test_checkpoint_loads_into_the_same_backbone_named_by_its_folder(tiny_backbone, tiny_backbone_dir, tmp_path):
+    from transformers import AutoProcessor, LlavaNextForConditionalGeneration
+
+    from dearllava.models.vlm.backbone import VLMBackbone
+    from dearllava.models.vlm.tiny import tiny_asset_dir
+
+    add_grounding_adapter(tiny_backbone)
+    save_grounding_checkpoint(tiny_backbone, tmp_path / "ck")  # trained on "tiny"
+
+    def fresh(name):
+        return VLMBackbone(LlavaNextForConditionalGeneration.from_pretrained(tiny_backbone_dir).eval(),
+                           AutoProcessor.from_pretrained(tiny_backbone_dir), name)
+
+    if tiny_backbone_dir.resolve() == tiny_asset_dir().resolve():  # "tiny" by its folder's absolute path
+        load_grounding_checkpoint(fresh(str(tiny_backbone_dir)), tmp_path / "ck")
+    other = tmp_path / "other-backbone"
+    other.mkdir()
+    (other / "config.json").write_text("{}")
+    with pytest.raises(CheckpointError, match="trained on backbone 'tiny'"):
+        load_grounding_checkpoint(fresh(str(other)), tmp_path / "ck")

@@ -139,6 +139,43 @@ def test_resume_keeps_the_best_score(iplanner_env_dir, tmp_path):
     assert [int(float(x["select_best_epoch"])) for x in rows(out / "metrics.csv")] == [1, 2, 2, 2, 5]
 
 
+class OtherSuiteSelector(ScriptedSelector):
+    def describe(self):
+        return {"suite": "scripted-large"}
+
+
+@pytest.mark.parametrize("state_records_selector", [True, False])
+def test_resume_with_another_selector_drops_the_old_best_score(iplanner_env_dir, tmp_path, caplog,
+                                                                state_records_selector):
+    train, val = small_sets(iplanner_env_dir)
+    out = tmp_path / "run"
+    torch.manual_seed(0)
+    Trainer(GoalScaler(), train, val, out, cfg(epochs=2), selector=ScriptedSelector([0.9, 0.2])).fit()
+    assert selection(out)["epoch"] == 1
+    if not state_records_selector:  # a state saved before the trainer recorded its selector
+        state_file = out / "last" / "trainer_state.pt"
+        state = torch.load(state_file, weights_only=True)
+        del state["selector"]
+        torch.save(state, state_file)
+
+    # Scores of another suite are not comparable with 0.9: the first new selection replaces best/,
+    # whichever record (trainer state, or best/selection.json for older states) says what chose it.
+    other = OtherSuiteSelector([0.5, 0.4])
+    with caplog.at_level("WARNING", logger="dearllava.train.trainer"):
+        trainer = Trainer(GoalScaler(), train, val, out, cfg(epochs=4, resume=True), selector=other)
+    assert trainer.state["best_score"] == -math.inf
+    assert "chosen by another selector" in caplog.text
+    res = trainer.fit()
+    assert res.best_epoch == 3 and res.best_score == pytest.approx(0.5)
+    assert selection(out)["selector"] == {"suite": "scripted-large"}
+    assert_same(best_weights(out), other.snapshots[0])
+
+    # The same selector again: the score is kept (0.3 < 0.5 does not replace best/).
+    res = Trainer(GoalScaler(), train, val, out, cfg(epochs=5, resume=True),
+                  selector=OtherSuiteSelector([0.3])).fit()
+    assert res.best_epoch == 3
+
+
 def test_without_selector_best_is_the_lowest_loss(iplanner_env_dir, tmp_path):
     train, val = small_sets(iplanner_env_dir)
     torch.manual_seed(0)

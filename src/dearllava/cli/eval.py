@@ -7,6 +7,9 @@ from pathlib import Path
 
 
 def register(subparsers) -> None:
+    from dearllava.cli.options import add_option
+    from dearllava.eval.episode import EpisodeConfig
+
     p = subparsers.add_parser(
         "eval",
         help="closed-loop evaluation (SPL) of a planner",
@@ -40,6 +43,9 @@ def register(subparsers) -> None:
     p.add_argument("--fresh", action="store_true", help="discard results already in --out")
     p.add_argument("--image-scale", type=float, default=1.0,
                    help="render at this fraction of the 640x360 camera; match the training data (e.g. 0.5)")
+    add_option(p, EpisodeConfig, "fear_threshold", "--fear-threshold",
+               "stop the episode (fear_stop) when the planner's collision probability exceeds this; 1 never "
+               "stops; the paper's value")
     p.add_argument("--gif", metavar="SCENARIO/INDEX", help="also write a camera + top-view GIF of this episode")
     p.set_defaults(func=run)
 
@@ -82,7 +88,8 @@ def run(args) -> int:
     scenarios = resolve_scenarios(args)
     options = EvalOptions(robot=args.robot, workers=args.workers, batch_episodes=args.batch_episodes,
                           limit=args.limit, device=args.device,
-                          fresh=args.fresh, progress=True, episode=EpisodeConfig(image_scale=args.image_scale))
+                          fresh=args.fresh, progress=True, episode=EpisodeConfig(image_scale=args.image_scale,
+                                                                  fear_threshold=args.fear_threshold))
     run_ = evaluate(scenarios, args.planner, args.out, options)
     results = json.loads((args.out / "results.json").read_text(encoding="utf-8"))
     print((args.out / "results.md").read_text(encoding="utf-8"))

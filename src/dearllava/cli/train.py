@@ -20,14 +20,19 @@ log = logging.getLogger(__name__)
 
 
 def _add_iplanner_arguments(group) -> None:
-    group.add_argument("--goal-channels", type=int, default=None, help="PlannerNet goal encoding width (16)")
-    group.add_argument("--num-keypoints", type=int, default=None, help="PlannerNet keypoints K (5)")
+    from dearllava.cli.options import add_option
+    from dearllava.models.plannernet_config import PlannerNetConfig  # light: no torch
+
+    # Left out (None): PlannerNetConfig's default (the VLM planner reads --num-keypoints too; same default).
+    add_option(group, PlannerNetConfig, "goal_channels", "--goal-channels", "PlannerNet goal encoding width",
+               unset=True)
+    add_option(group, PlannerNetConfig, "num_keypoints", "--num-keypoints", "PlannerNet keypoints K", unset=True)
 
 
 PLANNER_ARGUMENTS = {
     "iplanner": _add_iplanner_arguments,
-    # The VLM planner adds its options (backbone, LoRA rank, ...) here; keep that module light to import.
-    "vlm": "dearllava.models.vlm.cli:add_train_arguments",
+    # The VLM planner's options (backbone, LoRA rank, ...), built from VLMPlannerConfig; light to import.
+    "vlm": "dearllava.cli.vlm_options:add_train_arguments",
     # The grounding adapter is trained on grounding sample folders (not iPlanner env folders) by the
     # same trainer with its own task (dearllava.train.grounding); see dearllava.cli.grounding.
     "grounding": "dearllava.cli.grounding:add_train_arguments",
@@ -102,17 +107,20 @@ def register(subparsers) -> None:
                    help="images the dataset loads and the planner sees: depth (default), rgb (vlm only: the "
                         "RGB ablation; iplanner refuses it) or both (loads RGB too; both planners still plan "
                         "from depth). Not used by --planner grounding (RGB samples)")
-    d.add_argument("--goal-source", choices=("odometry", "freespace", "mixed"), default=None,
-                   help="training goals: odometry (iPlanner: later poses of the path, the default), freespace "
-                        "(drawn from the cost map's free space around each frame: far, sideways, behind) or "
-                        "mixed (each pair takes its free-space goal with probability --freespace-fraction). "
-                        "--resume keeps the run's saved choice")
-    d.add_argument("--freespace-fraction", type=float, default=None,
-                   help="mixed: probability that a pair gets a free-space goal (0.5)")
-    d.add_argument("--goal-min-distance", type=float, default=None,
-                   help="free-space goals: nearest planar distance from the robot, m (0.5)")
-    d.add_argument("--goal-max-distance", type=float, default=None,
-                   help="free-space goals: furthest planar distance from the robot, m (12)")
+    from dearllava.data.goals import GOAL_SOURCES
+
+    # Left out (None): DatasetConfig's default, or with --resume the run's saved value (goal_options).
+    add_option(d, DatasetConfig, "goal_source", "--goal-source",
+               "training goals: odometry (iPlanner: later poses of the path), freespace (drawn from the cost "
+               "map's free space around each frame: far, sideways, behind) or mixed (each pair takes its "
+               "free-space goal with probability --freespace-fraction). --resume keeps the run's saved choice",
+               choices=GOAL_SOURCES, unset=True)
+    add_option(d, DatasetConfig, "freespace_fraction", "--freespace-fraction",
+               "mixed: probability that a pair gets a free-space goal", unset=True)
+    add_option(d, DatasetConfig, "goal_min_distance", "--goal-min-distance",
+               "free-space goals: nearest planar distance from the robot, m", unset=True)
+    add_option(d, DatasetConfig, "goal_max_distance", "--goal-max-distance",
+               "free-space goals: furthest planar distance from the robot, m", unset=True)
     _add_selection_arguments(p)
     for name, adder in PLANNER_ARGUMENTS.items():
         if isinstance(adder, str):

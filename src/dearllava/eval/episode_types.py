@@ -64,6 +64,9 @@ class EpisodeConfig:
             if not (math.isfinite(v) and v > 0):
                 raise ConfigError(f"EpisodeConfig.{name} must be positive, got {v!r}")
 
+        if not (0.0 <= self.fear_threshold <= 1.0):
+            raise ConfigError(f"EpisodeConfig.fear_threshold must be in [0, 1], got {self.fear_threshold!r}")
+
     def to_dict(self) -> dict:
         return asdict(self)
 

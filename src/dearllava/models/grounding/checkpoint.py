@@ -101,6 +101,25 @@ def check_grounding_files(ckpt_dir) -> dict:
     return cfg
 
 
+def same_backbone(want: str, have: str) -> bool:
+    """Whether two backbone names mean the same backbone: equal names, or names (aliases, relative or
+    absolute folders) that resolve to the same existing folder."""
+    if want == have:
+        return True
+    from dearllava.models.vlm.backbone import resolve_backbone
+
+    try:
+        a, b = Path(resolve_backbone(want)), Path(resolve_backbone(have))
+    except CheckpointError:  # a missing built-in backbone: the names alone decide
+        return False
+    return a.is_dir() and b.is_dir() and a.resolve() == b.resolve()
+
+
+def _check_backbone(ckpt_dir, want: str | None, have: str) -> None:
+    if want is not None and not same_backbone(want, have):
+        raise CheckpointError(f"{ckpt_dir}: grounding adapter trained on backbone {want!r}, not {have!r}")
+
+
 def load_grounding_checkpoint(backbone, ckpt_dir, adapter: str = GROUNDING_ADAPTER) -> dict:
     """Load the checkpoint's adapter into the VLMBackbone as ``adapter``; returns its config.json.
 
@@ -110,9 +129,7 @@ def load_grounding_checkpoint(backbone, ckpt_dir, adapter: str = GROUNDING_ADAPT
 
     ckpt_dir = resolve_grounding_dir(ckpt_dir)
     cfg = check_grounding_files(ckpt_dir)
-    want = cfg.get("backbone")
-    if want is not None and want != backbone.name:
-        raise CheckpointError(f"{ckpt_dir}: grounding adapter trained on backbone {want!r}, not {backbone.name!r}")
+    _check_backbone(ckpt_dir, cfg.get("backbone"), backbone.name)
     backbone.load_lora(adapter, ckpt_dir)
     if "position_code" in cfg:
         from dearllava.models.grounding.position import (
@@ -147,9 +164,7 @@ def load_grounding_weights(backbone, ckpt_dir, adapter: str = GROUNDING_ADAPTER)
 
     ckpt_dir = resolve_grounding_dir(ckpt_dir)
     cfg = check_grounding_files(ckpt_dir)
-    want = cfg.get("backbone")
-    if want is not None and want != backbone.name:
-        raise CheckpointError(f"{ckpt_dir}: grounding adapter trained on backbone {want!r}, not {backbone.name!r}")
+    _check_backbone(ckpt_dir, cfg.get("backbone"), backbone.name)
     if adapter not in backbone.adapters:
         raise CheckpointError(f"no adapter {adapter!r} on this backbone to load {ckpt_dir} into")
     state = load_safetensors(ckpt_dir / "adapter_model.safetensors", what="grounding adapter")

@@ -5,6 +5,7 @@
 * :mod:`.tiny`: the built-in random-init tiny LLaVA-NeXT (shipped in ``dearllava/assets``).
 * :mod:`.inputs`, :mod:`.prompt`, :mod:`.goal`: depth -> Any-Resolution tiles; prompt with ``<goal>``.
 * :mod:`.head`: attention / mean pooling + MLP -> keypoints and fear.
+* :mod:`.config`: :class:`VLMPlannerConfig` and its constants (light: no torch).
 * :mod:`.planner`: :class:`VLMPlanner` (``forward(batch) -> PlannerOutput``).
 * :mod:`.checkpoint`: save / load (adapter + head + goal embedding, safetensors).
 * :mod:`.params`: parameter counts of the 7B architecture on the meta device.
@@ -17,7 +18,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-#: CLI option name -> VLMPlannerConfig field (``dearllava train --planner vlm``).
+#: CLI option name -> VLMPlannerConfig field (``dearllava train --planner vlm``, :mod:`dearllava.cli.vlm_options`).
 _OPTION_FIELDS = {
     "backbone": "backbone",
     "modality": "modality",
@@ -42,7 +43,7 @@ _OPTION_FIELDS = {
 
 def vlm_config_from_options(options: Mapping[str, Any]):
     """``VLMPlannerConfig`` from CLI-style options (unknown keys and None values are ignored)."""
-    from dearllava.models.vlm.planner import VLMPlannerConfig
+    from dearllava.models.vlm.config import VLMPlannerConfig
 
     kw = {field: options[key] for key, field in _OPTION_FIELDS.items() if options.get(key) is not None}
     if options.get("prompt") is not None:

@@ -37,6 +37,7 @@ import torch
 from torch import nn
 
 from dearllava.errors import CheckpointError, ConfigError
+from dearllava.models.vlm.config import DTYPES, LORA_TARGET_NAMES, check_dtype, check_quantization
 from dearllava.models.vlm.tiny import TINY_BACKBONES, tiny_backbone_asset_dir
 
 log = logging.getLogger(__name__)
@@ -48,26 +49,14 @@ BACKBONE_ALIASES: dict[str, str] = {
     "llava-v1.6-mistral-7b": "llava-hf/llava-v1.6-mistral-7b-hf",
 }
 
-#: Short names of LoRA target projections -> module names in Llama-style decoders.
-LORA_TARGET_NAMES: dict[str, str] = {
-    "q": "q_proj",
-    "k": "k_proj",
-    "v": "v_proj",
-    "o": "o_proj",
-    "gate": "gate_proj",
-    "up": "up_proj",
-    "down": "down_proj",
-}
-
-_DTYPES = {"float32": torch.float32, "bfloat16": torch.bfloat16, "float16": torch.float16}
+_DTYPES = {name: getattr(torch, name) for name in DTYPES}
 
 
 def resolve_dtype(dtype: str | torch.dtype) -> torch.dtype:
     """``"float32" | "bfloat16" | "float16"`` (or a torch dtype) -> torch dtype."""
     if isinstance(dtype, torch.dtype):
         return dtype
-    if dtype not in _DTYPES:
-        raise ConfigError(f"dtype must be one of {sorted(_DTYPES)}, got {dtype!r}")
+    check_dtype(dtype)
     return _DTYPES[dtype]
 
 
@@ -156,8 +145,7 @@ def ensure_backbone_available(name_or_path: str) -> str:
 def _quantization_config(quantization: str | None, dtype: torch.dtype):
     if quantization is None:
         return None
-    if quantization not in ("4bit", "8bit"):
-        raise ConfigError(f"quantization must be None, '4bit' or '8bit', got {quantization!r}")
+    check_quantization(quantization)
     if importlib.util.find_spec("bitsandbytes") is None:
         raise ConfigError(
             f"{quantization} quantization needs the bitsandbytes package, which is not installed: "

@@ -28,9 +28,7 @@ import torch
 from torch import nn
 
 from dearllava.errors import ConfigError
-
-POOLINGS = ("attention", "mean")
-KEYPOINT_MODES = ("absolute", "straight_residual")
+from dearllava.models.vlm.config import KEYPOINT_MODES, POOLINGS, check_head_options  # noqa: F401 - re-exported
 
 
 class AttentionPooling(nn.Module):
@@ -125,15 +123,9 @@ class HeadConfig:
     pool_queries: int = 1
 
     def __post_init__(self) -> None:
-        if self.pool_queries < 1 or (self.pool_queries > 1 and self.pooling != "attention"):
-            raise ConfigError(f"pool_queries must be 1, or > 1 with attention pooling; got {self.pool_queries} "
-                              f"with {self.pooling!r} pooling")
-        if self.keypoints not in KEYPOINT_MODES:
-            raise ConfigError(f"keypoints must be one of {KEYPOINT_MODES}, got {self.keypoints!r}")
+        check_head_options(self.pooling, self.keypoints, self.pool_queries)
         if self.goal_scale <= 0:
             raise ConfigError(f"goal_scale must be positive, got {self.goal_scale}")
-        if self.pooling not in POOLINGS:
-            raise ConfigError(f"pooling must be one of {POOLINGS}, got {self.pooling!r}")
         if self.hidden < 1 or self.num_keypoints < 1:
             raise ConfigError(f"bad head sizes hidden={self.hidden}, num_keypoints={self.num_keypoints}")
         self.widths = tuple(int(w) for w in self.widths)

@@ -38,9 +38,8 @@ from dearllava.data.processor import (
     depth_to_image,  # noqa: F401 - re-exported (vision pretraining, tests)
 )
 from dearllava.errors import ConfigError
+from dearllava.models.vlm.config import MODALITIES
 from dearllava.models.vlm.prompt import GOAL_TOKEN, build_prompt, format_goal
-
-MODALITIES = ("depth", "rgb")
 
 
 def batch_images(batch: dict, modality: str, max_depth: float) -> torch.Tensor:

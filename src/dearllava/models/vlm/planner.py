@@ -20,19 +20,16 @@ what is saved. ``VLMPlanner.from_pretrained(dir)`` rebuilds a planner from a che
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import logging
-from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import torch
 from torch import nn
 
 from dearllava.data.processor import Processor, ProcessorConfig
-from dearllava.errors import ConfigError
 from dearllava.models.outputs import PlannerOutput
 from dearllava.models.vlm.adapters import PLANNING_ADAPTER
-from dearllava.models.vlm.backbone import LoraSpec, VLMBackbone, resolve_dtype
+from dearllava.models.vlm.backbone import VLMBackbone
 from dearllava.models.vlm.checkpoint import (
     check_vlm_files,
     load_vlm_parts,
@@ -40,124 +37,13 @@ from dearllava.models.vlm.checkpoint import (
     read_vlm_config,
     save_vlm_checkpoint,
 )
+from dearllava.models.vlm.config import VLMPlannerConfig  # re-exported: defined in the light config module
 from dearllava.models.vlm.goal import GoalEncoder
 from dearllava.models.vlm.head import HeadConfig, TrajectoryHead
-from dearllava.models.vlm.inputs import MODALITIES, AnyResSplitter, PromptEncoder
-from dearllava.models.vlm.prompt import DEFAULT_TEMPLATE, GOAL_ENCODINGS, ensure_goal_token
+from dearllava.models.vlm.inputs import AnyResSplitter, PromptEncoder
+from dearllava.models.vlm.prompt import ensure_goal_token
 
 log = logging.getLogger(__name__)
-
-
-@dataclass
-class VLMPlannerConfig:
-    """Everything that defines a VLM planner (stored in its checkpoint's ``config.json``).
-
-    Attributes:
-        backbone: ``"tiny"``, an alias (``"llava-v1.6-vicuna-7b"``), a HF name or a folder.
-        modality: ``"depth"`` (the paper's planner) or ``"rgb"`` (the ablation).
-        goal_encoding: ``"text"`` (the paper) or ``"embedding"``.
-        pooling: ``"attention"`` (the paper) or ``"mean"``.
-        pool_init: start of the attention-pooling scores: ``"goal"`` (default: one forward pass on
-            a blank sample at construction sets the score vector so the ``<goal>`` token holds
-            ``pool_init_weight`` of the pooled vector, the rest is the sequence mean) or
-            ``"uniform"`` (zero scores = the masked mean). Ignored for mean pooling and when
-            weights are loaded from a checkpoint.
-        pool_init_weight: the ``<goal>`` token's initial pooling weight (0.5).
-        pool_queries: attention-pooling queries whose pooled vectors the head concatenates (1: the
-            paper; see :class:`~dearllava.models.vlm.head.AttentionPooling`).
-        max_depth: metres; depth beyond it is no return (0, cleaned where the query enters) and
-            depth/max_depth is the image intensity (10.0, iPlanner's).
-        image_size: ``(H, W)`` pixels the input image is resized to before the Any-Resolution split,
-            or None to use the batch's size (the dataset and ``ModulePlanner`` already resize).
-        grid: ``(rows, cols)`` of the sub-patch grid; sets the grid pinpoint to
-            ``[rows * tile, cols * tile]`` on the model and processor ((2, 2): global view + 4 tiles,
-            the paper's ``5 x 3 x 336 x 336``). None keeps the backbone's own pinpoints.
-        lora_r / lora_alpha / lora_dropout / lora_targets: the planning adapter (16, 32, 0.05,
-            ``("q", "k", "v")``; options ``o``, ``gate``, ``up``, ``down``).
-        num_keypoints: K (5). head_widths: (1024, 512). fear_width: 128.
-        head_keypoints: ``"absolute"`` (the paper) or ``"straight_residual"`` (the head predicts
-            offsets from the straight line to the goal; beyond the paper, see :mod:`.head`).
-        head_goal_skip: the head also reads the goal directly (False: the paper; see :mod:`.head`).
-        spline_step: keypoint-index step of the trajectory samples (0.1, iPlanner's).
-        dtype: backbone weight dtype (``"float32"``; ``"bfloat16"`` for 7B on GPU). The head is float32.
-        quantization: None or ``"4bit"``/``"8bit"`` (bitsandbytes) for the frozen base.
-        gradient_checkpointing: activation checkpointing in the backbone (False).
-        template: prompt template (``{image}``, ``{goal}``).
-    """
-
-    backbone: str = "tiny"
-    modality: str = "depth"
-    goal_encoding: str = "text"
-    pooling: str = "attention"
-    pool_init: str = "goal"
-    pool_init_weight: float = 0.5
-    pool_queries: int = 1
-    max_depth: float = 10.0
-    image_size: tuple[int, int] | None = None
-    grid: tuple[int, int] | None = (2, 2)
-    lora_r: int = 16
-    lora_alpha: int = 32
-    lora_dropout: float = 0.05
-    lora_targets: tuple[str, ...] = ("q", "k", "v")
-    num_keypoints: int = 5
-    head_widths: tuple[int, int] = (1024, 512)
-    fear_width: int = 128
-    head_keypoints: str = "absolute"
-    head_goal_skip: bool = False
-    spline_step: float = 0.1
-    dtype: str = "float32"
-    quantization: str | None = None
-    gradient_checkpointing: bool = False
-    template: str = DEFAULT_TEMPLATE
-    extra: dict = field(default_factory=dict)
-
-    def __post_init__(self) -> None:
-        if self.modality not in MODALITIES:
-            raise ConfigError(f"modality must be one of {MODALITIES}, got {self.modality!r}")
-        if self.goal_encoding not in GOAL_ENCODINGS:
-            raise ConfigError(f"goal encoding must be one of {GOAL_ENCODINGS}, got {self.goal_encoding!r}")
-        if self.max_depth <= 0:
-            raise ConfigError(f"max_depth must be positive, got {self.max_depth}")
-        if isinstance(self.lora_targets, str):
-            self.lora_targets = tuple(t for t in self.lora_targets.split(",") if t.strip())
-        self.lora_targets = tuple(t.strip() for t in self.lora_targets)
-        self.head_widths = tuple(int(w) for w in self.head_widths)
-        if self.image_size is not None:
-            self.image_size = (int(self.image_size[0]), int(self.image_size[1]))
-        if self.grid is not None:
-            self.grid = (int(self.grid[0]), int(self.grid[1]))
-            if min(self.grid) < 1:
-                raise ConfigError(f"grid must be >= (1, 1), got {self.grid}")
-        if self.pool_init not in ("goal", "uniform"):
-            raise ConfigError(f"pool_init must be 'goal' or 'uniform', got {self.pool_init!r}")
-        if not 0.0 < self.pool_init_weight < 1.0:
-            raise ConfigError(f"pool_init_weight must be in (0, 1), got {self.pool_init_weight}")
-        resolve_dtype(self.dtype)
-        HeadConfig(hidden=1, pooling=self.pooling, keypoints=self.head_keypoints, pool_queries=self.pool_queries)  # validates
-
-    def lora_spec(self) -> LoraSpec:
-        return LoraSpec(
-            r=self.lora_r, alpha=self.lora_alpha, dropout=self.lora_dropout, targets=self.lora_targets
-        )
-
-    def to_dict(self) -> dict:
-        d = asdict(self)
-        for k, v in d.items():
-            if isinstance(v, tuple):
-                d[k] = list(v)
-        return d
-
-    @classmethod
-    def from_dict(cls, d: dict) -> VLMPlannerConfig:
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = set(d) - names
-        if unknown:
-            log.warning("ignoring unknown VLM planner config keys: %s", sorted(unknown))
-        kw = {k: v for k, v in d.items() if k in names}
-        for k in ("image_size", "grid", "lora_targets", "head_widths"):
-            if kw.get(k) is not None:
-                kw[k] = tuple(kw[k])
-        return cls(**kw)
 
 
 def _pinpoint_holders(model, processor) -> list:

@@ -36,8 +36,10 @@ DEFAULT_TEMPLATE = (
 #: tokens; beyond the paper, measured in ``docs/vlm-planner.md``.
 SHORT_TEMPLATE = "USER: {image}\nPlan a path to the goal {goal}. ASSISTANT:"
 
+#: The name of :data:`DEFAULT_TEMPLATE` (the paper's prompt) in :data:`PROMPT_TEMPLATES`.
+DEFAULT_PROMPT = "paper"
 #: Named prompt templates (``dearllava train --planner vlm --prompt NAME``).
-PROMPT_TEMPLATES = {"paper": DEFAULT_TEMPLATE, "short": SHORT_TEMPLATE}
+PROMPT_TEMPLATES = {DEFAULT_PROMPT: DEFAULT_TEMPLATE, "short": SHORT_TEMPLATE}
 
 
 def format_goal(goal_xyz, encoding: str) -> str:
