@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+COMMAND = "collect"
+HELP = "collect iPlanner training data in a simulator world"
+
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("collect", help="collect iPlanner training data in a simulator world")
+    p = subparsers.add_parser(COMMAND, help=HELP)
     p.add_argument("--world", required=True, help="NAME[:SEED] built-in world, a world folder or a mesh file")
     p.add_argument("--seed", type=int, default=None,
                    help="world seed when --world is a bare NAME; also seeds the routes (default 0)")

@@ -18,13 +18,15 @@ from pathlib import Path
 
 from dearllava.errors import ConfigError
 
+COMMAND = "console"
+HELP = "operator console in the browser (viser), simulator or robot"
+
 
 def register(subparsers) -> None:
     from dearllava.cli.demo import DEMO_WORLD
     from dearllava.cli.robot import _start
 
-    p = subparsers.add_parser("console", help="operator console in the browser (viser), simulator or robot",
-                              description=__doc__.split("\n\n")[0])
+    p = subparsers.add_parser(COMMAND, help=HELP, description=__doc__.split("\n\n")[0])
     where = p.add_mutually_exclusive_group()
     where.add_argument("--world", default=None,
                        help=f"simulate this built-in NAME:SEED or world folder (default {DEMO_WORLD})")

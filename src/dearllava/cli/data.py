@@ -10,9 +10,12 @@ import argparse
 import json
 from pathlib import Path
 
+COMMAND = "data"
+HELP = "inspect iPlanner-format training data"
+
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("data", help="inspect iPlanner-format training data")
+    p = subparsers.add_parser(COMMAND, help=HELP)
     sub = p.add_subparsers(dest="data_command", metavar="SUBCOMMAND")
     info = sub.add_parser("info", help="images, pairs, image size, intrinsics and cost map of env folders")
     info.add_argument("path", type=Path, help="an env folder, or a folder of env folders")

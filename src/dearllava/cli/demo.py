@@ -12,6 +12,9 @@ from pathlib import Path
 
 from dearllava.cli.navigate import _start
 
+COMMAND = "demo"
+HELP = "ground a query and drive there with the shipped checkpoints"
+
 # Trial 26 of the `realworld` suite (first-aid response): an unseen campus world (seed >= 1000) with an
 # injured person lying among standing and walking bystanders; the start looks towards entity 25, about
 # 3.9 m away. With the shipped adapters (both on the `tiny-sim-depth` backbone) the agent grounds the
@@ -25,8 +28,7 @@ DEMO_TARGET = 25
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("demo", help="ground a query and drive there with the shipped checkpoints",
-                              description=__doc__.split("\n\n")[1])
+    p = subparsers.add_parser(COMMAND, help=HELP, description=__doc__.split("\n\n")[1])
     p.add_argument("--world", default=DEMO_WORLD, help=f"built-in NAME:SEED or a world folder ({DEMO_WORLD})")
     p.add_argument("--query", default=DEMO_QUERY, help=f'the target in words ("{DEMO_QUERY}")')
     p.add_argument("--start", type=_start, default=None,

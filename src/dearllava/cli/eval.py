@@ -5,14 +5,17 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+COMMAND = "eval"
+HELP = "closed-loop evaluation (SPL) of a planner"
+
 
 def register(subparsers) -> None:
     from dearllava.cli.options import add_option
     from dearllava.eval.episode import EpisodeConfig
 
     p = subparsers.add_parser(
-        "eval",
-        help="closed-loop evaluation (SPL) of a planner",
+        COMMAND,
+        help=HELP,
         description="Evaluate a planner closed loop. Examples: `dearllava eval --planner oracle --scenario paper "
         "--out outputs/eval_oracle`; `dearllava eval --planner lossopt --scenario paper --limit 2 --out outputs/eval_lossopt`; "
         "`dearllava eval --planner iplanner:ckpt --world indoor:1005 --episodes 10 "

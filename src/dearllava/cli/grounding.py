@@ -29,6 +29,8 @@ import argparse
 import json
 from pathlib import Path
 
+COMMAND = "grounding"
+HELP = "grounding samples from the simulator; evaluate a grounding adapter"
 
 
 def add_train_arguments(group) -> None:
@@ -178,7 +180,7 @@ def _cuda() -> bool:
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("grounding", help="grounding samples from the simulator; evaluate a grounding adapter")
+    p = subparsers.add_parser(COMMAND, help=HELP)
     sub = p.add_subparsers(dest="grounding_command", metavar="ACTION")
     c = sub.add_parser("collect", help="render grounding samples (RGB + query + box) from built-in worlds")
     c.add_argument("--worlds", nargs="+", required=True, help="training worlds, e.g. office:0 campus:0 indoor:1")

@@ -6,11 +6,14 @@ import argparse
 import json
 from pathlib import Path
 
+COMMAND = "loss-gap"
+HELP = "score a planner's plans with the imperative loss next to the loss's own optimum (open loop)"
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
-        "loss-gap",
-        help="score a planner's plans with the imperative loss next to the loss's own optimum (open loop)",
+        COMMAND,
+        help=HELP,
         description="Mean imperative loss of a planner on the image-goal pairs of iPlanner folders (e.g. worlds "
         "never trained on), next to the per-sample optimum of the same loss and the straight line. A ratio "
         "near 1 means the planner has learned its loss.",

@@ -10,6 +10,9 @@ from __future__ import annotations
 import argparse
 import json
 
+COMMAND = "model"
+HELP = "VLM backbone info (parameter/token counts), build the tiny backbone"
+
 
 def register(subparsers) -> None:
     from dearllava.cli.options import add_option
@@ -17,9 +20,7 @@ def register(subparsers) -> None:
     from dearllava.models.vlm.vision_pretrain import VisionPretrainConfig
     from dearllava.train.vision_pretrain import pretrain_tiny_backbone
 
-    parser = subparsers.add_parser(
-        "model", help="VLM backbone info (parameter/token counts), build the tiny backbone"
-    )
+    parser = subparsers.add_parser(COMMAND, help=HELP)
     sub = parser.add_subparsers(dest="model_command", metavar="ACTION")
 
     info = sub.add_parser(

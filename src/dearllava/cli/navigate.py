@@ -16,11 +16,16 @@ from __future__ import annotations
 
 import argparse
 import json
-from dataclasses import replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from dearllava.agent.agent import RegroundConfig
-from dearllava.models.grounding.projection import PROJECTION_RULES, ProjectionConfig
+if TYPE_CHECKING:
+    from dearllava.agent.agent import RegroundConfig
+
+# Light to import (no torch): every ``dearllava`` start imports this module for COMMAND and HELP, and
+# ``demo`` takes _start from it. register() and run() import the agent and the projection rules.
+COMMAND = "navigate"
+HELP = "find a named target in a simulated world and drive to it"
 
 
 def _start(text: str):
@@ -43,6 +48,10 @@ def reground_config(args) -> RegroundConfig:
     Defaults: the near-target rule with jump rejection. ``--reground-every N`` alone is the older rule
     (every N m, every re-grounded goal taken); with ``--reground-near D...`` both rules fire.
     """
+    from dataclasses import replace
+
+    from dearllava.agent.agent import RegroundConfig
+
     if getattr(args, "no_reground", False):
         return RegroundConfig.off()
     near, every, gate = getattr(args, "reground_near", None), getattr(args, "reground_every", None), \
@@ -55,8 +64,11 @@ def reground_config(args) -> RegroundConfig:
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("navigate", help="find a named target in a simulated world and drive to it",
-                              description=__doc__.split("\n\n")[1])
+    # Defaults of --reground-near and --projection (these modules import torch).
+    from dearllava.agent.agent import RegroundConfig
+    from dearllava.models.grounding.projection import PROJECTION_RULES, ProjectionConfig
+
+    p = subparsers.add_parser(COMMAND, help=HELP, description=__doc__.split("\n\n")[1])
     p.add_argument("--world", help="built-in NAME:SEED (e.g. campus:1000) or a world folder")
     p.add_argument("--query", help='the target in words, e.g. "injured person"')
     p.add_argument("--suite", choices=("realworld",), default=None,
@@ -70,7 +82,7 @@ def register(subparsers) -> None:
     d = RegroundConfig()
     p.add_argument("--reground-near", type=float, nargs="*", default=None, metavar="D",
                    help="near-target re-grounding: ground again when the remaining distance to the goal falls below "
-                        "each of these distances (m; default %s); with no value: off" % " ".join(f"{v:g}" for v in d.near_m))
+                        f"each of these distances (m; default {' '.join(f'{v:g}' for v in d.near_m)}); with no value: off")
     p.add_argument("--reground-every", type=float, default=None,
                    help="the older periodic rule: ground again every N metres driven (alone: instead of the "
                         "near-target rule; add --reground-near D... to combine them)")
@@ -93,6 +105,7 @@ def register(subparsers) -> None:
 def run(args) -> int:
     from dearllava.agent.checkpoints import resolve_checkpoints
     from dearllava.errors import ConfigError
+    from dearllava.models.grounding.projection import ProjectionConfig
     from dearllava.models.grounding.prompt import clean_query
     from dearllava.safeio import prepare_output_dir
 

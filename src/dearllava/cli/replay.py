@@ -11,10 +11,12 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+COMMAND = "replay"
+HELP = "run the agent on a recorded ROS bag without actuating anything"
+
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("replay", help="run the agent on a recorded ROS bag without actuating anything",
-                              description=__doc__.split("\n\n")[1])
+    p = subparsers.add_parser(COMMAND, help=HELP, description=__doc__.split("\n\n")[1])
     p.add_argument("bag", type=Path, help="a ROS 1 .bag file or a ROS 2 bag folder (sqlite3 or MCAP)")
     p.add_argument("--query", required=True, help='the target in words, e.g. "injured person"')
     p.add_argument("--out", type=Path, default=Path("outputs/replay"), help="trace folder (outputs/replay)")

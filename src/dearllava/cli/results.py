@@ -5,9 +5,12 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+COMMAND = "results"
+HELP = "write the results tables (Markdown) from saved run outputs"
+
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("results", help="write the results tables (Markdown) from saved run outputs",
+    p = sub.add_parser(COMMAND, help=HELP,
                        description="Regenerate docs/RESULTS.md from RUNS/eval and RUNS/train (see docs/REPRODUCE.md).")
     p.add_argument("--runs", type=Path, default=Path("runs/cpu"), help="runs folder (default runs/cpu)")
     p.add_argument("--out", type=Path, default=Path("docs/RESULTS.md"), help="Markdown file to write")

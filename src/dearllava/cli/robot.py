@@ -17,6 +17,9 @@ from pathlib import Path
 
 from dearllava.errors import ConfigError
 
+COMMAND = "robot"
+HELP = "run the agent on a ROS 2 robot (rmw_zenoh wire format), or simulate one"
+
 
 def _start(text: str):
     try:
@@ -29,8 +32,7 @@ def _start(text: str):
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("robot", help="run the agent on a ROS 2 robot (rmw_zenoh wire format), or simulate one",
-                              description=__doc__.split("\n\n")[0])
+    p = subparsers.add_parser(COMMAND, help=HELP, description=__doc__.split("\n\n")[0])
     sub = p.add_subparsers(dest="robot_command", metavar="ACTION")
 
     r = sub.add_parser("run", help="the agent as a ROS 2 node over Zenoh")

@@ -16,6 +16,9 @@ import json
 import logging
 from pathlib import Path
 
+COMMAND = "train"
+HELP = "train a planner on iPlanner-format folders"
+
 log = logging.getLogger(__name__)
 
 
@@ -47,8 +50,8 @@ use them, can tell that one was given; the planners get ``DatasetConfig``'s defa
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
-        "train",
-        help="train a planner on iPlanner-format folders",
+        COMMAND,
+        help=HELP,
         description="Train a planner with the imperative loss (--planner grounding: the VLM's grounding adapter with "
                     "the answer-token loss). Runs on CPU, one GPU, or many via accelerate launch.",
     )

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+COMMAND = "world"
+HELP = "export or show simulator worlds"
+
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("world", help="export or show simulator worlds")
+    p = subparsers.add_parser(COMMAND, help=HELP)
     sub = p.add_subparsers(dest="world_command", metavar="ACTION", required=True)
     e = sub.add_parser("export", help="write a built-in world as a world.json folder")
     e.add_argument("name", help="built-in family (indoor, forest, office, campus, warehouse, maze) or NAME:SEED")

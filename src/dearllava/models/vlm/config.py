@@ -152,14 +152,6 @@ class VLMPlannerConfig:
         check_dtype(self.dtype)
         check_head_options(self.pooling, self.head_keypoints, self.pool_queries)
 
-    def lora_spec(self):
-        """The planning adapter's :class:`~dearllava.models.vlm.backbone.LoraSpec` (imports torch)."""
-        from dearllava.models.vlm.backbone import LoraSpec
-
-        return LoraSpec(
-            r=self.lora_r, alpha=self.lora_alpha, dropout=self.lora_dropout, targets=self.lora_targets
-        )
-
     def to_dict(self) -> dict:
         d = asdict(self)
         for k, v in d.items():

@@ -29,7 +29,7 @@ from torch import nn
 from dearllava.data.processor import Processor, ProcessorConfig
 from dearllava.models.outputs import PlannerOutput
 from dearllava.models.vlm.adapters import PLANNING_ADAPTER
-from dearllava.models.vlm.backbone import VLMBackbone
+from dearllava.models.vlm.backbone import LoraSpec, VLMBackbone
 from dearllava.models.vlm.checkpoint import (
     check_vlm_files,
     load_vlm_parts,
@@ -129,7 +129,8 @@ class VLMPlanner(nn.Module):
                 p.requires_grad_(False)
         self.backbone = backbone
         if new_adapter:
-            backbone.add_lora(PLANNING_ADAPTER, config.lora_spec())
+            backbone.add_lora(PLANNING_ADAPTER, LoraSpec(r=config.lora_r, alpha=config.lora_alpha,
+                                                          dropout=config.lora_dropout, targets=config.lora_targets))
         if config.gradient_checkpointing:
             backbone.enable_gradient_checkpointing()
 
