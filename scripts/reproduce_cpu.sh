@@ -146,8 +146,8 @@ grounding_depth() {  # session 4: the grounding adapter on tiny-sim-depth, sampl
       --lr 1e-3 --patience 4 --max-minutes 45 --seed 0 --cpu
 }
 
-grounding_more() {  # session 6: more views (14 further training worlds, the same held-out phrasings) and 45 more
-  # minutes, continuing from the shipped adapter at half its learning rate
+grounding_more() {  # session 6: more views (14 further training worlds, the same held-out phrasings) and 85 more
+  # minutes, continuing from the session-4 adapter at half its learning rate
   local data="$RUNS/grounding_data2" more="$RUNS/grounding_data3"
   [ -d "$more/train" ] || "$DL" grounding collect --worlds office:5 office:6 office:7 office:8 campus:5 campus:6 \
       campus:7 campus:8 indoor:4 indoor:5 indoor:6 warehouse:2 forest:2 maze:2 --out "$more" --views 250 --size 320 180 \
@@ -155,6 +155,10 @@ grounding_more() {  # session 6: more views (14 further training worlds, the sam
   [ -d "$RUNS/train/grounding-more/best" ] || "$DL" train --planner grounding --backbone "$TINY_SIM_DEPTH" \
       --init-from "$RUNS/train/grounding-depthtower/best" --data "$data/train" "$more/train" --val-data "$data/val" \
       --out "$RUNS/train/grounding-more" --epochs 40 --batch-size 8 --lr 5e-4 --patience 4 --max-minutes 45 --seed 0 --cpu
+  # then resumed once for 40 more minutes (the held-out loss was still falling); the marker keeps it to once
+  [ -f "$RUNS/train/grounding-more/resumed-once" ] || { "$DL" train --planner grounding --backbone "$TINY_SIM_DEPTH" \
+      --data "$data/train" "$more/train" --val-data "$data/val" --out "$RUNS/train/grounding-more" --epochs 40 \
+      --batch-size 8 --lr 5e-4 --patience 4 --max-minutes 40 --seed 0 --cpu --resume && touch "$RUNS/train/grounding-more/resumed-once"; }
 }
 
 grounding_lm256() {  # session 5: is the language model the cap? The same grounding run on a tiny backbone whose
@@ -167,30 +171,26 @@ grounding_lm256() {  # session 5: is the language model the cap? The same ground
       --lr 1e-3 --patience 4 --max-minutes 45 --seed 0 --cpu
 }
 
-checkpoints() {  # the agent's checkpoint root (what src/dearllava/assets/checkpoints holds since session 5):
-  # planning = the depth-distilled run continued to 24 epochs, its last epoch (chosen over the 16-epoch run's best on
-  # the 96-episode val-large suite, selection.json), grounding = the
-  # depth-tower grounding run's best epoch; both name their backbone by the `tiny-sim-depth` alias when
+checkpoints() {  # the agent's checkpoint root (what src/dearllava/assets/checkpoints holds since session 6):
+  # planning = the depth-distilled run continued to 36 epochs, its best epoch on the 96-episode val-large suite
+  # (the trainer's selection.json, plus the session-5 adapter's val-large score it beat), grounding = the
+  # grounding run with more views, its best epoch; both name their backbone by the `tiny-sim-depth` alias when
   # the backbone they were trained on is the shipped one (else by its path).
   rm -rf "$RUNS/checkpoints" && mkdir -p "$RUNS/checkpoints"
-  cp -r "$RUNS/train/planning-depth-distill-24/last" "$RUNS/checkpoints/planning"
-  local vl="$RUNS/eval/val-large" new=planning-depth-distill-24-last old=planning-depth-distill-16  # the choice
-  [ -f "$vl/$old/results.json" ] || "$DL" eval --planner "vlm:$RUNS/train/$old/best" --scenario val-large \
-      --batch-episodes 8 --image-scale 0.5 --out "$vl/$old"
-  [ -f "$vl/$new/results.json" ] || "$DL" eval --planner "vlm:$RUNS/train/planning-depth-distill-24/last" \
-      --scenario val-large --batch-episodes 8 --image-scale 0.5 --out "$vl/$new"
-  .venv/bin/python - "$vl/$new/results.json" "$vl/$old/results.json" "$RUNS/checkpoints/planning/selection.json" <<'PY'
+  cp -r "$RUNS/train/planning-depth-distill-36/best" "$RUNS/checkpoints/planning"
+  local vl="$RUNS/eval/val-large" old=planning-depth-distill-24-last  # the session-5 adapter
+  [ -f "$vl/$old/results.json" ] || "$DL" eval --planner "vlm:$RUNS/train/planning-depth-distill-24/last" \
+      --scenario val-large --batch-episodes 8 --image-scale 0.5 --out "$vl/$old"
+  .venv/bin/python - "$vl/$old/results.json" "$RUNS/checkpoints/planning/selection.json" <<'PY'
 import json, sys
-new, old = (json.load(open(path))["summary"] for path in sys.argv[1:3])
-rec = {"criterion": "closed_loop_spl", "suite": "val-large", "epoch": 24, "score": new["spl"], "higher_is_better": True,
-       "compared_with": {"checkpoint": "runs/cpu/train/planning-depth-distill-16/best (epoch 10, chosen on 'val')",
-                         "score": old["spl"]},
-       "how": "dearllava eval --planner vlm:CKPT --scenario val-large --batch-episodes 8 --image-scale 0.5 "
-              "(96 episodes, point robot)",
-       "metrics": {k: new[k] for k in ("spl", "success_rate", "collision_rate", "fear_stop_rate", "episodes") if k in new}}
-json.dump(rec, open(sys.argv[3], "w"), indent=2)
+old = json.load(open(sys.argv[1]))["summary"]
+rec = json.load(open(sys.argv[2]))
+rec["compared_with"] = {"checkpoint": "runs/cpu/train/planning-depth-distill-24/last (epoch 24, session 5's adapter)",
+                        "score": old["spl"],
+                        "how": "dearllava eval --planner vlm:CKPT --scenario val-large --batch-episodes 8 --image-scale 0.5"}
+json.dump(rec, open(sys.argv[2], "w"), indent=2)
 PY
-  cp -r "$RUNS/train/grounding-depthtower/best" "$RUNS/checkpoints/grounding"
+  cp -r "$RUNS/train/grounding-more/best" "$RUNS/checkpoints/grounding"
   rm -f "$RUNS/checkpoints"/*/trainer_state.pt
   if cmp -s "$TINY_SIM_DEPTH/model.safetensors" src/dearllava/assets/tiny-sim-depth-llava-next/model.safetensors; then
     grep -rl --include='*config.json' "\"$TINY_SIM_DEPTH\"" "$RUNS/checkpoints" | xargs -r sed -i "s#\"$TINY_SIM_DEPTH\"#\"tiny-sim-depth\"#g"
@@ -219,5 +219,5 @@ evaluate_planning() { bash scripts/evaluate_planning.sh planning-sim planning-si
 results() { "$DL" results --runs "$RUNS" --out docs/RESULTS.md --figures docs/results; }
 
 steps=("$@")
-[ ${#steps[@]} -gt 0 ] || steps=(collect train_iplanner train_vlm train_vlm_mean train_vlm_rgb pretrain_tiny train_vlm_sim train_planning_sim train_planning_sim_labelfree pretrain_tiny_depth train_planning_depth train_planning_depth_distill train_planning_depth_distill_16 train_planning_depth_distill_24 train_iplanner_recipe grounding grounding_depth checkpoints eval_paper evaluate_planning eval_realworld results)
+[ ${#steps[@]} -gt 0 ] || steps=(collect train_iplanner train_vlm train_vlm_mean train_vlm_rgb pretrain_tiny train_vlm_sim train_planning_sim train_planning_sim_labelfree pretrain_tiny_depth train_planning_depth train_planning_depth_distill train_planning_depth_distill_16 train_planning_depth_distill_24 train_planning_depth_distill_36 train_iplanner_recipe grounding grounding_depth grounding_more checkpoints eval_paper evaluate_planning eval_realworld results)
 for s in "${steps[@]}"; do echo "== $s"; "$s"; done

@@ -5,7 +5,7 @@ import json
 import pytest
 
 from dearllava.errors import DataFormatError
-from dearllava.eval.tables import PAPER_SCENARIOS, load_paper_runs, ratio_to_iplanner, write_results
+from dearllava.eval.tables import LOSS_LEARNED, PAPER_SCENARIOS, load_paper_runs, ratio_to_iplanner, write_results
 
 
 def _results(path, spls, episodes=42):
@@ -43,17 +43,17 @@ def test_malformed_results_names_file(tmp_path):
 
 def test_learning_the_loss_section_measures_against_the_loss_optimum(tmp_path):
     _results(tmp_path / "eval/paper/lossopt-g0.5", [0.9, 0.7, 0.9, 1.0])  # mean 0.875
-    _results(tmp_path / "eval/paper/planning-depth-distill-24-last", [0.7, 0.6, 0.8, 0.8])  # mean 0.725 >= 0.7
+    _results(tmp_path / f"eval/paper/{LOSS_LEARNED}", [0.7, 0.6, 0.8, 0.8])  # mean 0.725 >= 0.7
     _results(tmp_path / "eval/paper/iplanner-recipe", [0.8, 0.7, 0.8, 0.9])  # mean 0.8: VLM < 0.97x
     gap = {"pairs": 96, "planner": {"total": 1.2}, "optimum": {"total": 0.6}, "straight": {"total": 3.0},
            "ratio": 2.0, "crossing_rate": 0.05, "goal_source": "odometry"}
     (tmp_path / "eval/loss_gap").mkdir(parents=True)
-    (tmp_path / "eval/loss_gap/planning-depth-distill-24-last.json").write_text(json.dumps(gap))
+    (tmp_path / f"eval/loss_gap/{LOSS_LEARNED}.json").write_text(json.dumps(gap))
     text = write_results(tmp_path, tmp_path / "RESULTS.md")
     assert "| VLM SPL >= 0.8 x the reference's | 0.7250 vs 0.8 x 0.8750 = 0.7000 | met |" in text
     assert "| VLM collisions <= 10% | 0.0% | met |" in text
     assert "| VLM >= 0.97 x PlannerNet (same recipe) | 0.7250 vs 0.8000 | **missed** |" in text
-    assert ("| `planning-depth-distill-24-last` loss on unseen-world frames <= 1.5 x optimum | 2.00 x (1.200 vs 0.600, 96 pairs)"
+    assert (f"| `{LOSS_LEARNED}` loss on unseen-world frames <= 1.5 x optimum | 2.00 x (1.200 vs 0.600, 96 pairs)"
             " | **missed** |") in text
     assert "| Ours on `tiny-sim`, new recipe with optimum distillation | not run |" in text
 

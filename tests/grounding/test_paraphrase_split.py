@@ -192,3 +192,17 @@ def test_eval_reports_seen_and_heldout_phrasings_on_real_renders(split_folder, t
     assert {r["phrasing"] for r in records} == {"seen", "heldout"} and records[0]["world"] == "campus:900"
     d = m.to_dict()
     assert json.loads(json.dumps(d))["by_phrasing"]["heldout"]["accuracy_iou50"] == 0.0
+
+
+def test_pointing_accuracy_counts_box_centres_on_the_target():
+    target = [0.2, 0.2, 0.6, 0.8]  # centre (0.4, 0.5)
+    exact = parse_answer(format_answer_list(target))  # IoU 1, centre inside
+    thin = parse_answer("[0.38, 0.45, 0.42, 0.55]")  # IoU 0.017 < 0.5, but its centre is on the target
+    beside = parse_answer("[0.62, 0.20, 0.90, 0.80]")  # centre (0.76, 0.5): off the target
+    nf = parse_answer("not found")
+    m = grounding_metrics([exact, thin, beside, nf, nf], [target, target, target, target, None])
+    assert (m.correct_positive, m.num_positive) == (1, 4)
+    assert m.pointing_accuracy == 0.5  # exact and thin of the four positives; "not found" never points
+    assert "box centre on the target 0.500" in m.summary()
+    fam = grounding_metrics([exact, thin, beside], [target] * 3, worlds=["office:1"] * 3).by_family["office"]
+    assert fam["pointing_accuracy"] == pytest.approx(2 / 3)

@@ -22,6 +22,9 @@ class GroundingMetrics:
             were negatives; ``not_found_recall``: of the negatives, the fraction answered "not found".
         malformed: generations that were neither a box nor "not found".
         mean_iou: mean IoU over positives (0 for a positive without a box).
+        pointing_accuracy: fraction of positives answered with a box whose centre lies inside the true
+            box (beyond the paper: the agent projects the goal from the box's pixels, so a box on the
+            right object with a wrong size still gives a goal on it).
         by_level: ``{level: accuracy_iou50}`` over positives of each query level.
         by_phrasing: ``{"seen" | "heldout": subset}`` where the samples say which (a folder collected
             with ``--paraphrase-split``): each subset is :func:`subset_metrics` (positives, accuracy,
@@ -39,6 +42,7 @@ class GroundingMetrics:
     not_found_recall: float = 0.0
     malformed: int = 0
     mean_iou: float = 0.0
+    pointing_accuracy: float = 0.0
     iou_threshold: float = 0.5
     by_level: dict | None = None
     by_phrasing: dict | None = None
@@ -51,6 +55,7 @@ class GroundingMetrics:
         return (
             f"grounding: acc@IoU>={self.iou_threshold:.1f} {self.accuracy_iou50:.3f} "
             f"({self.correct_positive}/{self.num_positive}), mean IoU {self.mean_iou:.3f}, "
+            f"box centre on the target {self.pointing_accuracy:.3f}, "
             f"not-found precision {self.not_found_precision:.3f} recall {self.not_found_recall:.3f} "
             f"({self.num_negative} negatives), malformed {self.malformed}, overall {self.overall_accuracy:.3f}"
         )
@@ -62,7 +67,8 @@ class GroundingMetrics:
             for name, d in (groups or {}).items():
                 lv = ", ".join(f"L{k} {v:.3f}" for k, v in (d.get("by_level") or {}).items())
                 out.append(f"  {title} {name}: acc@IoU>={self.iou_threshold:.1f} {d['accuracy_iou50']:.3f} "
-                           f"({d['correct_positive']}/{d['num_positive']}; {lv}), not-found precision "
+                           f"({d['correct_positive']}/{d['num_positive']}; {lv}), box centre on the target "
+                           f"{d.get('pointing_accuracy', 0.0):.3f}, not-found precision "
                            f"{d['not_found_precision']:.3f} recall {d['not_found_recall']:.3f} "
                            f"({d['num_negative']} negatives)")
         return out
@@ -80,11 +86,18 @@ def world_family(world: str | None) -> str:
     return w.split(":", 1)[0].rsplit("/", 1)[-1] or "unknown"
 
 
+def centre_inside(box: Box, target) -> bool:
+    """Whether the centre of ``box`` lies inside ``target`` ``[x1, y1, x2, y2]`` (edges included)."""
+    cx, cy = (box.x1 + box.x2) / 2.0, (box.y1 + box.y2) / 2.0
+    return target[0] <= cx <= target[2] and target[1] <= cy <= target[3]
+
+
 def subset_metrics(answers, targets, levels, iou_threshold: float = 0.5) -> dict:
     """The counts and rates of one subset: ``num_positive``, ``correct_positive``, ``accuracy_iou50``,
-    ``by_level``, ``num_negative``, ``not_found_answers``, ``not_found_precision`` (of this subset's
-    "not found" answers, the fraction on negatives), ``not_found_recall``."""
-    pos = neg = good = nf_pred = nf_true = 0
+    ``pointing_accuracy``, ``by_level``, ``num_negative``, ``not_found_answers``,
+    ``not_found_precision`` (of this subset's "not found" answers, the fraction on negatives),
+    ``not_found_recall``."""
+    pos = neg = good = pointed = nf_pred = nf_true = 0
     per_level: dict = {}
     for ans, tgt, lvl in zip(answers, targets, levels):
         said_nf = not ans.found
@@ -96,9 +109,11 @@ def subset_metrics(answers, targets, levels, iou_threshold: float = 0.5) -> dict
         pos += 1
         ok = ans.found and iou(ans.box, Box(*tgt)) >= iou_threshold
         good += ok
+        pointed += ans.found and centre_inside(ans.box, tgt)
         t, g = per_level.get(lvl, (0, 0))
         per_level[lvl] = (t + 1, g + ok)
     return {"num_positive": pos, "correct_positive": good, "accuracy_iou50": _ratio(good, pos),
+            "pointing_accuracy": _ratio(pointed, pos),
             "by_level": {str(k): _ratio(g, t) for k, (t, g) in sorted(per_level.items())},
             "num_negative": neg, "not_found_answers": nf_pred, "not_found_precision": _ratio(nf_true, nf_pred),
             "not_found_recall": _ratio(nf_true, neg)}
@@ -130,7 +145,7 @@ def grounding_metrics(answers: list[GroundingAnswer], targets: list[list[float] 
             raise ValueError(f"{len(col)} {name} for {len(targets)} targets")
     levels = levels or [1] * len(targets)
     m = GroundingMetrics(num_samples=len(targets), iou_threshold=iou_threshold)
-    ious, nf_pred, nf_true, per_level = [], 0, 0, {}
+    ious, nf_pred, nf_true, pointed, per_level = [], 0, 0, 0, {}
     for ans, tgt, lvl in zip(answers, targets, levels):
         m.malformed += ans.status == "malformed"
         said_nf = not ans.found
@@ -142,6 +157,7 @@ def grounding_metrics(answers: list[GroundingAnswer], targets: list[list[float] 
         m.num_positive += 1
         v = iou(ans.box, Box(*tgt)) if ans.found else 0.0
         ious.append(v)
+        pointed += ans.found and centre_inside(ans.box, tgt)
         ok = v >= iou_threshold
         m.correct_positive += ok
         tot, good = per_level.get(lvl, (0, 0))
@@ -151,6 +167,7 @@ def grounding_metrics(answers: list[GroundingAnswer], targets: list[list[float] 
     m.not_found_precision = _ratio(nf_true, nf_pred)
     m.not_found_recall = _ratio(nf_true, m.num_negative)
     m.mean_iou = float(sum(ious) / len(ious)) if ious else 0.0
+    m.pointing_accuracy = _ratio(pointed, m.num_positive)
     m.by_level = {str(k): _ratio(g, t) for k, (t, g) in sorted(per_level.items())}
     if phrasings is not None and any(p is not None for p in phrasings):
         keys = [p if p is not None else "seen" for p in phrasings]
