@@ -193,7 +193,9 @@ PY
   cp -r "$RUNS/train/grounding-more/best" "$RUNS/checkpoints/grounding"
   rm -f "$RUNS/checkpoints"/*/trainer_state.pt
   if cmp -s "$TINY_SIM_DEPTH/model.safetensors" src/dearllava/assets/tiny-sim-depth-llava-next/model.safetensors; then
-    grep -rl --include='*config.json' "\"$TINY_SIM_DEPTH\"" "$RUNS/checkpoints" | xargs -r sed -i "s#\"$TINY_SIM_DEPTH\"#\"tiny-sim-depth\"#g"
+    # (the path as the run saved it: relative, or absolute when RUNS was)
+    grep -rl --include='*config.json' "$TINY_SIM_DEPTH\"" "$RUNS/checkpoints" \
+        | xargs -r sed -i "s#\"[^\"]*$TINY_SIM_DEPTH\"#\"tiny-sim-depth\"#g"
   fi
   echo "[checkpoints] $RUNS/checkpoints (copy to src/dearllava/assets/checkpoints to ship them)"
 }
