@@ -114,6 +114,11 @@ fear_sweep() {  # session 6: is the fear head's stop a false alarm? The shipped 
         --image-scale 0.5 --fear-threshold "$t" --out "$RUNS/eval/val-large-fear/t$t"
   done
 }
+train_planning_depth_distill_44() {  # session 6: and on to 44 epochs (a lever measured, not shipped)
+  copy_run planning-depth-distill-36 planning-depth-distill-44
+  EPOCHS=44 train_planning_sim planning-depth-distill-44 1 "$TINY_SIM_DEPTH" --lr-schedule cosine --min-lr 1e-5 \
+      --select-suite val-large
+}
 train_iplanner_recipe() {  # PlannerNet on the same data, goals and label-free loss (4 x 350 steps: ~45 min here)
   local out="$RUNS/train/iplanner-recipe" resume=()
   [ -d "$out/last" ] && resume=(--resume)

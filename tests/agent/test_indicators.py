@@ -146,7 +146,7 @@ def test_nearest_entity_uses_the_footprint():
 
 
 def test_navigate_prints_what_it_reached_not_success(tmp_path, capsys):
-    """The shipped adapters on realworld trial 13: the goal is a box near the desk, not the person."""
+    """The shipped adapters (session 6) on realworld trial 13: the goal is a box near the desk, not the person."""
     from dearllava.cli.main import main
 
     start = "8.222477119882077,4.1533881641447294,-2.717883095596329"
@@ -154,7 +154,7 @@ def test_navigate_prints_what_it_reached_not_success(tmp_path, capsys):
                "--out", str(tmp_path)])
     out = capsys.readouterr().out
     line = next(s for s in out.splitlines() if s.startswith("'person sitting at the desk'"))
-    assert ": success" not in line and "NOT the target" in line and "(box: 'the yellow box'" in line
+    assert ": success" not in line and "NOT the target" in line and "(box: 'the green box'" in line
     assert '"I": false, "R": true' in out and rc == 1
     trace = json.loads((tmp_path / "trace.json").read_text())
     assert trace["indicators"]["goal_entity"]["cls"] == "box" and len(trace["indicators"]["target_ids"]) == 2

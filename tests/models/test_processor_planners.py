@@ -122,15 +122,16 @@ def test_shipped_vlm_plan_equals_the_module_on_the_formula_batch(shipped_vlm):
     with torch.no_grad():
         out = vlm(ref_batch(depth, goal, (180, 320), 10.0))
     assert_same_plan(plan, out)
-    # A recorded output of the shipped planning adapter (session 5: the depth-distilled run's epoch 24,
-    # chosen on the val-large suite; the processor's code unchanged since the first recording): the
+    # A recorded output of the shipped planning adapter (session 6: the depth-distilled run's epoch 35,
+    # chosen on the val-large suite; the processor's code unchanged since the first recording, and the
+    # session-5 adapter's recorded output was checked unchanged before this one was recorded): the
     # trajectory head's keypoints and fear. A change here means the preprocessing or the checkpoint
     # changed. The tolerance is for other CPUs' float summation order only.
-    before = np.array([[[0.8053557873, -0.1698157936, 0.0400000028], [1.6042525768, -0.3656682968, 0.0800000057],
-                        [2.4033498764, -0.5662699938, 0.1200000048], [3.2028989792, -0.7703570127, 0.1600000113],
-                        [4.0000085831, -1.0000016689, 0.2000000030]]], np.float32)
+    before = np.array([[[0.8018189073, -0.1978715062, 0.0400000028], [1.6011390686, -0.3988444805, 0.0800000057],
+                        [2.4001343250, -0.5999093652, 0.1200000048], [3.1997578144, -0.8003243208, 0.1600000113],
+                        [4.0000195503, -1.0000057220, 0.2000000030]]], np.float32)
     np.testing.assert_allclose(plan.keypoints, before, atol=2e-5)
-    np.testing.assert_allclose(plan.fear, [0.0224495437], atol=2e-5)
+    np.testing.assert_allclose(plan.fear, [0.0193713419], atol=2e-5)
 
 
 def test_shipped_vlm_resizes_a_clean_batch_of_another_size_as_before(shipped_vlm):

@@ -4,7 +4,7 @@ sensor stream as ROS 2 CDR messages in rmw_zenoh's format (this process, a threa
 simulated Hunter SE through ``/cmd_vel`` alone to its goal; SIGTERM then makes it publish a zero command
 and exit.
 
-The trial is the demo's (campus:1006, "injured person", entity 25), where the shipped adapters ground the
+The trial is the demo's (campus:1007, "injured person", entity 23), where the shipped adapters ground the
 right person and plan collision-free. About 20-30 s on 2 CPU cores.
 """
 

@@ -15,16 +15,16 @@ from dearllava.cli.navigate import _start
 COMMAND = "demo"
 HELP = "ground a query and drive there with the shipped checkpoints"
 
-# Trial 26 of the `realworld` suite (first-aid response): an unseen campus world (seed >= 1000) with an
-# injured person lying among standing and walking bystanders; the start looks towards entity 25, about
-# 3.9 m away. With the shipped adapters (both on the `tiny-sim-depth` backbone) the agent grounds the
-# injured person, projects the box to a goal, re-grounds once on the way (accepted) and drives there
-# collision-free (I, R, S all true). Grounding and planning are far from the paper's accuracy at tiny
-# scale: most other trials fail (docs/RESULTS.md, docs/grounding.md).
-DEMO_WORLD = "campus:1006"
+# Trial 27 of the `realworld` suite (first-aid response): an unseen campus world (seed >= 1000) with an
+# injured person lying among standing and walking bystanders; the start looks towards entity 23, about
+# 3.6 m away. With the shipped adapters (both on the `tiny-sim-depth` backbone, session 6) the agent
+# grounds the injured person, projects the box to a goal, re-grounds once on the way (accepted) and
+# drives there collision-free (I, R, S all true). Grounding and planning are far from the paper's
+# accuracy at tiny scale: most other trials fail (docs/RESULTS.md, docs/grounding.md).
+DEMO_WORLD = "campus:1007"
 DEMO_QUERY = "injured person"
-DEMO_START = (18.058952448063977, 30.054892345437434, -2.197588448974932)  # world frame x, y (m), yaw (rad)
-DEMO_TARGET = 25
+DEMO_START = (20.270272725780142, 22.097078834774816, -2.6058165276218923)  # world frame x, y (m), yaw (rad)
+DEMO_TARGET = 23
 
 
 def register(subparsers) -> None:

@@ -32,6 +32,8 @@ def _start(text: str):
 
 
 def register(subparsers) -> None:
+    from dearllava.cli.demo import DEMO_WORLD
+
     p = subparsers.add_parser(COMMAND, help=HELP, description=__doc__.split("\n\n")[0])
     sub = p.add_subparsers(dest="robot_command", metavar="ACTION")
 
@@ -53,7 +55,7 @@ def register(subparsers) -> None:
     s.add_argument("--listen", action="append", default=None, metavar="ENDPOINT",
                    help="endpoint to listen on (default tcp/127.0.0.1:7447, for `robot run --zenoh` to connect to)")
     s.add_argument("--zenoh", action="append", default=None, metavar="ENDPOINT", help="endpoint to connect to")
-    s.add_argument("--world", default="campus:1006", help="built-in NAME:SEED or world folder (the demo's)")
+    s.add_argument("--world", default=DEMO_WORLD, help=f"built-in NAME:SEED or world folder (the demo's, {DEMO_WORLD})")
     s.add_argument("--start", type=_start, default=None, help="X,Y,YAW world frame (default: the demo's start)")
     s.add_argument("--depth-encoding", choices=("32FC1", "16UC1"), default="32FC1")
     s.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
