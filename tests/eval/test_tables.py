@@ -5,7 +5,13 @@ import json
 import pytest
 
 from dearllava.errors import DataFormatError
-from dearllava.eval.tables import LOSS_LEARNED, PAPER_SCENARIOS, load_paper_runs, ratio_to_iplanner, write_results
+from dearllava.eval.tables import (
+    LOSS_LEARNED,
+    PAPER_SCENARIOS,
+    load_paper_runs,
+    ratio_to_iplanner,
+    write_results,
+)
 
 
 def _results(path, spls, episodes=42):
