@@ -166,6 +166,15 @@ grounding_more() {  # session 6: more views (14 further training worlds, the sam
       --batch-size 8 --lr 5e-4 --patience 4 --max-minutes 40 --seed 0 --cpu --resume && touch "$RUNS/train/grounding-more/resumed-once"; }
 }
 
+grounding_more_2() {  # session 6, measured after the pair shipped (not shipped): a copy of grounding-more resumed
+  # for 22 more minutes (the plateau schedule cut the rate to 1.5e-4 in its second epoch)
+  local data="$RUNS/grounding_data2" more="$RUNS/grounding_data3" out="$RUNS/train/grounding-more-2"
+  [ -d "$out" ] || { mkdir -p "$out" && cp -r "$RUNS/train/grounding-more/"{last,best,metrics.csv} "$out/"; }
+  [ -f "$out/resumed-once" ] || { "$DL" train --planner grounding --backbone "$TINY_SIM_DEPTH" \
+      --data "$data/train" "$more/train" --val-data "$data/val" --out "$out" --epochs 40 --batch-size 8 --lr 5e-4 \
+      --patience 4 --max-minutes 22 --seed 0 --cpu --resume && touch "$out/resumed-once"; }
+}
+
 grounding_lm256() {  # session 5: is the language model the cap? The same grounding run on a tiny backbone whose
   # language model is 2 x 256 wide (tiny-sim-depth's vision tower copied in, projector random)
   local bb="$RUNS/backbones/tiny-sim-depth-lm256" data="$RUNS/grounding_data2"
