@@ -151,28 +151,31 @@ grounding_depth() {  # session 4: the grounding adapter on tiny-sim-depth, sampl
       --lr 1e-3 --patience 4 --max-minutes 45 --seed 0 --cpu
 }
 
+train_grounding_more() {  # out minutes [extra args...]: grounding on both view sets at lr 5e-4 (session 6)
+  local out=$1 minutes=$2; shift 2
+  "$DL" train --planner grounding --backbone "$TINY_SIM_DEPTH" --data "$RUNS/grounding_data2/train" \
+      "$RUNS/grounding_data3/train" --val-data "$RUNS/grounding_data2/val" --out "$out" --epochs 40 --batch-size 8 \
+      --lr 5e-4 --patience 4 --max-minutes "$minutes" --seed 0 --cpu "$@"
+}
+resume_grounding_once() {  # out minutes: one resume of a time-boxed run (the marker keeps it to once)
+  [ -f "$1/resumed-once" ] || { train_grounding_more "$1" "$2" --resume && touch "$1/resumed-once"; }
+}
 grounding_more() {  # session 6: more views (14 further training worlds, the same held-out phrasings) and 85 more
-  # minutes, continuing from the session-4 adapter at half its learning rate
-  local data="$RUNS/grounding_data2" more="$RUNS/grounding_data3"
+  # minutes, continuing from the session-4 adapter at half its learning rate: 45 minutes, then resumed once for
+  # 40 more (the held-out loss was still falling)
+  local more="$RUNS/grounding_data3" out="$RUNS/train/grounding-more"
   [ -d "$more/train" ] || "$DL" grounding collect --worlds office:5 office:6 office:7 office:8 campus:5 campus:6 \
       campus:7 campus:8 indoor:4 indoor:5 indoor:6 warehouse:2 forest:2 maze:2 --out "$more" --views 250 --size 320 180 \
       --seed 13 --paraphrase-split
-  [ -d "$RUNS/train/grounding-more/best" ] || "$DL" train --planner grounding --backbone "$TINY_SIM_DEPTH" \
-      --init-from "$RUNS/train/grounding-depthtower/best" --data "$data/train" "$more/train" --val-data "$data/val" \
-      --out "$RUNS/train/grounding-more" --epochs 40 --batch-size 8 --lr 5e-4 --patience 4 --max-minutes 45 --seed 0 --cpu
-  # then resumed once for 40 more minutes (the held-out loss was still falling); the marker keeps it to once
-  [ -f "$RUNS/train/grounding-more/resumed-once" ] || { "$DL" train --planner grounding --backbone "$TINY_SIM_DEPTH" \
-      --data "$data/train" "$more/train" --val-data "$data/val" --out "$RUNS/train/grounding-more" --epochs 40 \
-      --batch-size 8 --lr 5e-4 --patience 4 --max-minutes 40 --seed 0 --cpu --resume && touch "$RUNS/train/grounding-more/resumed-once"; }
+  [ -d "$out/best" ] || train_grounding_more "$out" 45 --init-from "$RUNS/train/grounding-depthtower/best"
+  resume_grounding_once "$out" 40
 }
 
 grounding_more_2() {  # session 6, measured after the pair shipped (not shipped): a copy of grounding-more resumed
   # for 22 more minutes (the plateau schedule cut the rate to 1.5e-4 in its second epoch)
-  local data="$RUNS/grounding_data2" more="$RUNS/grounding_data3" out="$RUNS/train/grounding-more-2"
+  local out="$RUNS/train/grounding-more-2"
   [ -d "$out" ] || { mkdir -p "$out" && cp -r "$RUNS/train/grounding-more/"{last,best,metrics.csv} "$out/"; }
-  [ -f "$out/resumed-once" ] || { "$DL" train --planner grounding --backbone "$TINY_SIM_DEPTH" \
-      --data "$data/train" "$more/train" --val-data "$data/val" --out "$out" --epochs 40 --batch-size 8 --lr 5e-4 \
-      --patience 4 --max-minutes 22 --seed 0 --cpu --resume && touch "$out/resumed-once"; }
+  resume_grounding_once "$out" 22
 }
 
 grounding_lm256() {  # session 5: is the language model the cap? The same grounding run on a tiny backbone whose

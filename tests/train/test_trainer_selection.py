@@ -144,22 +144,15 @@ class OtherSuiteSelector(ScriptedSelector):
         return {"suite": "scripted-large"}
 
 
-@pytest.mark.parametrize("state_records_selector", [True, False])
-def test_resume_with_another_selector_drops_the_old_best_score(iplanner_env_dir, tmp_path, caplog,
-                                                                state_records_selector):
+def test_resume_with_another_selector_drops_the_old_best_score(iplanner_env_dir, tmp_path, caplog):
     train, val = small_sets(iplanner_env_dir)
     out = tmp_path / "run"
     torch.manual_seed(0)
     Trainer(GoalScaler(), train, val, out, cfg(epochs=2), selector=ScriptedSelector([0.9, 0.2])).fit()
-    assert selection(out)["epoch"] == 1
-    if not state_records_selector:  # a state saved before the trainer recorded its selector
-        state_file = out / "last" / "trainer_state.pt"
-        state = torch.load(state_file, weights_only=True)
-        del state["selector"]
-        torch.save(state, state_file)
+    assert selection(out)["epoch"] == 1 and selection(out)["selector"] == {"suite": "scripted"}
 
-    # Scores of another suite are not comparable with 0.9: the first new selection replaces best/,
-    # whichever record (trainer state, or best/selection.json for older states) says what chose it.
+    # Scores of another suite are not comparable with 0.9: the first new selection replaces best/
+    # (best/selection.json records which selector chose it).
     other = OtherSuiteSelector([0.5, 0.4])
     with caplog.at_level("WARNING", logger="dearllava.train.trainer"):
         trainer = Trainer(GoalScaler(), train, val, out, cfg(epochs=4, resume=True), selector=other)

@@ -214,8 +214,7 @@ class Trainer:
         # global_step / optimizer_steps: batches / optimizer updates; history: the epoch rows.
         self.state = {"epoch": 0, "best_val": math.inf, "bad_epochs": 0, "global_step": 0,
                       "best_epoch": 0, "best_score": -math.inf, "best_score_val": math.inf, "cosine_start_step": 0,
-                      "optimizer_steps": 0, "history": [], "lr_schedule": self.config.lr_schedule,
-                      "selector": self._selector_key()}
+                      "optimizer_steps": 0, "history": [], "lr_schedule": self.config.lr_schedule}
         resume_from = find_checkpoint(self.last_dir) if self.config.resume else None
         trainer_state = None
         if self.config.resume and resume_from is None:
@@ -224,10 +223,10 @@ class Trainer:
             trainer_state = load_trainer_state(resume_from / TRAINER_STATE_FILE)  # never runs code from it
             task.load(model, resume_from)
             for k in self.state:
-                if k not in ("lr_schedule", "selector"):  # older states lack best_* or the step counters
+                if k != "lr_schedule":  # states before selection lack best_*, older ones the step counters
                     self.state[k] = trainer_state.get(k, self.state[k])
             log.info("resuming from %s after epoch %d", resume_from, self.state["epoch"])
-            self._forget_other_selection(trainer_state.get("selector", self._saved_best_selector()))
+            self._forget_other_selection(self._saved_best_selector())
 
         groups = task.param_groups(model, self.config.lr)
         n_params = sum(len(list(g["params"])) if isinstance(g, dict) else 1 for g in groups)
@@ -501,16 +500,15 @@ class Trainer:
         return {str(k): float(v) for k, v in result.items() if _is_number(v)}
 
     def _selector_key(self) -> str:
-        """The selector's description as canonical JSON ("" without a selector): saved in the trainer
-        state so that a resumed run knows which criterion chose ``best/``."""
+        """The selector's description (``describe()``) as canonical JSON; "" without one."""
         describe = getattr(self.selector, "describe", None)
         if self.selector is None or not callable(describe):
             return ""
         return json.dumps(describe(), sort_keys=True, default=str)
 
     def _saved_best_selector(self) -> str | None:
-        """The selector recorded in ``best/selection.json`` (for trainer states saved before they kept
-        it); None when there is none or it cannot be read."""
+        """The selector that chose ``best/``, as recorded in its ``selection.json`` (canonical JSON);
+        None when there is none or it cannot be read."""
         try:
             record = json.loads((self.best_dir / "selection.json").read_text())
         except (OSError, ValueError):
@@ -522,7 +520,7 @@ class Trainer:
         """A resumed run whose selector differs from the one that chose ``best/`` (another suite, robot
         or episode count) cannot compare scores with it: the saved best score is dropped, so the next
         selection replaces ``best/`` (a warning says so). Unknown (``saved_key`` None): kept as it is."""
-        if saved_key is None or saved_key == self.state["selector"] or self.selector is None:
+        if saved_key is None or self.selector is None or saved_key == self._selector_key():
             return
         if self.state["best_score"] != -math.inf:
             log.warning("--resume: best/ (epoch %d, score %.4f) was chosen by another selector than this run's; "
