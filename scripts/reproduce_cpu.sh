@@ -16,10 +16,13 @@ SCALE=0.5           # 320x180 camera (iPlanner's 640x360 intrinsics scaled; same
 # One budget for every planner: 5 epochs x 150 steps x batch 16 = 12,000 training samples.
 BUDGET=(--epochs 5 --max-steps 150 --batch-size 16 --max-val-steps 20 --num-workers 0 --seed 0)
 
-data_dirs() { for w in $TRAIN_WORLDS; do printf '%s ' "$RUNS/data/${w/:/_}"; done; }
+# Session 7: 13 more training worlds (seeds 3-6 of the same families), collected the same way
+MORE_WORLDS="indoor:4 indoor:5 indoor:6 forest:3 forest:4 office:3 office:4 campus:3 campus:4 warehouse:3 warehouse:4 maze:3 maze:4"
+
+data_dirs() { for w in ${WORLDS:-$TRAIN_WORLDS}; do printf '%s ' "$RUNS/data/${w/:/_}"; done; }
 
 collect() {
-  for w in $TRAIN_WORLDS; do
+  for w in ${WORLDS:-$TRAIN_WORLDS}; do
     out="$RUNS/data/${w/:/_}"
     [ -f "$out/odom_ground_truth.txt" ] || "$DL" collect --world "$w" --frames "$FRAMES" --image-scale "$SCALE" --out "$out"
   done
@@ -105,6 +108,14 @@ train_planning_depth_distill_36() {  # session 6: on to 36 epochs, best/ chosen 
   copy_run planning-depth-distill-24 planning-depth-distill-36
   EPOCHS=36 train_planning_sim planning-depth-distill-36 1 "$TINY_SIM_DEPTH" --lr-schedule cosine --min-lr 1e-5 \
       --select-suite val-large
+}
+collect_more() { WORLDS="$TRAIN_WORLDS $MORE_WORLDS" collect; }
+train_planning_more() {  # session 7: on all 26 worlds (twice the data), starting from the shipped 36-epoch
+  # adapter's weights (--init-from: a fresh AdamW and cosine from 3e-4), 10 epochs, best/ on val-large
+  local init=()
+  [ -d "$RUNS/train/planning-more/last" ] || init=(--init-from "$RUNS/train/planning-depth-distill-36/best")
+  WORLDS="$TRAIN_WORLDS $MORE_WORLDS" EPOCHS=10 train_planning_sim planning-more 1 "$TINY_SIM_DEPTH" \
+      --lr-schedule cosine --lr 3e-4 --min-lr 1e-5 --select-suite val-large "${init[@]}"
 }
 fear_sweep() {  # session 6: is the fear head's stop a false alarm? The shipped planner on val-large with the stop
   # threshold raised (0.5 is the paper's; 1 never stops)

@@ -63,7 +63,9 @@ def add_train_arguments(group) -> None:
     group.add_argument("--max-minutes", type=float, default=None,
                        help="grounding: wall-clock limit of training; the running epoch ends, is validated and saved")
     group.add_argument("--init-from", type=Path, default=None,
-                       help="grounding: continue training this grounding checkpoint (its adapter options are kept)")
+                       help="start a new run from this checkpoint's weights (fresh optimizer, schedule and epochs; "
+                            "planners: the same model flags as the run that saved it; grounding: its adapter "
+                            "options are kept)")
     group.add_argument("--eval-limit", type=int, default=None,
                        help="grounding: evaluate on N evenly spaced held-out samples (default: all)")
 

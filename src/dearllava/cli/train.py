@@ -272,6 +272,11 @@ def run(args: argparse.Namespace) -> int:
     from dearllava.train.trainer import Trainer
 
     check_planner_modality(args.planner, args.modality)  # iplanner --modality rgb: before any data is read
+    if args.init_from is not None and args.resume:
+        from dearllava.errors import ConfigError
+
+        raise ConfigError(f"--resume continues {args.out}/last; --init-from starts a new run from a checkpoint: "
+                          "give one")
     set_seed(args.seed)
     data_cfg = DatasetConfig(
         max_episode=args.max_episode,
@@ -314,6 +319,8 @@ def run(args: argparse.Namespace) -> int:
             train_set, loss_cfg, cache=args.out / TARGETS_FILE, progress=not args.no_progress))
     selector = _build_selector(args, train_set)  # closed-loop model selection (--select-*)
     model = build_planner_model(args.planner, vars(args), train_set)
+    if args.init_from is not None:
+        _init_planner_weights(model, args)
     trainer = Trainer(model, train_set, val_set, args.out, train_cfg, loss_config=loss_cfg, selector=selector,
                       select_every=args.select_every)
     if trainer.is_main:
@@ -339,3 +346,23 @@ def run(args: argparse.Namespace) -> int:
         if result.best_score is not None:
             print(f"best/ = epoch {result.best_epoch}, selection score (mean SPL) {result.best_score:.4f}")
     return 0
+
+
+def _init_planner_weights(model, args) -> None:
+    """``--init-from CKPT`` for a trajectory planner: the new run starts from that checkpoint's weights
+    (its optimizer, schedule and epoch count start afresh; ``--resume`` continues a run instead). The
+    checkpoint must have this run's architecture (the same model flags): any other is a ``CheckpointError``."""
+    from dearllava.errors import CheckpointError
+    from dearllava.train.checkpoint import find_checkpoint
+
+    ckpt = find_checkpoint(args.init_from)
+    if ckpt is None:
+        raise CheckpointError(f"--init-from {args.init_from}: no checkpoint there (no config.json)")
+    try:
+        model.load_weights(ckpt)
+    except (RuntimeError, KeyError, ValueError) as exc:  # torch's strict load: another architecture
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise CheckpointError(f"--init-from {ckpt}: its weights do not fit this model (same --planner and model "
+                              f"flags as the run that saved it?): {first}") from exc
+    print(f"initialised {args.planner} from {ckpt}")
+
