@@ -4,11 +4,10 @@ sensor stream as ROS 2 CDR messages in rmw_zenoh's format (this process, a threa
 simulated Hunter SE through ``/cmd_vel`` alone to its goal; SIGTERM then makes it publish a zero command
 and exit.
 
-The trial is realworld trial 30 (campus:1010, "injured person", entity 31): the shipped adapters ground the
-right person and the goal lands within 0.3 m of it, so the run does not hang on how the box's depth
-falls. (The demo's trial, campus:1007, is a person lying along the approach: offline the Hunter stops
-0.79 m from a goal 0.7 m short of her; in real time the goal fell 0.3 m from her and the footprint
-touched her before the base was within 0.8 m of it.) About 15-30 s on 2 CPU cores.
+Two trials: the demo's (campus:1007, "injured person", entity 23: she lies across the approach, so the
+runtime's depth bumper may stop the base in front of her before its origin is within 0.8 m of a goal on
+her, which counts as reached) and realworld trial 30 (campus:1010, entity 31, whose goal lands within
+0.3 m of the person). About 15-30 s each on 2 CPU cores.
 """
 
 from __future__ import annotations
@@ -29,6 +28,7 @@ pytest.importorskip("zenoh")
 pytest.importorskip("rosbags")
 pytest.importorskip("xxhash")
 
+from dearllava.cli.demo import DEMO_QUERY, DEMO_START, DEMO_TARGET, DEMO_WORLD
 from dearllava.robot import rmw_zenoh as rz
 from dearllava.robot import ros_messages as rm
 from dearllava.robot.config import DEFAULT_CONFIG_YAML, RobotRunConfig
@@ -38,13 +38,18 @@ from dearllava.robot.zenoh_node import ZenohNode, ZenohSessionConfig, open_sessi
 from .helpers import free_port
 
 TIMEOUT_S = 60.0
-# realworld trial 30 (dearllava.eval.suites_realworld.realworld_trials()[30]); world-frame start x, y (m), yaw (rad)
-WORLD, QUERY, TARGET = "campus:1010", "injured person", 31
-START = (8.520656208173357, 24.559315455698638, 0.3014288069983101)
+# (world, query, target entity, world-frame start x, y (m), yaw (rad)); the second is realworld trial 30
+# (dearllava.eval.suites_realworld.realworld_trials()[30])
+TRIALS = {
+    "demo": (DEMO_WORLD, DEMO_QUERY, DEMO_TARGET, DEMO_START),
+    "realworld-30": ("campus:1010", "injured person", 31, (8.520656208173357, 24.559315455698638, 0.3014288069983101)),
+}
 
 
 @pytest.mark.slow
-def test_agent_drives_the_simulated_hunter_to_the_goal_through_zenoh(tmp_path):
+@pytest.mark.parametrize("trial", list(TRIALS))
+def test_agent_drives_the_simulated_hunter_to_the_goal_through_zenoh(tmp_path, trial):
+    WORLD, QUERY, TARGET, START = TRIALS[trial]
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     cfg_text = DEFAULT_CONFIG_YAML.replace("domain_id: 0 ", "domain_id: 42 ").replace("torch_threads: null",
@@ -105,7 +110,11 @@ def test_agent_drives_the_simulated_hunter_to_the_goal_through_zenoh(tmp_path):
         assert not bridge.state.collided
         goal = np.asarray(final["goal_odom"][:2])
         pose = bridge.state.pose
-        assert math.hypot(pose.x - goal[0], pose.y - goal[1]) <= cfg.runtime.success_radius + 0.1
+        # within the success radius, or stopped by the bumper in front of the target (then the goal lies
+        # within the success radius of what blocked, straight ahead: at most 0.41 + 0.3 + 0.8 m away)
+        reach = cfg.runtime.success_radius + (0.41 + cfg.runtime.stop_distance_m if "short of" in final["message"]
+                                              else 0.0)
+        assert math.hypot(pose.x - goal[0], pose.y - goal[1]) <= reach + 0.1, final
         assert bridge.state.driven_m > 1.0 and bridge.state.commands > 20  # it drove there on /cmd_vel
         # the goal is the person the query names (the grounding found the right one)
         assert np.hypot(*(goal - target_position(WORLD, TARGET))) < 1.5

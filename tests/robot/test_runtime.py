@@ -284,3 +284,73 @@ def test_status_record_is_json_ready():
 def test_config_rejects_bad_values(bad):
     with pytest.raises(ConfigError):
         RuntimeConfig(**bad)
+
+
+def _wall_ahead(feed, wall_x):
+    """Depth of a wall across the way at world x = ``wall_x`` (the camera looks along +x)."""
+    feed.depth_override = np.full((36, 64), max(wall_x - feed.x, 0.05), np.float32)
+
+
+def _drive_towards(rt, feed, wall_x, seconds=12.0, dt=0.05):
+    for _ in range(round(seconds / dt)):
+        _wall_ahead(feed, wall_x)
+        feed.step(dt)
+        if rt.phase == "stopped":
+            break
+
+
+def test_the_depth_bumper_stops_before_an_obstacle_away_from_the_goal():
+    rt, _, events = make()  # goal at x = 5
+    feed = Feed(rt)
+    rt.on_query("chair", stamp_s=0.0)
+    _drive_towards(rt, feed, wall_x=2.0)
+    st = statuses(events)[-1]
+    assert st.phase == "stopped" and st.reason == "obstacle_stop", st
+    # stopped when the front edge (0.41 m ahead of the base) came 0.3 m from the wall, give or take the one
+    # control step (at most 0.06 m here) driven on the depth image taken before it
+    assert abs((2.0 - feed.x - 0.41) - 0.3) <= 0.06, feed.x
+    assert feed.commands[-1].is_zero and "ahead of the bumper" in st.message
+
+
+def test_the_target_blocking_the_way_near_the_goal_is_success():
+    # the goal lies 0.6 m inside what the depth image shows (the far side of a person lying across)
+    rt, _, events = make()
+    feed = Feed(rt)
+    rt.on_query("the injured person", stamp_s=0.0)
+    _drive_towards(rt, feed, wall_x=4.4)
+    st = statuses(events)[-1]
+    assert st.phase == "stopped" and st.reason == "success", st
+    assert "short of the target" in st.message
+    assert feed.x + 0.41 < 4.4  # the footprint never reached her
+    assert math.hypot(feed.x - 5.0, feed.y) > 0.8  # the base origin is outside the success radius
+
+
+def test_without_the_bumper_the_robot_drives_on():
+    rt, _, events = make(stop_distance_m=None)
+    feed = Feed(rt)
+    rt.on_query("chair", stamp_s=0.0)
+    _drive_towards(rt, feed, wall_x=2.0)
+    st = statuses(events)[-1]
+    assert st.reason == "success" and feed.x > 2.0  # through the (fake) wall: nothing else stops it
+
+
+def test_the_bumper_ignores_a_reversing_or_standing_robot():
+    rt, _, _ = make()
+    feed = Feed(rt)
+    rt.on_query("chair", stamp_s=0.0)
+    feed.step()  # ground
+    _wall_ahead(feed, 0.5)  # a wall already 0.09 m from the front edge: standing, nothing happens
+    for _ in range(5):
+        feed.sensors()
+        rt.tick(feed.t)
+        feed.t += 0.05
+        if rt.phase == "stopped":
+            break
+    assert rt.phase == "stopped"  # the first forward command is refused
+    assert all(c.is_zero for c in feed.commands)
+
+
+def test_stop_distance_must_be_non_negative():
+    with pytest.raises(ConfigError):
+        RuntimeConfig(stop_distance_m=-0.1)
+    assert RuntimeConfig(bumper={"min_points": 3}).bumper.min_points == 3

@@ -383,6 +383,12 @@ runtime:
   max_ground_attempts: 2
   reground_every_m: null
   odometry_history_s: 2.0
+  stop_distance_m: 0.3             # m, depth bumper: stop when something is this close ahead of the front (null: off)
+  bumper:                          # which depth returns are in the way: height above the floor, corridor margin
+    min_height_m: 0.1
+    max_height_m: 1.6
+    side_margin_m: 0.05
+    min_points: 5
 agent:
   checkpoint: null                 # folder with planning/ and grounding/ (null: the shipped tiny checkpoints)
   device: cpu

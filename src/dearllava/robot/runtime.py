@@ -21,6 +21,12 @@ Safety rules (each has a test in ``tests/robot/test_runtime.py``):
 * mu > ``fear_threshold`` (0.5) -> stop (``fear_stop``); the query ends;
 * the grounding answers "not found" (or the box holds no target) -> no motion (``not_found``);
 * within ``success_radius`` (0.8 m) of the goal -> stop (``success``);
+* the depth bumper (:func:`dearllava.control.bumper.free_distance_ahead`): while the robot is commanded
+  forward and the latest depth image shows something at the footprint's height, inside its width, less
+  than ``stop_distance_m`` (0.3 m) ahead of its front edge -> stop: ``success`` when the goal lies within
+  ``success_radius`` of what blocks (the target itself is in the way: a person lying across the approach
+  stops the base before its origin is 0.8 m from a goal on her), else ``obstacle_stop``. The simulator's
+  episodes (the paper's evaluation) have no bumper, so their collisions stay the planner's own;
 * a new query pre-empts the current one at once (zero command while it is grounded); an empty query
   cancels; one that arrives while a tick is planning turns that tick's command to zero already;
 * :meth:`shutdown` emits a zero command (the node publishes it on SIGINT/SIGTERM before it exits);
@@ -42,6 +48,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from dearllava.control.bumper import BumperConfig, free_distance_ahead, front_and_half_width
 from dearllava.control.follower import PurePursuit, PurePursuitConfig
 from dearllava.control.loop import FEAR_THRESHOLD, REPLAN_DISTANCE_M, SUCCESS_RADIUS_M, replan_due
 from dearllava.control.vehicle import (
@@ -92,6 +99,9 @@ class RuntimeConfig:
             agent's own re-grounding rule (``AgentConfig.reground``, default: when the remaining distance
             falls below 4 m and 2.5 m) applies either way, exactly as in the simulator's episodes.
         odometry_history_s: odometry kept for interpolation (2 s).
+        stop_distance_m: the depth bumper's stop distance ahead of the footprint's front edge (0.3 m;
+            None: no bumper). See the module doc.
+        bumper: which depth returns the bumper counts (:class:`~dearllava.control.bumper.BumperConfig`).
         follower: pure pursuit settings (:class:`PurePursuitConfig`).
     """
 
@@ -107,11 +117,19 @@ class RuntimeConfig:
     max_ground_attempts: int = 2
     reground_every_m: float | None = None
     odometry_history_s: float = 2.0
+    stop_distance_m: float | None = 0.3
+    bumper: BumperConfig = field(default_factory=BumperConfig)
     follower: PurePursuitConfig = field(default_factory=PurePursuitConfig)
 
     def __post_init__(self) -> None:
         if isinstance(self.follower, dict):
             self.follower = PurePursuitConfig(**self.follower)
+        if isinstance(self.bumper, dict):
+            self.bumper = BumperConfig(**self.bumper)
+        if self.stop_distance_m is not None and not (
+                isinstance(self.stop_distance_m, (int, float)) and math.isfinite(self.stop_distance_m)
+                and self.stop_distance_m >= 0):
+            raise ConfigError(f"RuntimeConfig.stop_distance_m must be >= 0 or null, got {self.stop_distance_m!r}")
         for name in ("replan_distance", "replan_interval_s", "success_radius", "sensor_timeout_s",
                      "sync_tolerance_s", "rgb_depth_tolerance_s", "max_depth", "control_rate_hz",
                      "odometry_history_s"):
@@ -263,6 +281,8 @@ class AgentRuntime:
         self._ground_attempts = 0
         self._need_fresh_plan = True
         self._regroundings_seen = 0
+        self._bumper_depth_t = -math.inf  # stamp of the depth image the bumper last read
+        self._free_ahead_m: float | None = None
         self.latencies_s: dict[str, float] = {}
 
     # ------------------------------------------------------------------ events
@@ -536,7 +556,34 @@ class AgentRuntime:
             self._reason, self._message = "waiting_for_images", "waiting for a depth image to plan from"
             return VelocityCommand(now_s, reason="planning")
         self._reason, self._message = "", ""
-        return self._command(now_s, pose_now)
+        cmd = self._command(now_s, pose_now)
+        blocked = self._bumper(now_s, depth, cam, pose_now, cmd)
+        return blocked if blocked is not None else cmd
+
+    def _bumper(self, now_s, depth, cam, pose_now: OdomPose, cmd: VelocityCommand) -> VelocityCommand | None:
+        """The depth bumper (module doc): a stop command, or None to drive on."""
+        cfg = self.config
+        if cfg.stop_distance_m is None:
+            return None
+        if depth.stamp_s > self._bumper_depth_t:  # each depth image is read once
+            self._bumper_depth_t = depth.stamp_s
+            d = self._sanitised(depth)
+            t = time.perf_counter()
+            self._free_ahead_m = free_distance_ahead(d, self._camera_for(cam, d.shape), self.T_base_camera,
+                                                     self.robot.footprint, cfg.bumper)
+            self.latencies_s["bumper"] = time.perf_counter() - t
+        free = self._free_ahead_m
+        if cmd.v <= 0.0 or free is None or free >= cfg.stop_distance_m:
+            return None
+        ahead = front_and_half_width(self.robot.footprint)[0] + free  # the blocking return, straight ahead of the base origin (odom frame below)
+        blocker = np.array([pose_now.x + ahead * math.cos(pose_now.yaw), pose_now.y + ahead * math.sin(pose_now.yaw)])
+        to_goal = float(np.hypot(*(blocker - self._goal_odom[:2])))
+        left = math.hypot(pose_now.x - self._goal_odom[0], pose_now.y - self._goal_odom[1])
+        if to_goal <= cfg.success_radius:
+            return self._stop(now_s, "success", f"stopped {free:.2f} m short of the target, which blocks the way "
+                              f"({left:.2f} m from the goal)")
+        return self._stop(now_s, "obstacle_stop", f"obstacle {free:.2f} m ahead of the bumper (limit "
+                          f"{cfg.stop_distance_m} m), {left:.2f} m from the goal")
 
     def _plan(self, now_s, rgb, depth, cam, T) -> VelocityCommand | None:
         cfg = self.config
