@@ -114,7 +114,10 @@ def test_jump_rejection_keeps_the_goal_against_another_object(agent):
     g, kept = reground(RedPixelsGrounder(), kept)  # the person again, from nearer: a small jump, taken
     assert g.decision == "accepted" and g.jump_m <= g.gate_radius_m
     assert np.allclose(kept, g.goal.goal_world)
-    assert np.linalg.norm(kept[:2] - person.position_at(0.0)[:2]) < 0.5
+    assert np.linalg.norm(g.goal.target_point[:2] - person.position_at(0.0)[:2]) < 0.5
+    # the goal to drive to stands 0.3 m in front of that point, towards the robot
+    assert np.linalg.norm(kept - g.goal.target_point) == pytest.approx(0.3)
+    assert np.linalg.norm(kept[:2] - pose[:2, 3]) == pytest.approx(np.linalg.norm(g.goal.target_point[:2] - pose[:2, 3]) - 0.3)
     before = kept.copy()
     g, kept = reground(FixedGrounder(format_answer(true_box(frame.instance, box.id))), kept)  # the box: rejected
     assert g.decision == "rejected_jump" and g.jump_m > 2.5 and g.gate_radius_m <= 2.0
@@ -125,7 +128,7 @@ def test_jump_rejection_keeps_the_goal_against_another_object(agent):
     gp.reground = RegroundConfig(gate=False)
     g, kept = reground(FixedGrounder(format_answer(true_box(frame.instance, box.id))), kept)
     assert g.decision == "accepted" and g.gate_radius_m is None
-    assert np.linalg.norm(kept[:2] - box.position_at(0.0)[:2]) < 0.6
+    assert np.linalg.norm(g.goal.target_point[:2] - box.position_at(0.0)[:2]) < 0.6
 
 
 def test_near_target_trigger_fires_once_per_threshold_crossed(agent):

@@ -183,3 +183,19 @@ def test_projection_config_is_checked():
     with pytest.raises(ConfigError):
         ProjectionConfig(min_mode_share=0.0)
     assert ProjectionConfig().rule == "depth_mode"
+
+
+def test_stand_off_moves_the_goal_towards_the_robot_and_keeps_the_point_on_the_target():
+    from dearllava.models.grounding.projection import ProjectedGoal, stand_off
+
+    g = ProjectedGoal(np.array([4.0, 3.0, 0.4]), np.zeros(3), (0.0, 0.0), 5.0, 10)
+    s = stand_off(g, (1.0, -1.0), 0.5)  # the target 5 m away along (0.6, 0.8)
+    assert np.allclose(s.goal_world, [4.0 - 0.3, 3.0 - 0.4, 0.4])  # height kept
+    assert np.allclose(s.target_world, g.goal_world) and np.allclose(s.target_point, g.goal_world)
+    assert g.target_world is None and np.allclose(g.target_point, g.goal_world)  # the input is unchanged
+    # again from the stood-off goal: measured from the point on the target, not compounded
+    assert np.allclose(stand_off(s, (1.0, -1.0), 0.5).goal_world, s.goal_world)
+    assert np.allclose(stand_off(g, (3.9, 3.0), 0.5).goal_world, [3.9, 3.0, 0.4])  # never past the robot
+    assert stand_off(g, (1.0, -1.0), 0.0) is g
+    with pytest.raises(ConfigError):
+        stand_off(g, (1.0, -1.0), -0.1)

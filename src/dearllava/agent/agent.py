@@ -6,7 +6,9 @@ Phases (paper, Sec. III-A):
 1. **Grounding** at the start: render RGB-D, ``backbone.use("grounding")``, generate the box,
    project it with the depth image to a goal in the **world** frame
    (:func:`dearllava.models.grounding.projection.project_box`; rule ``AgentConfig.projection.rule``,
-   default the nearest dominant depth mode of the box's pixels). "not found" (or an unparsable
+   default the nearest dominant depth mode of the box's pixels), then moved
+   ``AgentConfig.goal_standoff_m`` (0.3 m) back towards the robot: the goal to drive to lies in front of
+   the target, not on its surface (the point on it is kept as ``target_world``). "not found" (or an unparsable
    answer), or a box whose depth holds no target-sized depth mode
    (:class:`~dearllava.errors.TargetNotFoundError` ``"no_depth_mode"``: e.g. sky around a thin
    pole), ends the run with no motion (status ``not_found``). No valid depth at the target: re-render and re-ground up to
@@ -32,6 +34,7 @@ frame (given to the planner); metres, radians, seconds.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field, replace
 
@@ -41,7 +44,7 @@ from dearllava.errors import ConfigError, GroundingError, TargetNotFoundError, U
 from dearllava.models.grounding.adapter import GROUNDING_ADAPTER
 from dearllava.models.grounding.answer import GroundingAnswer
 from dearllava.models.grounding.inference import GenerationConfig, Grounder
-from dearllava.models.grounding.projection import ProjectedGoal, ProjectionConfig, project_box
+from dearllava.models.grounding.projection import ProjectedGoal, ProjectionConfig, project_box, stand_off
 from dearllava.models.grounding.prompt import clean_query
 from dearllava.models.vlm.adapters import PLANNING_ADAPTER
 from dearllava.planning import Plan
@@ -132,12 +135,19 @@ class AgentConfig:
         max_ground_attempts: grounding tries at the start when the depth at the target is invalid (2).
         reground_wait_s: simulated time between start attempts (the view changes: noise, people) (0.5).
         projection: box -> goal projection (:class:`ProjectionConfig`; default rule ``depth_mode``).
+        goal_standoff_m: the goal the robot drives to is the projected point on the target moved this far
+            back towards the robot (:func:`~dearllava.models.grounding.projection.stand_off`; 0.3 m): a
+            goal on the target's surface puts the footprint's front (0.41 m ahead of the Hunter's base
+            origin) within reach of the target before the base is 0.8 m from the goal. The point on the
+            target stays in ``ProjectedGoal.target_world`` (what the grounding indicators judge). 0: the
+            paper's goal on the target.
         generation: greedy decoding of the box.
     """
 
     reground_every_m: float | None = None
     max_ground_attempts: int = 2
     reground_wait_s: float = 0.5
+    goal_standoff_m: float = 0.3
     projection: ProjectionConfig = field(default_factory=ProjectionConfig)
     generation: GenerationConfig = field(default_factory=GenerationConfig)
     reground: RegroundConfig = field(default_factory=RegroundConfig)
@@ -147,6 +157,8 @@ class AgentConfig:
             raise ConfigError(f"reground_every_m must be positive or None, got {self.reground_every_m}")
         if self.max_ground_attempts < 1:
             raise ConfigError("max_ground_attempts must be >= 1")
+        if not (math.isfinite(self.goal_standoff_m) and self.goal_standoff_m >= 0):
+            raise ConfigError(f"goal_standoff_m must be >= 0, got {self.goal_standoff_m!r}")
         if self.reground_every_m is not None and self.reground.every_m != self.reground_every_m:
             self.reground = replace(self.reground, every_m=float(self.reground_every_m))
 
@@ -197,6 +209,7 @@ class GroundingOutcome:
             "raw": self.answer.raw,
             "box": self.answer.box.as_list() if self.answer.box else None,
             "goal_world": self.goal.goal_world.round(4).tolist() if self.goal else None,
+            "target_world": self.goal.target_point.round(4).tolist() if self.goal else None,
             "goal_depth_m": self.goal.depth_m if self.goal else None,
             "goal_pixel": list(self.goal.pixel) if self.goal else None,
             "projection_rule": self.goal.rule if self.goal else None,
@@ -309,6 +322,7 @@ class Agent:
             return GroundingOutcome("not_found", answer, None, msg, pose, time_s, lat, sw, *imgs)
         try:
             goal = project_box(answer.box, depth, camera, pose, T_base_camera, self.config.projection)
+            goal = stand_off(goal, pose[:2, 3], self.config.goal_standoff_m)
         except TargetNotFoundError as exc:
             status = "not_found" if exc.reason == "no_depth_mode" else "no_valid_depth"
             msg = f"target not found ({exc})" if status == "not_found" else str(exc)
@@ -348,7 +362,7 @@ class Agent:
             return AgentResult(q, first.status, groundings, None, None, list(self.switch_s), first.message)
         self.use(PLANNING_ADAPTER)
         planner = GroundedPlanner(self, q, observations.camera, observations.renderer.T_base_camera,
-                                  reground=self.config.reground)
+                                  reground=self.config.reground, target_world=first.goal.target_point)
         goal_world = first.goal.goal_world
         try:
             shortest_m = env.shortest_path(s0.as_array()[:2], goal_world[:2], robot.geodesic_radius)
@@ -378,15 +392,19 @@ class GroundedPlanner:
 
     Re-grounding on the way follows ``reground`` (:class:`RegroundConfig`; default the agent's
     ``config.reground``); ``reground_every_m``, when given, sets its periodic rule (older callers).
-    Every re-grounding is appended to :attr:`regroundings`.
+    Every re-grounding is appended to :attr:`regroundings`. ``target_world`` is the point on the
+    target behind the loop's first goal (``ProjectedGoal.target_point``): the gate compares points on
+    the target, since each goal stands off its target towards where the robot was
+    (``AgentConfig.goal_standoff_m``); None compares the goals themselves.
     """
 
     needs_observations = True
     moves_goal = True
 
     def __init__(self, agent: Agent, query: str, camera, T_base_camera, reground_every_m=None,
-                 reground: RegroundConfig | None = None):
+                 reground: RegroundConfig | None = None, target_world=None):
         self.agent = agent
+        self.kept_target = None if target_world is None else np.asarray(target_world, dtype=np.float64).copy()
         self.name = f"agent[{getattr(agent.planner, 'name', 'planner')}]"
         self.query = query
         self.camera = camera
@@ -441,12 +459,14 @@ class GroundedPlanner:
 
     def consider(self, g: GroundingOutcome, goal_world) -> np.ndarray:
         """Apply the gate to a re-grounding ``g`` against the kept ``goal_world``: returns the goal to
-        keep (``g``'s when taken, else ``goal_world``) and records the decision on ``g``."""
+        keep (``g``'s when taken, else ``goal_world``) and records the decision on ``g``. The jump is
+        measured between points on the target (``g``'s and :attr:`kept_target`, when known)."""
         goal_world = np.asarray(goal_world, dtype=np.float64)
         if g.status != "found":
             g.decision = "kept"
             return goal_world
-        jump = float(np.hypot(*(g.goal.goal_world[:2] - goal_world[:2])))
+        ref = goal_world if self.kept_target is None else self.kept_target
+        jump = float(np.hypot(*(g.goal.target_point[:2] - ref[:2])))
         g.jump_m = jump
         if self.reground.gate:
             g.gate_radius_m = self.reground.gate_radius(g.goal)
@@ -454,6 +474,7 @@ class GroundedPlanner:
                 g.decision = "rejected_jump"
                 return goal_world
         g.decision = "accepted"
+        self.kept_target = g.goal.target_point.copy()
         return g.goal.goal_world.copy()
 
     # ------------------------------------------------------------------ the loop's two calls

@@ -5,7 +5,9 @@ sitting at the desk" in an office with two people at two desks names both; eithe
 
 * ``I`` (semantic grounding): the first grounding found *a* target — its box has IoU >= 0.5 with
   that entity's instance-mask box in the view — AND the projected goal lies within
-  ``match_radius`` (1.0 m) of that same entity (its reference point: mesh bounding-box centre, 3D).
+  ``match_radius`` (1.0 m) of that same entity (its reference point: mesh bounding-box centre, 3D);
+  the goal's point on the target, that is (``ProjectedGoal.target_point``: the goal the robot drives to
+  stands ``AgentConfig.goal_standoff_m`` in front of it).
   ``None`` when the query names no entity the simulator knows (it cannot tell).
 * ``R`` (goal reachability): the robot stopped with its base origin within ``success_radius``
   (0.8 m, xy) of the agent's goal (the world goal it was driving to), whatever that goal is.
@@ -79,6 +81,19 @@ def nearest_entity(world, xy, time_s: float = 0.0, targets=None) -> dict | None:
             "distance_m": best_d, "is_target": int(best.id) in target_ids}
 
 
+def kept_target_point(result) -> np.ndarray | None:
+    """The point on the target (world frame, m) behind the goal the run ended with: that of the last
+    re-grounding whose goal was taken (``accepted``), else of the start's grounding; None without a goal.
+    (The goal itself stands off the target by ``AgentConfig.goal_standoff_m``.)"""
+    if result.goal_world is None:
+        return None
+    found = [g for g in result.groundings if g.status == "found" and g.goal is not None
+             and (g.trigger == "start" or g.decision == "accepted")]
+    if not found:
+        return np.asarray(result.goal_world, dtype=np.float64)
+    return np.asarray(found[-1].goal.target_point, dtype=np.float64)
+
+
 def trial_indicators(result, targets, success_radius: float = 0.8, match_radius: float = 1.0,
                      iou_threshold: float = 0.5, world=None) -> dict:
     """``{"I", "R", "S", "SR", ...details}`` for an :class:`dearllava.agent.agent.AgentResult`.
@@ -86,13 +101,13 @@ def trial_indicators(result, targets, success_radius: float = 0.8, match_radius:
     ``targets``: every entity the query describes (a list, as :func:`resolve_target` gives; one
     entity is accepted too). Empty / None when the query is unresolvable: ``I`` is then None.
     ``world``: the simulator world; when given, ``goal_entity`` and ``final_entity`` say which entity
-    the goal and the final position are nearest to (:func:`nearest_entity`).
+    the goal's point on the target and the final position are nearest to (:func:`nearest_entity`).
 
     Details: ``iou`` and ``goal_error_m`` of the target that satisfied I (else of the target with the
     largest IoU in the first view); ``matched_target`` (its id, or None); ``target_ids``;
     ``final_goal_distance_m``; ``final_target_distance_m`` (to the nearest target, xy);
-    ``kept_goal_error_m``: distance (3D, as for I) from the goal the run ended with (after any
-    re-grounding) to the nearest target, and ``kept_goal_on_target``: whether it is within
+    ``kept_goal_error_m``: distance (3D, as for I) from the point on the target behind the goal the run
+    ended with (after any re-grounding; :func:`kept_target_point`) to the nearest target, and ``kept_goal_on_target``: whether it is within
     ``match_radius`` (I judges the first grounding only; this says whether re-grounding kept the goal
     on a target).
     """
@@ -111,7 +126,7 @@ def trial_indicators(result, targets, success_radius: float = 0.8, match_radius:
                 if tb is None:
                     continue
                 v = iou(first.answer.box, tb)
-                err = float(np.linalg.norm(first.goal.goal_world - t.position_at(first.time_s)))
+                err = float(np.linalg.norm(first.goal.target_point - t.position_at(first.time_s)))
                 ok = v >= iou_threshold and err <= match_radius
                 key = (ok, v, -err)
                 if best is None or key > best[0]:
@@ -133,17 +148,17 @@ def trial_indicators(result, targets, success_radius: float = 0.8, match_radius:
             det["final_goal_distance_m"] = math.hypot(fx - result.goal_world[0], fy - result.goal_world[1])
         R = bool(det["final_goal_distance_m"] is not None and det["final_goal_distance_m"] <= success_radius)
         S = ep.reason != "collision"
-    if targets and result.goal_world is not None:
+    kept_target = kept_target_point(result)
+    if targets and kept_target is not None:
         t0 = first.time_s if first is not None else 0.0
-        err = min(float(np.linalg.norm(np.asarray(result.goal_world, dtype=np.float64) - t.position_at(t0)))
-                  for t in targets)
+        err = min(float(np.linalg.norm(kept_target - t.position_at(t0))) for t in targets)
         det["kept_goal_error_m"], det["kept_goal_on_target"] = err, bool(err <= match_radius)
     if targets and final_xy is not None:
         det["final_target_distance_m"] = min(
             math.hypot(final_xy[0] - p[0], final_xy[1] - p[1]) for p in (t.position_at(t_end) for t in targets))
     if world is not None:
-        if result.goal_world is not None:
-            det["goal_entity"] = nearest_entity(world, result.goal_world[:2], first.time_s if first else 0.0, targets)
+        if kept_target is not None:
+            det["goal_entity"] = nearest_entity(world, kept_target[:2], first.time_s if first else 0.0, targets)
         if final_xy is not None:
             det["final_entity"] = nearest_entity(world, final_xy, t_end, targets)
     SR = bool(I) and R and S if I is not None else None

@@ -530,7 +530,8 @@ class AgentRuntime:
         from dearllava.agent.agent import GroundedPlanner
 
         self._goal_odom = goal
-        self._planner = GroundedPlanner(self.agent, self._query, camera, self.T_base_camera, cfg.reground_every_m)
+        self._planner = GroundedPlanner(self.agent, self._query, camera, self.T_base_camera, cfg.reground_every_m,
+                                        target_world=g.goal.target_point)
         self._regroundings_seen = 0
         self._phase, self._reason, self._message = "driving", "", ""
         self._need_fresh_plan = True

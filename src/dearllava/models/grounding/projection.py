@@ -34,7 +34,7 @@ Which rule is better was measured on held-out renders (``dearllava grounding goa
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Literal
 
 import numpy as np
@@ -126,6 +126,8 @@ class ProjectedGoal:
             how far to either side of ``pixel`` the target's reference point may lie.
         depth_spread_m: spread of the depth behind the goal (metres): the 10th..90th percentile range of
             the chosen mode's pixels (depth mode), ``mode_width_rel * depth_m`` for the centre window.
+        target_world: ``[3]`` metres, world frame: the back-projected point on the target when
+            ``goal_world`` was moved off it (:func:`stand_off`); None when ``goal_world`` is that point.
     """
 
     goal_world: np.ndarray
@@ -137,6 +139,12 @@ class ProjectedGoal:
     mode_share: float | None = None
     half_width_m: float | None = None
     depth_spread_m: float | None = None
+    target_world: np.ndarray | None = None
+
+    @property
+    def target_point(self) -> np.ndarray:
+        """The point on the target (world frame, m): ``target_world``, else ``goal_world``."""
+        return self.goal_world if self.target_world is None else self.target_world
 
     @property
     def uncertainty_m(self) -> float | None:
@@ -146,6 +154,25 @@ class ProjectedGoal:
         if self.half_width_m is None or self.depth_spread_m is None:
             return None
         return float(math.hypot(self.half_width_m, 0.5 * self.depth_spread_m))
+
+
+def stand_off(goal: ProjectedGoal, from_xy, distance_m: float) -> ProjectedGoal:
+    """``goal`` with ``goal_world`` moved ``distance_m`` back towards ``from_xy`` (the robot's world
+    position at the image) in the ground plane, height kept, and ``target_world`` the point on the
+    target. The back-projected point lies on the target's visible surface, so a goal there is inside
+    an obstacle's reach: the robot would touch a desk or a person lying across the approach before its
+    base is within the success radius of it. Never past ``from_xy``; ``distance_m`` 0 returns ``goal``."""
+    if distance_m < 0 or not math.isfinite(distance_m):
+        raise ConfigError(f"stand-off distance must be >= 0, got {distance_m!r}")
+    if distance_m == 0:
+        return goal
+    target = np.asarray(goal.target_point, dtype=np.float64)
+    delta = target[:2] - np.asarray(from_xy, dtype=np.float64)[:2]
+    dist = float(np.hypot(*delta))
+    moved = target.copy()
+    if dist > 0:
+        moved[:2] = target[:2] - delta / dist * min(distance_m, dist)
+    return replace(goal, goal_world=moved, target_world=target)
 
 
 def _valid(values: np.ndarray, config: ProjectionConfig) -> np.ndarray:
