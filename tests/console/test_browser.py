@@ -109,7 +109,9 @@ def _run_twice(page, console, session, shot, tmp_path, phases):
     assert not session.bridge.state.collided
     x, y, _ = session.sim_pose()
     goal = np.asarray(st.goal_odom[:2])
-    assert math.hypot(x - goal[0], y - goal[1]) <= session.runtime.config.success_radius + 0.1
+    rc = session.runtime.config  # within the success radius, or the bumper stopped in front of the target
+    reach = rc.success_radius + (0.41 + rc.stop_distance_m if "short of the target" in st.message else 0.0)
+    assert math.hypot(x - goal[0], y - goal[1]) <= reach + 0.1, st
     # the goal is the person the query names, and the robot drove there
     assert np.hypot(*(goal - target_position(DEFAULT_SCENARIO.world, DEFAULT_SCENARIO.target_id))) < 1.5
     assert session.bridge.state.driven_m > 1.0

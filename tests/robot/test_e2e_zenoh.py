@@ -37,7 +37,7 @@ from dearllava.robot.zenoh_node import ZenohNode, ZenohSessionConfig, open_sessi
 
 from .helpers import free_port
 
-TIMEOUT_S = 60.0
+TIMEOUT_S = 120.0  # to drive there once the query is sent (about 10 s alone; a loaded machine is slower)
 # (world, query, target entity, world-frame start x, y (m), yaw (rad)); the second is realworld trial 30
 # (dearllava.eval.suites_realworld.realworld_trials()[30])
 TRIALS = {
@@ -112,8 +112,8 @@ def test_agent_drives_the_simulated_hunter_to_the_goal_through_zenoh(tmp_path, t
         pose = bridge.state.pose
         # within the success radius, or stopped by the bumper in front of the target (then the goal lies
         # within the success radius of what blocked, straight ahead: at most 0.41 + 0.3 + 0.8 m away)
-        reach = cfg.runtime.success_radius + (0.41 + cfg.runtime.stop_distance_m if "short of" in final["message"]
-                                              else 0.0)
+        bumper = "short of the target" in final["message"]
+        reach = cfg.runtime.success_radius + (0.41 + cfg.runtime.stop_distance_m if bumper else 0.0)
         assert math.hypot(pose.x - goal[0], pose.y - goal[1]) <= reach + 0.1, final
         assert bridge.state.driven_m > 1.0 and bridge.state.commands > 20  # it drove there on /cmd_vel
         # the goal is the person the query names (the grounding found the right one)

@@ -581,8 +581,8 @@ class AgentRuntime:
         to_goal = float(np.hypot(*(blocker - self._goal_odom[:2])))
         left = math.hypot(pose_now.x - self._goal_odom[0], pose_now.y - self._goal_odom[1])
         if to_goal <= cfg.success_radius:
-            return self._stop(now_s, "success", f"stopped {free:.2f} m short of the target, which blocks the way "
-                              f"({left:.2f} m from the goal)")
+            return self._stop(now_s, "success", f"goal reached: stopped {free:.2f} m short of the target, which "
+                              f"blocks the way ({left:.2f} m from the goal)")
         return self._stop(now_s, "obstacle_stop", f"obstacle {free:.2f} m ahead of the bumper (limit "
                           f"{cfg.stop_distance_m} m), {left:.2f} m from the goal")
 
