@@ -189,6 +189,16 @@ grounding_more_2() {  # session 6, measured after the pair shipped (not shipped)
   resume_grounding_once "$out" 22
 }
 
+grounding_more_3() {  # session 7: a third view set (14 more worlds, half of them offices, office answers being the
+  # weakest) and 90 more minutes, from grounding-more-2's best epoch at 3e-4
+  local more="$RUNS/grounding_data4" out="$RUNS/train/grounding-more-3"
+  [ -d "$more/train" ] || "$DL" grounding collect --worlds office:9 office:10 office:11 office:12 office:13 office:14 \
+      office:15 campus:9 campus:10 campus:11 indoor:7 indoor:8 indoor:9 warehouse:3 --out "$more" --views 250 \
+      --size 320 180 --seed 17 --paraphrase-split
+  [ -d "$out/best" ] || train_grounding_more "$out" 90 --data "$RUNS/grounding_data2/train" "$RUNS/grounding_data3/train" \
+      "$more/train" --lr 3e-4 --init-from "$RUNS/train/grounding-more-2/best"
+}
+
 grounding_lm256() {  # session 5: is the language model the cap? The same grounding run on a tiny backbone whose
   # language model is 2 x 256 wide (tiny-sim-depth's vision tower copied in, projector random)
   local bb="$RUNS/backbones/tiny-sim-depth-lm256" data="$RUNS/grounding_data2"
@@ -199,13 +209,16 @@ grounding_lm256() {  # session 5: is the language model the cap? The same ground
       --lr 1e-3 --patience 4 --max-minutes 45 --seed 0 --cpu
 }
 
-checkpoints() {  # the agent's checkpoint root (what src/dearllava/assets/checkpoints holds since session 6):
-  # planning = the depth-distilled run continued to 36 epochs, its best epoch on the 96-episode val-large suite
-  # (the trainer's selection.json, plus the session-5 adapter's val-large score it beat), grounding = the
-  # grounding run with more views, its best epoch; both name their backbone by the `tiny-sim-depth` alias when
-  # the backbone they were trained on is the shipped one (else by its path).
+# The shipped pair (src/dearllava/assets/checkpoints): the runs whose best/ the `checkpoints` step copies
+PLANNING_RUN="${PLANNING_RUN:-planning-depth-distill-36}"
+GROUNDING_RUN="${GROUNDING_RUN:-grounding-more}"
+checkpoints() {  # the agent's checkpoint root (what src/dearllava/assets/checkpoints holds):
+  # planning = $PLANNING_RUN's best epoch on the 96-episode val-large suite (the trainer's selection.json, plus
+  # the session-5 adapter's val-large score it beat), grounding = $GROUNDING_RUN's best epoch; both name their
+  # backbone by the `tiny-sim-depth` alias when the backbone they were trained on is the shipped one (else by
+  # its path).
   rm -rf "$RUNS/checkpoints" && mkdir -p "$RUNS/checkpoints"
-  cp -r "$RUNS/train/planning-depth-distill-36/best" "$RUNS/checkpoints/planning"
+  cp -r "$RUNS/train/$PLANNING_RUN/best" "$RUNS/checkpoints/planning"
   local vl="$RUNS/eval/val-large" old=planning-depth-distill-24-last  # the session-5 adapter
   [ -f "$vl/$old/results.json" ] || "$DL" eval --planner "vlm:$RUNS/train/planning-depth-distill-24/last" \
       --scenario val-large --batch-episodes 8 --image-scale 0.5 --out "$vl/$old"
@@ -218,7 +231,7 @@ rec["compared_with"] = {"checkpoint": "runs/cpu/train/planning-depth-distill-24/
                         "how": "dearllava eval --planner vlm:CKPT --scenario val-large --batch-episodes 8 --image-scale 0.5"}
 json.dump(rec, open(sys.argv[2], "w"), indent=2)
 PY
-  cp -r "$RUNS/train/grounding-more/best" "$RUNS/checkpoints/grounding"
+  cp -r "$RUNS/train/$GROUNDING_RUN/best" "$RUNS/checkpoints/grounding"
   rm -f "$RUNS/checkpoints"/*/trainer_state.pt
   if cmp -s "$TINY_SIM_DEPTH/model.safetensors" src/dearllava/assets/tiny-sim-depth-llava-next/model.safetensors; then
     # (the path as the run saved it: relative, or absolute when RUNS was)
