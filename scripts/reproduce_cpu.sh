@@ -210,8 +210,8 @@ grounding_lm256() {  # session 5: is the language model the cap? The same ground
 }
 
 # The shipped pair (src/dearllava/assets/checkpoints): the runs whose best/ the `checkpoints` step copies
-PLANNING_RUN="${PLANNING_RUN:-planning-depth-distill-36}"
-GROUNDING_RUN="${GROUNDING_RUN:-grounding-more}"
+PLANNING_RUN="${PLANNING_RUN:-planning-more}"        # session 7 (session 6: planning-depth-distill-36)
+GROUNDING_RUN="${GROUNDING_RUN:-grounding-more-3}"   # session 7 (session 6: grounding-more)
 checkpoints() {  # the agent's checkpoint root (what src/dearllava/assets/checkpoints holds):
   # planning = $PLANNING_RUN's best epoch on the 96-episode val-large suite (the trainer's selection.json, plus
   # the session-5 adapter's val-large score it beat), grounding = $GROUNDING_RUN's best epoch; both name their
@@ -231,6 +231,16 @@ rec["compared_with"] = {"checkpoint": "runs/cpu/train/planning-depth-distill-24/
                         "how": "dearllava eval --planner vlm:CKPT --scenario val-large --batch-episodes 8 --image-scale 0.5"}
 json.dump(rec, open(sys.argv[2], "w"), indent=2)
 PY
+  local prev="$RUNS/train/planning-depth-distill-36/best/selection.json"  # session 6's adapter, same suite
+  [ "$PLANNING_RUN" = planning-depth-distill-36 ] || [ ! -f "$prev" ] || .venv/bin/python - "$prev" \
+      "$RUNS/checkpoints/planning/selection.json" <<'PY'
+import json, sys
+prev = json.load(open(sys.argv[1]))
+rec = json.load(open(sys.argv[2]))
+rec["previous_adapter"] = {"checkpoint": "runs/cpu/train/planning-depth-distill-36/best (epoch 35, session 6's adapter)",
+                           "score": prev["score"], "suite": prev["selector"]["suite"]}
+json.dump(rec, open(sys.argv[2], "w"), indent=2)
+PY
   cp -r "$RUNS/train/$GROUNDING_RUN/best" "$RUNS/checkpoints/grounding"
   rm -f "$RUNS/checkpoints"/*/trainer_state.pt
   if cmp -s "$TINY_SIM_DEPTH/model.safetensors" src/dearllava/assets/tiny-sim-depth-llava-next/model.safetensors; then
@@ -238,6 +248,8 @@ PY
     grep -rl --include='*config.json' "$TINY_SIM_DEPTH\"" "$RUNS/checkpoints" \
         | xargs -r sed -i "s#\"[^\"]*$TINY_SIM_DEPTH\"#\"tiny-sim-depth\"#g"
   fi
+  # the data and init folders the runs recorded, relative to the repository (an absolute RUNS wrote them absolute)
+  grep -rl --include='*.json' "$PWD/" "$RUNS/checkpoints" | xargs -r sed -i "s#$PWD/##g"
   echo "[checkpoints] $RUNS/checkpoints (copy to src/dearllava/assets/checkpoints to ship them)"
 }
 

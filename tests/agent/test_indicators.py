@@ -146,15 +146,15 @@ def test_nearest_entity_uses_the_footprint():
 
 
 def test_navigate_prints_what_it_reached_not_success(tmp_path, capsys):
-    """The shipped adapters (session 6) on realworld trial 13: the goal is a box near the desk, not the person."""
+    """The shipped adapters (session 7) on realworld trial 2: the goal is the desk, not the person at it."""
     from dearllava.cli.main import main
 
-    start = "8.222477119882077,4.1533881641447294,-2.717883095596329"
-    rc = main(["navigate", "--world", "office:1010", "--query", "person sitting at the desk", f"--start={start}",
+    start = "7.7227800434671305,1.000046091812172,-3.008054113560806"
+    rc = main(["navigate", "--world", "office:1001", "--query", "person sitting at the desk", f"--start={start}",
                "--out", str(tmp_path)])
     out = capsys.readouterr().out
     line = next(s for s in out.splitlines() if s.startswith("'person sitting at the desk'"))
-    assert ": success" not in line and "NOT the target" in line and "(box: 'the green box'" in line
+    assert ": success" not in line and "NOT the target" in line and "(desk: 'the brown lab desk'" in line
     assert '"I": false, "R": true' in out and rc == 1
     trace = json.loads((tmp_path / "trace.json").read_text())
-    assert trace["indicators"]["goal_entity"]["cls"] == "box" and len(trace["indicators"]["target_ids"]) == 2
+    assert trace["indicators"]["goal_entity"]["cls"] == "desk" and len(trace["indicators"]["target_ids"]) == 2

@@ -53,7 +53,10 @@ def test_robot_console_drives_a_zenoh_robot_to_the_goal():
         assert st.reason == "success", st
         assert not bridge.state.collided and bridge.state.commands > 20  # driven over /cmd_vel
         p = bridge.state.pose
-        assert math.hypot(p.x - st.goal_odom[0], p.y - st.goal_odom[1]) <= cfg.runtime.success_radius + 0.1
+        # within the success radius, or the bumper stopped the base in front of the target
+        bumper = "short of the target" in st.message
+        reach = cfg.runtime.success_radius + (0.41 + cfg.runtime.stop_distance_m if bumper else 0.0)
+        assert math.hypot(p.x - st.goal_odom[0], p.y - st.goal_odom[1]) <= reach + 0.1, st
         time.sleep(0.5)
         f = console.compose()
         assert "goal reached" in f.status_md and f.rgb is not None and f.depth is not None

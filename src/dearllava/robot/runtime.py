@@ -283,6 +283,7 @@ class AgentRuntime:
         self._regroundings_seen = 0
         self._bumper_depth_t = -math.inf  # stamp of the depth image the bumper last read
         self._free_ahead_m: float | None = None
+        self._bumper_pose: OdomPose | None = None
         self.latencies_s: dict[str, float] = {}
 
     # ------------------------------------------------------------------ events
@@ -573,17 +574,26 @@ class AgentRuntime:
             self._free_ahead_m = free_distance_ahead(d, self._camera_for(cam, d.shape), self.T_base_camera,
                                                      self.robot.footprint, cfg.bumper)
             self.latencies_s["bumper"] = time.perf_counter() - t
+            with self._lock:
+                T = self._odom.pose_at(depth.stamp_s, cfg.sync_tolerance_s)
+            self._bumper_pose = OdomPose.from_matrix(T) if T is not None else pose_now  # where the image was taken
         free = self._free_ahead_m
-        if cmd.v <= 0.0 or free is None or free >= cfg.stop_distance_m:
+        if cmd.v <= 0.0 or free is None:
             return None
-        ahead = front_and_half_width(self.robot.footprint)[0] + free  # the blocking return, straight ahead of the base origin (odom frame below)
-        blocker = np.array([pose_now.x + ahead * math.cos(pose_now.yaw), pose_now.y + ahead * math.sin(pose_now.yaw)])
+        # what is left now: less what the base drove since the image, and what this command drives until the
+        # next tick (a late image on a loaded machine stops the base earlier, not later)
+        img = self._bumper_pose
+        free_now = free - math.hypot(pose_now.x - img.x, pose_now.y - img.y) - cmd.v / cfg.control_rate_hz
+        if free_now >= cfg.stop_distance_m:
+            return None
+        ahead = front_and_half_width(self.robot.footprint)[0] + free  # the blocking return, ahead of the image's pose
+        blocker = np.array([img.x + ahead * math.cos(img.yaw), img.y + ahead * math.sin(img.yaw)])
         to_goal = float(np.hypot(*(blocker - self._goal_odom[:2])))
         left = math.hypot(pose_now.x - self._goal_odom[0], pose_now.y - self._goal_odom[1])
         if to_goal <= cfg.success_radius:
-            return self._stop(now_s, "success", f"goal reached: stopped {free:.2f} m short of the target, which "
-                              f"blocks the way ({left:.2f} m from the goal)")
-        return self._stop(now_s, "obstacle_stop", f"obstacle {free:.2f} m ahead of the bumper (limit "
+            return self._stop(now_s, "success", f"goal reached: stopped {max(free_now, 0.0):.2f} m short of the "
+                              f"target, which blocks the way ({left:.2f} m from the goal)")
+        return self._stop(now_s, "obstacle_stop", f"obstacle {max(free_now, 0.0):.2f} m ahead of the bumper (limit "
                           f"{cfg.stop_distance_m} m), {left:.2f} m from the goal")
 
     def _plan(self, now_s, rgb, depth, cam, T) -> VelocityCommand | None:
