@@ -242,9 +242,10 @@ def test_access_token_gates_every_control(tmp_path):
             token_box.press("Enter")
             time.sleep(0.3)
             page.get_by_role("button", name="Enter").click()
-            page.get_by_role("button", name="Start").wait_for(timeout=10_000)
-            page.get_by_role("button", name="Stop").wait_for(timeout=5_000)
-            _wait(lambda: console.clients == 1, 5, "the view to be registered")
+            # (generous timeouts: on a loaded 2-core machine the page renders its controls seconds apart)
+            page.get_by_role("button", name="Start").wait_for(timeout=30_000)
+            page.get_by_role("button", name="Stop").wait_for(timeout=30_000)
+            _wait(lambda: console.clients == 1, 20, "the view to be registered")
             time.sleep(0.5)
             assert other.get_by_role("button", name="Start").count() == 0  # still gated
             browser.close()
