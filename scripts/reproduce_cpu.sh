@@ -117,6 +117,14 @@ train_planning_more() {  # session 7: on all 26 worlds (twice the data), startin
   WORLDS="$TRAIN_WORLDS $MORE_WORLDS" EPOCHS=10 train_planning_sim planning-more 1 "$TINY_SIM_DEPTH" \
       --lr-schedule cosine --lr 3e-4 --min-lr 1e-5 --select-suite val-large "${init[@]}"
 }
+train_planning_more_lr1e4() {  # session 7, measured after the pair shipped: the same from a 3x lower starting rate
+  # (1e-4; is the early dip of planning-more's first epochs the rate?), time-boxed to its first 3 epochs
+  local out="$RUNS/train/planning-more-lr1e-4" init=()
+  mkdir -p "$out" && cp -n "$RUNS/train/planning-more/optimum_targets.npz" "$out/" 2>/dev/null || true
+  [ -d "$out/last" ] || init=(--init-from "$RUNS/train/planning-depth-distill-36/best")
+  WORLDS="$TRAIN_WORLDS $MORE_WORLDS" EPOCHS=10 train_planning_sim planning-more-lr1e-4 1 "$TINY_SIM_DEPTH" \
+      --lr-schedule cosine --lr 1e-4 --min-lr 1e-5 --select-suite val-large "${init[@]}"
+}
 fear_sweep() {  # session 6: is the fear head's stop a false alarm? The shipped planner on val-large with the stop
   # threshold raised (0.5 is the paper's; 1 never stops)
   for t in 0.65 0.8 1.0; do
@@ -197,6 +205,12 @@ grounding_more_3() {  # session 7: a third view set (14 more worlds, half of the
       --size 320 180 --seed 17 --paraphrase-split
   [ -d "$out/best" ] || train_grounding_more "$out" 90 --data "$RUNS/grounding_data2/train" "$RUNS/grounding_data3/train" \
       "$more/train" --lr 3e-4 --init-from "$RUNS/train/grounding-more-2/best"
+}
+
+grounding_more_4() {  # session 7, measured after the pair shipped: the shipped adapter 22 more minutes at 1e-4
+  local out="$RUNS/train/grounding-more-4"
+  [ -d "$out/best" ] || train_grounding_more "$out" 22 --data "$RUNS/grounding_data2/train" "$RUNS/grounding_data3/train" \
+      "$RUNS/grounding_data4/train" --lr 1e-4 --init-from "$RUNS/train/grounding-more-3/best"
 }
 
 grounding_lm256() {  # session 5: is the language model the cap? The same grounding run on a tiny backbone whose
