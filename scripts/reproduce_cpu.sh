@@ -118,7 +118,7 @@ train_planning_more() {  # session 7: on all 26 worlds (twice the data), startin
       --lr-schedule cosine --lr 3e-4 --min-lr 1e-5 --select-suite val-large "${init[@]}"
 }
 train_planning_more_lr1e4() {  # session 7, measured after the pair shipped: the same from a 3x lower starting rate
-  # (1e-4; is the early dip of planning-more's first epochs the rate?), time-boxed to its first 3 epochs
+  # (1e-4; is the early dip of planning-more's first epochs the rate?): measured on its first 2 epochs, then stopped
   local out="$RUNS/train/planning-more-lr1e-4" init=()
   mkdir -p "$out" && cp -n "$RUNS/train/planning-more/optimum_targets.npz" "$out/" 2>/dev/null || true
   [ -d "$out/last" ] || init=(--init-from "$RUNS/train/planning-depth-distill-36/best")
