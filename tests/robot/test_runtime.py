@@ -334,7 +334,7 @@ def test_without_the_bumper_the_robot_drives_on():
     assert st.reason == "success" and feed.x > 2.0  # through the (fake) wall: nothing else stops it
 
 
-def test_the_bumper_ignores_a_reversing_or_standing_robot():
+def test_the_bumper_refuses_the_first_forward_command_towards_a_wall_already_too_close():
     rt, _, _ = make()
     feed = Feed(rt)
     rt.on_query("chair", stamp_s=0.0)

@@ -284,6 +284,7 @@ class AgentRuntime:
         self._bumper_depth_t = -math.inf  # stamp of the depth image the bumper last read
         self._free_ahead_m: float | None = None
         self._bumper_pose: OdomPose | None = None
+        self._clean_depth: tuple[DepthImage, np.ndarray] | None = None  # (message, its cleaned depth)
         self.latencies_s: dict[str, float] = {}
 
     # ------------------------------------------------------------------ events
@@ -488,9 +489,13 @@ class AgentRuntime:
         return camera
 
     def _sanitised(self, depth: DepthImage) -> np.ndarray:
+        """``depth`` cleaned once per message (the plan and the bumper read the same image)."""
+        if self._clean_depth is not None and self._clean_depth[0] is depth:
+            return self._clean_depth[1]
         t = time.perf_counter()
         d = clean_depth(depth.depth, self.config.max_depth)
         self.latencies_s["sanitise"] = time.perf_counter() - t
+        self._clean_depth = (depth, d)
         return d
 
     def _ground(self, now_s, rgb, depth, cam) -> VelocityCommand:
