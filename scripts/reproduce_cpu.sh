@@ -125,6 +125,16 @@ train_planning_more_lr1e4() {  # session 7, measured after the pair shipped: the
   WORLDS="$TRAIN_WORLDS $MORE_WORLDS" EPOCHS=10 train_planning_sim planning-more-lr1e-4 1 "$TINY_SIM_DEPTH" \
       --lr-schedule cosine --lr 1e-4 --min-lr 1e-5 --select-suite val-large "${init[@]}"
 }
+# Session 8: 18 more training worlds (44 in all), indoor and forest weighted (the paper suite's scenarios)
+EXTRA_WORLDS="indoor:7 indoor:8 indoor:9 indoor:10 indoor:11 indoor:12 forest:5 forest:6 forest:7 forest:8 office:5 office:6 campus:5 campus:6 warehouse:5 warehouse:6 maze:5 maze:6"
+collect_extra() { WORLDS="$TRAIN_WORLDS $MORE_WORLDS $EXTRA_WORLDS" collect; }
+train_planning_extra() {  # session 8: on all 44 worlds from the shipped planning-more adapter's weights (a fresh
+  # AdamW and cosine from 3e-4), 6 epochs (as many steps as planning-more's 10), best/ on val-large
+  local init=()
+  [ -d "$RUNS/train/planning-extra/last" ] || init=(--init-from "$RUNS/train/planning-more/best")
+  WORLDS="$TRAIN_WORLDS $MORE_WORLDS $EXTRA_WORLDS" EPOCHS=6 train_planning_sim planning-extra 1 "$TINY_SIM_DEPTH" \
+      --lr-schedule cosine --lr 3e-4 --min-lr 1e-5 --select-suite val-large "${init[@]}"
+}
 fear_sweep() {  # session 6: is the fear head's stop a false alarm? The shipped planner on val-large with the stop
   # threshold raised (0.5 is the paper's; 1 never stops)
   for t in 0.65 0.8 1.0; do
@@ -211,6 +221,16 @@ grounding_more_4() {  # session 7, measured after the pair shipped: the shipped 
   local out="$RUNS/train/grounding-more-4"
   [ -d "$out/best" ] || train_grounding_more "$out" 22 --data "$RUNS/grounding_data2/train" "$RUNS/grounding_data3/train" \
       "$RUNS/grounding_data4/train" --lr 1e-4 --init-from "$RUNS/train/grounding-more-3/best"
+}
+
+grounding_more_5() {  # session 8: a fourth view set (14 more worlds, 9 of them offices: office answers are still the
+  # weakest) and 80 more minutes, from the shipped grounding-more-3's best epoch at 3e-4
+  local more="$RUNS/grounding_data5" out="$RUNS/train/grounding-more-5"
+  [ -d "$more/train" ] || "$DL" grounding collect --worlds office:16 office:17 office:18 office:19 office:20 office:21 \
+      office:22 office:23 office:24 campus:12 campus:13 indoor:10 indoor:11 warehouse:4 --out "$more" --views 250 \
+      --size 320 180 --seed 19 --paraphrase-split
+  [ -d "$out/best" ] || train_grounding_more "$out" 80 --data "$RUNS/grounding_data2/train" "$RUNS/grounding_data3/train" \
+      "$RUNS/grounding_data4/train" "$more/train" --lr 3e-4 --init-from "$RUNS/train/grounding-more-3/best"
 }
 
 grounding_lm256() {  # session 5: is the language model the cap? The same grounding run on a tiny backbone whose
