@@ -60,6 +60,48 @@ def test_light_starts_do_not_import_torch(args):
             assert f"    {name} " in out, name
 
 
+# Every command's help (and the sub-actions whose options come from config dataclasses): the defaults
+# shown are read from light config modules (no torch), so help is instant even for train and model.
+_SUB_ACTIONS = (("model", "info"), ("model", "build-tiny"), ("model", "pretrain-tiny"), ("data", "from-bag"),
+                ("grounding", "eval"))
+
+
+@pytest.mark.parametrize("args", [(c, "--help") for c in _commands()] + [(*a, "--help") for a in _SUB_ACTIONS])
+def test_every_help_is_torch_free(args):
+    rc, out, torch_imported = _run_module(*args)
+    assert rc == 0, out
+    assert out.startswith(f"usage: dearllava {' '.join(args[:-1])}"), out[:200]
+    assert not torch_imported, f"`dearllava {' '.join(args)}` imported torch"
+
+
+def test_light_config_modules_stay_importable_without_torch():
+    """The config modules the CLI reads defaults from, imported alone in a fresh interpreter."""
+    mods = ["dearllava.losses.imperative_config", "dearllava.data.config", "dearllava.agent.reground",
+            "dearllava.models.vlm.tiny_config", "dearllava.models.vlm.vision_pretrain_config",
+            "dearllava.costmap.grid", "dearllava.geometry.frames", "dearllava.models.grounding.projection"]
+    code = f"import importlib, sys\nfor m in {mods!r}: importlib.import_module(m)\nprint('torch' in sys.modules)"
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
+    assert p.stdout.strip() == "False"
+
+
+def test_lazy_packages_still_export_their_names():
+    import dearllava.costmap as costmap
+    import dearllava.geometry as geometry
+    import dearllava.losses as losses
+    from dearllava.data.dataset import DatasetConfig
+    from dearllava.data.processor import ProcessorConfig
+    from dearllava.losses.imperative import ImperativeLossConfig
+
+    for pkg in (costmap, geometry, losses):
+        for name in pkg.__all__:
+            assert getattr(pkg, name) is not None, (pkg.__name__, name)
+        assert set(pkg.__all__) <= set(dir(pkg))
+        with pytest.raises(AttributeError, match="no attribute 'nope'"):
+            pkg.nope  # noqa: B018
+    assert losses.ImperativeLossConfig is ImperativeLossConfig
+    assert DatasetConfig().processor_config == ProcessorConfig()
+
+
 def test_no_command_prints_the_help_and_exits_1_without_torch():
     rc, out, torch_imported = _run_module()
     assert rc == 1 and out.startswith("usage: dearllava") and not torch_imported

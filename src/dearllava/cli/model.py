@@ -16,9 +16,9 @@ HELP = "VLM backbone info (parameter/token counts), build the tiny backbone"
 
 def register(subparsers) -> None:
     from dearllava.cli.options import add_option
-    from dearllava.models.vlm.tiny import TinyBackboneConfig
-    from dearllava.models.vlm.vision_pretrain import VisionPretrainConfig
-    from dearllava.train.vision_pretrain import pretrain_tiny_backbone
+    from dearllava.models.vlm.tiny_config import TinyBackboneConfig
+    from dearllava.models.vlm.vision_pretrain_config import VisionPretrainConfig
+    from dearllava.train.vision_pretrain import pretrain_tiny_backbone  # light until called
 
     parser = subparsers.add_parser(COMMAND, help=HELP)
     sub = parser.add_subparsers(dest="model_command", metavar="ACTION")

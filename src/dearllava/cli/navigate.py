@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
-    from dearllava.agent.agent import RegroundConfig
+    from dearllava.agent.reground import RegroundConfig
 
 # Light to import (no torch): every ``dearllava`` start imports this module for COMMAND and HELP, and
 # ``demo`` takes _start from it. register() and run() import the agent and the projection rules.
@@ -50,7 +50,7 @@ def reground_config(args) -> RegroundConfig:
     """
     from dataclasses import replace
 
-    from dearllava.agent.agent import RegroundConfig
+    from dearllava.agent.reground import RegroundConfig
 
     if getattr(args, "no_reground", False):
         return RegroundConfig.off()
@@ -64,8 +64,8 @@ def reground_config(args) -> RegroundConfig:
 
 
 def register(subparsers) -> None:
-    # Defaults of --reground-near and --projection (these modules import torch).
-    from dearllava.agent.agent import RegroundConfig
+    # Defaults of --reground-near and --projection (light modules: no torch).
+    from dearllava.agent.reground import RegroundConfig
     from dearllava.models.grounding.projection import PROJECTION_RULES, ProjectionConfig
 
     p = subparsers.add_parser(COMMAND, help=HELP, description=__doc__.split("\n\n")[1])

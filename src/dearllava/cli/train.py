@@ -82,7 +82,7 @@ def register(subparsers) -> None:
     add_option(g, TrainConfig, "resume", "--resume", "continue from OUT/last")
     g.add_argument("--no-progress", action="store_true", help="no progress bar")
     lo = p.add_argument_group("loss (defaults: the paper's initial weights; saved with the run, kept by --resume)")
-    from dearllava.losses.imperative import ImperativeLossConfig
+    from dearllava.losses.imperative_config import ImperativeLossConfig
 
     # Left out, a loss weight is the paper's (ImperativeLossConfig) or, with --resume, the run's saved one.
     add_option(lo, ImperativeLossConfig, "alpha", "--loss-alpha", "obstacle-cost weight alpha", unset=True)
@@ -99,7 +99,7 @@ def register(subparsers) -> None:
     d = p.add_argument_group("data")
     d.add_argument("--image-size", nargs=2, type=int, metavar=("H", "W"), default=None,
                    help="resize images to H W (default: the stored size)")
-    from dearllava.data.dataset import DatasetConfig
+    from dearllava.data.config import DatasetConfig
 
     # Left out (None): DatasetConfig's default for the planners; --planner grounding refuses them when given.
     add_option(d, DatasetConfig, "max_episode", "--max-episode", "furthest goal in frames", unset=True)
@@ -151,7 +151,7 @@ def goal_options(args: argparse.Namespace) -> dict:
     differs from the saved value is a ConfigError. A checkpoint without that file (an older run)
     was trained on odometry goals, and is resumed as such unless options say otherwise.
     """
-    from dearllava.data.dataset import GOAL_CONFIG_FIELDS
+    from dearllava.data.config import GOAL_CONFIG_FIELDS
     from dearllava.errors import ConfigError
     from dearllava.train.checkpoint import read_data_config
 

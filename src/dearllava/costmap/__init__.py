@@ -1,28 +1,21 @@
 """2D ESDF cost maps: the grid, builders, differentiable batched lookup and iPlanner/npz files."""
 
-from dearllava.costmap.build import (
-    CostMapConfig,
-    cost_from_esdf,
-    costmap_from_occupancy,
-    costmap_from_point_clouds,
-    signed_esdf,
-    split_terrain,
-)
-from dearllava.costmap.grid import CostMap
-from dearllava.costmap.io import load_npz, read_iplanner_maps, save_npz, write_iplanner_maps
-from dearllava.costmap.lookup import CostMapBank
+from dearllava.lazy import lazy_exports
 
-__all__ = [
-    "CostMap",
-    "CostMapBank",
-    "CostMapConfig",
-    "cost_from_esdf",
-    "costmap_from_occupancy",
-    "costmap_from_point_clouds",
-    "load_npz",
-    "read_iplanner_maps",
-    "save_npz",
-    "signed_esdf",
-    "split_terrain",
-    "write_iplanner_maps",
-]
+# name -> submodule: imported on first use (the torch-based ones stay unimported for light users)
+_EXPORTS = {
+    "CostMap": "grid",
+    "CostMapBank": "lookup",
+    "CostMapConfig": "build",
+    "cost_from_esdf": "build",
+    "costmap_from_occupancy": "build",
+    "costmap_from_point_clouds": "build",
+    "load_npz": "io",
+    "read_iplanner_maps": "io",
+    "save_npz": "io",
+    "signed_esdf": "build",
+    "split_terrain": "build",
+    "write_iplanner_maps": "io",
+}
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
+__all__ = list(_EXPORTS)

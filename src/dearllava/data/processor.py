@@ -29,63 +29,16 @@ the same order), so training batches and planner outputs are bit-identical to be
 
 from __future__ import annotations
 
-import numbers
-from dataclasses import dataclass
-
 import numpy as np
 import torch
 import torch.nn.functional as F
 
+from dearllava.data.config import ProcessorConfig  # defined without torch, for the CLI
 from dearllava.errors import ConfigError
-
-MODALITIES = ("depth", "rgb", "both")
-"""Which images a processor handles: ``depth``, ``rgb`` or ``both`` (a dataset item with both)."""
 
 #: Relative slack of the clean-depth check in :func:`depth_to_image`: the anti-aliased resize of
 #: clean depth can end a few float32 ulps above ``max_depth_m`` (the normalisation clamps that).
 RESIZE_SLACK = 1e-4
-
-
-@dataclass(frozen=True)
-class ProcessorConfig:
-    """What a planner's images are turned into.
-
-    Attributes:
-        max_depth_m: metres; depth beyond it is no return (0). The backbone image is depth divided
-            by it (10.0, iPlanner's). ``math.inf`` keeps every finite non-negative depth.
-        image_size: ``(H, W)`` pixels the images are resized to, or None to keep their size.
-        modality: ``"depth"``, ``"rgb"`` or ``"both"``: which images are used (the backbone image
-            takes one: ``depth`` or ``rgb``).
-    """
-
-    max_depth_m: float = 10.0
-    image_size: tuple[int, int] | None = None
-    modality: str = "depth"
-
-    def __post_init__(self) -> None:
-        if not (isinstance(self.max_depth_m, numbers.Real) and not isinstance(self.max_depth_m, (bool, np.bool_))
-                and self.max_depth_m > 0):
-            raise ConfigError(f"max_depth_m must be a positive number of metres, got {self.max_depth_m!r}")
-        object.__setattr__(self, "max_depth_m", float(self.max_depth_m))
-        if self.image_size is not None:
-            size = tuple(self.image_size)
-            if len(size) != 2 or not all(_is_int(v) and int(v) >= 1 for v in size):
-                raise ConfigError(f"image_size must be (H, W) positive pixel counts, got {self.image_size!r}")
-            object.__setattr__(self, "image_size", (int(size[0]), int(size[1])))
-        if self.modality not in MODALITIES:
-            raise ConfigError(f"modality must be one of {MODALITIES}, got {self.modality!r}")
-
-    @property
-    def uses_depth(self) -> bool:
-        return self.modality in ("depth", "both")
-
-    @property
-    def uses_rgb(self) -> bool:
-        return self.modality in ("rgb", "both")
-
-
-def _is_int(v) -> bool:
-    return isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_))
 
 
 def _as_array(x, what: str, expected: str) -> np.ndarray:

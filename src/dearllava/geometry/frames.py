@@ -11,16 +11,21 @@ Two 7-value layouts exist in iPlanner's files and both are supported:
 
 Quaternions are Hamilton, scalar last (scipy's convention). The numpy functions use
 :class:`scipy.spatial.transform.Rotation`; the torch versions are written out by hand because
-torch has no quaternion API and the loss needs gradients through them.
+torch has no quaternion API and the loss needs gradients through them. torch is imported by those
+functions only, so the numpy half (the agent's goal projection, the robot's frames) stays light.
 """
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-import torch
 from scipy.spatial.transform import Rotation
 
 from dearllava.errors import ConfigError
+
+if TYPE_CHECKING:
+    import torch
 
 #: Rotation taking optical-frame coordinates (x right, y down, z forward) to base-aligned axes
 #: (x forward, y left, z up): ``p_base_axes = R_BASEALIGNED_FROM_OPTICAL @ p_optical``.
@@ -130,6 +135,7 @@ def camera_mount(height_m: float, tilt_rad: float, x_m: float = 0.0) -> np.ndarr
 
 def quat_to_matrix_torch(quat_xyzw: torch.Tensor) -> torch.Tensor:
     """``[..., 4]`` quaternions (x, y, z, w; normalised here, zero-norm guarded) -> ``[..., 3, 3]``."""
+    import torch
     q = quat_xyzw / quat_xyzw.norm(dim=-1, keepdim=True).clamp_min(1e-12)
     x, y, z, w = q.unbind(-1)
     xx, yy, zz = x * x, y * y, z * z
@@ -147,6 +153,8 @@ def pose7_to_matrix_torch(pose7: torch.Tensor) -> torch.Tensor:
     """Batched ``[B, 7]`` odometry ``[x, y, z, qx, qy, qz, qw]`` -> ``[B, 4, 4]`` (differentiable)."""
     if pose7.shape[-1] != 7:
         raise ConfigError(f"pose7_to_matrix_torch: expected [...,7], got {tuple(pose7.shape)}")
+    import torch
+
     R = quat_to_matrix_torch(pose7[..., 3:7])
     top = torch.cat([R, pose7[..., 0:3, None]], dim=-1)
     bottom = torch.zeros(pose7.shape[:-1] + (1, 4), dtype=pose7.dtype, device=pose7.device)

@@ -8,10 +8,8 @@ never import the simulator, the simulator never imports models.
 
 from __future__ import annotations
 
-from dearllava.data.depth_views import DepthViewSet
 from dearllava.errors import ConfigError
-from dearllava.models.vlm.vision_pretrain import VisionPretrainConfig, pretrain_backbone_on_views
-from dearllava.sim.semantic_views import SemanticViewSet
+from dearllava.models.vlm.vision_pretrain_config import VisionPretrainConfig
 
 
 def pretrain_tiny_backbone(worlds: list[str], out_dir, backbone: str = "tiny", views_per_world: int = 200,
@@ -25,6 +23,10 @@ def pretrain_tiny_backbone(worlds: list[str], out_dir, backbone: str = "tiny", v
     also learns the depth images' geometric labels (every ``depth_every``-th training image), laid
     out on the depth planner's ``depth_grid`` with its ``max_depth``. Returns the JSON record
     (worlds, views, config, accuracies)."""
+    from dearllava.data.depth_views import DepthViewSet  # these import torch: here, so the CLI's
+    from dearllava.models.vlm.vision_pretrain import pretrain_backbone_on_views  # options stay light
+    from dearllava.sim.semantic_views import SemanticViewSet
+
     if not worlds:
         raise ConfigError("pretrain_tiny_backbone: no worlds given")
     if views_per_world < 1:

@@ -28,13 +28,14 @@ repository sits on the same base weights; ``dearllava model build-tiny --out DIR
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 from importlib import resources
 from pathlib import Path
 
 import torch
 
 from dearllava.errors import ConfigError
+from dearllava.models.vlm.tiny_config import TinyBackboneConfig  # re-exported: defined without torch
 
 #: Special tokens of the tiny tokenizer. ``<goal>`` is *not* among them: the planner adds it at
 #: load time (:func:`dearllava.models.vlm.prompt.ensure_goal_token`) exactly as for the 7B model.
@@ -138,34 +139,6 @@ def build_tiny_tokenizer():
         model_max_length=2048,
     )
     return fast
-
-
-@dataclass
-class TinyBackboneConfig:
-    """Sizes of the tiny backbone (defaults: the shipped asset).
-
-    Attributes:
-        vision_hidden: CLIP vision width (64). vision_layers: CLIP layers (2). vision_heads: 4.
-        vision_intermediate: CLIP MLP width (256). tile: tile side in pixels (112). patch: ViT patch (14).
-        text_hidden: Llama width (128). text_layers: 2. text_heads: 4. text_intermediate: 512.
-        grid: ``(rows, cols)`` of the Any-Resolution sub-patch grid (2, 2) -> pinpoint ``[[224, 224]]``.
-        seed: torch seed of the random initialisation (0).
-    """
-
-    vision_hidden: int = 64
-    vision_layers: int = 2
-    vision_heads: int = 4
-    vision_intermediate: int = 256
-    tile: int = 112
-    patch: int = 14
-    text_hidden: int = 128
-    text_layers: int = 2
-    text_heads: int = 4
-    text_intermediate: int = 512
-    grid: tuple[int, int] = (2, 2)
-    max_positions: int = 2048
-    seed: int = 0
-    extra: dict = field(default_factory=dict)
 
 
 def tiny_llava_config(tokenizer, cfg: TinyBackboneConfig | None = None):
