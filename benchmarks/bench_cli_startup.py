@@ -1,6 +1,6 @@
 """Start-up time of the ``dearllava`` command: each command line run in a fresh interpreter.
 
-Times ``dearllava --help``, ``dearllava results --help`` and ``dearllava train --help`` (the median
+Times ``dearllava --help`` and ``dearllava results|train|model|navigate|data --help`` (the median
 wall and CPU seconds of N runs each, as ``python -m dearllava.cli.main ...`` with this interpreter)
 and reports whether torch was imported. Wall time depends on the machine's load; CPU time less so.
 
@@ -19,7 +19,8 @@ import sys
 import time
 from pathlib import Path
 
-COMMANDS = (("--help",), ("results", "--help"), ("train", "--help"))
+COMMANDS = (("--help",), ("results", "--help"), ("train", "--help"), ("model", "--help"), ("navigate", "--help"),
+            ("data", "--help"))
 
 # main() then: was torch imported? (help exits through SystemExit, which still runs the finally)
 _PROBE = ("import sys\nfrom dearllava.cli.main import main\n"
