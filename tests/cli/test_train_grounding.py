@@ -154,3 +154,35 @@ def test_best_loads_with_the_grounding_loader_and_answers(samples, tmp_path):
     assert answer.status in ("found", "not_found", "malformed") and answer.raw is not None
     ev = cli("grounding", "eval", "--checkpoint", best, "--data", samples / "val", "--limit", "2").check()
     assert ev.out.startswith("2 samples: grounding: acc@IoU>=0.5")
+
+
+def test_the_adapters_own_grid_is_saved_used_around_its_passes_and_kept_or_replaced_by_init_from(samples, tmp_path):
+    from dearllava.models.grounding.pipeline import load_grounder
+
+    out = tmp_path / "grid"
+    train(samples, out, "--epochs", "1", "--grid", "1", "2").check()
+    assert json.loads((out / "best" / "config.json").read_text())["adapter"]["grid"] == [1, 2]
+    g = load_grounder(out / "best")
+    model = g.backbone.model
+    own = [list(p) for p in model.config.image_grid_pinpoints]
+    assert g.grid == (1, 2) and own == [[224, 224]]  # the tiny backbone's 2 x 2 of 112 px tiles
+    seen = []
+    generate = model.generate
+
+    def spy(**kw):  # the pinpoints and the image-token count while the adapter generates
+        seen.append(([list(p) for p in model.config.image_grid_pinpoints], int(kw["input_ids"].shape[1])))
+        return generate(**kw)
+
+    model.generate = spy
+    g.ground(_rgb(3), "red box")
+    g.grid, g._pinpoints = None, None  # the same adapter on the backbone's own grid
+    g.ground(_rgb(3), "red box")
+    (pins, n_grid), (pins_own, n_own) = seen
+    assert pins == [[112, 224]] and pins_own == own
+    assert n_grid != n_own  # a 1 x 2 canvas packs another number of tokens than 2 x 2
+    assert [list(p) for p in model.config.image_grid_pinpoints] == own  # restored after each call
+    # --init-from keeps the checkpoint's grid, or takes a new one
+    for extra, want in (((), [1, 2]), (("--grid", "2", "3"), [2, 3])):
+        run = tmp_path / f"init{len(extra)}"
+        train(samples, run, "--epochs", "1", "--init-from", out / "best", *extra).check()
+        assert json.loads((run / "best" / "config.json").read_text())["adapter"]["grid"] == want

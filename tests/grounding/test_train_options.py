@@ -116,3 +116,15 @@ def test_cli_defaults_depend_on_the_backbone():
     assert grounding_options(ns(backbone="llava-v1.6-vicuna-7b")) == NEUTRAL_DEFAULTS
     assert grounding_options(ns(vision_lora=False, coord_sigma=0.0))["vision_lora"] is False
     assert grounding_options(ns(vision_lora=False, coord_sigma=0.0))["coord_sigma"] == 0.0
+
+
+def test_adapter_grid_round_trips_and_bad_grids_are_config_errors():
+    from dearllava.errors import ConfigError
+
+    cfg = GroundingAdapterConfig(grid=[2, 3])
+    assert cfg.grid == (2, 3) and cfg.to_dict()["grid"] == [2, 3]
+    assert GroundingAdapterConfig.from_dict(json.loads(json.dumps(cfg.to_dict()))) == cfg
+    assert GroundingAdapterConfig.from_dict({}).grid is None  # checkpoints saved before the option
+    for bad in ([2], [0, 2], [2, 9], [2.5, 2], [True, 2], "23"):
+        with pytest.raises(ConfigError, match="grid must be"):
+            GroundingAdapterConfig(grid=bad)

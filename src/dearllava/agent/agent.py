@@ -192,15 +192,18 @@ class Agent:
         planning_planner: the planning phase as a :class:`dearllava.planning.Planner` (normally
             ``ModulePlanner(VLMPlanner(..., backbone=backbone))``); any Planner works for tests.
         config: :class:`AgentConfig`.
+        grounding_grid: the grounding adapter's Any-Res grid (``GroundingAdapterConfig.grid``; None:
+            the backbone's); :meth:`from_checkpoints` reads it from the adapter's checkpoint.
     """
 
-    def __init__(self, backbone, planning_planner, config: AgentConfig | None = None):
+    def __init__(self, backbone, planning_planner, config: AgentConfig | None = None,
+                 grounding_grid: tuple[int, int] | None = None):
         self.backbone = backbone
         self.planner = planning_planner
         self.config = config or AgentConfig()
         if GROUNDING_ADAPTER not in backbone.adapters:
             raise ConfigError(f"the backbone has no {GROUNDING_ADAPTER!r} adapter (have {backbone.adapters})")
-        self.grounder = Grounder(backbone, GROUNDING_ADAPTER, self.config.generation)
+        self.grounder = Grounder(backbone, GROUNDING_ADAPTER, self.config.generation, grounding_grid)
         self.switch_s: list[float] = []
 
     # ------------------------------------------------------------------ construction
@@ -215,10 +218,10 @@ class Agent:
         check_grounding_files(grounding_dir)  # a corrupt adapter fails before the backbone loads
         vlm = VLMPlanner.from_pretrained(planning_dir, device=device)
         bb = vlm.backbone
-        GroundingAdapter.from_pretrained(grounding_dir, backbone=bb)
+        grounding = GroundingAdapter.from_pretrained(grounding_dir, backbone=bb)
         bb.use(PLANNING_ADAPTER)
         bb.model.eval()
-        agent = cls(bb, ModulePlanner(vlm, name="vlm", device=device), config)
+        agent = cls(bb, ModulePlanner(vlm, name="vlm", device=device), config, grounding.config.grid)
         agent.vlm = vlm
         return agent
 

@@ -9,7 +9,8 @@
   for the planners (``--resume --grad-accum --mixed-precision --num-workers --max-val-steps
   --max-steps --lr-schedule --min-lr --seed --cpu --no-progress``), except ``--patience``: the
   early-stop patience here (``--lr-patience`` is the plateau's); plus the VLM group's ``--backbone
-  --lora-r --lora-alpha --lora-dropout --lora-targets``. Any other ``train`` option is refused with
+  --lora-r --lora-alpha --lora-dropout --lora-targets --grid`` (``--grid ROWS COLS``: the adapter's own
+  Any-Res grid, saved with it; with ``--init-from`` it replaces the checkpoint's). Any other ``train`` option is refused with
   a :class:`~dearllava.errors.ConfigError` (:data:`NOT_FOR_GROUNDING`). The tiny-scale
   options (vision LoRA, position code, soft coordinate targets, pointer probe) default on for the
   tiny backbones (``tiny``, ``tiny-sim``) and off otherwise; see docs/grounding.md (recommended on
@@ -87,6 +88,7 @@ GROUNDING_TRAIN_OPTIONS = frozenset({
     "no_progress", "backbone", "lora_r", "lora_alpha", "lora_dropout", "lora_targets",
     "val_data", "no_train_projector", "no_train_output_head", "vision_lora", "position_code", "coord_sigma",
     "vision_lr_scale", "curriculum_epochs", "lr_patience", "pointer_weight", "max_minutes", "init_from", "eval_limit",
+    "grid",
 })
 
 #: ``dearllava train`` options that ``--planner grounding`` cannot honour, with their neutral (default)
@@ -98,7 +100,7 @@ NOT_FOR_GROUNDING: dict[str, object] = {
     "goal_max_distance": None, "loss_alpha": None, "loss_beta": None, "loss_gamma": None, "fear_weight": None,
     "optimum_weight": 0.0, "hard_fraction": 0.0, "hard_weight": 1.0, "select_suite": None, "select_every": 1,
     "select_episodes": None, "select_image_scale": None, "goal_channels": None, "num_keypoints": None,
-    "pooling": None, "goal_encoding": None, "grid": None, "prompt": None, "head_keypoints": None,
+    "pooling": None, "goal_encoding": None, "prompt": None, "head_keypoints": None,
     "head_goal_skip": None, "pool_queries": None, "dtype": None, "quantization": None,
     "gradient_checkpointing": None,
 }
@@ -153,6 +155,8 @@ def run_train(args: argparse.Namespace) -> int:
             a[field] = getattr(args, key)
     if getattr(args, "lora_targets", None):
         a["targets"] = tuple(t.strip() for t in str(args.lora_targets).split(",") if t.strip())
+    if getattr(args, "grid", None):  # the VLM group's --grid ROWS COLS: the adapter's own Any-Res grid
+        a["grid"] = tuple(args.grid)
     adapter = GroundingAdapterConfig(train_projector=not args.no_train_projector,
                                      train_output_head=not args.no_train_output_head,
                                      vision_lora=opts["vision_lora"], train_vision_positions=opts["vision_lora"],

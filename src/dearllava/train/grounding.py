@@ -30,7 +30,7 @@ import logging
 import tempfile
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -423,6 +423,7 @@ def train_from_folders(train_dirs, val_dirs, out_dir, backbone: str = "tiny", ad
     from dearllava.models.grounding.checkpoint import load_grounding_checkpoint, read_grounding_config
     from dearllava.models.grounding.inference import Grounder
     from dearllava.models.grounding.pipeline import evaluate_grounder
+    from dearllava.models.vlm.planner import set_anyres_grid
     from dearllava.train.checkpoint import find_checkpoint
 
     train_config = train_config or GroundingTrainConfig()
@@ -441,7 +442,10 @@ def train_from_folders(train_dirs, val_dirs, out_dir, backbone: str = "tiny", ad
     bb = grounding_backbone(backbone, str(state.device))
     if init_from is not None:
         cfg = load_grounding_checkpoint(bb, init_from)
+        given_grid = adapter_config.grid  # the grid is no weight: a new run may change it
         adapter_config = GroundingAdapterConfig.from_dict(cfg.get("adapter", {}))
+        if given_grid is not None:
+            adapter_config = replace(adapter_config, grid=given_grid)
         log.info("grounding: continuing from %s (%s)", init_from, adapter_config)
     else:
         if resume_from is not None:  # the run's own adapter; the trainer loads its weights
@@ -450,6 +454,10 @@ def train_from_folders(train_dirs, val_dirs, out_dir, backbone: str = "tiny", ad
             init_from = saved.get("init_from")
             log.info("grounding: resuming %s with its adapter options (%s)", resume_from, adapter_config)
         add_grounding_adapter(bb, adapter_config)
+    if adapter_config.grid is not None:
+        # Only the grounding adapter lives in this process: its grid is the backbone's for the run
+        # (the collate, in the DataLoader's workers too, and the forward passes read it).
+        set_anyres_grid(bb.model, bb.processor, *adapter_config.grid)
     info = {"adapter": adapter_config.to_dict(), "vocab_size": int(bb.model.get_input_embeddings().num_embeddings),
             "train_data": [str(d) for d in train_dirs], "val_data": [str(d) for d in (val_dirs or [])],
             "init_from": None if init_from is None else str(init_from)}
@@ -472,7 +480,7 @@ def train_from_folders(train_dirs, val_dirs, out_dir, backbone: str = "tiny", ad
     if not state.is_main_process:
         return summary
     if val_set is not None:
-        metrics, records = evaluate_grounder(Grounder(bb), val_set, eval_limit)
+        metrics, records = evaluate_grounder(Grounder(bb, grid=adapter_config.grid), val_set, eval_limit)
     summary |= {"eval_samples": len(records), "eval_seconds": time.perf_counter() - t1,
                 "heldout": metrics.to_dict() if metrics else None}
     for d in (out, out / "best"):

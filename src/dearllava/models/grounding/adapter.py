@@ -111,6 +111,11 @@ class GroundingAdapterConfig:
         position_code: add the grounding-owned image-wide position code to the image features
             (:mod:`.position`; False here, on from the CLI for the tiny backbones, see
             docs/grounding.md). position_freqs: its sin/cos octaves (6).
+        grid: the Any-Resolution grid ``(rows, cols)`` of tiles this adapter splits an image into
+            (beside the squashed global view), or None for the backbone's own pinpoints (the tiny
+            backbones: 2 x 2). It is the adapter's, not the backbone's: the grounder sets it only around
+            its own passes, as the planner does with its grid, so the two adapters can differ. Finer grids
+            show small targets on more tokens (2 x 3 at 320 x 180: 324 grid tokens instead of 144).
     """
 
     r: int = 16
@@ -124,10 +129,16 @@ class GroundingAdapterConfig:
     train_output_head: bool = True
     position_code: bool = False
     position_freqs: int = 6
+    grid: tuple[int, int] | None = None
 
     def __post_init__(self) -> None:
         self.targets = tuple(self.targets)
         self.vision_targets = tuple(self.vision_targets)
+        if self.grid is not None:
+            grid = tuple(self.grid)
+            if len(grid) != 2 or not all(isinstance(v, int) and not isinstance(v, bool) and 1 <= v <= 8 for v in grid):
+                raise ConfigError(f"grid must be (rows, cols) with 1..8 tiles each, got {self.grid!r}")
+            self.grid = (int(grid[0]), int(grid[1]))
         if self.r < 1 or self.alpha <= 0 or not (0.0 <= self.dropout < 1.0) or not self.targets:
             raise ConfigError(f"invalid GroundingAdapterConfig: {self}")
         if self.vision_lora and any(t not in VISION_TARGET_NAMES for t in self.vision_targets):
@@ -164,12 +175,22 @@ class GroundingAdapterConfig:
         d = asdict(self)
         d["targets"] = list(self.targets)
         d["vision_targets"] = list(self.vision_targets)
+        d["grid"] = None if self.grid is None else list(self.grid)
         return d
 
     @classmethod
     def from_dict(cls, d: dict) -> GroundingAdapterConfig:
         known = set(cls.__dataclass_fields__)
         return cls(**{k: v for k, v in d.items() if k in known})
+
+
+def adapter_pinpoints(backbone, grid: tuple[int, int] | None) -> list[list[int]] | None:
+    """The single Any-Res pinpoint of ``grid`` for ``backbone`` (pixels), or None for its own."""
+    if grid is None:
+        return None
+    from dearllava.models.vlm.planner import grid_pinpoints
+
+    return grid_pinpoints(backbone.model, backbone.processor, *grid)
 
 
 def add_grounding_adapter(backbone, config: GroundingAdapterConfig = GroundingAdapterConfig(),

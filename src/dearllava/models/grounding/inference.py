@@ -46,13 +46,20 @@ class Grounder:
     """Ground a query in an RGB image with the ``grounding`` adapter of a shared VLMBackbone.
 
     ``ground`` activates the adapter (``backbone.use``, peft ``set_adapter``; skipped when already
-    active) and leaves it active; the agent switches back to ``planning`` itself.
+    active) and leaves it active; the agent switches back to ``planning`` itself. ``grid``: the
+    adapter's Any-Res grid (``GroundingAdapterConfig.grid``; None: the backbone's), set around each
+    call only, so the planner's grid is left as it was.
     """
 
-    def __init__(self, backbone, adapter: str = GROUNDING_ADAPTER, generation: GenerationConfig = GenerationConfig()):
+    def __init__(self, backbone, adapter: str = GROUNDING_ADAPTER, generation: GenerationConfig = GenerationConfig(),
+                 grid: tuple[int, int] | None = None):
+        from dearllava.models.grounding.adapter import adapter_pinpoints
+
         self.backbone = backbone
         self.adapter = adapter
         self.generation = generation
+        self.grid = None if grid is None else tuple(grid)
+        self._pinpoints = adapter_pinpoints(backbone, self.grid)
 
     def ground(self, rgb: np.ndarray, query: str) -> GroundingAnswer:
         """``rgb`` uint8 ``[H, W, 3]``; returns the parsed answer (never raises on bad generations).
@@ -65,11 +72,14 @@ class Grounder:
         queries = [clean_query(q) for q in queries]
         if self.backbone.active != self.adapter:
             self.backbone.use(self.adapter)
+        from dearllava.models.vlm.planner import anyres_grid
+
         model = self.backbone.model
         was_training = model.training
         model.eval()
         try:
-            texts = generate_answers(model, self.backbone.processor, rgbs, queries, self.generation)
+            with anyres_grid(model, self.backbone.processor, self._pinpoints):
+                texts = generate_answers(model, self.backbone.processor, rgbs, queries, self.generation)
         finally:
             model.train(was_training)
         return [parse_answer(t) for t in texts]
