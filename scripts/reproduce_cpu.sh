@@ -233,6 +233,28 @@ grounding_more_5() {  # session 8: a fourth view set (14 more worlds, 9 of them 
       "$RUNS/grounding_data4/train" "$more/train" --lr 3e-4 --init-from "$RUNS/train/grounding-more-3/best"
 }
 
+office_subset() {  # src dst: the office samples of a sample folder (images hard-linked: the reader takes no links out)
+  [ -f "$2/samples.jsonl" ] && return
+  mkdir -p "$2" && cp -al "$1/images" "$2/images" && cp "$1/meta.json" "$2/"
+  .venv/bin/python -c 'import json, sys
+with open(sys.argv[2], "w") as out:
+    for line in open(sys.argv[1]):
+        if json.loads(line)["world"].startswith("office"):
+            out.write(line)' "$1/samples.jsonl" "$2/samples.jsonl"
+}
+grounding_grid() {  # session 8: is a finer Any-Res grid the lever for small office targets? One epoch on the fourth
+  # view set's office samples from the shipped adapter, at its 2x2 grid and at 2x3; 198 held-out office samples
+  office_subset "$RUNS/grounding_data5/train" "$RUNS/grounding_office5/train"
+  office_subset "$RUNS/grounding_data2/val" "$RUNS/grounding_office5/val"
+  for g in "2 2" "2 3"; do
+    local out="$RUNS/train/grounding-grid${g/ /x}"
+    [ -f "$out/metrics.json" ] || "$DL" train --planner grounding --backbone "$TINY_SIM_DEPTH" \
+        --data "$RUNS/grounding_office5/train" --val-data "$RUNS/grounding_office5/val" --out "$out" --epochs 1 \
+        --batch-size 8 --lr 3e-4 --max-minutes 12 --init-from "$RUNS/train/grounding-more-3/best" --eval-limit 198 \
+        --max-val-steps 10 --num-workers 0 --seed 0 --cpu --no-progress --grid $g
+  done
+}
+
 grounding_lm256() {  # session 5: is the language model the cap? The same grounding run on a tiny backbone whose
   # language model is 2 x 256 wide (tiny-sim-depth's vision tower copied in, projector random)
   local bb="$RUNS/backbones/tiny-sim-depth-lm256" data="$RUNS/grounding_data2"
