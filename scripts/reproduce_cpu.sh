@@ -266,8 +266,9 @@ grounding_lm256() {  # session 5: is the language model the cap? The same ground
 }
 
 # The shipped pair (src/dearllava/assets/checkpoints): the runs whose best/ the `checkpoints` step copies
-PLANNING_RUN="${PLANNING_RUN:-planning-more}"        # session 7 (session 6: planning-depth-distill-36)
-GROUNDING_RUN="${GROUNDING_RUN:-grounding-more-3}"   # session 7 (session 6: grounding-more)
+PLANNING_RUN="${PLANNING_RUN:-planning-extra}"       # session 8 (7: planning-more, 6: planning-depth-distill-36)
+GROUNDING_RUN="${GROUNDING_RUN:-grounding-more-5}"   # session 8 (7: grounding-more-3, 6: grounding-more)
+PREVIOUS_PLANNING_RUN="${PREVIOUS_PLANNING_RUN:-planning-more}"  # the adapter it replaced (its val-large score is recorded)
 checkpoints() {  # the agent's checkpoint root (what src/dearllava/assets/checkpoints holds):
   # planning = $PLANNING_RUN's best epoch on the 96-episode val-large suite (the trainer's selection.json, plus
   # the session-5 adapter's val-large score it beat), grounding = $GROUNDING_RUN's best epoch; both name their
@@ -287,13 +288,13 @@ rec["compared_with"] = {"checkpoint": "runs/cpu/train/planning-depth-distill-24/
                         "how": "dearllava eval --planner vlm:CKPT --scenario val-large --batch-episodes 8 --image-scale 0.5"}
 json.dump(rec, open(sys.argv[2], "w"), indent=2)
 PY
-  local prev="$RUNS/train/planning-depth-distill-36/best/selection.json"  # session 6's adapter, same suite
-  [ "$PLANNING_RUN" = planning-depth-distill-36 ] || [ ! -f "$prev" ] || .venv/bin/python - "$prev" \
-      "$RUNS/checkpoints/planning/selection.json" <<'PY'
+  local prev="$RUNS/train/$PREVIOUS_PLANNING_RUN/best/selection.json"  # the adapter it replaced, same suite
+  [ "$PLANNING_RUN" = "$PREVIOUS_PLANNING_RUN" ] || [ ! -f "$prev" ] || .venv/bin/python - "$prev" \
+      "$RUNS/checkpoints/planning/selection.json" "$PREVIOUS_PLANNING_RUN" <<'PY'
 import json, sys
 prev = json.load(open(sys.argv[1]))
 rec = json.load(open(sys.argv[2]))
-rec["previous_adapter"] = {"checkpoint": "runs/cpu/train/planning-depth-distill-36/best (epoch 35, session 6's adapter)",
+rec["previous_adapter"] = {"checkpoint": f"runs/cpu/train/{sys.argv[3]}/best (epoch {prev.get('epoch', '?')})",
                            "score": prev["score"], "suite": prev["selector"]["suite"]}
 json.dump(rec, open(sys.argv[2], "w"), indent=2)
 PY

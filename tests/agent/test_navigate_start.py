@@ -10,7 +10,7 @@ import pytest
 from dearllava.cli.demo import DEMO_QUERY, DEMO_WORLD
 from dearllava.cli.main import main
 
-INSIDE_BUILDING = "17.0,32.0,0.0"  # the demo world campus:1007's building 2 covers x 3.4..31.0, y 29.4..34.4
+INSIDE_BUILDING = "17.0,34.5,0.0"  # the demo world campus:1000's building 2 covers x 3.7..33.4, y 32.1..37.1
 
 
 def _one_line_error(capsys, command: str) -> str:
@@ -26,7 +26,7 @@ def _one_line_error(capsys, command: str) -> str:
         ("nan,22.0,0.0", "--start [x, y, yaw] must hold 3 finite numbers, got [nan, 22.0, 0.0]"),
         ("20.0,inf,0.0", "--start [x, y, yaw] must hold 3 finite numbers, got [20.0, inf, 0.0]"),
         ("520.0,22.0,0.0", "--start [520.0, 22.0, 0.0] is outside the world (x "),
-        (INSIDE_BUILDING, "--start [17.0, 32.0, 0.0] puts the hunter robot's footprint into an obstacle"),
+        (INSIDE_BUILDING, "--start [17.0, 34.5, 0.0] puts the hunter robot's footprint into an obstacle"),
     ],
 )
 def test_navigate_rejects_a_bad_start(tmp_path, capsys, start, message):

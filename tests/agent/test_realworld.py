@@ -50,7 +50,7 @@ def test_summary_table_counts():
 
 def test_run_realworld_writes_the_table(tmp_path):
     """The agent's run of the trials (``agent.realworld``; ``dearllava navigate --suite realworld``) on one
-    trial: the demo's (trial 27, first aid in campus:1007)."""
+    trial: the demo's (trial 20, first aid in campus:1000)."""
     import json
 
     from dearllava.agent.agent import Agent

@@ -2,7 +2,7 @@
 download) on the simulator console with the shipped tiny checkpoints.
 
 Run 1: type "injured person", press Start, wait until the status says the goal was reached (the demo's
-trial: campus:1007, where the shipped adapters ground the right person and drive there collision-free).
+trial: campus:1000, where the shipped adapters ground the right person and drive there collision-free).
 Run 2: press "Load scenario" (the robot back at the start), Start, and Stop mid-way: every control tick
 after the Stop commands zero and the simulated robot stands still. Screenshots go to the test's tmp_path
 (and to ``$DEARLLAVA_CONSOLE_SCREENSHOT`` when set: how docs/console.png is made).

@@ -266,7 +266,7 @@ def test_cli_off_loopback_warns_and_prints_a_token(monkeypatch, capsys):
     made = {}
 
     class FakeSession:
-        description = "simulator campus:1007"
+        description = "simulator campus:1000"
 
         def close(self):
             made["session_closed"] = True
@@ -309,7 +309,7 @@ def test_scenario_picker_moves_the_simulated_robot_to_another_world():
     session = SimConsoleSession(RobotRunConfig(), rt, DEFAULT_SCENARIO)
     try:
         assert session.scenario is DEFAULT_SCENARIO and session.world_version == 1
-        assert session.description == "simulator campus:1007"
+        assert session.description == "simulator campus:1000"
         first_map = session.world_map()
         session.load_scenario(office.name)
         assert session.scenario is office and session.world_version == 2

@@ -4,9 +4,9 @@ sensor stream as ROS 2 CDR messages in rmw_zenoh's format (this process, a threa
 simulated Hunter SE through ``/cmd_vel`` alone to its goal; SIGTERM then makes it publish a zero command
 and exit.
 
-Two trials: the demo's (campus:1007, "injured person", entity 23: she lies across the approach, so the
-runtime's depth bumper may stop the base in front of her before its origin is within 0.8 m of a goal on
-her, which counts as reached) and realworld trial 30 (campus:1010, entity 31, whose goal lands within
+Two trials: the demo's (realworld trial 20, campus:1000, "injured person", entity 26; the runtime's depth
+bumper may stop the base in front of her before its origin is within 0.8 m of the goal, which counts as
+reached) and realworld trial 30 (campus:1010, entity 31, whose goal lands within
 0.3 m of the person). About 15-30 s each on 2 CPU cores.
 """
 

@@ -1,4 +1,4 @@
-"""``dearllava replay``: a bag recorded from a simulator drive (the demo's start in campus:1007, facing the
+"""``dearllava replay``: a bag recorded from a simulator drive (the demo's start in campus:1000, facing the
 injured person) replayed with the shipped tiny checkpoints grounds the target, plans in the odom frame and
 computes a non-zero command that goes nowhere; the trace files are written. A bag without the RGB topic
 ends with one line naming it (exit code 2)."""

@@ -1,6 +1,6 @@
 """``dearllava console``: the operator's page in the browser, for the simulator or a robot.
 
-* ``console --world campus:1007``: the simulator as the robot (in-process), the agent on it;
+* ``console --world campus:1000``: the simulator as the robot (in-process), the agent on it;
 * ``console --zenoh tcp/ROBOT:7447 --config robot.yaml``: the agent as ``robot run`` does it, on the robot.
 
 Open the printed address (http://127.0.0.1:8080) in a browser: type a target, press Start; Stop zeroes

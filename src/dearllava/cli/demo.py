@@ -15,16 +15,18 @@ from dearllava.cli.navigate import _start
 COMMAND = "demo"
 HELP = "ground a query and drive there with the shipped checkpoints"
 
-# Trial 27 of the `realworld` suite (first-aid response): an unseen campus world (seed >= 1000) with an
-# injured person lying among standing and walking bystanders; the start looks towards entity 23, about
-# 3.6 m away. With the shipped adapters (both on the `tiny-sim-depth` backbone, session 6) the agent
-# grounds the injured person, projects the box to a goal, re-grounds once on the way (accepted) and
-# drives there collision-free (I, R, S all true). Grounding and planning are far from the paper's
-# accuracy at tiny scale: most other trials fail (docs/RESULTS.md, docs/grounding.md).
-DEMO_WORLD = "campus:1007"
+# Trial 20 of the `realworld` suite (first-aid response): an unseen campus world (seed >= 1000) with an
+# injured person lying next to a bench among sitting, standing and walking bystanders; the start looks
+# towards entity 26, about 3.4 m away. With the shipped adapters (both on the `tiny-sim-depth` backbone,
+# session 8) the agent grounds the injured person, projects the box to a goal and drives there
+# collision-free (I, R, S all true; so did the session-7 pair). Until session 7 the demo was trial 27
+# (campus:1007), where the session-8 pair grounds her but the drive touches her (a collision).
+# Grounding and planning are far from the paper's accuracy at tiny scale: most delivery trials fail
+# (docs/RESULTS.md, docs/grounding.md).
+DEMO_WORLD = "campus:1000"
 DEMO_QUERY = "injured person"
-DEMO_START = (20.270272725780142, 22.097078834774816, -2.6058165276218923)  # world frame x, y (m), yaw (rad)
-DEMO_TARGET = 23
+DEMO_START = (33.53660058953134, 24.07103006177954, -2.727211025560374)  # world frame x, y (m), yaw (rad)
+DEMO_TARGET = 26
 
 
 def register(subparsers) -> None:

@@ -1,6 +1,6 @@
 """The operator's console in the browser (viser): type a target, watch the robot ground it and drive.
 
-``dearllava console --world campus:1007`` (the simulator) and ``dearllava console --zenoh ENDPOINT``
+``dearllava console --world campus:1000`` (the simulator) and ``dearllava console --zenoh ENDPOINT``
 (a robot) show the same page on the same :class:`~dearllava.robot.runtime.AgentRuntime` events:
 
 * :mod:`.session`: the runtime in its control loop behind the page (the ROS 2 node of

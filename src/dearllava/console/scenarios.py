@@ -3,7 +3,7 @@
 The table is the ``realworld`` suite's 35 trials (:func:`dearllava.eval.suites_realworld.realworld_trials`),
 written out because computing them takes about 40 s (every start is searched for in its world);
 ``tests/console/test_scenarios.py`` checks that it still equals the suite. The first-aid trial in
-``campus:1007`` is the demo's (``dearllava demo``), the default scenario.
+``campus:1000`` is the demo's (``dearllava demo``), the default scenario.
 
 Frames and units: world frame, start ``(x, y, yaw)`` in metres and radians.
 """
@@ -30,7 +30,7 @@ class ConsoleScenario:
 
     @property
     def label(self) -> str:
-        """What the picker shows, e.g. ``first-aid campus:1007 #23``."""
+        """What the picker shows, e.g. ``first-aid campus:1000 #26``."""
         return self.name
 
 
@@ -83,7 +83,7 @@ def _name(use_case: str, world: str, target_id: int) -> str:
 #: Every built-in scenario, the demo's first.
 BUILTIN_SCENARIOS: tuple[ConsoleScenario, ...] = tuple(
     sorted((ConsoleScenario(_name(u, w, t), w, tuple(float(v) for v in s), q, t, u) for u, w, q, t, s in _REALWORLD),
-           key=lambda sc: sc.world != "campus:1007")  # the demo's world (cli.demo.DEMO_WORLD; tested equal)
+           key=lambda sc: sc.world != "campus:1000")  # the demo's world (cli.demo.DEMO_WORLD; tested equal)
 )
 
 DEFAULT_SCENARIO = BUILTIN_SCENARIOS[0]

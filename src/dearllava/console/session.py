@@ -4,7 +4,7 @@ the same for the simulator and for a robot.
 * :class:`RobotConsoleSession` (``dearllava console --zenoh ENDPOINT``) is ``dearllava robot run``: a
   :class:`~dearllava.robot.node.RobotNode` on a Zenoh session to the robot, ticking the runtime at
   ``runtime.control_rate_hz`` and publishing ``cmd_vel``, the path and the status.
-* :class:`SimConsoleSession` (``dearllava console --world campus:1007``) is the same node, plus the
+* :class:`SimConsoleSession` (``dearllava console --world campus:1000``) is the same node, plus the
   simulator as that robot (:class:`~dearllava.robot.simbridge.SimRobotBridge`, ``dearllava robot sim``)
   on one in-process Zenoh session with no endpoints (nothing leaves the process): RGB-D, camera info and
   odometry go out as ROS 2 messages, the simulated base drives from ``cmd_vel`` alone. There is one
@@ -60,7 +60,7 @@ class ConsoleSession:
         runtime: the :class:`~dearllava.robot.runtime.AgentRuntime`.
         zenoh_session: an open Zenoh session shared with others (None: the node opens one from
             ``config.zenoh`` and closes it).
-        description: one line for the page's title (``simulator campus:1007``, ``robot tcp/...``).
+        description: one line for the page's title (``simulator campus:1000``, ``robot tcp/...``).
     """
 
     kind = "robot"
