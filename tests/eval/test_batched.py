@@ -209,11 +209,27 @@ def test_runner_batch_episodes_writes_the_sequential_records(tmp_path, small_sce
     assert (tmp_path / "b4" / "run.json").read_text() == (tmp_path / "b1" / "run.json").read_text()  # resumable
 
 
-def test_runner_refuses_batch_episodes_with_workers(tmp_path, small_scenario):
-    with pytest.raises(ConfigError, match="workers 1"):
-        evaluate([small_scenario], "oracle", tmp_path / "x", EvalOptions(batch_episodes=4, workers=2))
+def test_runner_refuses_a_batch_of_zero(tmp_path, small_scenario):
     with pytest.raises(ConfigError, match="batch_episodes"):
         evaluate([small_scenario], "oracle", tmp_path / "y", EvalOptions(batch_episodes=0))
+
+
+def test_batched_workers_write_the_sequential_records(tmp_path, small_scenario, monkeypatch):
+    """--batch-episodes with --workers: each worker runs its chunks of episodes batched (the shipped tiny
+    VLM planner, real worker processes); every episode equals the sequential run's."""
+    from dearllava.agent.checkpoints import DEFAULT_CHECKPOINT_ROOT
+    from dearllava.eval import runner
+
+    monkeypatch.setattr(runner, "CHUNK_BATCHES", 1)  # chunks of one batch (2 episodes): both workers get some
+
+    keys = ("key", "reason", "spl", "driven_m", "num_plans", "final_pose", "driven_path", "fear_max")
+    spec = f"vlm:{DEFAULT_CHECKPOINT_ROOT / 'planning'}"
+    opts = {"episode": EpisodeConfig(image_scale=0.25, max_plans=10)}
+    one = evaluate([small_scenario], spec, tmp_path / "w1", EvalOptions(**opts))
+    both = evaluate([small_scenario], spec, tmp_path / "w2b2", EvalOptions(workers=2, batch_episodes=2, **opts))
+    assert len(one.records["small"]) >= 3  # at least two chunks
+    assert [{k: r[k] for k in keys} for r in both.records["small"]] == \
+           [{k: r[k] for k in keys} for r in one.records["small"]]
 
 
 def _driving_plannernet():
@@ -264,5 +280,5 @@ def test_cli_batch_episodes(tmp_path, capsys):
     assert "| **all** | 2 |" in capsys.readouterr().out
     assert main(common + ["--batch-episodes", "0", "--out", str(tmp_path / "z")]) == 2
     assert "--batch-episodes must be >= 1" in capsys.readouterr().err
-    assert main(common + ["--batch-episodes", "2", "--workers", "2", "--out", str(tmp_path / "w")]) == 2
-    assert "--workers 1" in capsys.readouterr().err
+    assert main(common + ["--batch-episodes", "2", "--workers", "2", "--out", str(tmp_path / "w")]) == 0
+    assert "| **all** | 2 |" in capsys.readouterr().out

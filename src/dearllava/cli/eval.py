@@ -39,7 +39,7 @@ def register(subparsers) -> None:
     p.add_argument("--workers", type=int, default=1, help="worker processes (results do not depend on it)")
     p.add_argument("--batch-episodes", type=int, default=1, metavar="N",
                    help="step N episodes in lock step and plan them in one batched forward pass (checkpoint "
-                        "planners; same results as one at a time; others run sequentially); with --workers 1")
+                        "planners; same results as one at a time; others run sequentially); with --workers N, in each worker")
     p.add_argument("--robot", default="point", help="point | point:RADIUS | hunter (default point, radius 0.3 m)")
     p.add_argument("--limit", type=int, help="only the first K episodes of each scenario")
     p.add_argument("--device", default="cpu", help="torch device for checkpoint planners")
@@ -85,8 +85,6 @@ def run(args) -> int:
         raise ConfigError("--limit must be >= 1")
     if args.batch_episodes < 1:
         raise ConfigError(f"--batch-episodes must be >= 1, got {args.batch_episodes}")
-    if args.batch_episodes > 1 and args.workers > 1:
-        raise ConfigError("--batch-episodes runs the batch in one process: use it with --workers 1")
     prepare_output_dir(args.out)  # a file in the way fails before scenarios are sampled
     scenarios = resolve_scenarios(args)
     options = EvalOptions(robot=args.robot, workers=args.workers, batch_episodes=args.batch_episodes,

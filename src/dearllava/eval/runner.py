@@ -57,7 +57,8 @@ class EvalOptions:
         workers: worker processes (1: run in this process).
         batch_episodes: step this many episodes in lock step and plan them in one batched forward
             pass (:mod:`dearllava.eval.batched`; same results; planners without batched planning run
-            one episode at a time). In this process only: not combined with ``workers > 1``.
+            one episode at a time). With ``workers > 1`` each worker batches its own share: the
+            episodes go out in chunks of :data:`CHUNK_BATCHES` batches.
         limit: evaluate only the first ``limit`` episodes of each scenario (None: all).
         episode: :class:`EpisodeConfig`.
         device: torch device for checkpoint planners.
@@ -216,6 +217,20 @@ def _run_task(task) -> dict:
     return _episode_record(task, result, time.perf_counter() - tic)
 
 
+#: With workers and batching, a worker receives this many batches' worth of episodes at a time: enough
+#: to refill its batch as episodes end, few enough that the workers' shares stay even.
+CHUNK_BATCHES = 3
+
+
+def _run_chunk(chunk: list, batch_size: int) -> list[dict]:
+    """A worker's batched run of ``chunk`` (episode tasks); the records, in the order they ended."""
+    if "error" in _WORKER:
+        raise _WORKER["error"]
+    records: list[dict] = []
+    _run_tasks_batched(chunk, records.append, batch_size)
+    return records
+
+
 def _run_tasks_batched(tasks: list, write, batch_size: int) -> None:
     """Run ``tasks`` in this process, ``batch_size`` episodes in lock step with batched planning
     (:func:`dearllava.eval.batched.run_batched`); ``write`` each record as its episode ends."""
@@ -280,16 +295,30 @@ def _check_same_run(run_file: Path, desc: dict, out: Path, ep_file: Path) -> Non
 def _run_pool(tasks: list, write, options: EvalOptions, initargs: tuple) -> None:
     """Run ``tasks`` in worker processes, ``write`` each record as it finishes. The first failure
     (a worker that could not load the planner, raised or died) cancels what has not started, keeps
-    what the other workers finish, and raises one DearLlavaError."""
+    what the other workers finish, and raises one DearLlavaError. With ``options.batch_episodes > 1``
+    a job is a chunk of episodes that its worker runs batched (:func:`_run_chunk`); a failed chunk
+    keeps none of its episodes (a rerun resumes them)."""
     ctx = mp.get_context(options.start_method)
     n = min(options.workers, len(tasks))
+    batch = options.batch_episodes
+    if batch > 1:
+        size = batch * CHUNK_BATCHES
+        jobs = [(tasks[i:i + size], _run_chunk, (tasks[i:i + size], batch)) for i in range(0, len(tasks), size)]
+    else:
+        jobs = [([t], _run_task, (t,)) for t in tasks]
     pool = ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_init_pool_worker, initargs=initargs)
     failure: tuple[str | None, BaseException] | None = None
     futures: dict = {}
+
+    def write_result(fut) -> None:
+        result = fut.result()
+        for rec in result if isinstance(result, list) else [result]:
+            write(rec)
+
     try:
         try:
-            for t in tasks:
-                futures[pool.submit(_run_task, t)] = episode_key(t[0], t[1])
+            for chunk, fn, args in jobs:
+                futures[pool.submit(fn, *args)] = episode_key(chunk[0][0], chunk[0][1])
         except BrokenProcessPool as exc:  # a worker died while tasks were still being queued
             failure = (None, exc)
         pending = set(futures)
@@ -298,7 +327,7 @@ def _run_pool(tasks: list, write, options: EvalOptions, initargs: tuple) -> None
             for fut in done:
                 exc = fut.exception()
                 if exc is None:
-                    write(fut.result())
+                    write_result(fut)
                 elif failure is None:
                     failure = (futures[fut], exc)
         if failure is not None:
@@ -306,7 +335,7 @@ def _run_pool(tasks: list, write, options: EvalOptions, initargs: tuple) -> None
                 fut.cancel()
             for fut in pending:  # episodes already running in other workers: keep what finishes
                 if not fut.cancelled() and fut.exception() is None:
-                    write(fut.result())
+                    write_result(fut)
     except BaseException:  # Ctrl-C, a write error: do not wait for the running episodes
         pool.shutdown(wait=False, cancel_futures=True)
         raise
@@ -341,9 +370,6 @@ def evaluate(scenarios: list[Scenario], planner, out_dir: str | os.PathLike,
         raise ConfigError(f"workers must be >= 1, got {options.workers}")
     if options.batch_episodes < 1:
         raise ConfigError(f"batch_episodes must be >= 1, got {options.batch_episodes}")
-    if options.batch_episodes > 1 and options.workers > 1:
-        raise ConfigError(f"batch_episodes {options.batch_episodes} runs in this process: use it with workers 1, "
-                          f"not {options.workers}")
     out = prepare_output_dir(out_dir)  # a file in the way: one line, before any work
     tic = time.perf_counter()
 
