@@ -135,6 +135,18 @@ train_planning_extra() {  # session 8: on all 44 worlds from the shipped plannin
   WORLDS="$TRAIN_WORLDS $MORE_WORLDS $EXTRA_WORLDS" EPOCHS=6 train_planning_sim planning-extra 1 "$TINY_SIM_DEPTH" \
       --lr-schedule cosine --lr 3e-4 --min-lr 1e-5 --select-suite val-large "${init[@]}"
 }
+# Session 9: 40 more training worlds (84 in all), indoor and forest weighted again (the paper suite's two
+# families; indoor is its weakest): indoor 13-32, forest 9-20, two more of each other family
+WIDE_WORLDS="$(for i in $(seq 13 32); do printf 'indoor:%s ' "$i"; done)$(for i in $(seq 9 20); do printf 'forest:%s ' "$i"; done)office:7 office:8 campus:7 campus:8 warehouse:7 warehouse:8 maze:7 maze:8"
+ALL_84="$TRAIN_WORLDS $MORE_WORLDS $EXTRA_WORLDS $WIDE_WORLDS"
+collect_wide() { WORLDS="$ALL_84" collect; }
+train_planning_wide() {  # session 9: on all 84 worlds from the shipped planning-extra adapter's weights (a fresh
+  # AdamW and cosine from 3e-4), 3 epochs (about as many steps as planning-extra's 6), best/ on val-large
+  local init=()
+  [ -d "$RUNS/train/planning-wide/last" ] || init=(--init-from "${PLANNING_INIT:-$RUNS/train/planning-extra/best}")
+  WORLDS="$ALL_84" EPOCHS=3 train_planning_sim planning-wide 1 "$TINY_SIM_DEPTH" \
+      --lr-schedule cosine --lr 3e-4 --min-lr 1e-5 --select-suite val-large "${init[@]}"
+}
 fear_sweep() {  # session 6: is the fear head's stop a false alarm? The shipped planner on val-large with the stop
   # threshold raised (0.5 is the paper's; 1 never stops)
   for t in 0.65 0.8 1.0; do
@@ -231,6 +243,16 @@ grounding_more_5() {  # session 8: a fourth view set (14 more worlds, 9 of them 
       --size 320 180 --seed 19 --paraphrase-split
   [ -d "$out/best" ] || train_grounding_more "$out" 80 --data "$RUNS/grounding_data2/train" "$RUNS/grounding_data3/train" \
       "$RUNS/grounding_data4/train" "$more/train" --lr 3e-4 --init-from "$RUNS/train/grounding-more-3/best"
+}
+
+grounding_more_6() {  # session 9: a fifth view set (14 more worlds, 9 offices) and 60 more minutes from the shipped
+  # grounding-more-5's best epoch at 3e-4, with the first view set replayed (the second to fourth were not re-collected)
+  local more="$RUNS/grounding_data6" out="$RUNS/train/grounding-more-6"
+  [ -d "$more/train" ] || "$DL" grounding collect --worlds office:25 office:26 office:27 office:28 office:29 office:30 \
+      office:31 office:32 office:33 campus:14 campus:15 indoor:12 indoor:13 warehouse:5 --out "$more" --views 250 \
+      --size 320 180 --seed 23 --paraphrase-split
+  [ -d "$out/best" ] || train_grounding_more "$out" 60 --data "$RUNS/grounding_data2/train" "$more/train" --lr 3e-4 \
+      --init-from "${GROUNDING_INIT:-$RUNS/train/grounding-more-5/best}"
 }
 
 office_subset() {  # src dst: the office samples of a sample folder (images hard-linked: the reader takes no links out)
