@@ -59,6 +59,17 @@ def test_the_large_val_suite_has_96_fixed_episodes_on_unseen_worlds():
     assert [[e.to_json() for e in s.episodes] for s in again] == [[e.to_json() for e in s.episodes] for s in large]
 
 
+def test_the_check_suite_has_192_episodes_on_worlds_the_selection_suites_do_not_use():
+    check = get_suite("val-check")
+    assert len(check) == 8 and sum(len(s.episodes) for s in check) == 192
+    seeds = {int(s.world.split(":")[1]) for s in check}
+    assert seeds == {954, 955, 956, 957} and seeds <= set(SELECTION_SEEDS)
+    used = {s.world for name in ("val", "val-large", "paper") for s in get_suite(name)}
+    assert not used & {s.world for s in check}
+    assert {s.world.split(":")[0] for s in check} == {"indoor", "forest"} and all(not s.pedestrians for s in check)
+    assert len({(s.world, tuple(e.to_json()["goal"])) for s in check for e in s.episodes}) == 192
+
+
 def test_selector_runs_the_same_episodes_as_eval(val_scenarios, tmp_path):
     """``selector.run`` == ``dearllava eval --scenario val`` for the same planner and options."""
     from dearllava.eval.planners import StraightPlanner

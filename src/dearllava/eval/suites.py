@@ -19,7 +19,9 @@ office/campus seeds from 1000 on), and above the seeds the training recipes coll
 seeds 950-999**, or the selection is no longer made on unseen worlds.
 
 Built-in suite ``val-large``: the same for selection between close runs, 8 worlds (indoor and forest
-950-953) x 12 episodes = 96 (``--select-suite val-large``).
+950-953) x 12 episodes = 96 (``--select-suite val-large``). Built-in suite ``val-check``: 8 more such
+worlds (954-957) x 24 episodes = 192, to choose between a finished run's candidates (``best/``, ``last/``)
+on worlds its selection never saw.
 
 Suite ``realworld`` (:mod:`dearllava.eval.suites_realworld`, registered here by name and imported on
 first use): the paper's real-world trials as scenarios; the agent runs them with
@@ -146,3 +148,25 @@ def val_large_suite() -> list[Scenario]:
 
 
 register_suite("val-large", val_large_suite)
+
+
+VAL_CHECK_WORLDS: tuple[tuple[str, int], ...] = tuple(
+    (family, seed) for family in ("indoor", "forest") for seed in (954, 955, 956, 957))
+VAL_CHECK_EPISODES_PER_SCENARIO = 24
+
+
+def val_check_suite() -> list[Scenario]:
+    """The ``val-check`` suite: 8 more unseen worlds (indoor and forest 954-957) x 24 episodes = 192,
+    drawn as ``val`` is, on worlds no other suite uses. For a choice made after training between the
+    candidates a run leaves (``best/`` chosen on ``val-large``, ``last/``): an independent draw,
+    never the ``paper`` suite the results are reported on. 192 episodes halve ``val-large``'s standard
+    error again (about 0.03 of SPL)."""
+    lo, hi = VAL_DISTANCE_RANGE_M
+    return [
+        sampled_scenario(f"{family}:{seed}", VAL_CHECK_EPISODES_PER_SCENARIO, seed, lo, hi,
+                         name=f"val-check-{family}-{seed}", pedestrians=False)
+        for family, seed in VAL_CHECK_WORLDS
+    ]
+
+
+register_suite("val-check", val_check_suite)
