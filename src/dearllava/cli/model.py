@@ -3,6 +3,7 @@
 dearllava model info --backbone llava-v1.6-vicuna-7b|tiny [--json] [--height 360 --width 640]
 dearllava model build-tiny --out DIR [--seed 0] [--text-hidden 128 --text-layers 2 ...] [--vision-from tiny-sim-depth]
 dearllava model pretrain-tiny --out DIR [--worlds office:1 ...] [--views 200] [--minutes 6]
+dearllava model average CKPT CKPT [...] --out DIR
 """
 
 from __future__ import annotations
@@ -77,12 +78,30 @@ def register(subparsers) -> None:
     add_option(pre, pretrain_tiny_backbone, "max_depth", "--max-depth", "the depth planner's depth clip, metres")
     pre.set_defaults(func=run_pretrain_tiny)
 
+    avg = sub.add_parser(
+        "average", help="uniform weight average of checkpoints of one model (e.g. a run's last epochs)",
+        description="Write the uniform mean of the weights of two or more checkpoint folders of the same model "
+                    "(a run's epochs: the average stochastic weight averaging takes, after training). The first "
+                    "folder's configs are copied; trainer state, selection.json and metrics.json are not; "
+                    "averaged.json records the sources.")
+    avg.add_argument("checkpoints", nargs="+", metavar="CKPT", help="checkpoint folders (two or more)")
+    avg.add_argument("--out", required=True, help="output checkpoint folder")
+    avg.set_defaults(func=run_average)
+
     parser.set_defaults(func=lambda args: (parser.print_help(), 1)[1])
 
 
 #: Default worlds of ``pretrain-tiny``: the grounding training worlds (seeds < 900; evaluation uses >= 900).
 PRETRAIN_WORLDS = ("office:1", "office:2", "office:3", "office:4", "campus:1", "campus:2", "campus:3",
                    "campus:4", "indoor:1", "indoor:2", "indoor:3", "warehouse:1", "forest:1", "maze:1")
+
+
+def run_average(args: argparse.Namespace) -> int:
+    from dearllava.train.averaging import average_checkpoints
+
+    out = average_checkpoints(args.checkpoints, args.out)
+    print(f"averaged {len(args.checkpoints)} checkpoints into {out}")
+    return 0
 
 
 def run_info(args: argparse.Namespace) -> int:
