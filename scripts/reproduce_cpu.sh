@@ -147,6 +147,18 @@ train_planning_wide() {  # session 9: on all 84 worlds from the shipped planning
   WORLDS="$ALL_84" EPOCHS=3 train_planning_sim planning-wide 1 "$TINY_SIM_DEPTH" \
       --lr-schedule cosine --lr 3e-4 --min-lr 1e-5 --select-suite val-large "${init[@]}"
 }
+check_planning_wide() {  # session 9: planning-wide's best/ (= its last epoch) against the shipped planning-extra on the
+  # independent 192-episode val-check suite, and the weight averages of its last two / three epochs (`model average`
+  # of copies of last/ taken after each epoch: planning-wide-snapshots/epoch_N)
+  local s="$RUNS/train/planning-wide-snapshots" vc="$RUNS/eval/val-check"
+  [ -f "$s/avg23/config.json" ] || "$DL" model average "$s/epoch_2" "$s/epoch_3" --out "$s/avg23"
+  [ -f "$s/avg123/config.json" ] || "$DL" model average "$s/epoch_1" "$s/epoch_2" "$s/epoch_3" --out "$s/avg123"
+  for c in planning-extra="$RUNS/train/planning-extra/best" planning-wide="$RUNS/train/planning-wide/best" \
+           planning-wide-avg23="$s/avg23" planning-wide-avg123="$s/avg123"; do
+    [ -f "$vc/${c%%=*}/results.json" ] || "$DL" eval --planner "vlm:${c#*=}" --scenario val-check --workers 2 \
+        --batch-episodes 8 --image-scale 0.5 --out "$vc/${c%%=*}"
+  done
+}
 fear_sweep() {  # session 6: is the fear head's stop a false alarm? The shipped planner on val-large with the stop
   # threshold raised (0.5 is the paper's; 1 never stops)
   for t in 0.65 0.8 1.0; do
@@ -319,6 +331,18 @@ rec = json.load(open(sys.argv[2]))
 rec["previous_adapter"] = {"checkpoint": f"runs/cpu/train/{sys.argv[3]}/best (epoch {prev.get('epoch', '?')})",
                            "score": prev["score"], "suite": prev["selector"]["suite"]}
 json.dump(rec, open(sys.argv[2], "w"), indent=2)
+PY
+  local vc="$RUNS/eval/val-check"  # the independent check of the choice (session 9 on), when it was run
+  [ ! -f "$vc/$PLANNING_RUN/results.json" ] || [ ! -f "$vc/$PREVIOUS_PLANNING_RUN/results.json" ] || \
+      .venv/bin/python - "$vc" "$RUNS/checkpoints/planning/selection.json" "$PLANNING_RUN" "$PREVIOUS_PLANNING_RUN" <<'PY'
+import json, sys
+vc, path, new, prev = sys.argv[1:]
+rec = json.load(open(path))
+rec["checked_on"] = {"suite": "val-check", "episodes": 192,
+                     "score": json.load(open(f"{vc}/{new}/results.json"))["summary"]["spl"],
+                     "previous_adapter_score": json.load(open(f"{vc}/{prev}/results.json"))["summary"]["spl"],
+                     "how": "dearllava eval --planner vlm:CKPT --scenario val-check --workers 2 --batch-episodes 8 --image-scale 0.5"}
+json.dump(rec, open(path, "w"), indent=2)
 PY
   cp -r "$RUNS/train/$GROUNDING_RUN/best" "$RUNS/checkpoints/grounding"
   rm -f "$RUNS/checkpoints"/*/trainer_state.pt
