@@ -147,6 +147,15 @@ train_planning_wide() {  # session 9: on all 84 worlds from the shipped planning
   WORLDS="$ALL_84" EPOCHS=3 train_planning_sim planning-wide 1 "$TINY_SIM_DEPTH" \
       --lr-schedule cosine --lr 3e-4 --min-lr 1e-5 --select-suite val-large "${init[@]}"
 }
+# Session 9, after planning-wide lost realworld drives in office and campus worlds: 20 more of those (104 in all)
+BALANCE_WORLDS="$(for i in $(seq 9 18); do printf 'office:%s campus:%s ' "$i" "$i"; done)"
+collect_balanced() { WORLDS="$ALL_84 $BALANCE_WORLDS" collect; }
+train_planning_balanced() {  # one epoch on all 104 worlds from planning-wide/best, cosine from 1e-4, best/ on val-large
+  local init=()
+  [ -d "$RUNS/train/planning-balanced/last" ] || init=(--init-from "$RUNS/train/planning-wide/best")
+  WORLDS="$ALL_84 $BALANCE_WORLDS" EPOCHS=1 train_planning_sim planning-balanced 1 "$TINY_SIM_DEPTH" \
+      --lr-schedule cosine --lr 1e-4 --min-lr 1e-5 --select-suite val-large "${init[@]}"
+}
 check_planning_wide() {  # session 9: planning-wide's best/ (= its last epoch) against the shipped planning-extra on the
   # independent 192-episode val-check suite, and the weight averages of its last two / three epochs (`model average`
   # of copies of last/ taken after each epoch: planning-wide-snapshots/epoch_N)
