@@ -95,6 +95,21 @@ def test_train_checkpoint_resume_and_metrics(iplanner_env_dir, tmp_path):
     assert not torch.allclose(torch.load(out / "last" / "weights.pt")["scale"], weights_after_2["scale"])
 
 
+def test_keep_epochs_saves_every_epoch_and_only_then(iplanner_env_dir, tmp_path):
+    train, val = small_sets(iplanner_env_dir)
+    torch.manual_seed(0)
+    Trainer(GoalScaler(), train, val, tmp_path / "kept", cfg(epochs=3, keep_epochs=True)).fit()
+    kept = tmp_path / "kept" / "epochs"
+    assert sorted(p.name for p in kept.iterdir()) == ["epoch_001", "epoch_002", "epoch_003"]
+    assert all((p / "config.json").is_file() and not (p / "trainer_state.pt").exists() for p in kept.iterdir())
+    w = [torch.load(kept / f"epoch_00{i}" / "weights.pt")["scale"] for i in (1, 2, 3)]
+    torch.testing.assert_close(w[2], torch.load(tmp_path / "kept" / "last" / "weights.pt")["scale"])
+    assert not torch.allclose(w[0], w[2])  # each folder holds its own epoch's weights
+    torch.manual_seed(0)
+    Trainer(GoalScaler(), train, val, tmp_path / "plain", cfg(epochs=1)).fit()
+    assert not (tmp_path / "plain" / "epochs").exists()
+
+
 def test_loss_decreases_over_epochs(iplanner_env_dir, tmp_path):
     train, val = small_sets(iplanner_env_dir)
     torch.manual_seed(0)

@@ -88,7 +88,7 @@ GROUNDING_TRAIN_OPTIONS = frozenset({
     "no_progress", "backbone", "lora_r", "lora_alpha", "lora_dropout", "lora_targets",
     "val_data", "no_train_projector", "no_train_output_head", "vision_lora", "position_code", "coord_sigma",
     "vision_lr_scale", "curriculum_epochs", "lr_patience", "pointer_weight", "max_minutes", "init_from", "eval_limit",
-    "grid",
+    "grid", "keep_epochs",
 })
 
 #: ``dearllava train`` options that ``--planner grounding`` cannot honour, with their neutral (default)
@@ -139,7 +139,7 @@ def grounding_train_config(args: argparse.Namespace):
     trainer = {"max_steps_per_epoch": args.max_steps, "max_val_steps": args.max_val_steps,
                "grad_accum_steps": args.grad_accum, "num_workers": args.num_workers,
                "mixed_precision": args.mixed_precision, "cpu": bool(args.cpu), "resume": bool(args.resume),
-               "progress": not args.no_progress}
+               "progress": not args.no_progress, "keep_epochs": bool(args.keep_epochs)}
     return train, trainer
 
 

@@ -45,6 +45,9 @@ class TrainConfig:
         progress: show the tqdm progress bar (main process only).
         cpu: force CPU even where a GPU exists.
         resume: continue from ``out/last`` if it exists.
+        keep_epochs: also keep every epoch's weights in ``out/epochs/epoch_NNN`` (no trainer state, so
+            not resumable; a few MB each at tiny scale), to check or average epochs after training
+            (``dearllava model average``). Off by default: ``last/`` and ``best/`` only.
         optimum_weight: weight of the optional distillation term (0.0: the paper's label-free loss
             only): a Huber loss, summed over keypoints and coordinates, between the predicted
             keypoints and the imperative loss's own per-sample optimum (items need
@@ -80,6 +83,7 @@ class TrainConfig:
     progress: bool = True
     cpu: bool = False
     resume: bool = False
+    keep_epochs: bool = False
     optimum_weight: float = 0.0
     hard_fraction: float = 0.0
     hard_weight: float = 1.0

@@ -27,7 +27,9 @@ Checkpoint folders:
     its goal sampling).
     ``out/best/``: the task's checkpoint of the best epoch, plus ``selection.json`` (criterion, epoch,
     score / validation loss of that epoch).
-Both are written atomically (temp folder, then rename; see :mod:`dearllava.train.checkpoint`).
+    ``out/epochs/epoch_NNN/`` (only with ``TrainConfig.keep_epochs``): every epoch's checkpoint, without
+    trainer state.
+All are written atomically (temp folder, then rename; see :mod:`dearllava.train.checkpoint`).
 
 Model selection: by default ``best/`` is the epoch with the lowest validation score (the task's
 ``score_term``; the training mean without validation data). With a ``selector`` -- any callable
@@ -120,6 +122,10 @@ class TrainResult:
     global_step: int = 0
     optimizer_steps: int = 0
     history: list[dict] = field(default_factory=list)
+
+
+#: Sub-folder of ``out`` with every epoch's weights (``TrainConfig.keep_epochs``).
+EPOCHS_DIR = "epochs"
 
 
 class Trainer:
@@ -621,6 +627,8 @@ class Trainer:
                     self._save(self.best_dir, with_state=False,
                                extra_json={"selection.json": self._selection_record(epoch, monitored, selected)})
                 self._save(self.last_dir, with_state=True)
+                if self.config.keep_epochs:
+                    self._save(self.out_dir / EPOCHS_DIR / f"epoch_{epoch:03d}", with_state=False)
                 self.metrics.epoch(row)
                 scored = f", select score {selected['score']:.4f}" if selected is not None else ""
                 log.info(
