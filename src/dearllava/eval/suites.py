@@ -115,15 +115,20 @@ VAL_EPISODES_PER_SCENARIO = 6
 VAL_DISTANCE_RANGE_M = PAPER_DISTANCE_RANGE_M
 
 
-def val_suite() -> list[Scenario]:
-    """The ``val`` model-selection suite (see module doc): 4 unseen worlds x 6 episodes, deterministic;
-    each world's seed is also its episode-sampling seed."""
+def _selection_scenarios(worlds, episodes_per_scenario: int, prefix: str) -> list[Scenario]:
+    """``episodes_per_scenario`` episodes in each unseen ``(family, seed)`` world, 4-15 m geodesic, no
+    walking people; each world's seed is also its episode-sampling seed (deterministic)."""
     lo, hi = VAL_DISTANCE_RANGE_M
     return [
-        sampled_scenario(f"{family}:{seed}", VAL_EPISODES_PER_SCENARIO, seed, lo, hi, name=f"val-{family}-{seed}",
+        sampled_scenario(f"{family}:{seed}", episodes_per_scenario, seed, lo, hi, name=f"{prefix}-{family}-{seed}",
                          pedestrians=False)
-        for family, seed in VAL_WORLDS
+        for family, seed in worlds
     ]
+
+
+def val_suite() -> list[Scenario]:
+    """The ``val`` model-selection suite (see module doc): 4 unseen worlds x 6 episodes."""
+    return _selection_scenarios(VAL_WORLDS, VAL_EPISODES_PER_SCENARIO, "val")
 
 
 register_suite("val", val_suite)
@@ -139,12 +144,7 @@ def val_large_suite() -> list[Scenario]:
     episodes = 96, drawn as ``val`` is. A 24-episode mean SPL has a standard error of about 0.1, too
     much to choose between epochs whose ``paper`` SPLs differ by a few hundredths (docs/RESULTS.md,
     session 5); 96 episodes halve it, at four times the selection time."""
-    lo, hi = VAL_DISTANCE_RANGE_M
-    return [
-        sampled_scenario(f"{family}:{seed}", VAL_LARGE_EPISODES_PER_SCENARIO, seed, lo, hi,
-                         name=f"val-large-{family}-{seed}", pedestrians=False)
-        for family, seed in VAL_LARGE_WORLDS
-    ]
+    return _selection_scenarios(VAL_LARGE_WORLDS, VAL_LARGE_EPISODES_PER_SCENARIO, "val-large")
 
 
 register_suite("val-large", val_large_suite)
@@ -158,15 +158,10 @@ VAL_CHECK_EPISODES_PER_SCENARIO = 24
 def val_check_suite() -> list[Scenario]:
     """The ``val-check`` suite: 8 more unseen worlds (indoor and forest 954-957) x 24 episodes = 192,
     drawn as ``val`` is, on worlds no other suite uses. For a choice made after training between the
-    candidates a run leaves (``best/`` chosen on ``val-large``, ``last/``): an independent draw,
-    never the ``paper`` suite the results are reported on. 192 episodes halve ``val-large``'s standard
-    error again (about 0.03 of SPL)."""
-    lo, hi = VAL_DISTANCE_RANGE_M
-    return [
-        sampled_scenario(f"{family}:{seed}", VAL_CHECK_EPISODES_PER_SCENARIO, seed, lo, hi,
-                         name=f"val-check-{family}-{seed}", pedestrians=False)
-        for family, seed in VAL_CHECK_WORLDS
-    ]
+    candidates a run leaves (``best/`` chosen on ``val-large``, ``last/``, weight averages): an
+    independent draw, never the ``paper`` suite the results are reported on. Its standard error is
+    about 0.03 of SPL (``val-large``'s divided by 1.4)."""
+    return _selection_scenarios(VAL_CHECK_WORLDS, VAL_CHECK_EPISODES_PER_SCENARIO, "val-check")
 
 
 register_suite("val-check", val_check_suite)
