@@ -43,6 +43,22 @@ def test_train_vlm(trained_vlm):
     assert (out / "last" / "adapter" / "adapter_model.safetensors").is_file()
 
 
+def test_train_keeps_every_epoch_then_averages_them(env_dir, tmp_path):
+    out = tmp_path / "kept"
+    cli("train", "--planner", "iplanner", "--data", env_dir, "--out", out, "--epochs", "2", "--max-steps", "1",
+        "--batch-size", "4", "--num-workers", "0", "--no-progress", "--image-size", "144", "256",
+        "--keep-epochs").check()
+    epochs = sorted(p.name for p in (out / "epochs").iterdir())
+    assert epochs == ["epoch_001", "epoch_002"] and not (out / "epochs" / "epoch_001" / "trainer_state.pt").exists()
+    cli("model", "average", out / "epochs" / "epoch_001", out / "epochs" / "epoch_002", "--out", tmp_path / "avg").check()
+    assert json.loads((tmp_path / "avg" / "averaged.json").read_text())["weights"] == "uniform"
+    from safetensors.torch import load_file
+
+    avg, last = (load_file(str(d / "model.safetensors")) for d in (tmp_path / "avg", out / "epochs" / "epoch_002"))
+    counters = [k for k in last if not last[k].is_floating_point()]
+    assert counters and all(int(avg[k]) == int(last[k]) for k in counters)  # BatchNorm counters: the last epoch's
+
+
 def test_train_refuses_an_option_the_planner_cannot_honour(env_dir, tmp_path):
     run = cli("train", "--planner", "iplanner", "--modality", "rgb", "--data", env_dir, "--out", tmp_path / "r",
               "--epochs", "1", "--no-progress")

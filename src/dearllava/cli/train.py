@@ -81,9 +81,9 @@ def register(subparsers) -> None:
     add_option(g, TrainConfig, "cpu", "--cpu", "train on CPU even if a GPU is present")
     add_option(g, TrainConfig, "resume", "--resume", "continue from OUT/last")
     g.add_argument("--no-progress", action="store_true", help="no progress bar")
-    g.add_argument("--keep-epochs", action="store_true",
-                   help="also keep every epoch's weights in OUT/epochs/epoch_NNN (not resumable), to check or "
-                        "average epochs after training (dearllava model average)")
+    add_option(g, TrainConfig, "keep_epochs", "--keep-epochs",
+               "also keep every epoch's weights in OUT/epochs/epoch_NNN (not resumable), to check or average "
+               "epochs after training (dearllava model average)")
     lo = p.add_argument_group("loss (defaults: the paper's initial weights; saved with the run, kept by --resume)")
     from dearllava.losses.imperative_config import ImperativeLossConfig
 

@@ -4,8 +4,9 @@ This is the average that stochastic weight averaging takes during training (Izma
 "model soup" of one run's epochs (Wortsman et al. 2022). Here it is taken after training, from saved
 checkpoint folders such as the ``last/`` copies of a run's final epochs. The folders must hold the same
 model: the same safetensors files, with the same tensor names, shapes and dtypes, and the same
-``config.json``. Floating-point tensors are averaged in float64 and written back in their own dtype. Any
-other tensor must be equal in every checkpoint.
+``config.json``. Floating-point tensors are averaged in float64 and written back in their own dtype.
+Integer tensors are counters, such as BatchNorm's ``num_batches_tracked``, and come from the last
+folder.
 
 The first folder's other files are copied: the model config, data and loss configs, and the adapter
 config. Three files are left out: ``trainer_state.pt``, because an average cannot be resumed;
@@ -85,10 +86,8 @@ def average_checkpoints(checkpoints, out) -> Path:
                 for t in tensors:
                     acc += t[k].to(torch.float64)
                 mean[k] = (acc / len(tensors)).to(ref.dtype).contiguous()
-            else:
-                if any(not torch.equal(t[k], ref) for t in tensors[1:]):
-                    raise CheckpointError(f"{rel}: the non-float tensor {k} differs between the checkpoints")
-                mean[k] = ref.clone()
+            else:  # counters (BatchNorm's num_batches_tracked): the last checkpoint's
+                mean[k] = tensors[-1][k].clone()
         averaged[rel] = mean
 
     def write(tmp: Path) -> None:
