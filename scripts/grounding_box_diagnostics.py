@@ -36,16 +36,14 @@ from dearllava.models.grounding.projection import box_depth_mode
 
 def _heights_m(depth: np.ndarray, camera, T_base_camera: np.ndarray) -> np.ndarray:
     """Height above the base's floor plane (metres) of every pixel's back-projected point."""
-    h, w = depth.shape
-    u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
-    pts = np.stack([(u - camera.cx) / camera.fx * depth, (v - camera.cy) / camera.fy * depth, depth], -1)
-    return transform_points(T_base_camera, pts.reshape(-1, 3))[:, 2].reshape(h, w)
+    points = camera.backproject(depth).reshape(-1, 3)
+    return transform_points(T_base_camera, points)[:, 2].reshape(depth.shape)
 
 
-def depth_refined_box(box: list[float], depth: np.ndarray, camera, T_base_camera, grow: float = 1.5,
+def depth_refined_box(box: list[float], depth: np.ndarray, camera, heights_m: np.ndarray, grow: float = 1.5,
                       floor_m: float = 0.05, mode_width_rel: float = 0.2) -> list[float]:
     """The bounding box of the target's depth-connected pixels (see the module docstring); the box itself
-    when its depth holds no mode."""
+    when its depth holds no mode. ``heights_m``: :func:`_heights_m` of the view."""
     W, H = camera.width, camera.height
     px = Box(*box).to_pixels(W, H)
     try:
@@ -59,7 +57,7 @@ def depth_refined_box(box: list[float], depth: np.ndarray, camera, T_base_camera
     d = np.asarray(depth[r0:r1, c0:c1], dtype=np.float64)
     ok = np.isfinite(d) & (d > 0.05)
     near = np.abs(np.log(np.where(ok, d, 1.0)) - math.log(mode.depth_m)) <= 0.5 * math.log1p(mode_width_rel)
-    mask = ok & near & (_heights_m(depth, camera, T_base_camera)[r0:r1, c0:c1] > floor_m)
+    mask = ok & near & (heights_m[r0:r1, c0:c1] > floor_m)
     labels, n = ndimage.label(mask, structure=np.ones((3, 3)))
     inside = np.zeros_like(mask)
     inside[max(0, math.ceil(px[1] - 0.5) - r0):math.floor(px[3] - 0.5) + 1 - r0,
@@ -85,13 +83,14 @@ def diagnose(predictions: list[dict], folder) -> dict:
         pcx, pcy = 0.5 * (pred[0] + pred[2]), 0.5 * (pred[1] + pred[3])
         tw, th = true[2] - true[0], true[3] - true[1]
         _, _, frame = views.render(s)
-        refined = depth_refined_box(pred, frame.depth, views.camera, views.T_base_camera)
+        heights = _heights_m(frame.depth, views.camera, views.T_base_camera)
+        refined = depth_refined_box(pred, frame.depth, views.camera, heights)
         boxes = {
             "predicted": pred,
             "true_size_at_predicted_centre": [pcx - tw / 2, pcy - th / 2, pcx + tw / 2, pcy + th / 2],
             "depth_refined": refined,
             "depth_refined_mix": [0.5 * (a + b) for a, b in zip(refined, pred)],
-            "true_depth_refined": depth_refined_box(true, frame.depth, views.camera, views.T_base_camera),
+            "true_depth_refined": depth_refined_box(true, frame.depth, views.camera, heights),
         }
         for name, b in boxes.items():
             hit = iou(Box(*b), Box(*true)) >= 0.5

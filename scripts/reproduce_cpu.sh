@@ -110,30 +110,29 @@ train_planning_depth_distill_36() {  # session 6: on to 36 epochs, best/ chosen 
       --select-suite val-large
 }
 collect_more() { WORLDS="$TRAIN_WORLDS $MORE_WORLDS" collect; }
+fine_tune_planning() {  # label init epochs lr: the recipe on $WORLDS from INIT's weights (--init-from: a fresh AdamW
+  # and a cosine from LR down to 1e-5), best/ on val-large; a rerun resumes the run instead
+  local label=$1 from=$2 epochs=$3 lr=$4 init=()
+  [ -d "$RUNS/train/$label/last" ] || init=(--init-from "$from")
+  EPOCHS=$epochs train_planning_sim "$label" 1 "$TINY_SIM_DEPTH" \
+      --lr-schedule cosine --lr "$lr" --min-lr 1e-5 --select-suite val-large "${init[@]}"
+}
 train_planning_more() {  # session 7: on all 26 worlds (twice the data), starting from the shipped 36-epoch
-  # adapter's weights (--init-from: a fresh AdamW and cosine from 3e-4), 10 epochs, best/ on val-large
-  local init=()
-  [ -d "$RUNS/train/planning-more/last" ] || init=(--init-from "$RUNS/train/planning-depth-distill-36/best")
-  WORLDS="$TRAIN_WORLDS $MORE_WORLDS" EPOCHS=10 train_planning_sim planning-more 1 "$TINY_SIM_DEPTH" \
-      --lr-schedule cosine --lr 3e-4 --min-lr 1e-5 --select-suite val-large "${init[@]}"
+  # adapter's weights (a fresh AdamW and cosine from 3e-4), 10 epochs, best/ on val-large
+  WORLDS="$TRAIN_WORLDS $MORE_WORLDS" fine_tune_planning planning-more "$RUNS/train/planning-depth-distill-36/best" 10 3e-4
 }
 train_planning_more_lr1e4() {  # session 7, measured after the pair shipped: the same from a 3x lower starting rate
   # (1e-4; is the early dip of planning-more's first epochs the rate?): measured on its first 2 epochs, then stopped
-  local out="$RUNS/train/planning-more-lr1e-4" init=()
+  local out="$RUNS/train/planning-more-lr1e-4"
   mkdir -p "$out" && cp -n "$RUNS/train/planning-more/optimum_targets.npz" "$out/" 2>/dev/null || true
-  [ -d "$out/last" ] || init=(--init-from "$RUNS/train/planning-depth-distill-36/best")
-  WORLDS="$TRAIN_WORLDS $MORE_WORLDS" EPOCHS=10 train_planning_sim planning-more-lr1e-4 1 "$TINY_SIM_DEPTH" \
-      --lr-schedule cosine --lr 1e-4 --min-lr 1e-5 --select-suite val-large "${init[@]}"
+  WORLDS="$TRAIN_WORLDS $MORE_WORLDS" fine_tune_planning planning-more-lr1e-4 "$RUNS/train/planning-depth-distill-36/best" 10 1e-4
 }
 # Session 8: 18 more training worlds (44 in all), indoor and forest weighted (the paper suite's scenarios)
 EXTRA_WORLDS="indoor:7 indoor:8 indoor:9 indoor:10 indoor:11 indoor:12 forest:5 forest:6 forest:7 forest:8 office:5 office:6 campus:5 campus:6 warehouse:5 warehouse:6 maze:5 maze:6"
 collect_extra() { WORLDS="$TRAIN_WORLDS $MORE_WORLDS $EXTRA_WORLDS" collect; }
 train_planning_extra() {  # session 8: on all 44 worlds from the shipped planning-more adapter's weights (a fresh
   # AdamW and cosine from 3e-4), 6 epochs (as many steps as planning-more's 10), best/ on val-large
-  local init=()
-  [ -d "$RUNS/train/planning-extra/last" ] || init=(--init-from "$RUNS/train/planning-more/best")
-  WORLDS="$TRAIN_WORLDS $MORE_WORLDS $EXTRA_WORLDS" EPOCHS=6 train_planning_sim planning-extra 1 "$TINY_SIM_DEPTH" \
-      --lr-schedule cosine --lr 3e-4 --min-lr 1e-5 --select-suite val-large "${init[@]}"
+  WORLDS="$TRAIN_WORLDS $MORE_WORLDS $EXTRA_WORLDS" fine_tune_planning planning-extra "$RUNS/train/planning-more/best" 6 3e-4
 }
 # Session 9: 40 more training worlds (84 in all), indoor and forest weighted again (the paper suite's two
 # families; indoor is its weakest): indoor 13-32, forest 9-20, two more of each other family
@@ -142,19 +141,13 @@ ALL_84="$TRAIN_WORLDS $MORE_WORLDS $EXTRA_WORLDS $WIDE_WORLDS"
 collect_wide() { WORLDS="$ALL_84" collect; }
 train_planning_wide() {  # session 9: on all 84 worlds from the shipped planning-extra adapter's weights (a fresh
   # AdamW and cosine from 3e-4), 3 epochs (about as many steps as planning-extra's 6), best/ on val-large
-  local init=()
-  [ -d "$RUNS/train/planning-wide/last" ] || init=(--init-from "${PLANNING_INIT:-$RUNS/train/planning-extra/best}")
-  WORLDS="$ALL_84" EPOCHS=3 train_planning_sim planning-wide 1 "$TINY_SIM_DEPTH" \
-      --lr-schedule cosine --lr 3e-4 --min-lr 1e-5 --select-suite val-large "${init[@]}"
+  WORLDS="$ALL_84" fine_tune_planning planning-wide "${PLANNING_INIT:-$RUNS/train/planning-extra/best}" 3 3e-4
 }
 # Session 9, after planning-wide lost realworld drives in office and campus worlds: 20 more of those (104 in all)
 BALANCE_WORLDS="$(for i in $(seq 9 18); do printf 'office:%s campus:%s ' "$i" "$i"; done)"
 collect_balanced() { WORLDS="$ALL_84 $BALANCE_WORLDS" collect; }
 train_planning_balanced() {  # one epoch on all 104 worlds from planning-wide/best, cosine from 1e-4, best/ on val-large
-  local init=()
-  [ -d "$RUNS/train/planning-balanced/last" ] || init=(--init-from "$RUNS/train/planning-wide/best")
-  WORLDS="$ALL_84 $BALANCE_WORLDS" EPOCHS=1 train_planning_sim planning-balanced 1 "$TINY_SIM_DEPTH" \
-      --lr-schedule cosine --lr 1e-4 --min-lr 1e-5 --select-suite val-large "${init[@]}"
+  WORLDS="$ALL_84 $BALANCE_WORLDS" fine_tune_planning planning-balanced "$RUNS/train/planning-wide/best" 1 1e-4
 }
 check_planning_wide() {  # session 9: planning-wide's best/ (= its last epoch) against the shipped planning-extra on the
   # independent 192-episode val-check suite, and the weight averages of its last two / three epochs (`model average`

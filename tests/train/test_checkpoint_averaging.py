@@ -74,6 +74,11 @@ def test_other_models_and_bad_input_are_refused(tmp_path, capsys):
     with pytest.raises(CheckpointError, match="config.json differs"):
         average_checkpoints([a, other], tmp_path / "avg")
 
+    pickled = _shifted_copy(tmp_path / "pickled", 0.0)
+    torch.save({"w": torch.zeros(2)}, pickled / "extra_weights.pt")
+    with pytest.raises(CheckpointError, match="extra_weights.pt would be copied unaveraged"):
+        average_checkpoints([a, pickled], tmp_path / "avg")
+
     with pytest.raises(CheckpointError, match="two or more"):
         average_checkpoints([a], tmp_path / "avg")
     assert main(["model", "average", str(a), str(tmp_path / "missing"), "--out", str(tmp_path / "avg")]) != 0

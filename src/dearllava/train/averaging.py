@@ -52,6 +52,12 @@ def average_checkpoints(checkpoints, out) -> Path:
         folders.append(Path(found))
     if len(folders) < 2:
         raise CheckpointError(f"averaging needs two or more checkpoints, got {len(folders)}")
+    for f in folders:  # weights in another format would be copied from the first folder, not averaged
+        other = sorted(str(p.relative_to(f)) for p in f.rglob("*") if p.suffix in (".pt", ".pth", ".bin")
+                       and p.name != TRAINER_STATE_FILE)
+        if other:
+            raise CheckpointError(f"{f}: weights averaging reads safetensors only; {', '.join(other)} would be "
+                                  "copied unaveraged")
     first = folders[0]
     files = _weight_files(first)
     if not files:
