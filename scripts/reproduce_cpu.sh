@@ -110,12 +110,13 @@ train_planning_depth_distill_36() {  # session 6: on to 36 epochs, best/ chosen 
       --select-suite val-large
 }
 collect_more() { WORLDS="$TRAIN_WORLDS $MORE_WORLDS" collect; }
-fine_tune_planning() {  # label init epochs lr: the recipe on $WORLDS from INIT's weights (--init-from: a fresh AdamW
+fine_tune_planning() {  # label init epochs lr [extra args...]: the recipe on $WORLDS from INIT's weights (--init-from: a fresh AdamW
   # and a cosine from LR down to 1e-5), best/ on val-large; a rerun resumes the run instead
   local label=$1 from=$2 epochs=$3 lr=$4 init=()
+  shift 4
   [ -d "$RUNS/train/$label/last" ] || init=(--init-from "$from")
   EPOCHS=$epochs train_planning_sim "$label" 1 "$TINY_SIM_DEPTH" \
-      --lr-schedule cosine --lr "$lr" --min-lr 1e-5 --select-suite val-large "${init[@]}"
+      --lr-schedule cosine --lr "$lr" --min-lr 1e-5 --select-suite val-large "${init[@]}" "$@"
 }
 train_planning_more() {  # session 7: on all 26 worlds (twice the data), starting from the shipped 36-epoch
   # adapter's weights (a fresh AdamW and cosine from 3e-4), 10 epochs, best/ on val-large
@@ -148,6 +149,13 @@ BALANCE_WORLDS="$(for i in $(seq 9 18); do printf 'office:%s campus:%s ' "$i" "$
 collect_balanced() { WORLDS="$ALL_84 $BALANCE_WORLDS" collect; }
 train_planning_balanced() {  # one epoch on all 104 worlds from planning-wide/best, cosine from 1e-4, best/ on val-large
   WORLDS="$ALL_84 $BALANCE_WORLDS" fine_tune_planning planning-balanced "$RUNS/train/planning-wide/best" 1 1e-4
+}
+train_planning_balanced_long() {  # session 10: the balanced 104-world mix trained longer from the shipped adapter:
+  # 3 epochs (a fresh AdamW and cosine from 3e-4), every epoch kept (--keep-epochs), best/ on val-large
+  local out="$RUNS/train/planning-balanced-long"
+  mkdir -p "$out" && cp -n "$RUNS/train/planning-balanced/optimum_targets.npz" "$out/" 2>/dev/null || true
+  WORLDS="$ALL_84 $BALANCE_WORLDS" fine_tune_planning planning-balanced-long \
+      "${PLANNING_INIT:-$RUNS/train/planning-extra/best}" 3 3e-4 --keep-epochs
 }
 check_planning_wide() {  # session 9: planning-wide's best/ (= its last epoch) against the shipped planning-extra on the
   # independent 192-episode val-check suite, and the weight averages of its last two / three epochs (`model average`
