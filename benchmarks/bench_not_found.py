@@ -43,7 +43,8 @@ def not_found_scores(checkpoint, data_dirs, limit=None, batch_size: int = 8):
     with torch.no_grad():
         for start in range(0, len(index), batch_size):
             items = [dataset[i] for i in index[start:start + batch_size]]
-            enc = encode_prompts(processor, [it["rgb"] for it in items], [clean_query(it["query"]) for it in items])
+            enc = encode_prompts(processor, [it["rgb"] for it in items], [clean_query(it["query"]) for it in items],
+                                 grounder.prompt_order)
             logits = model(**enc).logits[:, -1].float()  # prompts are left-padded: the last position answers
             logp = torch.log_softmax(logits, dim=-1)
             scores += (logp[:, not_id] - logp[:, box_id]).tolist()

@@ -78,7 +78,8 @@ def test_light_config_modules_stay_importable_without_torch():
     """The config modules the CLI reads defaults from, imported alone in a fresh interpreter."""
     mods = ["dearllava.losses.imperative_config", "dearllava.data.config", "dearllava.agent.reground",
             "dearllava.models.vlm.tiny_config", "dearllava.models.vlm.vision_pretrain_config",
-            "dearllava.costmap.grid", "dearllava.geometry.frames", "dearllava.models.grounding.projection"]
+            "dearllava.costmap.grid", "dearllava.geometry.frames", "dearllava.models.grounding.projection",
+            "dearllava.models.grounding.prompt_order"]
     code = f"import importlib, sys\nfor m in {mods!r}: importlib.import_module(m)\nprint('torch' in sys.modules)"
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
     assert p.stdout.strip() == "False"

@@ -186,3 +186,36 @@ def test_the_adapters_own_grid_is_saved_used_around_its_passes_and_kept_or_repla
         run = tmp_path / f"init{len(extra)}"
         train(samples, run, "--epochs", "1", "--init-from", out / "best", *extra).check()
         assert json.loads((run / "best" / "config.json").read_text())["adapter"]["grid"] == want
+
+
+def test_the_prompt_order_is_saved_used_by_the_loaders_and_kept_or_replaced_by_init_from(samples, tmp_path):
+    from dearllava.agent.checkpoints import DEFAULT_CHECKPOINT_ROOT, GROUNDING_DIR
+    from dearllava.models.grounding.pipeline import load_grounder
+
+    out = tmp_path / "qfirst"
+    train(samples, out, "--epochs", "1", "--prompt-order", "query_first").check()
+    assert json.loads((out / "best" / "config.json").read_text())["adapter"]["prompt_order"] == "query_first"
+    g = load_grounder(out / "best")
+    assert g.prompt_order == "query_first"
+    seen = []
+    model, tok = g.backbone.model, g.backbone.processor.tokenizer
+    generate = model.generate
+
+    def spy(**kw):  # the prompt the adapter answers
+        seen.append(tok.decode(kw["input_ids"][0]))
+        return generate(**kw)
+
+    model.generate = spy
+    g.ground(_rgb(3), "red box")
+    prompt = seen[0]
+    assert prompt.index("red box") < prompt.index("<image>") < prompt.lower().rindex("assistant")
+    shipped = DEFAULT_CHECKPOINT_ROOT / GROUNDING_DIR  # written before the option: LLaVA's order
+    assert "prompt_order" not in json.loads((shipped / "config.json").read_text())["adapter"]
+    assert load_grounder(shipped).prompt_order == "image_first"
+    # --init-from keeps the checkpoint's order, or takes a new one; a resume cannot switch it
+    for extra, want in (((), "query_first"), (("--prompt-order", "image_first"), "image_first")):
+        run = tmp_path / f"init{len(extra)}"
+        train(samples, run, "--epochs", "1", "--init-from", out / "best", *extra).check()
+        assert json.loads((run / "best" / "config.json").read_text())["adapter"]["prompt_order"] == want
+    bad = train(samples, out, "--epochs", "2", "--resume", "--prompt-order", "image_first")
+    assert bad.rc == 2 and "cannot switch it to 'image_first'" in bad.err

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 import torch
 
-from dearllava.errors import CheckpointError, GroundingError
+from dearllava.errors import CheckpointError, ConfigError, GroundingError
 from dearllava.models.grounding.adapter import (
     GROUNDING_ADAPTER,
     GroundingAdapterConfig,
@@ -10,7 +10,7 @@ from dearllava.models.grounding.adapter import (
 )
 from dearllava.models.grounding.checkpoint import load_grounding_checkpoint, save_grounding_checkpoint
 from dearllava.models.grounding.inference import Grounder
-from dearllava.models.grounding.prompt import IGNORE_INDEX, encode_training_batch
+from dearllava.models.grounding.prompt import IGNORE_INDEX, encode_prompts, encode_training_batch
 from dearllava.models.grounding.train import evaluate_loss
 from dearllava.models.vlm.backbone import LoraSpec
 from dearllava.train.grounding import GroundingTrainConfig, train_grounding
@@ -48,6 +48,37 @@ def test_labels_cover_only_the_answer(tiny_backbone):
         assert "".join(tok.convert_ids_to_tokens(ids)) == want
         # everything before the answer (prompt, image tokens) and the padding is ignored
         assert (lab[: int(enc["attention_mask"][i].sum()) - len(ids)] == IGNORE_INDEX).all()
+
+
+@pytest.mark.parametrize("order", ["image_first", "query_first"])
+def test_labels_cover_only_the_answer_in_either_prompt_order(tiny_backbone, order):
+    enc = encode_training_batch(tiny_backbone.processor, [_image()], ["red box"], [[0.2, 0.1, 0.6, 0.7]], order)
+    lab = enc["labels"][0]
+    tok = tiny_backbone.processor.tokenizer
+    assert "".join(tok.convert_ids_to_tokens(lab[lab != IGNORE_INDEX].tolist())) == "[0.20,0.10,0.60,0.70]</s>"
+    text = tok.decode(enc["input_ids"][0])
+    query_before_image = text.index("red box") < text.index("<image>")
+    assert query_before_image == (order == "query_first")
+
+
+def test_only_the_query_first_order_lets_image_tokens_read_the_query(tiny_backbone):
+    """In the causal language model an image token's hidden state can depend on the query only when
+    the query comes first (the reason for ``prompt_order="query_first"``)."""
+    bb = tiny_backbone
+    image_id = bb.model.config.image_token_id
+
+    def image_states(order, query):
+        enc = encode_prompts(bb.processor, [_image()], [query], order)
+        with torch.no_grad():
+            out = bb.model(**enc, output_hidden_states=True)
+        return out.hidden_states[-1][0][enc["input_ids"][0] == image_id]
+
+    for order, depends in (("image_first", False), ("query_first", True)):
+        a, b = image_states(order, "red box"), image_states(order, "the injured person")
+        assert a.shape == b.shape and a.shape[0] > 100
+        assert (not torch.allclose(a, b, atol=1e-5)) == depends, order
+    with pytest.raises(ConfigError, match="prompt order must be one of image_first, query_first"):
+        encode_prompts(bb.processor, [_image()], ["red box"], "query_last")
 
 
 def test_switching_adapters_changes_outputs_and_restores_them_exactly(tiny_backbone):

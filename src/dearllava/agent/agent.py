@@ -47,6 +47,7 @@ from dearllava.models.grounding.answer import GroundingAnswer
 from dearllava.models.grounding.inference import GenerationConfig, Grounder
 from dearllava.models.grounding.projection import ProjectedGoal, ProjectionConfig, project_box, stand_off
 from dearllava.models.grounding.prompt import clean_query
+from dearllava.models.grounding.prompt_order import DEFAULT_PROMPT_ORDER
 from dearllava.models.vlm.adapters import PLANNING_ADAPTER
 from dearllava.planning import Plan
 
@@ -194,16 +195,19 @@ class Agent:
         config: :class:`AgentConfig`.
         grounding_grid: the grounding adapter's Any-Res grid (``GroundingAdapterConfig.grid``; None:
             the backbone's); :meth:`from_checkpoints` reads it from the adapter's checkpoint.
+        grounding_prompt_order: where the grounding adapter's prompt puts the query
+            (``GroundingAdapterConfig.prompt_order``); :meth:`from_checkpoints` reads it from the checkpoint.
     """
 
     def __init__(self, backbone, planning_planner, config: AgentConfig | None = None,
-                 grounding_grid: tuple[int, int] | None = None):
+                 grounding_grid: tuple[int, int] | None = None, grounding_prompt_order: str = DEFAULT_PROMPT_ORDER):
         self.backbone = backbone
         self.planner = planning_planner
         self.config = config or AgentConfig()
         if GROUNDING_ADAPTER not in backbone.adapters:
             raise ConfigError(f"the backbone has no {GROUNDING_ADAPTER!r} adapter (have {backbone.adapters})")
-        self.grounder = Grounder(backbone, GROUNDING_ADAPTER, self.config.generation, grounding_grid)
+        self.grounder = Grounder(backbone, GROUNDING_ADAPTER, self.config.generation, grounding_grid,
+                                 grounding_prompt_order)
         self.switch_s: list[float] = []
 
     # ------------------------------------------------------------------ construction
@@ -221,7 +225,8 @@ class Agent:
         grounding = GroundingAdapter.from_pretrained(grounding_dir, backbone=bb)
         bb.use(PLANNING_ADAPTER)
         bb.model.eval()
-        agent = cls(bb, ModulePlanner(vlm, name="vlm", device=device), config, grounding.config.grid)
+        agent = cls(bb, ModulePlanner(vlm, name="vlm", device=device), config, grounding.config.grid,
+                    grounding.config.prompt_order)
         agent.vlm = vlm
         return agent
 

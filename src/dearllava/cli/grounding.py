@@ -10,7 +10,8 @@
   --max-steps --lr-schedule --min-lr --seed --cpu --no-progress``), except ``--patience``: the
   early-stop patience here (``--lr-patience`` is the plateau's); plus the VLM group's ``--backbone
   --lora-r --lora-alpha --lora-dropout --lora-targets --grid`` (``--grid ROWS COLS``: the adapter's own
-  Any-Res grid, saved with it; with ``--init-from`` it replaces the checkpoint's). Any other ``train`` option is refused with
+  Any-Res grid, saved with it; with ``--init-from`` it replaces the checkpoint's) and ``--prompt-order``
+  (image_first / query_first, saved likewise). Any other ``train`` option is refused with
   a :class:`~dearllava.errors.ConfigError` (:data:`NOT_FOR_GROUNDING`). The tiny-scale
   options (vision LoRA, position code, soft coordinate targets, pointer probe) default on for the
   tiny backbones (``tiny``, ``tiny-sim``) and off otherwise; see docs/grounding.md (recommended on
@@ -29,6 +30,8 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+
+from dearllava.models.grounding.prompt_order import PROMPT_ORDERS
 
 COMMAND = "grounding"
 HELP = "grounding samples from the simulator; evaluate a grounding adapter"
@@ -69,6 +72,10 @@ def add_train_arguments(group) -> None:
                             "options are kept)")
     group.add_argument("--eval-limit", type=int, default=None,
                        help="grounding: evaluate on N evenly spaced held-out samples (default: all)")
+    group.add_argument("--prompt-order", choices=PROMPT_ORDERS, default=None,
+                       help="grounding: where the prompt puts the query, image_first (LLaVA-1.6's order, the "
+                            "default of a new adapter) or query_first (every image token can attend to the "
+                            "query); saved with the adapter; with --init-from it replaces the checkpoint's")
 
 
 def grounding_options(args: argparse.Namespace) -> dict:
@@ -88,7 +95,7 @@ GROUNDING_TRAIN_OPTIONS = frozenset({
     "no_progress", "backbone", "lora_r", "lora_alpha", "lora_dropout", "lora_targets",
     "val_data", "no_train_projector", "no_train_output_head", "vision_lora", "position_code", "coord_sigma",
     "vision_lr_scale", "curriculum_epochs", "lr_patience", "pointer_weight", "max_minutes", "init_from", "eval_limit",
-    "grid", "keep_epochs",
+    "grid", "keep_epochs", "prompt_order",
 })
 
 #: ``dearllava train`` options that ``--planner grounding`` cannot honour, with their neutral (default)
@@ -165,7 +172,8 @@ def run_train(args: argparse.Namespace) -> int:
     print(f"grounding adapter: {adapter}\ntraining: {train}\ntrainer: {trainer}")
     result = train_from_folders(args.data, args.val_data, args.out, getattr(args, "backbone", None) or "tiny",
                                 adapter, train, args.eval_limit, device="cpu" if args.cpu else "auto",
-                                init_from=args.init_from, trainer_options=trainer)
+                                init_from=args.init_from, trainer_options=trainer,
+                                prompt_order=getattr(args, "prompt_order", None))
     h = result["history"]
     losses = (f"; answer-token loss {h['train_loss'][0]:.3f} -> {h['train_loss'][-1]:.3f}"
               if h["train_loss"] else "")

@@ -39,6 +39,7 @@ from torch import nn
 
 from dearllava.errors import ConfigError
 from dearllava.models.grounding.adapter import GROUNDING_ADAPTER
+from dearllava.models.grounding.prompt_order import DEFAULT_PROMPT_ORDER
 from dearllava.train.config import TrainConfig
 from dearllava.train.task import CheckpointRecord, StepContext, TaskTerms, TrainTask, finite_or_none
 
@@ -198,16 +199,19 @@ class GroundingHistory:
 class GroundingCollate:
     """DataLoader collate: grounding items (``{rgb, query, box, ...}``) -> the encoded batch
     (:func:`~dearllava.models.grounding.prompt.encode_training_batch`: processor inputs + ``labels``)
-    plus ``boxes`` ``[B, 4]`` (normalised; zeros for negatives) and ``has_box`` ``[B]``."""
+    plus ``boxes`` ``[B, 4]`` (normalised; zeros for negatives) and ``has_box`` ``[B]``.
+    ``prompt_order``: the adapter's (``GroundingAdapterConfig.prompt_order``)."""
 
-    def __init__(self, processor):
+    def __init__(self, processor, prompt_order: str = DEFAULT_PROMPT_ORDER):
         self.processor = processor
+        self.prompt_order = prompt_order
 
     def __call__(self, items: Sequence[Mapping]) -> dict[str, torch.Tensor]:
         from dearllava.models.grounding.prompt import encode_training_batch
 
         boxes = [it["box"] for it in items]
-        enc = encode_training_batch(self.processor, [it["rgb"] for it in items], [it["query"] for it in items], boxes)
+        enc = encode_training_batch(self.processor, [it["rgb"] for it in items], [it["query"] for it in items], boxes,
+                                    self.prompt_order)
         enc["boxes"] = torch.tensor([list(b) if b is not None else [0.0] * 4 for b in boxes], dtype=torch.float32)
         enc["has_box"] = torch.tensor([b is not None for b in boxes])
         return enc
@@ -267,13 +271,15 @@ class GroundingTask(TrainTask):
         config: :class:`GroundingTrainConfig` (its grounding-only options are used here).
         processor: the backbone's processor (batches are encoded in the DataLoader's collate).
         info: more ``config.json`` keys of every checkpoint folder (adapter options, data folders ...).
+        prompt_order: where the prompt puts the query (``GroundingAdapterConfig.prompt_order``).
     """
 
     score_term = "answer"
 
-    def __init__(self, config: GroundingTrainConfig, processor, info: Mapping[str, Any] | None = None):
+    def __init__(self, config: GroundingTrainConfig, processor, info: Mapping[str, Any] | None = None,
+                 prompt_order: str = DEFAULT_PROMPT_ORDER):
         self.config = config
-        self.collate_fn = GroundingCollate(processor)
+        self.collate_fn = GroundingCollate(processor, prompt_order)
         self.term_names = ["answer"] + (["pointer"] if config.pointer_weight > 0 else [])
         self.info = dict(info or {})
         self._levels: list[int] | None = None
@@ -346,7 +352,7 @@ class GroundingTask(TrainTask):
 
 def train_grounding(backbone, train_set, val_set=None, config: GroundingTrainConfig | None = None,
                     out_dir=None, adapter: str = GROUNDING_ADAPTER, trainer_options: Mapping[str, Any] | None = None,
-                    info: Mapping[str, Any] | None = None) -> GroundingHistory:
+                    info: Mapping[str, Any] | None = None, prompt_order: str = DEFAULT_PROMPT_ORDER) -> GroundingHistory:
     """Train ``adapter`` of the VLMBackbone on ``train_set`` (a GroundingDataset-like sequence of
     ``{rgb, query, box, level}`` items) with the shared trainer.
 
@@ -358,6 +364,8 @@ def train_grounding(backbone, train_set, val_set=None, config: GroundingTrainCon
             removed afterwards.
         trainer_options: further :class:`TrainConfig` fields (see :meth:`GroundingTrainConfig.trainer_config`).
         info: more ``config.json`` keys of the checkpoints.
+        prompt_order: where the prompt puts the query (``GroundingAdapterConfig.prompt_order``; the
+            caller records it in ``info["adapter"]``).
 
     Returns:
         :class:`GroundingHistory` (steps = optimizer steps). The backbone ends with the weights of
@@ -371,7 +379,7 @@ def train_grounding(backbone, train_set, val_set=None, config: GroundingTrainCon
     try:
         out = Path(tmp.name if tmp is not None else out_dir)
         model = GroundingTrainModel(backbone, config, adapter)
-        task = GroundingTask(config, backbone.processor, info)
+        task = GroundingTask(config, backbone.processor, info, prompt_order)
         trainer = Trainer(model, train_set, val_set, out, train_cfg, task=task)
         result = trainer.fit()
         model = trainer._unwrapped()
@@ -387,7 +395,8 @@ def train_grounding(backbone, train_set, val_set=None, config: GroundingTrainCon
 
 def train_from_folders(train_dirs, val_dirs, out_dir, backbone: str = "tiny", adapter_config=None,
                        train_config: GroundingTrainConfig | None = None, eval_limit: int | None = None,
-                       device: str = "cpu", init_from=None, trainer_options: Mapping[str, Any] | None = None) -> dict:
+                       device: str = "cpu", init_from=None, trainer_options: Mapping[str, Any] | None = None,
+                       prompt_order: str | None = None) -> dict:
     """Train a grounding adapter on sample folders, evaluate on ``val_dirs``, write the checkpoints.
 
     Args:
@@ -400,7 +409,11 @@ def train_from_folders(train_dirs, val_dirs, out_dir, backbone: str = "tiny", ad
         device: ``"cpu"`` forces the CPU (``TrainConfig.cpu``); anything else lets accelerate choose
             (a GPU when there is one); ``trainer_options["cpu"]`` decides when given.
         init_from: a grounding checkpoint (or run folder) to start from instead of a fresh adapter; its
-            own adapter configuration is used and its backbone must be ``backbone``. Not with a resume.
+            own adapter configuration is used (``adapter_config``'s grid replaces its grid when set) and its
+            backbone must be ``backbone``. Not with a resume.
+        prompt_order: where the prompt puts the query (``GroundingAdapterConfig.prompt_order``), replacing
+            that of ``adapter_config`` or of ``init_from``'s checkpoint; None keeps theirs. A resume keeps the
+            run's own and refuses another.
         trainer_options: further :class:`TrainConfig` fields (``resume``, ``grad_accum_steps``,
             ``mixed_precision``, ``num_workers``, ``max_val_steps``, ``max_steps_per_epoch``, ``progress`` ...).
             With ``resume`` and a checkpoint in ``out_dir/last``, training continues from it (its saved
@@ -446,13 +459,20 @@ def train_from_folders(train_dirs, val_dirs, out_dir, backbone: str = "tiny", ad
         adapter_config = GroundingAdapterConfig.from_dict(cfg.get("adapter", {}))
         if given_grid is not None:
             adapter_config = replace(adapter_config, grid=given_grid)
+        if prompt_order is not None:  # nor is the prompt order (the adapter then learns the new one)
+            adapter_config = replace(adapter_config, prompt_order=prompt_order)
         log.info("grounding: continuing from %s (%s)", init_from, adapter_config)
     else:
         if resume_from is not None:  # the run's own adapter; the trainer loads its weights
             saved = read_grounding_config(resume_from)
             adapter_config = GroundingAdapterConfig.from_dict(saved.get("adapter", {}))
+            if prompt_order is not None and prompt_order != adapter_config.prompt_order:
+                raise ConfigError(f"{resume_from} was trained with prompt order {adapter_config.prompt_order!r}; "
+                                  f"a resume cannot switch it to {prompt_order!r}")
             init_from = saved.get("init_from")
             log.info("grounding: resuming %s with its adapter options (%s)", resume_from, adapter_config)
+        elif prompt_order is not None:
+            adapter_config = replace(adapter_config, prompt_order=prompt_order)
         add_grounding_adapter(bb, adapter_config)
     if adapter_config.grid is not None:
         # Only the grounding adapter lives in this process: its grid is the backbone's for the run
@@ -462,7 +482,8 @@ def train_from_folders(train_dirs, val_dirs, out_dir, backbone: str = "tiny", ad
             "train_data": [str(d) for d in train_dirs], "val_data": [str(d) for d in (val_dirs or [])],
             "init_from": None if init_from is None else str(init_from)}
     t0 = time.perf_counter()
-    hist = train_grounding(bb, train_set, val_set, train_config, out, trainer_options=options, info=info)
+    hist = train_grounding(bb, train_set, val_set, train_config, out, trainer_options=options, info=info,
+                           prompt_order=adapter_config.prompt_order)
     train_seconds = time.perf_counter() - t0
     metrics, records = (None, [])
     t1 = time.perf_counter()
@@ -480,7 +501,8 @@ def train_from_folders(train_dirs, val_dirs, out_dir, backbone: str = "tiny", ad
     if not state.is_main_process:
         return summary
     if val_set is not None:
-        metrics, records = evaluate_grounder(Grounder(bb, grid=adapter_config.grid), val_set, eval_limit)
+        metrics, records = evaluate_grounder(Grounder(bb, grid=adapter_config.grid, prompt_order=adapter_config.prompt_order),
+                                             val_set, eval_limit)
     summary |= {"eval_samples": len(records), "eval_seconds": time.perf_counter() - t1,
                 "heldout": metrics.to_dict() if metrics else None}
     for d in (out, out / "best"):

@@ -13,33 +13,24 @@
 * :mod:`.metrics`: accuracy at IoU >= 0.5, "not found" precision / recall.
 * :mod:`.checkpoint`: save / load the adapter with a ``config.json``.
 
-Torch/peft-heavy modules are imported lazily by their users; this package imports only the light ones.
+Torch/peft-heavy modules are imported lazily by their users; the names below load their module on first use.
 """
 
-from dearllava.models.grounding.answer import (
-    NOT_FOUND,
-    Box,
-    GroundingAnswer,
-    format_answer,
-    iou,
-    parse_answer,
-)
-from dearllava.models.grounding.projection import (
-    PROJECTION_RULES,
-    ProjectedGoal,
-    ProjectionConfig,
-    project_box,
-)
+from dearllava.lazy import lazy_exports
 
-__all__ = [
-    "NOT_FOUND",
-    "PROJECTION_RULES",
-    "Box",
-    "GroundingAnswer",
-    "ProjectedGoal",
-    "ProjectionConfig",
-    "format_answer",
-    "iou",
-    "parse_answer",
-    "project_box",
-]
+# name -> submodule: imported on first use, so that a light module of this package (e.g. :mod:`.prompt_order`,
+# read by the CLI) loads without numpy
+_EXPORTS = {
+    "NOT_FOUND": "answer",
+    "Box": "answer",
+    "GroundingAnswer": "answer",
+    "format_answer": "answer",
+    "iou": "answer",
+    "parse_answer": "answer",
+    "PROJECTION_RULES": "projection",
+    "ProjectedGoal": "projection",
+    "ProjectionConfig": "projection",
+    "project_box": "projection",
+}
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
+__all__ = list(_EXPORTS)

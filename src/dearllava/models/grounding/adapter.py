@@ -48,6 +48,7 @@ import re
 from dataclasses import asdict, dataclass
 
 from dearllava.errors import ConfigError
+from dearllava.models.grounding.prompt_order import DEFAULT_PROMPT_ORDER, check_prompt_order
 from dearllava.models.vlm.adapters import GROUNDING_ADAPTER
 
 #: Short names of vision-tower LoRA targets -> module paths inside a CLIP encoder layer.
@@ -116,6 +117,10 @@ class GroundingAdapterConfig:
             backbones: 2 x 2). It is the adapter's, not the backbone's: the grounder sets it only around
             its own passes, as the planner does with its grid, so the two adapters can differ. Finer grids
             show small targets on more tokens (2 x 3 at 320 x 180: 324 grid tokens instead of 144).
+        prompt_order: where the query stands in the prompt, ``image_first`` (LLaVA-1.6's order, the
+            paper's) or ``query_first`` (every image token can attend to the query; :mod:`.prompt`).
+            Like the grid it is no weight, but the adapter is trained for one order and its checkpoint
+            records it; checkpoints written before the option have ``image_first``.
     """
 
     r: int = 16
@@ -130,8 +135,10 @@ class GroundingAdapterConfig:
     position_code: bool = False
     position_freqs: int = 6
     grid: tuple[int, int] | None = None
+    prompt_order: str = DEFAULT_PROMPT_ORDER
 
     def __post_init__(self) -> None:
+        check_prompt_order(self.prompt_order)
         self.targets = tuple(self.targets)
         self.vision_targets = tuple(self.vision_targets)
         if self.grid is not None:

@@ -10,6 +10,7 @@ import torch
 from dearllava.models.grounding.adapter import GROUNDING_ADAPTER
 from dearllava.models.grounding.answer import GroundingAnswer, parse_answer
 from dearllava.models.grounding.prompt import clean_query, encode_prompts
+from dearllava.models.grounding.prompt_order import DEFAULT_PROMPT_ORDER, check_prompt_order
 
 
 @dataclass
@@ -20,13 +21,15 @@ class GenerationConfig:
 
 
 @torch.no_grad()
-def generate_answers(model, processor, rgbs, queries, config: GenerationConfig = GenerationConfig()) -> list[str]:
+def generate_answers(model, processor, rgbs, queries, config: GenerationConfig = GenerationConfig(),
+                     prompt_order: str = DEFAULT_PROMPT_ORDER) -> list[str]:
     """Raw generated texts (special tokens removed) for a batch.
 
     ``model`` is the transformers model (LoRA layers injected in place): whatever adapter is active
-    is used. ``rgbs`` are uint8 ``[H, W, 3]`` images, ``queries`` the user's words.
+    is used. ``rgbs`` are uint8 ``[H, W, 3]`` images, ``queries`` the user's words, ``prompt_order``
+    the one the adapter was trained with (``GroundingAdapterConfig.prompt_order``).
     """
-    enc = encode_prompts(processor, rgbs, queries)
+    enc = encode_prompts(processor, rgbs, queries, prompt_order)
     device = next(model.parameters()).device
     enc = {k: v.to(device) for k, v in enc.items()}
     tok = processor.tokenizer
@@ -48,17 +51,19 @@ class Grounder:
     ``ground`` activates the adapter (``backbone.use``, peft ``set_adapter``; skipped when already
     active) and leaves it active; the agent switches back to ``planning`` itself. ``grid``: the
     adapter's Any-Res grid (``GroundingAdapterConfig.grid``; None: the backbone's), set around each
-    call only, so the planner's grid is left as it was.
+    call only, so the planner's grid is left as it was. ``prompt_order``: where the adapter's prompt
+    puts the query (``GroundingAdapterConfig.prompt_order``).
     """
 
     def __init__(self, backbone, adapter: str = GROUNDING_ADAPTER, generation: GenerationConfig = GenerationConfig(),
-                 grid: tuple[int, int] | None = None):
+                 grid: tuple[int, int] | None = None, prompt_order: str = DEFAULT_PROMPT_ORDER):
         from dearllava.models.grounding.adapter import adapter_pinpoints
 
         self.backbone = backbone
         self.adapter = adapter
         self.generation = generation
         self.grid = None if grid is None else tuple(grid)
+        self.prompt_order = check_prompt_order(prompt_order)
         self._pinpoints = adapter_pinpoints(backbone, self.grid)
 
     def ground(self, rgb: np.ndarray, query: str) -> GroundingAnswer:
@@ -79,7 +84,8 @@ class Grounder:
         model.eval()
         try:
             with anyres_grid(model, self.backbone.processor, self._pinpoints):
-                texts = generate_answers(model, self.backbone.processor, rgbs, queries, self.generation)
+                texts = generate_answers(model, self.backbone.processor, rgbs, queries, self.generation,
+                                         self.prompt_order)
         finally:
             model.train(was_training)
         return [parse_answer(t) for t in texts]

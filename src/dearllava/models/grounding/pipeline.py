@@ -61,4 +61,4 @@ def evaluate_checkpoint(ckpt_dir, data_dirs, limit: int | None = None, device: s
 def load_grounder(ckpt_dir, device: str = "cpu", generation: GenerationConfig = GenerationConfig()) -> Grounder:
     """A :class:`Grounder` for a saved grounding checkpoint, on the backbone its config names."""
     adapter = GroundingAdapter.from_pretrained(ckpt_dir, device=device)
-    return Grounder(adapter.backbone, adapter.name, generation, adapter.config.grid)
+    return Grounder(adapter.backbone, adapter.name, generation, adapter.config.grid, adapter.config.prompt_order)

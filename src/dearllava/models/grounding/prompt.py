@@ -2,7 +2,8 @@
 
 Conversation format of LLaVA-1.6 (Vicuna): ``"USER: <image>\\n{query} ASSISTANT:"`` followed by the
 answer and the end-of-sequence token. The prompt *is* the user's query (no extra instruction: the
-adapter learns that this conversation asks for a box). The answer is
+adapter learns that this conversation asks for a box). The adapter may instead put the query before
+the image (``GroundingAdapterConfig.prompt_order``, :mod:`.prompt_order`). The answer is
 :func:`dearllava.models.grounding.answer.format_answer` of the target box, or ``"not found"``.
 
 Labels: ``-100`` everywhere except the answer tokens (and the closing ``</s>``), so the supervised
@@ -12,13 +13,17 @@ tiles), applied to the RGB image.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-import torch
 
 from dearllava.errors import DataFormatError, GroundingError
 from dearllava.models.grounding.answer import Box, format_answer
+from dearllava.models.grounding.prompt_order import DEFAULT_PROMPT_ORDER, PROMPT_TEMPLATES, check_prompt_order
 
-PROMPT_TEMPLATE = "USER: <image>\n{query} ASSISTANT:"
+if TYPE_CHECKING:
+    import torch
+
 IGNORE_INDEX = -100
 
 
@@ -32,9 +37,9 @@ def clean_query(query: object) -> str:
     return q
 
 
-def grounding_prompt(query: str) -> str:
+def grounding_prompt(query: str, order: str = DEFAULT_PROMPT_ORDER) -> str:
     """The prompt text for ``query`` (contains one ``<image>`` placeholder the processor expands)."""
-    return PROMPT_TEMPLATE.format(query=clean_query(query))
+    return PROMPT_TEMPLATES[check_prompt_order(order)].format(query=clean_query(query))
 
 
 def answer_text(box: Box | list[float] | None, eos_token: str) -> str:
@@ -55,7 +60,7 @@ def _as_rgb(rgb) -> np.ndarray:
     return arr
 
 
-def encode_prompts(processor, rgbs, queries) -> dict[str, torch.Tensor]:
+def encode_prompts(processor, rgbs, queries, order: str = DEFAULT_PROMPT_ORDER) -> dict[str, torch.Tensor]:
     """Processor inputs for generation (batch of prompts without answers; left padding)."""
     tok = processor.tokenizer
     old = tok.padding_side
@@ -64,7 +69,7 @@ def encode_prompts(processor, rgbs, queries) -> dict[str, torch.Tensor]:
         return dict(
             processor(
                 images=[_as_rgb(r) for r in rgbs],
-                text=[grounding_prompt(q) for q in queries],
+                text=[grounding_prompt(q, order) for q in queries],
                 return_tensors="pt",
                 padding=True,
             )
@@ -73,16 +78,18 @@ def encode_prompts(processor, rgbs, queries) -> dict[str, torch.Tensor]:
         tok.padding_side = old
 
 
-def encode_training_batch(processor, rgbs, queries, boxes) -> dict[str, torch.Tensor]:
+def encode_training_batch(processor, rgbs, queries, boxes, order: str = DEFAULT_PROMPT_ORDER) -> dict[str, torch.Tensor]:
     """Processor inputs with ``labels``: answer tokens supervised, prompt/padding ``-100`` (right padding).
 
     Raises :class:`DataFormatError` if the tokenizer merges the prompt/answer boundary (the answer
     tokens must be the tail of the full sequence).
     """
+    import torch  # here, not at the top: the prompt templates are read without torch (the CLI's --help)
+
     tok = processor.tokenizer
     eos = tok.eos_token
     answers = [answer_text(b, eos) for b in boxes]
-    texts = [grounding_prompt(q) + a for q, a in zip(queries, answers)]
+    texts = [grounding_prompt(q, order) + a for q, a in zip(queries, answers)]
     old = tok.padding_side
     tok.padding_side = "right"
     try:
