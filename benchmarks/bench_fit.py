@@ -63,6 +63,9 @@ def main(argv=None) -> int:
     ap.add_argument("--data", type=Path, required=True, help="one iPlanner env folder")
     ap.add_argument("--planner", default="vlm", help="vlm (default) or iplanner")
     ap.add_argument("--seconds", type=float, default=300.0, help="training wall time (300)")
+    ap.add_argument("--steps", type=int, default=None,
+                    help="stop after this many optimizer steps instead (compares variants of one speed fairly "
+                         "on a machine whose other jobs change)")
     ap.add_argument("--batch-size", type=int, default=16)
     ap.add_argument("--lr", type=float, default=1e-3)
     ap.add_argument("--seed", type=int, default=0)
@@ -117,7 +120,7 @@ def main(argv=None) -> int:
             if steps % 50 == 0:
                 print(f"step {steps}: loss (mean of last 50) {np.mean(curve[-50:]):.3f}, "
                       f"{samples / (time.perf_counter() - t0):.1f} samples/s", flush=True)
-            if time.perf_counter() - t0 >= args.seconds:
+            if (steps >= args.steps) if args.steps else (time.perf_counter() - t0 >= args.seconds):
                 done = True
                 break
     elapsed = time.perf_counter() - t0

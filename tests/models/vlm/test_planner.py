@@ -205,3 +205,18 @@ def test_straight_residual_planner_starts_on_the_line_to_the_goal(make_batch):
         kp = p(batch).keypoints
     frac = torch.linspace(0.2, 1.0, 5)
     assert torch.allclose(kp, frac[None, :, None] * batch["goal"][:, None, :], atol=1e-6)
+
+
+def test_goal_first_prompt_puts_the_goal_before_the_image_and_plans(make_batch):
+    from dearllava.models.vlm.prompt import PROMPT_TEMPLATES
+
+    p = _planner(head_keypoints="straight_residual", head_goal_skip=True,
+                 template=PROMPT_TEMPLATES["short_goal_first"])
+    tok = p.prompts(make_batch(1)["goal"], 72, 128)
+    image_id = p.backbone.model.config.image_token_id
+    first_image = int((tok.input_ids[0] == image_id).nonzero()[0, 0])
+    assert int(tok.goal_mask[0].nonzero()[0, 0]) < first_image  # <goal> precedes every image token
+    assert p.token_counts(72, 128) == _planner(template=PROMPT_TEMPLATES["short"]).token_counts(72, 128)
+    with torch.no_grad():
+        out = p(make_batch(2))
+    assert out.keypoints.shape == (2, 5, 3) and torch.isfinite(out.fear).all()

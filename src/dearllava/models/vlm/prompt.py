@@ -36,10 +36,15 @@ DEFAULT_TEMPLATE = (
 #: tokens; beyond the paper, measured in ``docs/vlm-planner.md``.
 SHORT_TEMPLATE = "USER: {image}\nPlan a path to the goal {goal}. ASSISTANT:"
 
+#: The short prompt with the goal before the image (beyond the paper): in a causal language model an
+#: image token can then attend to ``<goal>``, so the depth features can depend on where the goal is;
+#: with the image first only the tokens after it can relate the two (measured in ``docs/vlm-planner.md``).
+SHORT_GOAL_FIRST_TEMPLATE = "USER: Plan a path to the goal {goal}.\n{image} ASSISTANT:"
+
 #: The name of :data:`DEFAULT_TEMPLATE` (the paper's prompt) in :data:`PROMPT_TEMPLATES`.
 DEFAULT_PROMPT = "paper"
 #: Named prompt templates (``dearllava train --planner vlm --prompt NAME``).
-PROMPT_TEMPLATES = {DEFAULT_PROMPT: DEFAULT_TEMPLATE, "short": SHORT_TEMPLATE}
+PROMPT_TEMPLATES = {DEFAULT_PROMPT: DEFAULT_TEMPLATE, "short": SHORT_TEMPLATE, "short_goal_first": SHORT_GOAL_FIRST_TEMPLATE}
 
 
 def format_goal(goal_xyz, encoding: str) -> str:
