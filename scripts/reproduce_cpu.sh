@@ -276,6 +276,12 @@ grounding_more_6() {  # session 9: a fifth view set (14 more worlds, 9 offices) 
   [ -d "$out/best" ] || train_grounding_more "$out" 60 --data "$RUNS/grounding_data2/train" "$more/train" --lr 3e-4 \
       --init-from "${GROUNDING_INIT:-$RUNS/train/grounding-more-5/best}"
 }
+grounding_query_first() {  # session 10: the control of grounding_more_6 (same init, data, rate, 60 minutes) with the
+  # query before the image in the prompt (--prompt-order query_first: every image token can attend to the query)
+  local out="$RUNS/train/grounding-query-first"
+  [ -d "$out/best" ] || train_grounding_more "$out" 60 --data "$RUNS/grounding_data2/train" "$RUNS/grounding_data6/train" \
+      --lr 3e-4 --prompt-order query_first --init-from "${GROUNDING_INIT:-$RUNS/train/grounding-more-5/best}"
+}
 
 office_subset() {  # src dst: the office samples of a sample folder (images hard-linked: the reader takes no links out)
   [ -f "$2/samples.jsonl" ] && return
