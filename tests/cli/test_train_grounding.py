@@ -154,6 +154,11 @@ def test_best_loads_with_the_grounding_loader_and_answers(samples, tmp_path):
     assert answer.status in ("found", "not_found", "malformed") and answer.raw is not None
     ev = cli("grounding", "eval", "--checkpoint", best, "--data", samples / "val", "--limit", "2").check()
     assert ev.out.startswith("2 samples: grounding: acc@IoU>=0.5")
+    beams = cli("grounding", "eval", "--checkpoint", best, "--data", samples / "val", "--limit", "2",
+                "--num-beams", "3").check()
+    assert beams.out.startswith("2 samples: grounding: acc@IoU>=0.5")
+    bad = cli("grounding", "eval", "--checkpoint", best, "--data", samples / "val", "--num-beams", "0")
+    assert bad.rc == 2 and "num_beams must be >= 1" in bad.err
 
 
 def test_the_adapters_own_grid_is_saved_used_around_its_passes_and_kept_or_replaced_by_init_from(samples, tmp_path):

@@ -219,6 +219,8 @@ def register(subparsers) -> None:
     e.add_argument("--limit", type=int, default=None, help="evaluate N evenly spaced samples (default: all)")
     e.add_argument("--predictions", type=Path, default=None, help="write per-sample answers (JSONL) here")
     e.add_argument("--out", type=Path, default=None, help="write metrics JSON here")
+    e.add_argument("--num-beams", type=int, default=1,
+                   help="beam search over the answer (1 = greedy, the adapter's decoding; more was measured worse)")
     e.set_defaults(func=_eval)
     g = sub.add_parser("goal-error", help="goal error (m) of the box -> goal projection rules on held-out renders")
     g.add_argument("--data", nargs="+", type=Path, required=True,
@@ -263,9 +265,11 @@ def _collect(args) -> int:
 
 
 def _eval(args) -> int:
+    from dearllava.models.grounding.inference import GenerationConfig
     from dearllava.models.grounding.pipeline import evaluate_checkpoint
 
-    metrics, records = evaluate_checkpoint(args.checkpoint, args.data, args.limit)
+    metrics, records = evaluate_checkpoint(args.checkpoint, args.data, args.limit,
+                                           generation=GenerationConfig(num_beams=args.num_beams))
     print(f"{len(records)} samples: " + metrics.summary())
     for line in metrics.split_lines():
         print(line)

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from dearllava.errors import ConfigError
 from dearllava.models.grounding.adapter import GROUNDING_ADAPTER
 from dearllava.models.grounding.answer import GroundingAnswer, parse_answer
 from dearllava.models.grounding.prompt import clean_query, encode_prompts
@@ -15,9 +16,16 @@ from dearllava.models.grounding.prompt_order import DEFAULT_PROMPT_ORDER, check_
 
 @dataclass
 class GenerationConfig:
-    """Greedy decoding of the answer. ``max_new_tokens`` 12 fits ``[a, b, c, d]</s>`` (10 tokens)."""
+    """Decoding of the answer: greedy (``num_beams`` 1) unless ``num_beams`` > 1 (beam search, measured
+    worse: the short ``not found`` is the likelier sequence, docs/grounding.md, session 10).
+    ``max_new_tokens`` 12 fits ``[a, b, c, d]</s>`` (10 tokens)."""
 
     max_new_tokens: int = 12
+    num_beams: int = 1
+
+    def __post_init__(self) -> None:
+        if self.max_new_tokens < 1 or self.num_beams < 1:
+            raise ConfigError(f"max_new_tokens and num_beams must be >= 1, got {self.max_new_tokens}, {self.num_beams}")
 
 
 @torch.no_grad()
@@ -37,7 +45,7 @@ def generate_answers(model, processor, rgbs, queries, config: GenerationConfig =
         **enc,
         max_new_tokens=config.max_new_tokens,
         do_sample=False,
-        num_beams=1,
+        num_beams=config.num_beams,
         pad_token_id=tok.pad_token_id,
         eos_token_id=tok.eos_token_id,
     )
