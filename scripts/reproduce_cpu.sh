@@ -157,6 +157,22 @@ train_planning_balanced_long() {  # session 10: the balanced 104-world mix train
   WORLDS="$ALL_84 $BALANCE_WORLDS" fine_tune_planning planning-balanced-long \
       "${PLANNING_INIT:-$RUNS/train/planning-extra/best}" 3 3e-4 --keep-epochs
 }
+train_planning_balanced_long_2() {  # session 10, after planning-balanced-long missed realworld by one trial: one more
+  # epoch on the same 104 worlds from its best/ (epoch 3), a cosine from 1e-4, best/ on val-large
+  local out="$RUNS/train/planning-balanced-long-2"
+  mkdir -p "$out" && cp -n "$RUNS/train/planning-balanced/optimum_targets.npz" "$out/" 2>/dev/null || true
+  WORLDS="$ALL_84 $BALANCE_WORLDS" fine_tune_planning planning-balanced-long-2 \
+      "$RUNS/train/planning-balanced-long/best" 1 1e-4
+}
+check_planning_balanced_long() {  # session 10: its best/ (epoch 3 on val-large) and epoch 2 on the independent val-check
+  # suite, and the paper figures (paper, paper_hunter, loss gap) of both
+  local r="$RUNS/train/planning-balanced-long" vc="$RUNS/eval/val-check"
+  for c in planning-balanced-long="$r/best" planning-balanced-long-e2="$r/epochs/epoch_002"; do
+    [ -f "$vc/${c%%=*}/results.json" ] || "$DL" eval --planner "vlm:${c#*=}" --scenario val-check --workers 2 \
+        --batch-episodes 8 --image-scale 0.5 --out "$vc/${c%%=*}"
+    [ -f "$RUNS/eval/loss_gap/${c%%=*}.json" ] || LEARNED_ONLY=1 bash scripts/evaluate_planning.sh "$c"
+  done
+}
 check_planning_wide() {  # session 9: planning-wide's best/ (= its last epoch) against the shipped planning-extra on the
   # independent 192-episode val-check suite, and the weight averages of its last two / three epochs (`model average`
   # of copies of last/ taken after each epoch: planning-wide-snapshots/epoch_N)
