@@ -14,6 +14,23 @@ def test_registered():
     assert "realworld" in SUITES
 
 
+def test_the_check_suite_is_twice_as_large_in_other_worlds_and_the_cli_offers_both():
+    from dearllava.cli.navigate import AGENT_SUITE_NAMES
+    from dearllava.errors import WorldError
+    from dearllava.eval.suites_realworld import AGENT_SUITES, DELIVERY, suite_title
+
+    assert AGENT_SUITE_NAMES == tuple(AGENT_SUITES)
+    cases = [UseCase(c.name, c.family, c.query, 2, c.level) for c in (DELIVERY, FIRST_AID)]
+    report, check = realworld_trials(cases), realworld_trials(cases, suite="realworld-check")
+    assert [t.use_case for t in check] == [DELIVERY.name] * 4 + [FIRST_AID.name] * 4  # 2 x the trials
+    assert all(1000 <= int(t.world.split(":")[1]) < 1100 for t in report)
+    assert all(1100 <= int(t.world.split(":")[1]) < 1200 for t in check)
+    assert {t.query for t in check} == {DELIVERY.query, FIRST_AID.query}
+    assert suite_title("realworld-check").endswith("(`realworld-check`)") and "`" not in suite_title("realworld")
+    with pytest.raises(WorldError, match="unknown agent suite 'nope'"):
+        realworld_trials(cases, suite="nope")
+
+
 @pytest.mark.slow
 def test_trial_starts_see_the_target_and_are_free():
     from dearllava.eval.evalworld import EvalWorld, open_world

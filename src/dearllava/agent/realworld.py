@@ -15,7 +15,13 @@ from dearllava.agent.indicators import resolve_target, trial_indicators
 from dearllava.agent.trace import write_trace
 from dearllava.eval.episode import EpisodeConfig
 from dearllava.eval.evalworld import EvalWorld, open_world
-from dearllava.eval.suites_realworld import RealWorldTrial, realworld_trials, summary_table, table_markdown
+from dearllava.eval.suites_realworld import (
+    RealWorldTrial,
+    realworld_trials,
+    suite_title,
+    summary_table,
+    table_markdown,
+)
 from dearllava.sim.robot import HunterSEConfig
 
 log = logging.getLogger(__name__)
@@ -24,11 +30,13 @@ __all__ = ["run_realworld", "summary_table", "table_markdown"]
 
 
 def run_realworld(agent, out_dir, trials: list[RealWorldTrial] | None = None, traces: bool = False,
-                  image_scale: float = 0.5) -> dict:
-    """Run the agent on every trial; write ``realworld.json`` (per trial + table) and ``realworld.md``."""
+                  image_scale: float = 0.5, suite: str = "realworld") -> dict:
+    """Run the agent on every trial of the agent suite ``suite`` (``realworld`` or ``realworld-check``,
+    :data:`~dearllava.eval.suites_realworld.AGENT_SUITES`; ``trials`` replaces its list); write
+    ``SUITE.json`` (per trial + table) and ``SUITE.md``."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    trials = trials if trials is not None else realworld_trials()
+    trials = trials if trials is not None else realworld_trials(suite=suite)
     rows, envs = [], {}
     for i, tr in enumerate(trials):
         if tr.world not in envs:
@@ -48,6 +56,6 @@ def run_realworld(agent, out_dir, trials: list[RealWorldTrial] | None = None, tr
         if traces:
             write_trace(res, env, out / f"trial_{i:02d}", ind, targets, tr.start)
     summary = summary_table(rows)
-    (out / "realworld.json").write_text(json.dumps({"summary": summary, "trials": rows}, indent=1, default=float) + "\n")
-    (out / "realworld.md").write_text(table_markdown(summary))
+    (out / f"{suite}.json").write_text(json.dumps({"summary": summary, "trials": rows}, indent=1, default=float) + "\n")
+    (out / f"{suite}.md").write_text(table_markdown(summary, title=suite_title(suite)))
     return summary

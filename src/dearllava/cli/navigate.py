@@ -4,7 +4,8 @@ Grounds the query with the ``grounding`` adapter, then drives to the grounded go
 ``planning`` adapter in the simulator, and writes a trace (see :mod:`dearllava.agent.trace`).
 
 ``dearllava navigate --suite realworld --out DIR`` runs the agent on the ``realworld`` suite's 35
-trials instead and writes the I/R/S/SR table (``realworld.md`` / ``realworld.json``).
+trials instead and writes the I/R/S/SR table (``realworld.md`` / ``realworld.json``); ``--suite realworld-check``
+runs the 70 trials of other worlds meant for choosing between adapters (``realworld-check.md`` / ``.json``).
 
 I (the target was grounded) is judged against every entity the query describes. The printed outcome
 says what the run reached: "success" only when the goal it stopped at is a target; a run that
@@ -25,6 +26,9 @@ if TYPE_CHECKING:
 # Light to import (no torch): every ``dearllava`` start imports this module for COMMAND and HELP, and
 # ``demo`` takes _start from it. register() and run() import the agent and the projection rules.
 COMMAND = "navigate"
+#: ``--suite`` choices: the keys of ``dearllava.eval.suites_realworld.AGENT_SUITES`` (written out so that
+#: the parser needs no numpy; a test keeps them equal)
+AGENT_SUITE_NAMES = ("realworld", "realworld-check")
 HELP = "find a named target in a simulated world and drive to it"
 
 
@@ -71,8 +75,9 @@ def register(subparsers) -> None:
     p = subparsers.add_parser(COMMAND, help=HELP, description=__doc__.split("\n\n")[1])
     p.add_argument("--world", help="built-in NAME:SEED (e.g. campus:1000) or a world folder")
     p.add_argument("--query", help='the target in words, e.g. "injured person"')
-    p.add_argument("--suite", choices=("realworld",), default=None,
-                   help="run the agent on a whole suite instead of one --world/--query")
+    p.add_argument("--suite", choices=AGENT_SUITE_NAMES, default=None,
+                   help="run the agent on a whole suite instead of one --world/--query: realworld (the paper's 35 "
+                        "trials) or realworld-check (70 more in other worlds, to choose between adapters)")
     p.add_argument("--traces", action="store_true", help="with --suite: write a trace per trial")
     p.add_argument("--start", type=_start, default=None,
                    help="start pose X,Y,YAW (world frame); default: a free pose that sees the target")
@@ -115,14 +120,14 @@ def run(args) -> int:
     if args.suite:
         from dearllava.agent.agent import Agent, AgentConfig
         from dearllava.agent.realworld import run_realworld
-        from dearllava.eval.suites_realworld import table_markdown
+        from dearllava.eval.suites_realworld import suite_title, table_markdown
 
         planning_dir, grounding_dir = resolve_checkpoints(args.checkpoint)
         agent = Agent.from_checkpoints(planning_dir, grounding_dir, args.device,
                                        AgentConfig(reground=reground_config(args),
                                                    projection=ProjectionConfig(rule=args.projection)))
-        summary = run_realworld(agent, args.out, traces=args.traces, image_scale=args.image_scale)
-        print(table_markdown(summary))
+        summary = run_realworld(agent, args.out, traces=args.traces, image_scale=args.image_scale, suite=args.suite)
+        print(table_markdown(summary, title=suite_title(args.suite)))
         return 0
     if not args.world or args.query is None:
         raise ConfigError("navigate needs --world and --query (or --suite realworld)")

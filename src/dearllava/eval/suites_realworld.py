@@ -5,7 +5,10 @@
 * Scenario B, first-aid response: ``campus`` worlds, the injured person lying next to a bench among
   standing and walking bystanders, query ``"injured person"`` (level 2), 15 trials.
 
-World seeds are >= 1000 (reserved for evaluation, see :mod:`dearllava.eval.suites`). Every start
+World seeds are >= 1000 (reserved for evaluation, see :mod:`dearllava.eval.suites`). Suite
+``realworld-check`` (:data:`AGENT_SUITES`) is the same protocol with twice the trials (40 + 30) in other
+worlds (seeds from 1100 on): it decides between candidate adapters, so that a one-trial difference on
+the 35 reported trials does not decide alone, and ``realworld`` stays a report. Every start
 is a free pose (footprint clear of obstacles and people) from which the target is clearly visible
 in the robot camera (:func:`start_facing`), 2.5-8 m away.
 
@@ -95,19 +98,39 @@ def _targets(world, case: UseCase) -> list:
     return resolve_target(world, case.query)
 
 
-def realworld_trials(cases=USE_CASES, max_worlds: int = 60) -> list[RealWorldTrial]:
-    """Deterministic trial list: worlds ``family:1000, 1001, ...``; each world contributes up to two
-    entities the query describes (one per world for first aid, up to two for delivery), each the
-    target a trial's start faces."""
+@dataclass(frozen=True)
+class AgentSuite:
+    """A list of agent trials: the use cases' trial counts times ``scale``, in worlds ``family:SEED`` with
+    ``SEED = EVAL_SEED_MIN + seed_offset + k``, ``k < max_worlds``."""
+
+    seed_offset: int = 0
+    scale: int = 1
+    max_worlds: int = 60
+
+
+#: The agent suites (``dearllava navigate --suite NAME``): ``realworld`` (35 trials, seeds 1000-1059, the
+#: reported table) and ``realworld-check`` (70 trials, seeds 1100-1199, for choosing between adapters).
+AGENT_SUITES = {"realworld": AgentSuite(), "realworld-check": AgentSuite(seed_offset=100, scale=2, max_worlds=100)}
+
+
+def realworld_trials(cases=USE_CASES, max_worlds: int | None = None, suite: str = "realworld") -> list[RealWorldTrial]:
+    """Deterministic trial list of the agent suite ``suite`` (:data:`AGENT_SUITES`): worlds
+    ``family:1000, 1001, ...`` for ``realworld``; each world contributes up to two entities the query
+    describes (one per world for first aid, up to two for delivery), each the target a trial's start
+    faces. ``max_worlds`` overrides the suite's."""
     from dearllava.eval.evalworld import EvalWorld, open_world
 
+    if suite not in AGENT_SUITES:
+        raise WorldError(f"unknown agent suite {suite!r} (have {', '.join(AGENT_SUITES)})")
+    spec_of = AGENT_SUITES[suite]
+    max_worlds = spec_of.max_worlds if max_worlds is None else max_worlds
     trials: list[RealWorldTrial] = []
     for case in cases:
-        got = 0
+        got, wanted = 0, case.trials * spec_of.scale
         for k in range(max_worlds):
-            if got >= case.trials:
+            if got >= wanted:
                 break
-            spec = f"{case.family}:{EVAL_SEED_MIN + k}"
+            spec = f"{case.family}:{EVAL_SEED_MIN + spec_of.seed_offset + k}"
             world = open_world(spec)
             targets = _targets(world, case)
             if not targets:
@@ -116,17 +139,17 @@ def realworld_trials(cases=USE_CASES, max_worlds: int = 60) -> list[RealWorldTri
             # with two sitting people each is a trial's start target in turn; I counts either of them,
             # as the query describes both (run_realworld)
             for t in targets[:2]:
-                if got >= case.trials:
+                if got >= wanted:
                     break
                 try:
-                    start = start_facing(env, t, seed=EVAL_SEED_MIN + k * 7 + t.id)
+                    start = start_facing(env, t, seed=EVAL_SEED_MIN + spec_of.seed_offset + k * 7 + t.id)
                 except WorldError as exc:
                     log.info("skipping %s target %d: %s", spec, t.id, exc)
                     continue
                 trials.append(RealWorldTrial(case.name, spec, case.query, int(t.id), start, case.level))
                 got += 1
-        if got < case.trials:
-            raise WorldError(f"realworld suite: only {got} of {case.trials} '{case.name}' trials found")
+        if got < wanted:
+            raise WorldError(f"{suite} suite: only {got} of {wanted} '{case.name}' trials found")
     return trials
 
 
@@ -160,6 +183,12 @@ def summary_table(rows: list[dict]) -> dict:
         tot[k] = sum(v[k] for v in table.values())
     tot["SR_rate"] = tot["SR"] / tot["trials"] if tot["trials"] else 0.0
     return {"use_cases": table, "total": tot}
+
+
+def suite_title(suite: str) -> str:
+    """The table title of an agent suite's results."""
+    base = "Real-world-style trials in simulation"
+    return base if suite == "realworld" else f"{base} (`{suite}`)"
 
 
 def table_markdown(summary: dict, title: str = "Real-world-style trials in simulation") -> str:
