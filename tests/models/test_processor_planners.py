@@ -122,16 +122,16 @@ def test_shipped_vlm_plan_equals_the_module_on_the_formula_batch(shipped_vlm):
     with torch.no_grad():
         out = vlm(ref_batch(depth, goal, (180, 320), 10.0))
     assert_same_plan(plan, out)
-    # A recorded output of the shipped planning adapter (session 8: 44 training worlds, epoch 4, chosen on
-    # the val-large suite; the processor's code unchanged since the first recording, and the session-7
-    # adapter's recorded output was checked unchanged before this one was recorded): the trajectory
-    # head's keypoints and fear. A change here means the preprocessing or the checkpoint changed. The
-    # tolerance is for other CPUs' float summation order only.
-    before = np.array([[[0.8016163111, -0.1524970680, 0.0400000028], [1.6082348824, -0.3336407542, 0.0800000057],
-                        [2.4146387577, -0.5277810693, 0.1200000048], [3.2198801041, -0.7315794230, 0.1600000113],
-                        [3.9999346733, -1.0000054836, 0.2000000030]]], np.float32)
+    # A recorded output of the shipped planning adapter (session 10: 104 training worlds, 3 epochs and one
+    # more at 1e-4, chosen on the val-large suite; the processor's code unchanged since the first recording,
+    # and the session-8 adapter's recorded output was checked unchanged before this one was recorded): the
+    # trajectory head's keypoints and fear. A change here means the preprocessing or the checkpoint changed.
+    # The tolerance is for other CPUs' float summation order only.
+    before = np.array([[[0.7699659467, -0.1563475132, 0.0400000028], [1.6006273031, -0.3385666609, 0.0800000057],
+                        [2.4608769417, -0.5205775499, 0.1200000048], [3.2783095837, -0.7109725475, 0.1600000113],
+                        [4.0000286102, -0.9999825954, 0.2000000030]]], np.float32)
     np.testing.assert_allclose(plan.keypoints, before, atol=2e-5)
-    np.testing.assert_allclose(plan.fear, [0.0542251617], atol=2e-5)
+    np.testing.assert_allclose(plan.fear, [0.0482563563], atol=2e-5)
 
 
 def test_shipped_vlm_resizes_a_clean_batch_of_another_size_as_before(shipped_vlm):

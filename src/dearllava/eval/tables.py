@@ -44,10 +44,11 @@ ROW_NAMES = {
     "planning-depth-distill-24-last": "Ours on `tiny-sim-depth`, distillation continued to 24 epochs, chosen on `val-large` (the agent's planning adapter in session 5)",
     "planning-depth-distill-36": "Ours on `tiny-sim-depth`, distillation continued to 36 epochs, best epoch (35) on `val-large` (the agent's planning adapter in session 6)",
     "planning-more": "Ours on `tiny-sim-depth`, twice the training worlds (26), 10 epochs from the 36-epoch adapter, best epoch on `val-large` (the agent's planning adapter in session 7)",
-    "planning-extra": "Ours on `tiny-sim-depth`, 44 training worlds (18 more, indoor and forest weighted), 6 epochs from `planning-more`, best epoch (4) on `val-large` (the agent's planning adapter)",
+    "planning-extra": "Ours on `tiny-sim-depth`, 44 training worlds (18 more, indoor and forest weighted), 6 epochs from `planning-more`, best epoch (4) on `val-large` (the agent's planning adapter in sessions 8-9)",
     "planning-wide": "Ours on `tiny-sim-depth`, 84 training worlds (40 more, indoor and forest weighted), 3 epochs from `planning-extra`, best epoch (3, the last) on `val-large` (session 9; not shipped: `realworld` SR 9/35 against 12)",
     "planning-balanced": "Ours on `tiny-sim-depth`, 104 training worlds (20 more office and campus), 1 epoch from `planning-wide` at 1e-4 (session 9; not shipped: validation below `planning-extra`)",
     "planning-balanced-long": "Ours on `tiny-sim-depth`, the same 104 worlds, 3 epochs from `planning-extra`, best epoch (3, the last) on `val-large` (session 10; not shipped: `realworld` SR 11/35 against 12)",
+    "planning-balanced-long-2": "Ours on `tiny-sim-depth`, the same 104 worlds, one more epoch from `planning-balanced-long` at 1e-4 (session 10: the agent's planning adapter)",
     "planning-extra-last": "Ours on `tiny-sim-depth`, the same run's last epoch (6; measured after, not selected)",
     "iplanner-recipe": "iPlanner (PlannerNet), same data, goals and label-free loss (4 x 350 steps)",
     "lossopt-g0.5": "loss optimum, gamma 0.5 (privileged; the new recipe's loss)",
@@ -61,12 +62,12 @@ EXTRA_ROWS = ("vlm-2x", "vlm-sim")
 
 # The learning-the-loss table: learned rows, their reference (the optimum of the loss they were
 # trained on) and the bounds. LOSS_REFERENCE is the row targets are measured against.
-LOSS_ROWS = ("planning-wide", "planning-balanced", "planning-balanced-long", "planning-extra", "planning-extra-last", "planning-more", "planning-depth-distill-36", "planning-depth-distill-24-last", "planning-depth-distill-16", "planning-depth-distill", "planning-depth-distill-w4", "planning-depth-hard",
+LOSS_ROWS = ("planning-balanced-long-2", "planning-wide", "planning-balanced", "planning-balanced-long", "planning-extra", "planning-extra-last", "planning-more", "planning-depth-distill-36", "planning-depth-distill-24-last", "planning-depth-distill-16", "planning-depth-distill", "planning-depth-distill-w4", "planning-depth-hard",
              "planning-depth-cosine", "planning-sim-labelfree", "planning-sim", "iplanner-recipe", "vlm-sim", "lossopt-g0.5", "lossopt",
              "oracle", "straight")
 LOSS_REFERENCE = "lossopt-g0.5"
-LOSS_LEARNED = "planning-extra"  # the shipped planning adapter (session 8)
-LOSS_VARIANTS = ("planning-wide", "planning-balanced", "planning-balanced-long", "planning-extra-last", "planning-more", "planning-depth-distill-36", "planning-depth-distill-24-last", "planning-depth-distill-16", "planning-depth-distill", "planning-depth-distill-w4", "planning-depth-hard",
+LOSS_LEARNED = "planning-balanced-long-2"  # the shipped planning adapter (session 10)
+LOSS_VARIANTS = ("planning-extra", "planning-wide", "planning-balanced", "planning-balanced-long", "planning-extra-last", "planning-more", "planning-depth-distill-36", "planning-depth-distill-24-last", "planning-depth-distill-16", "planning-depth-distill", "planning-depth-distill-w4", "planning-depth-hard",
                  "planning-sim-labelfree", "planning-depth-cosine", "planning-sim")
 LOSS_BASELINE = "iplanner-recipe"
 
