@@ -118,7 +118,7 @@ class GroundingAdapterConfig:
             its own passes, as the planner does with its grid, so the two adapters can differ. Finer grids
             show small targets on more tokens (2 x 3 at 320 x 180: 324 grid tokens instead of 144).
         prompt_order: where the query stands in the prompt, ``image_first`` (LLaVA-1.6's order, the
-            paper's) or ``query_first`` (every image token can attend to the query; :mod:`.prompt`).
+            paper's) or ``query_first`` (every image token can attend to the query; :mod:`.prompt_order`).
             Like the grid it is no weight, but the adapter is trained for one order and its checkpoint
             records it; checkpoints written before the option have ``image_first``.
     """
