@@ -164,6 +164,14 @@ train_planning_balanced_long_2() {  # session 10, after planning-balanced-long m
   WORLDS="$ALL_84 $BALANCE_WORLDS" fine_tune_planning planning-balanced-long-2 \
       "$RUNS/train/planning-balanced-long/best" 1 1e-4
 }
+train_planning_lora_all() {  # session 11: the shipped adapter grown: LoRA on every projection of the language model
+  # (q,k,v,o,gate,up,down; the new LoRA matrices start at B = 0, so the start drives exactly as the shipped
+  # adapter), 2 epochs on the 104 worlds, a fresh AdamW and cosine from 3e-4, every epoch kept, best/ on val-large
+  local out="$RUNS/train/planning-lora-all"
+  mkdir -p "$out" && cp -n "$RUNS/train/planning-balanced/optimum_targets.npz" "$out/" 2>/dev/null || true
+  WORLDS="$ALL_84 $BALANCE_WORLDS" fine_tune_planning planning-lora-all \
+      "$RUNS/train/planning-balanced-long-2/best" 2 3e-4 --keep-epochs --lora-targets q,k,v,o,gate,up,down
+}
 check_planning_balanced_long() {  # session 10: its best/ (epoch 3 on val-large) and epoch 2 on the independent val-check
   # suite, and the paper figures (paper, paper_hunter, loss gap) of both
   local r="$RUNS/train/planning-balanced-long" vc="$RUNS/eval/val-check"
@@ -299,6 +307,18 @@ grounding_query_first() {  # session 10: the control of grounding_more_6 (same i
       --lr 3e-4 --prompt-order query_first --init-from "${GROUNDING_INIT:-$RUNS/train/grounding-more-5/best}"
 }
 
+grounding_places() {  # session 11: the delivery query ("person sitting at the desk") was 72 of 13,000 training samples
+  # and 1 of the held-out 1,762, against ~1,300 "desk" queries: the adapter boxed the desk (0 of 40 on realworld-check).
+  # A view set of 12 new offices with queries that name a place drawn 6x as often, held-out views of 3 new offices
+  # drawn the same way (the place-query measure), and 60 minutes from the shipped adapter on it with the first and
+  # fifth view sets replayed, at 3e-4
+  local more="$RUNS/grounding_places" out="$RUNS/train/grounding-places"
+  [ -d "$more/train" ] || "$DL" grounding collect --worlds $(for i in $(seq 34 45); do printf 'office:%s ' "$i"; done) \
+      --val-worlds office:901 office:902 office:903 --out "$more" --views 250 --size 320 180 --seed 29 \
+      --paraphrase-split --relation-weight 6
+  [ -d "$out/best" ] || train_grounding_more "$out" "${GROUNDING_MINUTES:-60}" --data "$RUNS/grounding_data2/train" \
+      "$RUNS/grounding_data6/train" "$more/train" --lr 3e-4 --init-from "$RUNS/train/grounding-more-5/best"
+}
 office_subset() {  # src dst: the office samples of a sample folder (images hard-linked: the reader takes no links out)
   [ -f "$2/samples.jsonl" ] && return
   mkdir -p "$2" && cp -al "$1/images" "$2/images" && cp "$1/meta.json" "$2/"

@@ -156,6 +156,21 @@ def test_metrics_split_by_phrasing_level_and_family():
     assert any(line.startswith("  phrasing heldout: acc@IoU>=0.5 0.500 (1/2") for line in m.split_lines())
     # untagged samples: no phrasing split is reported
     assert grounding_metrics(answers, targets, levels).by_phrasing is None
+    assert m.by_place is None
+
+
+def test_metrics_split_queries_that_name_a_place():
+    box = [0.2, 0.2, 0.6, 0.8]
+    hit, miss, nf = parse_answer(format_answer_list(box)), parse_answer("[0.70, 0.10, 0.90, 0.30]"), \
+        parse_answer("not found")
+    # "person sitting at the desk" boxed on the desk (miss) twice and found once; other queries all hit
+    m = grounding_metrics([miss, miss, hit, hit, hit, nf], [box, box, box, box, box, None],
+                          places=[True, True, True, False, False, True])
+    place, other = m.by_place["place"], m.by_place["other"]
+    assert (place["num_positive"], place["correct_positive"], place["num_negative"]) == (3, 1, 1)
+    assert place["not_found_recall"] == 1.0
+    assert (other["num_positive"], other["accuracy_iou50"]) == (2, 1.0)
+    assert any(line.startswith("  query place: acc@IoU>=0.5 0.333 (1/3") for line in m.split_lines())
 
 
 def format_answer_list(box):

@@ -73,3 +73,25 @@ def test_collected_samples_are_consistent(tmp_path):
         assert s.box == pytest.approx([x1 / 160, y1 / 90, x2 / 160, y2 / 90], abs=1e-4)
         if "injured" in s.query or "casualty" in s.query:
             assert s.entity_id == injured.id
+
+
+def _relation_share(tmp_path, relation_weight):
+    """The share of the injured person's samples whose query names its place."""
+    world, injured = first_aid_world()
+    cfg = GroundingCollectConfig(views_per_world=30, width=160, height=90, negative_fraction=0.0,
+                                 paraphrase_prob=0.0, relation_weight=relation_weight)
+    w = GroundingSampleWriter(tmp_path)
+    collect_world_samples(world, w, np.random.default_rng(3), cfg, "first-aid:0")
+    w.finish()
+    ds = GroundingDataset(tmp_path)
+    queries = [s.query for s in (ds[i]["sample"] for i in range(len(ds))) if s.entity_id == injured.id]
+    assert len(queries) >= 10
+    return sum("next to the bench" in q for q in queries) / len(queries)
+
+
+def test_relation_weight_draws_more_queries_that_name_a_place(tmp_path):
+    plain = _relation_share(tmp_path / "plain", 1.0)
+    weighted = _relation_share(tmp_path / "weighted", 8.0)
+    assert weighted > plain + 0.2 and weighted > 0.5
+    with pytest.raises(Exception, match="weights must be > 0"):
+        GroundingCollectConfig(relation_weight=0.0)

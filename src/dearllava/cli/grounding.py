@@ -212,6 +212,9 @@ def register(subparsers) -> None:
                    help="with --paraphrase-split: fraction of each group's alternative phrasings held out (0.34)")
     c.add_argument("--paraphrase-prob", type=float, default=0.5,
                    help="probability that a sample's query is said in other words than its canonical text (0.5)")
+    c.add_argument("--relation-weight", type=float, default=1.0,
+                   help="sampling weight of queries that name a place ('person sitting at the desk') against the "
+                        "other queries of their level (1.0)")
     c.set_defaults(func=_collect)
     e = sub.add_parser("eval", help="held-out accuracy at IoU >= 0.5 and 'not found' precision/recall")
     e.add_argument("--checkpoint", type=Path, required=True, help="grounding checkpoint folder")
@@ -245,7 +248,7 @@ def _collect(args) -> int:
     from dearllava.sim.grounding_samples import GroundingCollectConfig, collect_grounding_samples
 
     cfg = GroundingCollectConfig(views_per_world=args.views, width=args.size[0], height=args.size[1],
-                                 paraphrase_prob=args.paraphrase_prob)
+                                 paraphrase_prob=args.paraphrase_prob, relation_weight=args.relation_weight)
     para = None
     if args.paraphrase_split is not None:
         if not 0 < args.heldout_fraction < 1:

@@ -212,6 +212,11 @@ class GroundingCollectConfig:
         negative_fraction: probability that a view also yields a "not found" sample (0.35).
         level2_weight: sampling weight of level-2 queries relative to level-1 (3.0: they are rarer).
         person_weight: how much more often people are chosen as view targets than objects (4.0).
+        relation_weight: sampling weight of queries that name a place ("person sitting at the desk",
+            "person lying next to the bench"), positives and hard negatives alike, relative to the
+            other queries of their level (1.0, the earlier views). With the default mix such queries
+            are rare where the place itself is a target: in office views "desk" queries outnumber
+            "person ... at the desk" ones 17 to 1, and the adapter learned to box the desk.
         width / height: render size (pixels); the intrinsics are the iPlanner simulator camera
             resized to it (default 640 x 360, the episode camera).
         time_range_s: render times are drawn from [0, time_range_s) so walking people move (30 s).
@@ -230,6 +235,7 @@ class GroundingCollectConfig:
     negative_fraction: float = 0.35
     level2_weight: float = 3.0
     person_weight: float = 4.0
+    relation_weight: float = 1.0
     width: int = 640
     height: int = 360
     time_range_s: float = 30.0
@@ -243,6 +249,8 @@ class GroundingCollectConfig:
     def __post_init__(self) -> None:
         if self.views_per_world < 1 or self.positives_per_view < 0 or not 0 <= self.negative_fraction <= 1:
             raise ConfigError(f"invalid GroundingCollectConfig: {self}")
+        if not (self.level2_weight > 0 and self.person_weight > 0 and self.relation_weight > 0):
+            raise ConfigError(f"GroundingCollectConfig weights must be > 0: {self}")
         if not all(0 <= v <= 1 for v in (self.paraphrase_prob, self.heldout_share, self.hard_negative_share)):
             raise ConfigError(f"invalid GroundingCollectConfig probabilities: {self}")
 
@@ -256,10 +264,12 @@ class GroundingCollectConfig:
         return asdict(self)
 
 
-def _pick(rng, queries, level2_weight, k):
+def _pick(rng, queries, config: GroundingCollectConfig, k):
+    """``k`` distinct queries drawn by ``config.level2_weight`` and ``config.relation_weight``."""
     if not queries or k <= 0:
         return []
-    w = np.array([level2_weight if q.level == 2 else 1.0 for q in queries], dtype=float)
+    w = np.array([(config.level2_weight if q.level == 2 else 1.0)
+                  * (config.relation_weight if q.relation is not None else 1.0) for q in queries], dtype=float)
     k = min(k, len(queries))
     idx = rng.choice(len(queries), size=k, replace=False, p=w / w.sum())
     return [queries[i] for i in idx]
@@ -367,16 +377,16 @@ def collect_world_samples(world, writer, rng: np.random.Generator, config: Groun
         rest = [p for p in positives if p[1].id != target.id]
         for pool in (own, rest):
             need = config.positives_per_view - len(chosen_pos)
-            qs = _pick(rng, [p[0] for p in pool], config.level2_weight, need)
+            qs = _pick(rng, [p[0] for p in pool], config, need)
             chosen_pos.extend(p for p in pool if p[0] in qs)
         negs = []
         if rng.random() < config.negative_fraction:
             hard = hard_negative_queries(in_view)
             if hard and rng.random() < config.hard_negative_share:
-                negs = [(q, "hard") for q in _pick(rng, hard, config.level2_weight, 1)]
+                negs = [(q, "hard") for q in _pick(rng, hard, config, 1)]
             else:
                 negs = [(q, "absent") for q in
-                        _pick(rng, negative_queries(list(facts.values()), in_view), config.level2_weight, 1)]
+                        _pick(rng, negative_queries(list(facts.values()), in_view), config, 1)]
         if not chosen_pos and not negs:
             counts["skipped_views"] += 1
             continue
@@ -390,6 +400,8 @@ def collect_world_samples(world, writer, rng: np.random.Generator, config: Groun
                 counts["heldout_phrasings"] += tag == "heldout"
             if q.view is not None:
                 extra["view"] = q.view
+            if q.relation is not None:
+                extra["relation"] = q.relation
             return ph.text, extra
 
         for q, e, v in chosen_pos[: config.positives_per_view]:

@@ -30,6 +30,9 @@ class GroundingMetrics:
             with ``--paraphrase-split``): each subset is :func:`subset_metrics` (positives, accuracy,
             accuracy per level, negatives, "not found" precision and recall). None without tags.
         by_family: ``{family: subset}`` per world family (the world name before ``:``).
+        by_place: ``{"place" | "other": subset}``: queries that name a place ("person sitting at the
+            desk", the delivery query) against the rest, where the samples record it (folders
+            collected since session 11 write ``extra["relation"]``); None otherwise.
     """
 
     num_samples: int = 0
@@ -47,6 +50,7 @@ class GroundingMetrics:
     by_level: dict | None = None
     by_phrasing: dict | None = None
     by_family: dict | None = None
+    by_place: dict | None = None
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -63,7 +67,8 @@ class GroundingMetrics:
     def split_lines(self) -> list[str]:
         """One line per phrasing group and per world family (empty when there are none)."""
         out = []
-        for title, groups in (("phrasing", self.by_phrasing), ("family", self.by_family)):
+        for title, groups in (("phrasing", self.by_phrasing), ("family", self.by_family),
+                              ("query", self.by_place)):
             for name, d in (groups or {}).items():
                 lv = ", ".join(f"L{k} {v:.3f}" for k, v in (d.get("by_level") or {}).items())
                 out.append(f"  {title} {name}: acc@IoU>={self.iou_threshold:.1f} {d['accuracy_iou50']:.3f} "
@@ -131,16 +136,18 @@ def _grouped(keys, answers, targets, levels, iou_threshold) -> dict:
 def grounding_metrics(answers: list[GroundingAnswer], targets: list[list[float] | None],
                       levels: list[int] | None = None, iou_threshold: float = 0.5,
                       phrasings: list[str | None] | None = None,
-                      worlds: list[str | None] | None = None) -> GroundingMetrics:
+                      worlds: list[str | None] | None = None,
+                      places: list[bool] | None = None) -> GroundingMetrics:
     """Compare parsed answers with the true boxes (None = target absent).
 
     ``phrasings``: per sample ``"seen"`` / ``"heldout"`` (None = untagged); when any is tagged,
     ``by_phrasing`` holds the metrics of each tag (untagged samples count as ``seen``). ``worlds``: per
-    sample world name; ``by_family`` holds the metrics of each world family.
+    sample world name; ``by_family`` holds the metrics of each world family. ``places``: per sample
+    whether its query names a place; ``by_place`` holds the metrics of both groups.
     """
     if len(answers) != len(targets):
         raise ValueError(f"{len(answers)} answers for {len(targets)} targets")
-    for name, col in (("levels", levels), ("phrasings", phrasings), ("worlds", worlds)):
+    for name, col in (("levels", levels), ("phrasings", phrasings), ("worlds", worlds), ("places", places)):
         if col is not None and len(col) != len(targets):
             raise ValueError(f"{len(col)} {name} for {len(targets)} targets")
     levels = levels or [1] * len(targets)
@@ -174,4 +181,6 @@ def grounding_metrics(answers: list[GroundingAnswer], targets: list[list[float] 
         m.by_phrasing = _grouped(keys, answers, targets, levels, iou_threshold)
     if worlds is not None:
         m.by_family = _grouped([world_family(w) for w in worlds], answers, targets, levels, iou_threshold)
+    if places is not None:
+        m.by_place = _grouped(["place" if p else "other" for p in places], answers, targets, levels, iou_threshold)
     return m
