@@ -363,10 +363,11 @@ def _init_planner_weights(model, args) -> None:
     if ckpt is None:
         raise CheckpointError(f"--init-from {args.init_from}: no checkpoint there (no config.json)")
     try:
-        model.load_weights(ckpt)
+        grown = model.load_weights(ckpt) or []
     except (RuntimeError, KeyError, ValueError) as exc:  # torch's strict load: another architecture
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise CheckpointError(f"--init-from {ckpt}: its weights do not fit this model (same --planner and model "
                               f"flags as the run that saved it?): {first}") from exc
-    print(f"initialised {args.planner} from {ckpt}")
+    print(f"initialised {args.planner} from {ckpt}"
+          + (f"; {len(grown)} LoRA module(s) it did not have start at zero (it drives as it did)" if grown else ""))
 

@@ -220,3 +220,39 @@ def test_goal_first_prompt_puts_the_goal_before_the_image_and_plans(make_batch):
     with torch.no_grad():
         out = p(make_batch(2))
     assert out.keypoints.shape == (2, 5, 3) and torch.isfinite(out.fear).all()
+
+
+def test_lora_on_more_projections_starts_as_the_checkpoint_drives(tmp_path, make_batch):
+    """``--init-from`` a q,k,v checkpoint into a planner with LoRA on every projection: the new
+    modules start at zero (the plans are the checkpoint's); training then moves them."""
+    from dearllava.errors import CheckpointError
+
+    p = _planner(goal_encoding="embedding")
+    with torch.no_grad():
+        for n, q in p.named_parameters():
+            if "lora_B" in n:
+                q.normal_(std=0.05)
+    batch = make_batch(2)
+    with torch.no_grad():
+        ref = p(batch)
+    p.save_checkpoint(tmp_path / "ckpt")
+    all_targets = ("q", "k", "v", "o", "gate", "up", "down")
+    grown = _planner(goal_encoding="embedding", lora_targets=all_targets)
+    names = grown.load_weights(tmp_path / "ckpt")
+    assert len(names) == 2 * 4 and all(("o_proj" in n) or ("mlp" in n) for n in names)  # 2 layers x o,gate,up,down
+    with torch.no_grad():
+        again = grown(batch)
+    assert torch.allclose(again.keypoints, ref.keypoints, atol=1e-6) and torch.allclose(again.fear, ref.fear)
+    assert grown.parameter_counts()["lora"] > 2 * p.parameter_counts()["lora"]
+    # a grown module that is not at zero would not start as the checkpoint: refused
+    other = _planner(goal_encoding="embedding", lora_targets=all_targets)
+    with torch.no_grad():
+        for n, q in other.named_parameters():
+            if "o_proj.lora_B" in n:
+                q.fill_(0.1)
+    with pytest.raises(CheckpointError, match="not zero"):
+        other.load_weights(tmp_path / "ckpt")
+    # the other way round (a checkpoint with modules this planner lacks) stays an error
+    grown.save_checkpoint(tmp_path / "all")
+    with pytest.raises(CheckpointError, match="not in the model"):
+        _planner(goal_encoding="embedding").load_weights(tmp_path / "all")

@@ -112,8 +112,14 @@ def _check_goal_token(planner, cfg: dict, directory: Path) -> None:
         )
 
 
-def load_vlm_weights(planner, directory: str | Path) -> None:
-    """Load a checkpoint's adapter, head and goal encoder into an existing ``planner`` (same config)."""
+def load_vlm_weights(planner, directory: str | Path) -> list[str]:
+    """Load a checkpoint's adapter, head and goal encoder into an existing ``planner`` (same config).
+
+    The planner may carry LoRA on *more* projections than the checkpoint (``--lora-targets
+    q,k,v,o,gate,up,down`` from a ``q,k,v`` run, ``--init-from``): those modules keep their fresh
+    initialisation, whose ``lora_B`` is zero, so the planner starts driving exactly as the
+    checkpoint. Returns the names of such grown modules. A module the checkpoint has only in part,
+    or a grown one whose ``lora_B`` is not zero, is a :class:`CheckpointError`."""
     from peft import set_peft_model_state_dict
 
     from dearllava.safeio import load_safetensors
@@ -126,8 +132,29 @@ def load_vlm_weights(planner, directory: str | Path) -> None:
     unexpected = getattr(result, "unexpected_keys", [])
     if unexpected:
         raise CheckpointError(f"{d / ADAPTER_DIR}: adapter tensors not in the model: {unexpected[:3]}...")
+    grown = _grown_lora_modules(planner, getattr(result, "missing_keys", []), d)
     _load_module(planner.head, d / HEAD_FILE)
     _load_module(planner.goal_encoder, d / GOAL_FILE)
+    return grown
+
+
+def _grown_lora_modules(planner, missing_keys, d: Path) -> list[str]:
+    """The planning-LoRA modules absent from the checkpoint (see :func:`load_vlm_weights`)."""
+    tag = f".{PLANNING_ADAPTER}."
+    parts: dict[str, set[str]] = {}
+    for key in missing_keys:
+        for part in ("lora_A", "lora_B"):
+            if f".{part}{tag}" in key:
+                parts.setdefault(key.split(f".{part}{tag}")[0], set()).add(part)
+    params = dict(planner.backbone.peft.named_parameters())
+    for module, have in sorted(parts.items()):
+        if have != {"lora_A", "lora_B"}:
+            raise CheckpointError(f"{d / ADAPTER_DIR}: {module} has {sorted({'lora_A', 'lora_B'} - have)} only")
+        b = params.get(f"{module}.lora_B{tag}weight")
+        if b is None or bool(b.detach().abs().max() > 0):
+            raise CheckpointError(f"{d / ADAPTER_DIR}: {module} is not in the checkpoint and its fresh LoRA is not "
+                                  "zero: the planner would not start as the checkpoint drives")
+    return sorted(parts)
 
 
 def check_vlm_files(directory: str | Path) -> None:

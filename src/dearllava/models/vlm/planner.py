@@ -298,9 +298,11 @@ class VLMPlanner(nn.Module):
         planner.to(device)
         return planner.eval()
 
-    def load_weights(self, directory: str | Path) -> None:
-        """Load a checkpoint's adapter, head and goal encoder into this planner (same config)."""
-        load_vlm_weights(self, directory)
+    def load_weights(self, directory: str | Path) -> list[str]:
+        """Load a checkpoint's adapter, head and goal encoder into this planner (same config, or LoRA
+        on more projections: :func:`~dearllava.models.vlm.checkpoint.load_vlm_weights`); returns
+        the LoRA modules the checkpoint did not have."""
+        return load_vlm_weights(self, directory)
 
     def save_checkpoint(self, directory: str | Path) -> Path:
         """Alias of :meth:`save_pretrained` (the trainer's name)."""
