@@ -212,11 +212,13 @@ class GroundingCollectConfig:
         negative_fraction: probability that a view also yields a "not found" sample (0.35).
         level2_weight: sampling weight of level-2 queries relative to level-1 (3.0: they are rarer).
         person_weight: how much more often people are chosen as view targets than objects (4.0).
-        relation_weight: sampling weight of queries that name a place ("person sitting at the desk",
-            "person lying next to the bench"), positives and hard negatives alike, relative to the
-            other queries of their level (1.0, the earlier views). With the default mix such queries
-            are rare where the place itself is a target: in office views "desk" queries outnumber
-            "person ... at the desk" ones 17 to 1, and the adapter learned to box the desk.
+        relation_weight: how much more often entities with a place ("at the lab desk", "next to
+            the bench": the people of the use cases) are chosen as view targets, and queries that
+            name a place ("person sitting at the desk") are drawn, positives and hard negatives
+            alike, against the other queries of their level (1.0, the earlier views). With 1.0 such
+            queries are rare where the place itself is a target: an office has two people at desks
+            among ~230 targets, its views held 17 "desk" queries per "person ... at the desk" one,
+            and the adapter learned to box the desk.
         width / height: render size (pixels); the intrinsics are the iPlanner simulator camera
             resized to it (default 640 x 360, the episode camera).
         time_range_s: render times are drawn from [0, time_range_s) so walking people move (30 s).
@@ -338,7 +340,8 @@ def collect_world_samples(world, writer, rng: np.random.Generator, config: Groun
     targets = [e for e in world.entities if facts[e.id].targetable]
     if not targets:
         raise WorldError(f"world {world.name!r} has no grounding targets (classes {sorted({e.cls for e in world.entities})})")
-    weights = np.array([config.person_weight if e.cls == "person" else 1.0 for e in targets])
+    weights = np.array([(config.person_weight if e.cls == "person" else 1.0)
+                        * (config.relation_weight if facts[e.id].relation is not None else 1.0) for e in targets])
     sampler = ViewSampler(world, camera, config.sampling, config.rule)
     name = world_name or world.name
     counts = {"views": 0, "positives": 0, "negatives": 0, "skipped_views": 0, "heldout_phrasings": 0,
