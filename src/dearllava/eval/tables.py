@@ -48,6 +48,7 @@ ROW_NAMES = {
     "planning-wide": "Ours on `tiny-sim-depth`, 84 training worlds (40 more, indoor and forest weighted), 3 epochs from `planning-extra`, best epoch (3, the last) on `val-large` (session 9; not shipped: `realworld` SR 9/35 against 12)",
     "planning-balanced": "Ours on `tiny-sim-depth`, 104 training worlds (20 more office and campus), 1 epoch from `planning-wide` at 1e-4 (session 9; not shipped: validation below `planning-extra`)",
     "planning-balanced-long": "Ours on `tiny-sim-depth`, the same 104 worlds, 3 epochs from `planning-extra`, best epoch (3, the last) on `val-large` (session 10; not shipped: `realworld` SR 11/35 against 12)",
+    "planning-balanced-long-e2": "Ours on `tiny-sim-depth`, the same run's epoch 2 (measured after, not selected)",
     "planning-balanced-long-2": "Ours on `tiny-sim-depth`, the same 104 worlds, one more epoch from `planning-balanced-long` at 1e-4 (session 10: the agent's planning adapter)",
     "planning-extra-last": "Ours on `tiny-sim-depth`, the same run's last epoch (6; measured after, not selected)",
     "iplanner-recipe": "iPlanner (PlannerNet), same data, goals and label-free loss (4 x 350 steps)",
