@@ -127,6 +127,23 @@ def test_collect_is_reproducible(split_folder, tmp_path):
     assert (tmp_path / "train" / "samples.jsonl").read_text() == (split_folder / "train" / "samples.jsonl").read_text()
 
 
+def test_collect_relation_weight_records_and_favours_queries_that_name_a_place(split_folder, tmp_path, capsys):
+    main(["grounding", "collect", "--worlds", "office:1", "--views", "12", "--size", "160", "90",
+          "--paraphrase-split", "3", "--relation-weight", "6", "--out", str(tmp_path)])
+    weighted = read_samples(tmp_path / "train")
+    plain = [s for s in read_samples(split_folder / "train") if s.world == "office:1"]
+    for s in weighted + plain:  # the record names the place exactly when the canonical query does
+        assert ("relation" in s.extra) == any(r in s.extra["canonical"] for r in ("at the", "along the", "in the aisle",
+                                                                                    "next to the"))
+        if "relation" in s.extra:
+            assert s.extra["relation"].split()[-1] in s.extra["canonical"]
+    share = lambda ss: sum("relation" in s.extra for s in ss) / len(ss)  # noqa: E731
+    assert share(weighted) > share(plain) + 0.1
+    assert main(["grounding", "collect", "--worlds", "office:1", "--views", "2", "--relation-weight", "0",
+                 "--out", str(tmp_path / "bad")]) != 0
+    assert "weights must be > 0" in capsys.readouterr().err
+
+
 def test_metrics_split_by_phrasing_level_and_family():
     box = [0.2, 0.2, 0.6, 0.8]
     hit, miss, nf = parse_answer(format_answer_list(box)), parse_answer("[0.70, 0.10, 0.90, 0.30]"), \
