@@ -310,14 +310,16 @@ grounding_query_first() {  # session 10: the control of grounding_more_6 (same i
 grounding_places() {  # session 11: the delivery query ("person sitting at the desk") was 72 of 13,000 training samples
   # and 1 of the held-out 1,762, against ~1,300 "desk" queries: the adapter boxed the desk (0 of 40 on realworld-check).
   # A view set of 12 new offices with queries that name a place drawn 6x as often, held-out views of 3 new offices
-  # drawn the same way (the place-query measure), and 60 minutes from the shipped adapter on it with the first and
+  # drawn the same way (the place-query measure), and 60 minutes from the shipped adapter (named by its backbone: the
+  # package's tiny-sim-depth, as --init-from requires) on it with the first and
   # fifth view sets replayed, at 3e-4
   local more="$RUNS/grounding_places" out="$RUNS/train/grounding-places"
   [ -d "$more/train" ] || "$DL" grounding collect --worlds $(for i in $(seq 34 45); do printf 'office:%s ' "$i"; done) \
       --val-worlds office:901 office:902 office:903 --out "$more" --views 250 --size 320 180 --seed 29 \
       --paraphrase-split --relation-weight 6
   [ -d "$out/best" ] || train_grounding_more "$out" "${GROUNDING_MINUTES:-60}" --data "$RUNS/grounding_data2/train" \
-      "$RUNS/grounding_data6/train" "$more/train" --lr 3e-4 --init-from "$RUNS/train/grounding-more-5/best"
+      "$RUNS/grounding_data6/train" "$more/train" --lr 3e-4 --backbone tiny-sim-depth \
+      --init-from "$RUNS/train/grounding-more-5/best"
 }
 office_subset() {  # src dst: the office samples of a sample folder (images hard-linked: the reader takes no links out)
   [ -f "$2/samples.jsonl" ] && return

@@ -149,7 +149,8 @@ def _grown_lora_modules(planner, missing_keys, d: Path) -> list[str]:
     params = dict(planner.backbone.peft.named_parameters())
     for module, have in sorted(parts.items()):
         if have != {"lora_A", "lora_B"}:
-            raise CheckpointError(f"{d / ADAPTER_DIR}: {module} has {sorted({'lora_A', 'lora_B'} - have)} only")
+            raise CheckpointError(f"{d / ADAPTER_DIR}: the checkpoint holds only "
+                                  f"{sorted({'lora_A', 'lora_B'} - have)} of {module}")
         b = params.get(f"{module}.lora_B{tag}weight")
         if b is None or bool(b.detach().abs().max() > 0):
             raise CheckpointError(f"{d / ADAPTER_DIR}: {module} is not in the checkpoint and its fresh LoRA is not "
