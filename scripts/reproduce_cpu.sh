@@ -172,6 +172,13 @@ train_planning_lora_all() {  # session 11: the shipped adapter grown: LoRA on ev
   WORLDS="$ALL_84 $BALANCE_WORLDS" fine_tune_planning planning-lora-all \
       "$RUNS/train/planning-balanced-long-2/best" 2 3e-4 --keep-epochs --lora-targets q,k,v,o,gate,up,down
 }
+train_planning_lora_all_2() {  # session 11: one more epoch from planning-lora-all/best at 1e-4 (as planning-balanced-long-2
+  # followed planning-balanced-long)
+  local out="$RUNS/train/planning-lora-all-2"
+  mkdir -p "$out" && cp -n "$RUNS/train/planning-balanced/optimum_targets.npz" "$out/" 2>/dev/null || true
+  WORLDS="$ALL_84 $BALANCE_WORLDS" fine_tune_planning planning-lora-all-2 \
+      "$RUNS/train/planning-lora-all/best" 1 1e-4 --lora-targets q,k,v,o,gate,up,down
+}
 check_planning_balanced_long() {  # session 10: its best/ (epoch 3 on val-large) and epoch 2 on the independent val-check
   # suite, and the paper figures (paper, paper_hunter, loss gap) of both
   local r="$RUNS/train/planning-balanced-long" vc="$RUNS/eval/val-check"
@@ -320,6 +327,13 @@ grounding_places() {  # session 11: the delivery query ("person sitting at the d
   [ -d "$out/best" ] || train_grounding_more "$out" "${GROUNDING_MINUTES:-60}" --data "$RUNS/grounding_data2/train" \
       "$RUNS/grounding_data6/train" "$more/train" --lr 3e-4 --backbone tiny-sim-depth \
       --init-from "$RUNS/train/grounding-more-5/best"
+}
+grounding_places_2() {  # session 11: does the place-query accuracy keep rising? 30 more minutes from grounding-places/last
+  # on the place view set and the fifth view set only, at 1e-4
+  local out="$RUNS/train/grounding-places-2"
+  [ -d "$out/best" ] || train_grounding_more "$out" 30 --data "$RUNS/grounding_places/train" \
+      "$RUNS/grounding_data6/train" --lr 1e-4 --backbone tiny-sim-depth \
+      --init-from "$RUNS/train/grounding-places/last"
 }
 office_subset() {  # src dst: the office samples of a sample folder (images hard-linked: the reader takes no links out)
   [ -f "$2/samples.jsonl" ] && return
