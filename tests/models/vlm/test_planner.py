@@ -83,18 +83,25 @@ def test_pooling_starts_on_goal_token(tiny_planner, make_batch):
     assert 0.3 < float(w[tok.goal_mask[0]]) < 0.9 and 1.0 / tok.attention_mask.sum() < 0.01
 
 
-def test_save_load_round_trip_through_registry(tmp_path, make_batch):
-    from dearllava.models.registry import load_planner, load_planner_module
-
+def _saved_nontrivial_planner(directory, make_batch):
+    """A planner whose adapter is non-trivial (LoRA B starts at zero), saved to ``directory``:
+    ``(planner, batch, its output on the batch)``."""
     p = _planner(goal_encoding="embedding")
-    with torch.no_grad():  # make the adapter non-trivial (LoRA B starts at zero)
+    with torch.no_grad():
         for n, q in p.named_parameters():
             if "lora_B" in n:
                 q.normal_(std=0.05)
     batch = make_batch(2)
     with torch.no_grad():
         ref = p(batch)
-    p.save_checkpoint(tmp_path / "ckpt")
+    p.save_checkpoint(directory)
+    return p, batch, ref
+
+
+def test_save_load_round_trip_through_registry(tmp_path, make_batch):
+    from dearllava.models.registry import load_planner, load_planner_module
+
+    p, batch, ref = _saved_nontrivial_planner(tmp_path / "ckpt", make_batch)
     files = sorted(
         str(f.relative_to(tmp_path / "ckpt")) for f in (tmp_path / "ckpt").rglob("*") if f.is_file()
     )
@@ -227,15 +234,7 @@ def test_lora_on_more_projections_starts_as_the_checkpoint_drives(tmp_path, make
     modules start at zero (the plans are the checkpoint's); training then moves them."""
     from dearllava.errors import CheckpointError
 
-    p = _planner(goal_encoding="embedding")
-    with torch.no_grad():
-        for n, q in p.named_parameters():
-            if "lora_B" in n:
-                q.normal_(std=0.05)
-    batch = make_batch(2)
-    with torch.no_grad():
-        ref = p(batch)
-    p.save_checkpoint(tmp_path / "ckpt")
+    p, batch, ref = _saved_nontrivial_planner(tmp_path / "ckpt", make_batch)
     all_targets = ("q", "k", "v", "o", "gate", "up", "down")
     grown = _planner(goal_encoding="embedding", lora_targets=all_targets)
     names = grown.load_weights(tmp_path / "ckpt")
