@@ -51,6 +51,7 @@ ROW_NAMES = {
     "planning-balanced-long-e2": "Ours on `tiny-sim-depth`, the same run's epoch 2 (measured after, not selected)",
     "planning-balanced-long-2": "Ours on `tiny-sim-depth`, the same 104 worlds, one more epoch from `planning-balanced-long` at 1e-4 (session 10: the agent's planning adapter)",
     "planning-lora-all": "Ours on `tiny-sim-depth`, the shipped adapter grown to LoRA on every projection (q,k,v,o,gate,up,down; the new modules start at zero), 2 epochs on the 104 worlds at 3e-4, best epoch (2) on `val-large` (session 11; not shipped: pooled validation 0.507 against 0.513, `realworld` SR 10/35)",
+    "planning-lora-all-2": "Ours on `tiny-sim-depth`, `planning-lora-all` one more epoch at 1e-4 (session 11; not shipped: pooled validation 0.516 but `realworld` SR 10/35)",
     "planning-extra-last": "Ours on `tiny-sim-depth`, the same run's last epoch (6; measured after, not selected)",
     "iplanner-recipe": "iPlanner (PlannerNet), same data, goals and label-free loss (4 x 350 steps)",
     "lossopt-g0.5": "loss optimum, gamma 0.5 (privileged; the new recipe's loss)",
@@ -64,12 +65,12 @@ EXTRA_ROWS = ("vlm-2x", "vlm-sim")
 
 # The learning-the-loss table: learned rows, their reference (the optimum of the loss they were
 # trained on) and the bounds. LOSS_REFERENCE is the row targets are measured against.
-LOSS_ROWS = ("planning-balanced-long-2", "planning-lora-all", "planning-wide", "planning-balanced", "planning-balanced-long", "planning-extra", "planning-extra-last", "planning-more", "planning-depth-distill-36", "planning-depth-distill-24-last", "planning-depth-distill-16", "planning-depth-distill", "planning-depth-distill-w4", "planning-depth-hard",
+LOSS_ROWS = ("planning-balanced-long-2", "planning-lora-all", "planning-lora-all-2", "planning-wide", "planning-balanced", "planning-balanced-long", "planning-extra", "planning-extra-last", "planning-more", "planning-depth-distill-36", "planning-depth-distill-24-last", "planning-depth-distill-16", "planning-depth-distill", "planning-depth-distill-w4", "planning-depth-hard",
              "planning-depth-cosine", "planning-sim-labelfree", "planning-sim", "iplanner-recipe", "vlm-sim", "lossopt-g0.5", "lossopt",
              "oracle", "straight")
 LOSS_REFERENCE = "lossopt-g0.5"
 LOSS_LEARNED = "planning-balanced-long-2"  # the shipped planning adapter (session 10)
-LOSS_VARIANTS = ("planning-extra", "planning-lora-all", "planning-wide", "planning-balanced", "planning-balanced-long", "planning-extra-last", "planning-more", "planning-depth-distill-36", "planning-depth-distill-24-last", "planning-depth-distill-16", "planning-depth-distill", "planning-depth-distill-w4", "planning-depth-hard",
+LOSS_VARIANTS = ("planning-extra", "planning-lora-all", "planning-lora-all-2", "planning-wide", "planning-balanced", "planning-balanced-long", "planning-extra-last", "planning-more", "planning-depth-distill-36", "planning-depth-distill-24-last", "planning-depth-distill-16", "planning-depth-distill", "planning-depth-distill-w4", "planning-depth-hard",
                  "planning-sim-labelfree", "planning-depth-cosine", "planning-sim")
 LOSS_BASELINE = "iplanner-recipe"
 
