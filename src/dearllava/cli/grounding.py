@@ -213,8 +213,8 @@ def register(subparsers) -> None:
     c.add_argument("--paraphrase-prob", type=float, default=0.5,
                    help="probability that a sample's query is said in other words than its canonical text (0.5)")
     c.add_argument("--relation-weight", type=float, default=1.0,
-                   help="sampling weight of queries that name a place ('person sitting at the desk') against the "
-                        "other queries of their level (1.0)")
+                   help="how much more often entities with a place (people at desks, next to benches) are view "
+                        "targets and queries that name one ('person sitting at the desk') are drawn (1.0)")
     c.set_defaults(func=_collect)
     e = sub.add_parser("eval", help="held-out accuracy at IoU >= 0.5 and 'not found' precision/recall")
     e.add_argument("--checkpoint", type=Path, required=True, help="grounding checkpoint folder")

@@ -214,7 +214,7 @@ class GroundingCollectConfig:
         person_weight: how much more often people are chosen as view targets than objects (4.0).
         relation_weight: how much more often entities with a place ("at the lab desk", "next to
             the bench": the people of the use cases) are chosen as view targets, and queries that
-            name a place ("person sitting at the desk") are drawn, positives and hard negatives
+            name a place ("person sitting at the desk") are drawn, positives and negatives
             alike, against the other queries of their level (1.0, the earlier views). With 1.0 such
             queries are rare where the place itself is a target: an office has two people at desks
             among ~230 targets, its views held 17 "desk" queries per "person ... at the desk" one,

@@ -34,7 +34,6 @@ def eval_indices(n: int, limit: int | None) -> list[int]:
 def evaluate_grounder(grounder: Grounder, dataset, limit: int | None = None) -> tuple[GroundingMetrics, list[dict]]:
     """Greedy answers on ``dataset`` (all samples, or ``limit`` evenly spaced) -> metrics and records."""
     answers, targets, levels, phrasing, worlds, places, records = [], [], [], [], [], [], []
-    tagged = False  # does the folder record which queries name a place (extra["relation"])?
     for i in eval_indices(len(dataset), limit):
         item = dataset[i]
         ans = grounder.ground(item["rgb"], item["query"])
@@ -46,12 +45,11 @@ def evaluate_grounder(grounder: Grounder, dataset, limit: int | None = None) -> 
         phrasing.append(extra.get("phrasing") if extra.get("phrasing") in ("seen", "heldout") else None)
         worlds.append(getattr(sample, "world", "") or "")
         places.append("relation" in extra)
-        tagged = tagged or places[-1]
         records.append({"index": i, "query": item["query"], "level": levels[-1], "target": item["box"],
                         "world": worlds[-1], "phrasing": phrasing[-1], "place": places[-1],
                         "status": ans.status, "box": ans.box.as_list() if ans.box else None, "raw": ans.raw})
     return grounding_metrics(answers, targets, levels, phrasings=phrasing, worlds=worlds,
-                             places=places if tagged else None), records
+                             places=places if any(places) else None), records  # folders that record places
 
 
 def evaluate_checkpoint(ckpt_dir, data_dirs, limit: int | None = None, device: str = "cpu",
