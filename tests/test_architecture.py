@@ -33,7 +33,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("cli",),
     ("console", "robot"),
     ("agent", "eval", "train"),
-    ("models", "sim", "data"),
+    ("models", "sim", "data", "refine"),
     ("control",),
     ("losses", "costmap"),
     ("geometry",),

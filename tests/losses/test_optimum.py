@@ -134,6 +134,14 @@ def test_warm_start_and_options():
     assert free_z.keypoints.shape == (1, 5, 3)
     f64 = optimise_keypoints(goal, odom, bank, 0, solver=LossOptConfig(iterations=5, dtype="float64"))
     assert f64.keypoints.dtype == torch.float64
+    # without the straight start: only the given plan is optimised (its own start, column 0)
+    own = optimise_keypoints(goal, odom, bank, 0, solver=LossOptConfig(iterations=20, lateral_offsets=(),
+                                                                      straight_start=False),
+                             extra_starts=first.keypoints + torch.tensor([0.0, 0.3, 0.0]))
+    assert own.start_loss.shape == (1, 1) and own.loss.item() <= own.start_loss[0, 0].item()
+    assert LossOptConfig(straight_start=False).num_starts == 4
+    with pytest.raises(ConfigError, match="no starts"):
+        optimise_keypoints(goal, odom, bank, 0, solver=LossOptConfig(lateral_offsets=(), straight_start=False))
     with pytest.raises(ConfigError, match="extra_starts"):
         optimise_keypoints(goal, odom, bank, 0, extra_starts=torch.zeros(1, 4, 3))
     with pytest.raises(ConfigError, match="goal"):

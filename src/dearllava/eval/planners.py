@@ -336,10 +336,81 @@ BUILTIN_PLANNERS: dict[str, Callable[[], object]] = {
 }
 
 
+REFINE_PREFIX = "refine"
+
+
+def split_refine_spec(spec: str) -> tuple[str, str] | None:
+    """``"refine:INNER"`` -> ``("", INNER)``, ``"refine[KEY=VALUE,...]:INNER"`` -> ``("KEY=VALUE,...",
+    INNER)``; None for a spec that is not a refinement. ConfigError for a malformed one."""
+    if not spec.startswith(REFINE_PREFIX) or spec[len(REFINE_PREFIX):len(REFINE_PREFIX) + 1] not in (":", "["):
+        return None
+    rest = spec[len(REFINE_PREFIX):]
+    options = ""
+    if rest.startswith("["):
+        close = rest.find("]")
+        if close < 0:
+            raise ConfigError(f"planner {echo(spec)}: '[' without ']' (expected refine[KEY=VALUE,...]:INNER)")
+        options, rest = rest[1:close], rest[close + 1:]
+    if not rest.startswith(":") or not rest[1:]:
+        raise ConfigError(f"planner {echo(spec)}: expected refine:INNER or refine[KEY=VALUE,...]:INNER")
+    return options, rest[1:]
+
+
+def refine_config(text: str):
+    """:class:`~dearllava.refine.RefineConfig` from ``"KEY=VALUE,..."`` (the loss defaults to the
+    shipped adapter's training loss, gamma 0.5; pass another checkpoint's weights as options): a KEY is a field of
+    ``RefineConfig`` (``fear``, ``camera_height_m``, ``camera_tilt_rad``), of ``DepthCostMapConfig``
+    (``resolution``, ``surface_thickness_m``, ...), of ``LossOptConfig`` (``iterations``,
+    ``lateral_offsets`` as ``1/2.5``, ...) or of ``ImperativeLossConfig`` (``alpha``, ``gamma``, ...)."""
+    from dearllava.losses.optimum import LossOptConfig
+    from dearllava.refine import RefineConfig
+
+    base = RefineConfig()
+    parts = {"top": (base, {}), "depth_map": (base.depth_map, {}), "solver": (base.solver, {}),
+             "loss": (base.loss, {})}
+    owners = {}
+    for part, (obj, _) in parts.items():
+        for f in dataclasses.fields(obj):
+            if part == "top" and f.name in ("depth_map", "loss", "solver"):
+                continue
+            if part == "depth_map" and f.name == "costmap":
+                continue
+            owners.setdefault(f.name, part)
+    for item in (p.strip() for p in text.split(",")):
+        if not item:
+            continue
+        key, eq, value = item.partition("=")
+        key, value = key.strip(), value.strip()
+        if not eq or not key or not value:
+            raise ConfigError(f"refine option {echo(item)}: expected KEY=VALUE")
+        if key not in owners:
+            raise ConfigError(f"refine: unknown option {echo(key)}; known: {', '.join(sorted(owners))}")
+        obj, values = parts[owners[key]]
+        values[key] = _parse_option(key, value, getattr(obj, key))
+    try:
+        return RefineConfig(
+            depth_map=dataclasses.replace(base.depth_map, **parts["depth_map"][1]),
+            loss=dataclasses.replace(base.loss, **parts["loss"][1]),
+            solver=LossOptConfig(**{**dataclasses.asdict(base.solver), **parts["solver"][1]}),
+            **parts["top"][1],
+        )
+    except TypeError as exc:
+        raise ConfigError(f"refine options {echo(text)}: {exc}") from None
+
+
 def make_planner(spec: str, device: str = "cpu"):
     """Planner for a command-line spec: ``oracle``, ``straight``, ``lossopt`` (options as
-    ``lossopt:KEY=VALUE,...``, see :class:`LossOptPlanner`), or a checkpoint ``iplanner:DIR``,
-    ``vlm:DIR`` (loaded through :func:`dearllava.models.registry.load_planner`, imported lazily)."""
+    ``lossopt:KEY=VALUE,...``, see :class:`LossOptPlanner`), a checkpoint ``iplanner:DIR``,
+    ``vlm:DIR`` (loaded through :func:`dearllava.models.registry.load_planner`, imported lazily), or
+    any of them refined on its depth image's cost map, ``refine:INNER`` / ``refine[KEY=VALUE,...]:INNER``
+    (:class:`dearllava.refine.DepthRefinedPlanner`, options: :func:`refine_config`)."""
+    refined = split_refine_spec(spec)
+    if refined is not None:
+        from dearllava.refine import DepthRefinedPlanner
+
+        options, inner = refined
+        config = refine_config(options)
+        return DepthRefinedPlanner(make_planner(inner, device), config, name=spec)
     if spec in BUILTIN_PLANNERS:
         return BUILTIN_PLANNERS[spec]()
     head, sep, options = spec.partition(":")
@@ -360,7 +431,11 @@ def make_planner(spec: str, device: str = "cpu"):
 def planner_fingerprint(spec: str) -> str | None:
     """SHA-256 of a checkpoint planner's folder (every file: weights and config), the identity an
     evaluation resumes on (:mod:`dearllava.eval.runner`); None for built-in planners, whose spec
-    string is the whole identity. Raises CheckpointError for a spec naming no checkpoint."""
+    string is the whole identity (a refinement: its inner planner's). Raises CheckpointError for a
+    spec naming no checkpoint."""
+    refined = split_refine_spec(spec)
+    if refined is not None:
+        return planner_fingerprint(refined[1])
     head = spec.partition(":")[0]
     if spec in BUILTIN_PLANNERS or head in BUILTIN_PLANNERS or not spec:
         return None

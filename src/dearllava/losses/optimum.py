@@ -50,6 +50,8 @@ class LossOptConfig:
         lateral_offsets: peak sideways offsets (metres, >= 0) of the detour starts; each value gives
             one start to the left and one to the right of the straight line (1 and 2.5 m: round a
             wall or a door frame in the training worlds). Empty: the straight start only.
+        straight_start: include the straight line as a start (True; False: the detours and the
+            caller's ``extra_starts`` only, e.g. to refine a given plan without replacing it).
         fix_z: hold every keypoint's z at its start value (the straight line's, i.e. flat ground for
             a goal at z = 0) and optimise x, y only (True: the robot drives on the floor; the height
             term is off by default anyway).
@@ -62,6 +64,7 @@ class LossOptConfig:
     lr: float = 0.1
     lr_final: float = 0.01
     lateral_offsets: tuple[float, ...] = (1.0, 2.5)
+    straight_start: bool = True
     fix_z: bool = True
     dtype: str = "float32"
 
@@ -86,7 +89,7 @@ class LossOptConfig:
     @property
     def num_starts(self) -> int:
         """Starts per sample made by :func:`initial_keypoints` (straight + 2 per lateral offset)."""
-        return 1 + 2 * len(self.lateral_offsets)
+        return int(self.straight_start) + 2 * len(self.lateral_offsets)
 
     @property
     def torch_dtype(self) -> torch.dtype:
@@ -106,7 +109,7 @@ class LossOptResult:
             evaluated with the fear label as the predicted probability (so ``terms.total`` is the full
             loss at its optimum: ``loss`` plus a fear BCE of about ``fear_eps``).
         fear: ``[B]`` fear label (0/1) of the best trajectory: its collision probability.
-        start_loss: ``[B, S]`` trajectory part of the loss at each start (column 0: the straight line).
+        start_loss: ``[B, S]`` trajectory part of the loss at each start (column 0: the straight line, when it is a start).
         start_index: ``[B]`` which start the optimum came from.
     """
 
@@ -133,7 +136,7 @@ def initial_keypoints(goal: torch.Tensor, solver: LossOptConfig | None = None) -
     """Starting keypoints ``[B, S, K, 3]`` (base frame, metres) for goals ``[B, 3]``.
 
     Start 0: keypoint k (1..K) at ``k / K * goal`` (the evenly spaced straight line: zero goal and
-    motion cost). Then for every ``d`` in ``solver.lateral_offsets`` one detour to the left and one to
+    motion cost; left out when ``solver.straight_start`` is False). Then for every ``d`` in ``solver.lateral_offsets`` one detour to the left and one to
     the right: the straight keypoints shifted perpendicular to the goal direction (in xy) by
     ``d * sin(pi * k / K)`` (0 at the goal, so the last keypoint stays on it). A goal at the origin
     takes +y as its "left".
@@ -151,10 +154,12 @@ def initial_keypoints(goal: torch.Tensor, solver: LossOptConfig | None = None) -
     left3 = torch.cat([left, torch.zeros_like(left[:, :1])], dim=1)  # [B, 3]
     bump = torch.sin(math.pi * frac)  # [K]
     bump[-1] = 0.0  # exactly on the goal
-    starts = [straight]
+    starts = [straight] if solver.straight_start else []
     for d in solver.lateral_offsets:
         for sign in (1.0, -1.0):
             starts.append(straight + sign * d * bump[None, :, None] * left3[:, None, :])
+    if not starts:
+        return straight[:, None][:, :0]  # [B, 0, K, 3]: the caller's extra starts only
     return torch.stack(starts, dim=1)
 
 
@@ -225,6 +230,8 @@ def optimise_keypoints(
             raise ConfigError("optimise_keypoints: extra_starts must be finite")
         starts = torch.cat([starts, extra], dim=1)
     S = starts.shape[1]
+    if S == 0:
+        raise ConfigError("optimise_keypoints: no starts (straight_start off, no lateral offsets, no extra starts)")
     R = B * S
     rows_goal = goal.repeat_interleave(S, dim=0)
     rows_T = pose7_to_matrix_torch(odom).repeat_interleave(S, dim=0)  # [R, 4, 4], converted once

@@ -1,0 +1,174 @@
+""":class:`DepthRefinedPlanner`: a planner's keypoints re-optimised on the cost map of its depth image.
+
+Why: the learned planners are trained on the imperative loss but do not reach its optimum (their
+loss on unseen frames is about twice the per-sample optimum, ``docs/vlm-planner.md``), and most of
+their collisions are plans that cross an obstacle already visible in the depth image. The same loss
+can be minimised at run time on what the camera sees: each call
+
+1. asks the wrapped planner for its plan (keypoints, base frame, metres; fear mu);
+2. builds one local cost map per depth image in the base frame
+   (:func:`~dearllava.costmap.depth.costmap_from_depth`: obstacles in the training maps' height band,
+   unseen space free);
+3. minimises the trajectory part of the imperative loss on it with
+   :func:`~dearllava.losses.optimum.optimise_keypoints`, from the planner's keypoints, the straight
+   line to the goal and ``solver.lateral_offsets`` detours; the lowest loss wins, so the plan only
+   changes where the local map scores another one lower;
+4. reports as fear (``fear``): the planner's own mu (``"net"``), the refined trajectory's fear label
+   on the local map (``"local"``: 1 when it still meets an obstacle within ``fear_ahead_dist``), or
+   the smaller of the two (``"min"``).
+
+Frames and units: depth z-depth metres ``[H, W]`` or ``[B, H, W]``; goals and plans in the robot base
+frame at planning time (x forward, y left, z up; the base frame on the floor); the camera mounting
+``T_base_camera = camera_mount(camera_height_m, camera_tilt_rad)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from dearllava.costmap.depth import DepthCostMapConfig, costmap_from_depth
+from dearllava.errors import ConfigError, echo
+from dearllava.geometry.camera import IPLANNER_SIM_CAMERA, PinholeCamera
+from dearllava.geometry.frames import camera_mount
+from dearllava.losses.imperative_config import ImperativeLossConfig
+from dearllava.planning import Plan
+
+FEAR_MODES = ("net", "local", "min")
+TRIGGERS = ("always", "obstacle")
+
+
+def _training_loss() -> ImperativeLossConfig:
+    # The shipped planning adapter's training loss (its loss_config.json): the paper's weights with
+    # gamma 0.5, chosen in session 3 because the paper's gamma 2 makes the optimum cut through walls.
+    return ImperativeLossConfig(gamma=0.5)
+
+
+def _refine_solver():
+    from dearllava.losses.optimum import LossOptConfig
+
+    # 30 Adam steps from 2 starts (the planner's plan and the straight line): the planner's plan is
+    # near the optimum already, so fewer steps than the reference planner's 100 from 5 starts.
+    return LossOptConfig(iterations=30, lateral_offsets=())
+
+
+@dataclass
+class RefineConfig:
+    """Settings of :class:`DepthRefinedPlanner` (see the module doc).
+
+    Attributes:
+        depth_map: the local cost map (:class:`~dearllava.costmap.depth.DepthCostMapConfig`).
+        loss: the loss minimised (default: the paper's weights with gamma 0.5, the shipped planning
+            adapter's training loss).
+        solver: the optimiser (:class:`~dearllava.losses.optimum.LossOptConfig`; default 30
+            iterations, no lateral detour starts).
+        camera_height_m, camera_tilt_rad: the camera mounting on the base (0.5 m, level: the
+            simulator's and the training data's).
+        fear: ``"net"``, ``"local"`` or ``"min"`` (module doc; default ``"net"``).
+        trigger: ``"always"`` (every plan is re-optimised) or ``"obstacle"`` (only plans whose
+            trajectory reaches the loss's collision threshold somewhere on the local map; the others
+            are returned exactly as the wrapped planner made them).
+    """
+
+    depth_map: DepthCostMapConfig = field(default_factory=DepthCostMapConfig)
+    loss: ImperativeLossConfig = field(default_factory=_training_loss)
+    solver: object = field(default_factory=_refine_solver)
+    camera_height_m: float = 0.5
+    camera_tilt_rad: float = 0.0
+    fear: str = "net"
+    trigger: str = "always"
+
+    def __post_init__(self) -> None:
+        if self.trigger not in TRIGGERS:
+            raise ConfigError(f"refine: trigger must be one of {', '.join(TRIGGERS)}, got {echo(self.trigger)}")
+        if self.fear not in FEAR_MODES:
+            raise ConfigError(f"refine: fear must be one of {', '.join(FEAR_MODES)}, got {echo(self.fear)}")
+        if not (np.isfinite(self.camera_height_m) and np.isfinite(self.camera_tilt_rad)):
+            raise ConfigError("refine: the camera mounting must be finite")
+
+    @property
+    def T_base_camera(self) -> np.ndarray:
+        return camera_mount(self.camera_height_m, self.camera_tilt_rad)
+
+
+class DepthRefinedPlanner:
+    """``plan(depth, goal, camera=None, **kw) -> Plan``: ``inner``'s plan refined on the depth image's
+    local cost map (module doc).
+
+    ``camera``: the :class:`~dearllava.geometry.camera.PinholeCamera` of ``depth`` (the evaluator and
+    the robot runtime pass it); without one, iPlanner's simulator camera resized to the image is
+    assumed (the camera of the training data), and a camera whose size differs from the image's is
+    resized to it. Batches whenever ``inner`` does (each row has its own map and is optimised
+    independently).
+    """
+
+    needs_observations = True
+
+    def __init__(self, inner, config: RefineConfig | None = None, name: str | None = None) -> None:
+        self.inner = inner
+        self.config = config or RefineConfig()
+        self.name = name or f"refine:{getattr(inner, 'name', type(inner).__name__)}"
+        self.batch_planning = bool(getattr(inner, "batch_planning", False))
+        self.device = getattr(inner, "device", "cpu")
+        self.last_maps = []
+
+    def reset(self) -> None:
+        """Start of an episode: resets the wrapped planner (this wrapper keeps no state between calls)."""
+        if hasattr(self.inner, "reset"):
+            self.inner.reset()
+
+    def _camera(self, camera, height: int, width: int) -> PinholeCamera:
+        cam = camera if camera is not None else IPLANNER_SIM_CAMERA
+        if not isinstance(cam, PinholeCamera):
+            raise ConfigError(f"refine: camera must be a PinholeCamera, got {type(cam).__name__}")
+        return cam if (cam.width, cam.height) == (width, height) else cam.resized(width, height)
+
+    def plan(self, depth, goal, camera=None, **kwargs) -> Plan:
+        """Refined plan for ``depth [H, W]`` / ``[B, H, W]`` (metres) and ``goal [3]`` / ``[B, 3]``
+        (base frame, metres); keywords go on to the wrapped planner."""
+        import torch
+
+        from dearllava.costmap.lookup import CostMapBank
+        from dearllava.losses.optimum import optimise_keypoints
+
+        base = self.inner.plan(depth, goal, camera=camera, **kwargs)
+        if not base.is_finite:
+            return base  # the evaluator ends the episode as an invalid plan, as without refinement
+        d = np.asarray(depth, dtype=np.float32)
+        if d.ndim == 2:
+            d = d[None]
+        if d.ndim != 3:
+            raise ConfigError(f"refine: depth must be [H, W] or [B, H, W] metres, got shape {list(d.shape)}")
+        b = d.shape[0]
+        g = np.asarray(goal, dtype=np.float64).reshape(-1, 3)
+        if g.shape[0] == 1 and b > 1:
+            g = np.repeat(g, b, axis=0)
+        if g.shape[0] != b or base.keypoints.shape[0] != b:
+            raise ConfigError(f"refine: {b} depth images, {g.shape[0]} goals, {base.keypoints.shape[0]} plans")
+        cam = self._camera(camera, d.shape[1], d.shape[2])
+        cfg = self.config
+        T_bc = cfg.T_base_camera
+        maps = [costmap_from_depth(d[i], cam, T_bc, cfg.depth_map) for i in range(b)]
+        self.last_maps = maps
+        solver = replace(cfg.solver, num_keypoints=int(base.keypoints.shape[1]))
+        bank = CostMapBank(maps)
+        identity = torch.tensor([[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]], dtype=torch.float64).repeat(b, 1)
+        result = optimise_keypoints(torch.from_numpy(g), identity, bank, torch.arange(b), cfg.loss, solver,
+                                    extra_starts=torch.from_numpy(np.asarray(base.keypoints, np.float64)))
+        keypoints = result.keypoints.double().numpy()
+        trajectory = result.trajectory.double().numpy()
+        local = result.fear.double().numpy()
+        net_fear = np.asarray(base.fear, dtype=np.float64).reshape(-1)
+        if cfg.trigger == "obstacle":
+            traj = torch.from_numpy(np.asarray(base.trajectory, np.float64))
+            costs = bank.cost(traj, torch.arange(b), mode=cfg.loss.cost_mode)  # base frame = map frame
+            keep = (costs.max(dim=1).values < cfg.loss.obstacle_threshold).numpy()
+            if keep.any():
+                if base.trajectory.shape[1] != trajectory.shape[1]:
+                    raise ConfigError("refine: the wrapped planner's trajectory is not sampled with solver.step")
+                keypoints[keep] = base.keypoints[keep]
+                trajectory[keep] = base.trajectory[keep]
+                local[keep] = 0.0
+        fear = {"net": net_fear, "local": local, "min": np.minimum(net_fear, local)}[cfg.fear]
+        return Plan(keypoints, trajectory, fear)
