@@ -151,3 +151,17 @@ def test_world_show_and_export(tmp_path):
     assert (tmp_path / "top.png").stat().st_size > 10_000
     bad = cli("world", "show", "nowhere:1", "--out", tmp_path / "x.png")
     assert bad.rc == 2 and "unknown world family" in bad.err
+
+
+def test_navigate_with_refined_plans(tmp_path):
+    from dearllava.cli.demo import DEMO_QUERY, DEMO_START, DEMO_WORLD
+
+    start = ",".join(str(v) for v in DEMO_START)
+    run = cli("navigate", "--world", DEMO_WORLD, "--query", DEMO_QUERY, f"--start={start}", "--no-reground",
+              "--refine", "straight_start=false,trigger=obstacle", "--out", tmp_path).check()
+    assert "indicators:" in run.out
+    assert json.loads((tmp_path / "trace.json").read_text())["indicators"]["I"] is True
+    bad = cli("navigate", "--world", DEMO_WORLD, "--query", DEMO_QUERY, f"--start={start}", "--refine", "colour=red",
+              "--out", tmp_path / "bad")
+    bad.check(2)  # a configuration error: one line, exit code 2
+    assert "unknown option 'colour'" in bad.err and bad.err.count("\n") == 1

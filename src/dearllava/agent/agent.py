@@ -50,6 +50,7 @@ from dearllava.models.grounding.prompt import clean_query
 from dearllava.models.grounding.prompt_order import DEFAULT_PROMPT_ORDER
 from dearllava.models.vlm.adapters import PLANNING_ADAPTER
 from dearllava.planning import Plan
+from dearllava.refine import RefineConfig
 
 
 @dataclass
@@ -71,6 +72,9 @@ class AgentConfig:
             target stays in ``ProjectedGoal.target_world`` (what the grounding indicators judge). 0: the
             paper's goal on the target.
         generation: greedy decoding of the box.
+        refine: re-optimise every plan of the planning phase on the cost map of its depth image
+            (:class:`~dearllava.refine.RefineConfig`, beyond the paper); None (default): the
+            network's plan as it is, as in the paper.
     """
 
     reground_every_m: float | None = None
@@ -80,6 +84,7 @@ class AgentConfig:
     projection: ProjectionConfig = field(default_factory=ProjectionConfig)
     generation: GenerationConfig = field(default_factory=GenerationConfig)
     reground: RegroundConfig = field(default_factory=RegroundConfig)
+    refine: RefineConfig | None = None
 
     def __post_init__(self) -> None:
         if self.reground_every_m is not None and not self.reground_every_m > 0:
@@ -225,8 +230,12 @@ class Agent:
         grounding = GroundingAdapter.from_pretrained(grounding_dir, backbone=bb)
         bb.use(PLANNING_ADAPTER)
         bb.model.eval()
-        agent = cls(bb, ModulePlanner(vlm, name="vlm", device=device), config, grounding.config.grid,
-                    grounding.config.prompt_order)
+        planner = ModulePlanner(vlm, name="vlm", device=device)
+        if config is not None and config.refine is not None:
+            from dearllava.refine import DepthRefinedPlanner
+
+            planner = DepthRefinedPlanner(planner, config.refine, name="vlm+refine")
+        agent = cls(bb, planner, config, grounding.config.grid, grounding.config.prompt_order)
         agent.vlm = vlm
         return agent
 

@@ -103,6 +103,9 @@ def register(subparsers) -> None:
     p.add_argument("--device", default="cpu")
     p.add_argument("--image-scale", type=float, default=0.5,
                    help="camera resolution as a fraction of 640x360 (the shipped adapters: 0.5)")
+    p.add_argument("--refine", nargs="?", const="", default=None, metavar="KEY=VALUE,...",
+                   help="re-optimise every plan on the cost map of its own depth image (beyond the paper; "
+                        "options as the evaluator's refine[...] spec, e.g. --refine trigger=obstacle)")
     p.add_argument("--out", type=Path, required=True, help="trace folder")
     p.set_defaults(func=run)
 
@@ -117,6 +120,11 @@ def run(args) -> int:
     if args.query is not None:
         clean_query(args.query)  # an empty query is an error before anything is loaded
     prepare_output_dir(args.out)  # a file in the way fails now, not after the episode was driven
+    refine = None
+    if args.refine is not None:
+        from dearllava.eval.planners import refine_config
+
+        refine = refine_config(args.refine)
     if args.suite:
         from dearllava.agent.agent import Agent, AgentConfig
         from dearllava.agent.realworld import run_realworld
@@ -125,7 +133,8 @@ def run(args) -> int:
         planning_dir, grounding_dir = resolve_checkpoints(args.checkpoint)
         agent = Agent.from_checkpoints(planning_dir, grounding_dir, args.device,
                                        AgentConfig(reground=reground_config(args),
-                                                   projection=ProjectionConfig(rule=args.projection)))
+                                                   projection=ProjectionConfig(rule=args.projection),
+                                                   refine=refine))
         summary = run_realworld(agent, args.out, traces=args.traces, image_scale=args.image_scale, suite=args.suite)
         print(table_markdown(summary, title=suite_title(args.suite)))
         return 0
@@ -136,7 +145,7 @@ def run(args) -> int:
     run_ = navigate_once(args.world, args.query, args.out, start=args.start, checkpoint=args.checkpoint,
                          robot=args.robot, reground=reground_config(args), seed=args.seed,
                          device=args.device, image_scale=args.image_scale, progress=True,
-                         projection=ProjectionConfig(rule=args.projection))
+                         projection=ProjectionConfig(rule=args.projection), refine=refine)
     print_run(run_, args.world)
     ok = run_.result.status == "not_found" or (run_.result.status == "success" and run_.indicators.get("I") is not False)
     return 0 if ok else 1
