@@ -335,6 +335,42 @@ grounding_places_2() {  # session 11: does the place-query accuracy keep rising?
       "$RUNS/grounding_data6/train" --lr 1e-4 --backbone tiny-sim-depth \
       --init-from "$RUNS/train/grounding-places/last"
 }
+# Session 12: the shipped planning adapter's plans re-optimised at run time on the cost map of their own depth image
+# (`refine[OPTIONS]:SPEC`, dearllava.refine; no training). Variants are chosen on val-large only, then checked once.
+SHIPPED_PLANNING=src/dearllava/assets/checkpoints/planning
+REFINE_VARIANTS=("plain" "straight_start=false,trigger=obstacle" "straight_start=false,trigger=obstacle,fear=min"
+  "straight_start=false,trigger=obstacle,lateral_offsets=1/2.5" "trigger=obstacle,fear=min" "fear=min"
+  "straight_start=false,fear=min" "straight_start=false,trigger=obstacle,fear=min,iterations=60"
+  "straight_start=false,trigger=obstacle,fear=local" "straight_start=false,trigger=obstacle,fear=min,iterations=100")
+REFINE="${REFINE:-straight_start=false,trigger=obstacle,fear=min}"  # the variant chosen on val-large
+refine_label() { [ "$1" = plain ] && echo plain || echo "$1" | tr -c 'a-z0-9=\n' _; }
+refine_spec() { [ "$1" = plain ] && echo "vlm:$SHIPPED_PLANNING" || echo "refine[$1]:vlm:$SHIPPED_PLANNING"; }
+refine_sweep() {  # every variant on the 96-episode val-large suite
+  for o in "${REFINE_VARIANTS[@]}"; do
+    local out="$RUNS/eval/val-large-refine/$(refine_label "$o")"
+    [ -f "$out/results.json" ] || "$DL" eval --planner "$(refine_spec "$o")" --scenario val-large --batch-episodes 8 \
+        --image-scale 0.5 --out "$out"
+  done
+}
+refine_check() {  # the chosen variant and the plain adapter on val-check, paper (point, Hunter SE) and the loss gap
+  for o in plain "$REFINE"; do
+    local l; l=$(refine_label "$o"); [ "$o" = plain ] || l=refine
+    [ -f "$RUNS/eval/val-check-refine/$l/results.json" ] || "$DL" eval --planner "$(refine_spec "$o")" \
+        --scenario val-check --batch-episodes 8 --image-scale 0.5 --out "$RUNS/eval/val-check-refine/$l"
+  done
+  [ -f "$RUNS/eval/paper/planning-refine/results.json" ] || "$DL" eval --planner "$(refine_spec "$REFINE")" \
+      --scenario paper --batch-episodes 8 --image-scale 0.5 --out "$RUNS/eval/paper/planning-refine"
+  [ -f "$RUNS/eval/paper_hunter/planning-refine/results.json" ] || "$DL" eval --planner "$(refine_spec "$REFINE")" \
+      --scenario paper --robot hunter --batch-episodes 8 --image-scale 0.5 --out "$RUNS/eval/paper_hunter/planning-refine"
+  [ -f "$RUNS/eval/loss_gap/planning-refine.json" ] || "$DL" loss-gap --planner "$(refine_spec "$REFINE")" \
+      --data "$RUNS"/data_unseen/* --out "$RUNS/eval/loss_gap/planning-refine.json"
+}
+refine_realworld() {  # the shipped agent with refined plans on the realworld and realworld-check suites
+  for suite in realworld realworld-check; do
+    [ -f "$RUNS/eval/$suite-refine/realworld.json" ] || "$DL" navigate --suite "$suite" --refine "$REFINE" \
+        --traces --out "$RUNS/eval/$suite-refine"
+  done
+}
 office_subset() {  # src dst: the office samples of a sample folder (images hard-linked: the reader takes no links out)
   [ -f "$2/samples.jsonl" ] && return
   mkdir -p "$2" && cp -al "$1/images" "$2/images" && cp "$1/meta.json" "$2/"

@@ -136,3 +136,18 @@ class _BatchStraight:
         kp = np.arange(1, 6)[None, :, None] / 5.0 * g[:, None, :]
         traj = spline_trajectory(torch.tensor(kp), step=0.1).numpy()
         return Plan(kp, traj, np.full(len(g), self.fear))
+
+
+def test_the_callers_camera_mounting_is_used_when_given(world):
+    from dearllava.sim.camera import Renderer
+
+    high = camera_mount(1.4, 0.3)  # 1.4 m up, pitched down 0.3 rad: the config's default (0.5 m, level) is wrong
+    depth = Renderer(world, CAM, high).render(se2_to_matrix(0.0, 0.0, 0.0), 0.0).depth
+    planner = DepthRefinedPlanner(_BatchStraight())
+    planner.plan(depth, np.array([8.0, 0.0, 0.0]), camera=CAM, T_base_camera=high)
+    right = planner.last_maps[0]
+    planner.plan(depth, np.array([8.0, 0.0, 0.0]), camera=CAM)
+    wrong = planner.last_maps[0]
+    i, j = int((3.55 - right.origin[0]) / right.resolution), int((0.0 - right.origin[1]) / right.resolution)
+    assert right.esdf[i, j] < 0  # the crate's face where it is
+    assert (right.esdf < 0).sum() != (wrong.esdf < 0).sum()

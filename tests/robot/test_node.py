@@ -106,3 +106,14 @@ def test_node_publishes_commands_path_status_debug_image_and_stops_with_zero():
         robot.close()
         robot_side.close()
         agent_side.close()
+
+
+def test_build_agent_refines_the_plans_when_the_config_asks():
+    from dearllava.refine import DepthRefinedPlanner
+    from dearllava.robot.config import AgentSection
+    from dearllava.robot.node import build_agent
+
+    agent = build_agent(AgentSection(refine="trigger=obstacle,iterations=20"))
+    assert isinstance(agent.planner, DepthRefinedPlanner)
+    assert agent.planner.config.trigger == "obstacle" and agent.planner.config.solver.iterations == 20
+    assert not isinstance(build_agent(AgentSection()).planner, DepthRefinedPlanner)

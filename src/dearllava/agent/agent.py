@@ -451,5 +451,6 @@ class GroundedPlanner:
     def plan(self, depth, goal, rgb=None, camera=None, state=None, **kwargs) -> Plan:
         """Plan to ``goal`` (robot base frame, as given) with the ``planning`` adapter."""
         self.agent.use(PLANNING_ADAPTER)
+        kwargs.setdefault("T_base_camera", self.T_base_camera)  # the camera's mounting (a refined plan reads it)
         return self.agent.planner.plan(depth, np.asarray(goal, dtype=np.float32), rgb=rgb, camera=camera,
                                        state=state, **kwargs)

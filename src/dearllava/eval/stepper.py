@@ -49,7 +49,7 @@ class PlanRequest:
             are recorded).
         goal: float32 ``[3]``, ``goal_world`` in the robot base frame at planning time (m).
         kwargs: ``state`` (:class:`PlannerState`: the pose, ``goal_world``, ...), and with observations
-            ``rgb`` (uint8 ``[H, W, 3]``) and ``camera``.
+            ``rgb`` (uint8 ``[H, W, 3]``), ``camera`` and ``T_base_camera`` (its 4x4 mounting on the base).
         goal_world: float64 ``[3]``, the goal the plan is asked for (world frame, m).
     """
 
@@ -237,7 +237,8 @@ class EpisodeStepper:
         if self.render:
             frame = self.observations.render(s, self.t)
             depth = frame.depth
-            kwargs.update(rgb=frame.rgb, camera=self.observations.camera)
+            kwargs.update(rgb=frame.rgb, camera=self.observations.camera,
+                          T_base_camera=self.observations.renderer.T_base_camera)
             if self.record_frames:
                 self.frames.append((frame, RobotState(s.x, s.y, s.yaw), len(self.path) - 1))
         return PlanRequest(depth, base_goal(s, self.goal), kwargs, self.goal.copy())

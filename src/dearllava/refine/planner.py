@@ -124,9 +124,11 @@ class DepthRefinedPlanner:
             raise ConfigError(f"refine: camera must be a PinholeCamera, got {type(cam).__name__}")
         return cam if (cam.width, cam.height) == (width, height) else cam.resized(width, height)
 
-    def plan(self, depth, goal, camera=None, **kwargs) -> Plan:
+    def plan(self, depth, goal, camera=None, T_base_camera=None, **kwargs) -> Plan:
         """Refined plan for ``depth [H, W]`` / ``[B, H, W]`` (metres) and ``goal [3]`` / ``[B, 3]``
-        (base frame, metres); keywords go on to the wrapped planner."""
+        (base frame, metres). ``T_base_camera``: the camera's 4x4 mounting on the base, when the caller
+        knows it (the evaluator and the robot runtime pass theirs; default: the config's
+        ``camera_height_m`` / ``camera_tilt_rad``). Other keywords go on to the wrapped planner."""
         import torch
 
         from dearllava.costmap.lookup import CostMapBank
@@ -148,7 +150,7 @@ class DepthRefinedPlanner:
             raise ConfigError(f"refine: {b} depth images, {g.shape[0]} goals, {base.keypoints.shape[0]} plans")
         cam = self._camera(camera, d.shape[1], d.shape[2])
         cfg = self.config
-        T_bc = cfg.T_base_camera
+        T_bc = cfg.T_base_camera if T_base_camera is None else np.asarray(T_base_camera, dtype=np.float64)
         maps = [costmap_from_depth(d[i], cam, T_bc, cfg.depth_map) for i in range(b)]
         self.last_maps = maps
         solver = replace(cfg.solver, num_keypoints=int(base.keypoints.shape[1]))

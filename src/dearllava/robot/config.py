@@ -189,16 +189,24 @@ class AgentSection:
         planner: ``agent`` (the planning adapter) or ``straight`` (a straight line to the grounded goal:
             a transport check that needs no trained planner; never on a real robot near obstacles).
         torch_threads: CPU threads for torch (None: torch's default).
+        refine: re-optimise every plan on the cost map of its own depth image, with the camera
+            mounting of ``camera.T_base_camera`` (:mod:`dearllava.refine`): ``KEY=VALUE,...`` options
+            (``""``: the defaults; the evaluator's ``refine[...]`` keys), or None (off).
     """
 
     checkpoint: str | None = None
     device: str = "cpu"
     planner: str = "agent"
     torch_threads: int | None = None
+    refine: str | None = None
 
     def __post_init__(self) -> None:
         if self.planner not in ("agent", "straight"):
             raise ConfigError(f"agent.planner must be 'agent' or 'straight', got {echo(self.planner)}")
+        if self.refine is not None:
+            from dearllava.eval.planners import refine_config
+
+            refine_config(str(self.refine))  # a bad option fails when the file is read
 
 
 @dataclass
@@ -393,5 +401,6 @@ agent:
   checkpoint: null                 # folder with planning/ and grounding/ (null: the shipped tiny checkpoints)
   device: cpu
   planner: agent                   # agent, or straight (transport check only)
+  refine: null                     # plans re-optimised on their depth image's cost map: null (off) or "KEY=VALUE,..."
   torch_threads: null
 """

@@ -34,13 +34,18 @@ def build_agent(section, verbose: bool = False):
     both adapters; ``planner: straight`` swaps the planning phase for a straight line (transport checks)."""
     import torch
 
-    from dearllava.agent.agent import Agent
+    from dearllava.agent.agent import Agent, AgentConfig
     from dearllava.agent.checkpoints import resolve_checkpoints
 
     if section.torch_threads:
         torch.set_num_threads(int(section.torch_threads))
     planning_dir, grounding_dir = resolve_checkpoints(section.checkpoint)
-    agent = Agent.from_checkpoints(planning_dir, grounding_dir, section.device)
+    config = AgentConfig()
+    if section.refine is not None:
+        from dearllava.eval.planners import refine_config
+
+        config.refine = refine_config(str(section.refine))
+    agent = Agent.from_checkpoints(planning_dir, grounding_dir, section.device, config)
     if section.planner == "straight":
         from dearllava.eval.planners import StraightPlanner
 
