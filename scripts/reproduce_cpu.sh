@@ -342,7 +342,7 @@ REFINE_VARIANTS=("plain" "straight_start=false,trigger=obstacle" "straight_start
   "straight_start=false,trigger=obstacle,lateral_offsets=1/2.5" "trigger=obstacle,fear=min" "fear=min"
   "straight_start=false,fear=min" "straight_start=false,trigger=obstacle,fear=min,iterations=60"
   "straight_start=false,trigger=obstacle,fear=local" "straight_start=false,trigger=obstacle,fear=min,iterations=100")
-REFINE="${REFINE:-straight_start=false,trigger=obstacle,fear=min}"  # the variant chosen on val-large
+REFINE="${REFINE:-straight_start=false,trigger=obstacle,fear=min,iterations=60}"  # the variant chosen on val-large
 refine_label() { [ "$1" = plain ] && echo plain || echo "$1" | tr -c 'a-z0-9=\n' _; }
 refine_spec() { [ "$1" = plain ] && echo "vlm:$SHIPPED_PLANNING" || echo "refine[$1]:vlm:$SHIPPED_PLANNING"; }
 refine_sweep() {  # every variant on the 96-episode val-large suite
@@ -352,12 +352,10 @@ refine_sweep() {  # every variant on the 96-episode val-large suite
         --image-scale 0.5 --out "$out"
   done
 }
-refine_check() {  # the chosen variant and the plain adapter on val-check, paper (point, Hunter SE) and the loss gap
-  for o in plain "$REFINE"; do
-    local l; l=$(refine_label "$o"); [ "$o" = plain ] || l=refine
-    [ -f "$RUNS/eval/val-check-refine/$l/results.json" ] || "$DL" eval --planner "$(refine_spec "$o")" \
-        --scenario val-check --batch-episodes 8 --image-scale 0.5 --out "$RUNS/eval/val-check-refine/$l"
-  done
+refine_check() {  # the chosen variant on val-check (the plain adapter's: val-check/planning-balanced-long-2),
+  # paper (point, Hunter SE) and the loss gap
+  [ -f "$RUNS/eval/val-check/planning-refine/results.json" ] || "$DL" eval --planner "$(refine_spec "$REFINE")" \
+      --scenario val-check --batch-episodes 8 --image-scale 0.5 --out "$RUNS/eval/val-check/planning-refine"
   [ -f "$RUNS/eval/paper/planning-refine/results.json" ] || "$DL" eval --planner "$(refine_spec "$REFINE")" \
       --scenario paper --batch-episodes 8 --image-scale 0.5 --out "$RUNS/eval/paper/planning-refine"
   [ -f "$RUNS/eval/paper_hunter/planning-refine/results.json" ] || "$DL" eval --planner "$(refine_spec "$REFINE")" \
