@@ -231,13 +231,7 @@ class LossOptPlanner:
         groups = {"loss": {}, "solver": {}, "planner": {}}
         loss_fields = {f.name: f for f in dataclasses.fields(ImperativeLossConfig)}
         solver_fields = {f.name: f for f in dataclasses.fields(LossOptConfig)}
-        for item in (p.strip() for p in text.split(",")):
-            if not item:
-                continue
-            key, eq, value = item.partition("=")
-            key, value = key.strip(), value.strip()
-            if not eq or not key or not value:
-                raise ConfigError(f"lossopt option {echo(item)}: expected KEY=VALUE")
+        for key, value in option_items(text, "lossopt"):
             if key in loss_fields:
                 groups["loss"][key] = _parse_option(key, value, getattr(ImperativeLossConfig(), key))
             elif key in solver_fields:
@@ -310,6 +304,21 @@ class LossOptPlanner:
         return Plan(kp[None], result.trajectory.double().numpy(), fear)
 
 
+def option_items(text: str, what: str) -> list[tuple[str, str]]:
+    """``"KEY=VALUE,KEY=VALUE"`` -> ``[(KEY, VALUE), ...]`` (stripped; empty items skipped); a ConfigError
+    naming ``what`` for an item that is not KEY=VALUE."""
+    items = []
+    for item in (p.strip() for p in text.split(",")):
+        if not item:
+            continue
+        key, eq, value = item.partition("=")
+        key, value = key.strip(), value.strip()
+        if not eq or not key or not value:
+            raise ConfigError(f"{what} option {echo(item)}: expected KEY=VALUE")
+        items.append((key, value))
+    return items
+
+
 def _parse_option(key: str, value: str, default):
     """``value`` converted to the type of ``default`` (bool, int, float, str, tuple of floats)."""
     try:
@@ -376,13 +385,7 @@ def refine_config(text: str):
             if part == "depth_map" and f.name == "costmap":
                 continue
             owners.setdefault(f.name, part)
-    for item in (p.strip() for p in text.split(",")):
-        if not item:
-            continue
-        key, eq, value = item.partition("=")
-        key, value = key.strip(), value.strip()
-        if not eq or not key or not value:
-            raise ConfigError(f"refine option {echo(item)}: expected KEY=VALUE")
+    for key, value in option_items(text, "refine"):
         if key not in owners:
             raise ConfigError(f"refine: unknown option {echo(key)}; known: {', '.join(sorted(owners))}")
         obj, values = parts[owners[key]]
