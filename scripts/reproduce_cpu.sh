@@ -365,7 +365,7 @@ refine_check() {  # the chosen variant on val-check (the plain adapter's: val-ch
 }
 refine_realworld() {  # the shipped agent with refined plans on the realworld and realworld-check suites
   for suite in realworld realworld-check; do
-    [ -f "$RUNS/eval/$suite-refine/realworld.json" ] || "$DL" navigate --suite "$suite" --refine "$REFINE" \
+    [ -f "$RUNS/eval/$suite-refine/$suite.json" ] || "$DL" navigate --suite "$suite" --refine "$REFINE" \
         --traces --out "$RUNS/eval/$suite-refine"
   done
 }

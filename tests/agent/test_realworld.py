@@ -84,17 +84,20 @@ def test_run_realworld_writes_the_table(tmp_path):
     (row,) = data["trials"]
     assert row["world"] == DEMO_WORLD and row["target_id"] == DEMO_TARGET and {"I", "R", "S", "SR"} <= set(row)
     assert row["I"] is True  # the demo's trial grounds the injured person with the shipped adapters
+    assert data["refine"]["trigger"] == "obstacle"  # the agent's default: plans refined on the depth image
     assert "| First-Aid Response | 1 |" in (tmp_path / "realworld.md").read_text()
 
 
-def test_the_agent_refines_its_plans_only_when_asked():
+def test_the_agent_refines_its_plans_unless_told_not_to():
     from dearllava.agent.agent import Agent, AgentConfig
     from dearllava.agent.checkpoints import resolve_checkpoints
     from dearllava.models.inference import ModulePlanner
     from dearllava.refine import DepthRefinedPlanner, RefineConfig
 
-    plain = Agent.from_checkpoints(*resolve_checkpoints(None))
-    assert isinstance(plain.planner, ModulePlanner)
-    refined = Agent.from_checkpoints(*resolve_checkpoints(None), config=AgentConfig(refine=RefineConfig(trigger="obstacle")))
+    refined = Agent.from_checkpoints(*resolve_checkpoints(None))
     assert isinstance(refined.planner, DepthRefinedPlanner) and refined.planner.inner.name == "vlm"
-    assert refined.planner.config.trigger == "obstacle"
+    assert refined.planner.config == RefineConfig()
+    c = refined.planner.config
+    assert (c.trigger, c.fear, c.solver.iterations, c.solver.straight_start) == ("obstacle", "min", 60, False)
+    paper = Agent.from_checkpoints(*resolve_checkpoints(None), config=AgentConfig(refine=None))
+    assert isinstance(paper.planner, ModulePlanner)

@@ -153,15 +153,19 @@ def test_world_show_and_export(tmp_path):
     assert bad.rc == 2 and "unknown world family" in bad.err
 
 
-def test_navigate_with_refined_plans(tmp_path):
+def test_navigate_with_the_papers_plans_and_with_refine_options(tmp_path):
     from dearllava.cli.demo import DEMO_QUERY, DEMO_START, DEMO_WORLD
 
     start = ",".join(str(v) for v in DEMO_START)
     run = cli("navigate", "--world", DEMO_WORLD, "--query", DEMO_QUERY, f"--start={start}", "--no-reground",
-              "--refine", "straight_start=false,trigger=obstacle", "--out", tmp_path).check()
+              "--no-refine", "--out", tmp_path).check()
     assert "indicators:" in run.out
     assert json.loads((tmp_path / "trace.json").read_text())["indicators"]["I"] is True
     bad = cli("navigate", "--world", DEMO_WORLD, "--query", DEMO_QUERY, f"--start={start}", "--refine", "colour=red",
               "--out", tmp_path / "bad")
     bad.check(2)  # a configuration error: one line, exit code 2
     assert "unknown option 'colour'" in bad.err and bad.err.count("\n") == 1
+    both = cli("navigate", "--world", DEMO_WORLD, "--query", DEMO_QUERY, "--refine", "iterations=5", "--no-refine",
+               "--out", tmp_path / "both")
+    both.check(2)  # argparse: not allowed together
+    assert "not allowed with" in both.err

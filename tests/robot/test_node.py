@@ -113,7 +113,8 @@ def test_build_agent_refines_the_plans_when_the_config_asks():
     from dearllava.robot.config import AgentSection
     from dearllava.robot.node import build_agent
 
-    agent = build_agent(AgentSection(refine="trigger=obstacle,iterations=20"))
+    agent = build_agent(AgentSection(refine="trigger=always,iterations=20"))
     assert isinstance(agent.planner, DepthRefinedPlanner)
-    assert agent.planner.config.trigger == "obstacle" and agent.planner.config.solver.iterations == 20
-    assert not isinstance(build_agent(AgentSection()).planner, DepthRefinedPlanner)
+    assert agent.planner.config.trigger == "always" and agent.planner.config.solver.iterations == 20
+    assert isinstance(build_agent(AgentSection()).planner, DepthRefinedPlanner)  # on by default
+    assert not isinstance(build_agent(AgentSection(refine=None)).planner, DepthRefinedPlanner)

@@ -99,8 +99,9 @@ def test_yaml_overrides_and_errors(tmp_path):
     assert c.topics.rgb.name == "/cam/image" and c.topics.rgb.qos.reliability == "best_effort"
     assert c.topics.depth.qos.depth == 1 and c.topics.depth.name.endswith("depth_registered")
     assert c.robot.angular_z == "steering_angle" and c.runtime.sensor_timeout_s == 0.3
-    assert RobotRunConfig().agent.refine is None
-    assert RobotRunConfig.from_yaml_text("agent: {refine: 'trigger=obstacle'}").agent.refine == "trigger=obstacle"
+    assert RobotRunConfig().agent.refine == ""  # on, with the agent's defaults
+    assert RobotRunConfig.from_yaml_text("agent: {refine: 'iterations=30'}").agent.refine == "iterations=30"
+    assert RobotRunConfig.from_yaml_text("agent: {refine: null}").agent.refine is None
     for text, where in [("topics: {rgbb: x}", "topics.rgbb"), ("runtime: {sensor_timeout_s: -1}", "sensor_timeout_s"),
                         ("frames: {T_base_camera: [1, 2]}", "T_base_camera"), ("robot: {kind: tank}", "tank"),
                         ("ros: {domain_id: 300}", "domain_id"), ("- a\n- b", "mapping"), ("a: [", "YAML"),

@@ -72,9 +72,10 @@ class AgentConfig:
             target stays in ``ProjectedGoal.target_world`` (what the grounding indicators judge). 0: the
             paper's goal on the target.
         generation: greedy decoding of the box.
-        refine: re-optimise every plan of the planning phase on the cost map of its depth image
-            (:class:`~dearllava.refine.RefineConfig`, beyond the paper); None (default): the
-            network's plan as it is, as in the paper.
+        refine: re-optimise the planning phase's plans that meet an obstacle of their depth image on
+            that image's cost map, and fear-stop only where it also sees a collision ahead
+            (:class:`~dearllava.refine.RefineConfig`, beyond the paper; default: its defaults, chosen
+            on the validation suites). None: the network's plans and fear as they are, as in the paper.
     """
 
     reground_every_m: float | None = None
@@ -84,7 +85,7 @@ class AgentConfig:
     projection: ProjectionConfig = field(default_factory=ProjectionConfig)
     generation: GenerationConfig = field(default_factory=GenerationConfig)
     reground: RegroundConfig = field(default_factory=RegroundConfig)
-    refine: RefineConfig | None = None
+    refine: RefineConfig | None = field(default_factory=RefineConfig)
 
     def __post_init__(self) -> None:
         if self.reground_every_m is not None and not self.reground_every_m > 0:
@@ -231,7 +232,8 @@ class Agent:
         bb.use(PLANNING_ADAPTER)
         bb.model.eval()
         planner = ModulePlanner(vlm, name="vlm", device=device)
-        if config is not None and config.refine is not None:
+        config = config or AgentConfig()
+        if config.refine is not None:
             from dearllava.refine import DepthRefinedPlanner
 
             planner = DepthRefinedPlanner(planner, config.refine, name="vlm+refine")

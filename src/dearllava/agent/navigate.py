@@ -26,10 +26,13 @@ class NavigationRun:
     targets: list = field(default_factory=list)
 
 
+AGENT_DEFAULT = object()  # navigate_once(refine=...) not given: the agent configuration's default
+
+
 def navigate_once(world: str, query: str, out_dir, start=None, checkpoint=None, robot: str = "hunter",
                   reground_every_m: float | None = None, seed: int = 0, device: str = "cpu",
                   image_scale: float = 0.5, progress: bool = False, target_id: int | None = None,
-                  projection=None, reground=None, refine=None) -> NavigationRun:
+                  projection=None, reground=None, refine=AGENT_DEFAULT) -> NavigationRun:
     """Ground ``query`` in ``world`` (built-in ``name:seed`` or a folder) and drive there; write a trace.
 
     Args:
@@ -43,8 +46,9 @@ def navigate_once(world: str, query: str, out_dir, start=None, checkpoint=None, 
         projection: :class:`~dearllava.models.grounding.projection.ProjectionConfig` (None: the default rule).
         reground: :class:`~dearllava.agent.agent.RegroundConfig` (None: the default, near-target
             re-grounding with jump rejection; ``reground_every_m`` then sets its periodic rule).
-        refine: :class:`~dearllava.refine.RefineConfig` to re-optimise every plan on its depth image's
-            cost map (None: the network's plans, as in the paper).
+        refine: :class:`~dearllava.refine.RefineConfig` of the plan refinement on the depth image's
+            cost map (default: the agent's, :class:`~dearllava.agent.agent.AgentConfig`; None: the
+            network's plans and fear as they are, as in the paper).
         target_id: the entity the start must face when the query names several (and, if the query does
             not name it by the generator's rules, the entity I is judged against). Otherwise I is
             judged against every entity the query describes.
@@ -87,7 +91,8 @@ def navigate_once(world: str, query: str, out_dir, start=None, checkpoint=None, 
     config = AgentConfig(reground_every_m=reground_every_m, **({} if reground is None else {"reground": reground}))
     if projection is not None:
         config.projection = projection
-    config.refine = refine
+    if refine is not AGENT_DEFAULT:
+        config.refine = refine
     agent = Agent.from_checkpoints(planning_dir, grounding_dir, device, config)
     result = agent.run(env, start, query, robot_config, EpisodeConfig(image_scale=image_scale),
                        record_frames=True, progress=progress)

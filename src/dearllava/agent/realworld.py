@@ -7,6 +7,7 @@ judges ``I`` against every entity the trial's query describes (:mod:`dearllava.a
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 from pathlib import Path
@@ -33,7 +34,8 @@ def run_realworld(agent, out_dir, trials: list[RealWorldTrial] | None = None, tr
                   image_scale: float = 0.5, suite: str = "realworld") -> dict:
     """Run the agent on every trial of the agent suite ``suite`` (``realworld`` or ``realworld-check``,
     :data:`~dearllava.eval.suites_realworld.AGENT_SUITES`; ``trials`` replaces its list); write
-    ``SUITE.json`` (per trial + table) and ``SUITE.md``."""
+    ``SUITE.json`` (per trial + table, and ``refine``: the plan refinement's settings, None when the
+    agent drove the network's plans) and ``SUITE.md``."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     trials = trials if trials is not None else realworld_trials(suite=suite)
@@ -56,6 +58,8 @@ def run_realworld(agent, out_dir, trials: list[RealWorldTrial] | None = None, tr
         if traces:
             write_trace(res, env, out / f"trial_{i:02d}", ind, targets, tr.start)
     summary = summary_table(rows)
-    (out / f"{suite}.json").write_text(json.dumps({"summary": summary, "trials": rows}, indent=1, default=float) + "\n")
+    refine = getattr(getattr(agent, "config", None), "refine", None)
+    record = {"summary": summary, "refine": None if refine is None else dataclasses.asdict(refine), "trials": rows}
+    (out / f"{suite}.json").write_text(json.dumps(record, indent=1, default=float) + "\n")
     (out / f"{suite}.md").write_text(table_markdown(summary, title=suite_title(suite)))
     return summary

@@ -103,9 +103,13 @@ def register(subparsers) -> None:
     p.add_argument("--device", default="cpu")
     p.add_argument("--image-scale", type=float, default=0.5,
                    help="camera resolution as a fraction of 640x360 (the shipped adapters: 0.5)")
-    p.add_argument("--refine", nargs="?", const="", default=None, metavar="KEY=VALUE,...",
-                   help="re-optimise every plan on the cost map of its own depth image (beyond the paper; "
-                        "options as the evaluator's refine[...] spec, e.g. --refine trigger=obstacle)")
+    refine = p.add_mutually_exclusive_group()
+    refine.add_argument("--refine", default="", metavar="KEY=VALUE,...",
+                        help="options of the plan refinement on the depth image's cost map, on by default (beyond "
+                             "the paper; the evaluator's refine[...] keys, e.g. --refine iterations=30; "
+                             "docs/vlm-planner.md)")
+    refine.add_argument("--no-refine", action="store_true",
+                        help="drive the network's plans and fear as they are (the paper's agent)")
     p.add_argument("--out", type=Path, required=True, help="trace folder")
     p.set_defaults(func=run)
 
@@ -121,7 +125,7 @@ def run(args) -> int:
         clean_query(args.query)  # an empty query is an error before anything is loaded
     prepare_output_dir(args.out)  # a file in the way fails now, not after the episode was driven
     refine = None
-    if args.refine is not None:
+    if not args.no_refine:
         from dearllava.eval.planners import refine_config
 
         refine = refine_config(args.refine)

@@ -9,10 +9,10 @@ can be minimised at run time on what the camera sees: each call
 2. builds one local cost map per depth image in the base frame
    (:func:`~dearllava.costmap.depth.costmap_from_depth`: obstacles in the training maps' height band,
    unseen space free);
-3. minimises the trajectory part of the imperative loss on it with
-   :func:`~dearllava.losses.optimum.optimise_keypoints`, from the planner's keypoints, the straight
-   line to the goal and ``solver.lateral_offsets`` detours; the lowest loss wins, so the plan only
-   changes where the local map scores another one lower;
+3. for the plans that meet an obstacle of that map (``trigger``), minimises the trajectory part of
+   the imperative loss on it with :func:`~dearllava.losses.optimum.optimise_keypoints`, from the
+   planner's keypoints (and, when the solver is so set, the straight line to the goal and
+   ``solver.lateral_offsets`` detours); the lowest loss wins;
 4. reports as fear (``fear``): the planner's own mu (``"net"``), the refined trajectory's fear label
    on the local map (``"local"``: 1 when it still meets an obstacle within ``fear_ahead_dist``), or
    the smaller of the two (``"min"``).
@@ -48,9 +48,9 @@ def _training_loss() -> ImperativeLossConfig:
 def _refine_solver():
     from dearllava.losses.optimum import LossOptConfig
 
-    # 30 Adam steps from 2 starts (the planner's plan and the straight line): the planner's plan is
-    # near the optimum already, so fewer steps than the reference planner's 100 from 5 starts.
-    return LossOptConfig(iterations=30, lateral_offsets=())
+    # 60 Adam steps from the planner's own keypoints only (no straight line, no detours): chosen on
+    # the val-large suite (docs/vlm-planner.md, "Refining plans on the depth image").
+    return LossOptConfig(iterations=60, lateral_offsets=(), straight_start=False)
 
 
 @dataclass
@@ -61,14 +61,17 @@ class RefineConfig:
         depth_map: the local cost map (:class:`~dearllava.costmap.depth.DepthCostMapConfig`).
         loss: the loss minimised (default: the paper's weights with gamma 0.5, the shipped planning
             adapter's training loss).
-        solver: the optimiser (:class:`~dearllava.losses.optimum.LossOptConfig`; default 30
-            iterations, no lateral detour starts).
-        camera_height_m, camera_tilt_rad: the camera mounting on the base (0.5 m, level: the
-            simulator's and the training data's).
-        fear: ``"net"``, ``"local"`` or ``"min"`` (module doc; default ``"net"``).
-        trigger: ``"always"`` (every plan is re-optimised) or ``"obstacle"`` (only plans whose
-            trajectory reaches the loss's collision threshold somewhere on the local map; the others
-            are returned exactly as the wrapped planner made them).
+        solver: the optimiser (:class:`~dearllava.losses.optimum.LossOptConfig`; default 60
+            iterations from the planner's keypoints alone: ``straight_start=False``, no lateral detours).
+        camera_height_m, camera_tilt_rad: the camera mounting on the base when the caller passes none
+            (0.5 m, level: the simulator's and the training data's).
+        fear: ``"net"``, ``"local"`` or ``"min"`` (module doc; default ``"min"``).
+        trigger: ``"always"`` (every plan is re-optimised) or ``"obstacle"`` (default: only plans
+            whose trajectory reaches the loss's collision threshold somewhere on the local map; the
+            others are returned exactly as the wrapped planner made them).
+
+    The defaults are the variant chosen on the 96-episode ``val-large`` suite and checked on
+    ``val-check`` (``docs/vlm-planner.md``, "Refining plans on the depth image").
     """
 
     depth_map: DepthCostMapConfig = field(default_factory=DepthCostMapConfig)
@@ -76,8 +79,8 @@ class RefineConfig:
     solver: object = field(default_factory=_refine_solver)
     camera_height_m: float = 0.5
     camera_tilt_rad: float = 0.0
-    fear: str = "net"
-    trigger: str = "always"
+    fear: str = "min"
+    trigger: str = "obstacle"
 
     def __post_init__(self) -> None:
         if self.trigger not in TRIGGERS:

@@ -189,16 +189,17 @@ class AgentSection:
         planner: ``agent`` (the planning adapter) or ``straight`` (a straight line to the grounded goal:
             a transport check that needs no trained planner; never on a real robot near obstacles).
         torch_threads: CPU threads for torch (None: torch's default).
-        refine: re-optimise every plan on the cost map of its own depth image, with the camera
-            mounting of ``camera.T_base_camera`` (:mod:`dearllava.refine`): ``KEY=VALUE,...`` options
-            (``""``: the defaults; the evaluator's ``refine[...]`` keys), or None (off).
+        refine: the plan refinement on the cost map of each depth image, with the camera mounting
+            of ``frames.T_base_camera`` (:mod:`dearllava.refine`): ``KEY=VALUE,...`` options (``""``,
+            the default: the agent's defaults; the evaluator's ``refine[...]`` keys), or None (off:
+            the network's plans and fear as they are, the paper's agent).
     """
 
     checkpoint: str | None = None
     device: str = "cpu"
     planner: str = "agent"
     torch_threads: int | None = None
-    refine: str | None = None
+    refine: str | None = ""
 
     def __post_init__(self) -> None:
         if self.planner not in ("agent", "straight"):
@@ -401,6 +402,6 @@ agent:
   checkpoint: null                 # folder with planning/ and grounding/ (null: the shipped tiny checkpoints)
   device: cpu
   planner: agent                   # agent, or straight (transport check only)
-  refine: null                     # plans re-optimised on their depth image's cost map: null (off) or "KEY=VALUE,..."
+  refine: ""                       # plan refinement on the depth image's cost map: "" (defaults), "KEY=VALUE,..." or null (off)
   torch_threads: null
 """

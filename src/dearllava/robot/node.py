@@ -40,11 +40,9 @@ def build_agent(section, verbose: bool = False):
     if section.torch_threads:
         torch.set_num_threads(int(section.torch_threads))
     planning_dir, grounding_dir = resolve_checkpoints(section.checkpoint)
-    config = AgentConfig()
-    if section.refine is not None:
-        from dearllava.eval.planners import refine_config
+    from dearllava.eval.planners import refine_config
 
-        config.refine = refine_config(str(section.refine))
+    config = AgentConfig(refine=None if section.refine is None else refine_config(str(section.refine)))
     agent = Agent.from_checkpoints(planning_dir, grounding_dir, section.device, config)
     if section.planner == "straight":
         from dearllava.eval.planners import StraightPlanner
