@@ -113,6 +113,8 @@ def test_specs_parse_and_fail_with_one_clear_line():
     assert (c.solver.iterations, c.loss.gamma, c.depth_map.surface_thickness_m, c.fear, c.trigger) == \
         (5, 1.0, 0.2, "min", "obstacle")
     assert c.loss.beta == 5.0 and RefineConfig().loss.gamma == 0.5  # the shipped adapter's training loss
+    wide = make_planner("refine[robot_radius=0.6]:straight").config.depth_map
+    assert wide.costmap.robot_radius == 0.6 and wide.resolution == 0.1  # the local map's inflation only
     assert planner_fingerprint("refine:straight") is None
     for bad, msg in [("refine[iterations=5:straight", "without"), ("refine:", "expected refine"),
                      ("refine[colour=red]:straight", "unknown option"), ("refine[fear=maybe]:straight", "fear"),

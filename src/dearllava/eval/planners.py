@@ -369,14 +369,15 @@ def refine_config(text: str):
     """:class:`~dearllava.refine.RefineConfig` from ``"KEY=VALUE,..."`` (the loss defaults to the
     shipped adapter's training loss, gamma 0.5; pass another checkpoint's weights as options): a KEY is a field of
     ``RefineConfig`` (``fear``, ``camera_height_m``, ``camera_tilt_rad``), of ``DepthCostMapConfig``
-    (``resolution``, ``surface_thickness_m``, ...), of ``LossOptConfig`` (``iterations``,
+    (``resolution``, ``surface_thickness_m``, ...), the local map's ``robot_radius``, ``safety_margin``,
+    ``smoothing_sigma`` and obstacle band (``CostMapConfig``), of ``LossOptConfig`` (``iterations``,
     ``lateral_offsets`` as ``1/2.5``, ...) or of ``ImperativeLossConfig`` (``alpha``, ``gamma``, ...)."""
     from dearllava.losses.optimum import LossOptConfig
     from dearllava.refine import RefineConfig
 
     base = RefineConfig()
     parts = {"top": (base, {}), "depth_map": (base.depth_map, {}), "solver": (base.solver, {}),
-             "loss": (base.loss, {})}
+             "loss": (base.loss, {}), "costmap": (base.depth_map.costmap, {})}
     owners = {}
     for part, (obj, _) in parts.items():
         for f in dataclasses.fields(obj):
@@ -384,6 +385,9 @@ def refine_config(text: str):
                 continue
             if part == "depth_map" and f.name == "costmap":
                 continue
+            if part == "costmap" and f.name not in ("robot_radius", "safety_margin", "smoothing_sigma",
+                                                    "obstacle_z_min", "obstacle_z_max"):
+                continue  # the local map's own resolution and extent are depth_map's
             owners.setdefault(f.name, part)
     for key, value in option_items(text, "refine"):
         if key not in owners:
@@ -392,7 +396,8 @@ def refine_config(text: str):
         values[key] = _parse_option(key, value, getattr(obj, key))
     try:
         return RefineConfig(
-            depth_map=dataclasses.replace(base.depth_map, **parts["depth_map"][1]),
+            depth_map=dataclasses.replace(base.depth_map, **parts["depth_map"][1],
+                                          costmap=dataclasses.replace(base.depth_map.costmap, **parts["costmap"][1])),
             loss=dataclasses.replace(base.loss, **parts["loss"][1]),
             solver=LossOptConfig(**{**dataclasses.asdict(base.solver), **parts["solver"][1]}),
             **parts["top"][1],
