@@ -156,24 +156,31 @@ class DepthRefinedPlanner:
         T_bc = cfg.T_base_camera if T_base_camera is None else np.asarray(T_base_camera, dtype=np.float64)
         maps = [costmap_from_depth(d[i], cam, T_bc, cfg.depth_map) for i in range(b)]
         self.last_maps = maps
-        solver = replace(cfg.solver, num_keypoints=int(base.keypoints.shape[1]))
         bank = CostMapBank(maps)
-        identity = torch.tensor([[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]], dtype=torch.float64).repeat(b, 1)
-        result = optimise_keypoints(torch.from_numpy(g), identity, bank, torch.arange(b), cfg.loss, solver,
-                                    extra_starts=torch.from_numpy(np.asarray(base.keypoints, np.float64)))
-        keypoints = result.keypoints.double().numpy()
-        trajectory = result.trajectory.double().numpy()
-        local = result.fear.double().numpy()
+        keypoints = np.asarray(base.keypoints, np.float64).copy()
+        trajectory = np.asarray(base.trajectory, np.float64).copy()
         net_fear = np.asarray(base.fear, dtype=np.float64).reshape(-1)
-        if cfg.trigger == "obstacle":
-            traj = torch.from_numpy(np.asarray(base.trajectory, np.float64))
-            costs = bank.cost(traj, torch.arange(b), mode=cfg.loss.cost_mode)  # base frame = map frame
-            keep = (costs.max(dim=1).values < cfg.loss.obstacle_threshold).numpy()
-            if keep.any():
-                if base.trajectory.shape[1] != trajectory.shape[1]:
-                    raise ConfigError("refine: the wrapped planner's trajectory is not sampled with solver.step")
-                keypoints[keep] = base.keypoints[keep]
-                trajectory[keep] = base.trajectory[keep]
-                local[keep] = 0.0
+        local = np.zeros(b)  # fear label on the local map; 0 for a plan that meets nothing there
+        rows = np.arange(b)
+        if cfg.trigger == "obstacle":  # only the plans that reach the collision threshold somewhere
+            costs = bank.cost(torch.from_numpy(trajectory), torch.arange(b), mode=cfg.loss.cost_mode)  # map = base frame
+            rows = np.flatnonzero((costs.max(dim=1).values >= cfg.loss.obstacle_threshold).numpy())
+        if len(rows):
+            solver = replace(cfg.solver, num_keypoints=int(keypoints.shape[1]))
+            identity = torch.tensor([[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]], dtype=torch.float64).repeat(len(rows), 1)
+            result = optimise_keypoints(torch.from_numpy(g[rows]), identity, CostMapBank([maps[i] for i in rows]),
+                                        torch.arange(len(rows)), cfg.loss, solver,
+                                        extra_starts=torch.from_numpy(keypoints[rows]))
+            refined = result.trajectory.double().numpy()
+            if refined.shape[1] != trajectory.shape[1]:
+                # A planner whose trajectory is not the solver's spline of its keypoints (the straight
+                # planner's is sampled every 0.1 m): one batch needs one length, so every row is the
+                # spline through its keypoints.
+                from dearllava.geometry.spline import spline_trajectory
+
+                trajectory = spline_trajectory(torch.from_numpy(keypoints), solver.step).numpy()
+            keypoints[rows] = result.keypoints.double().numpy()
+            trajectory[rows] = refined
+            local[rows] = result.fear.double().numpy()
         fear = {"net": net_fear, "local": local, "min": np.minimum(net_fear, local)}[cfg.fear]
         return Plan(keypoints, trajectory, fear)
