@@ -106,7 +106,7 @@ def _plan_stacked(planner, reqs: list[PlanRequest]) -> list[PlanAnswer] | None:
     kwargs: dict = {}
     if all(r.kwargs.get("rgb") is not None for r in reqs):
         kwargs["rgb"] = np.stack([np.asarray(r.kwargs["rgb"]) for r in reqs])
-    for key in ("camera", "T_base_camera"):  # one camera for every episode of a run
+    for key in ("camera", "T_base_camera", "footprint"):  # one camera and robot for every episode of a run
         if reqs[0].kwargs.get(key) is not None:
             kwargs[key] = reqs[0].kwargs[key]
     depth = np.stack([np.asarray(r.depth) for r in reqs])

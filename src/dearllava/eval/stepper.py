@@ -49,7 +49,8 @@ class PlanRequest:
             are recorded).
         goal: float32 ``[3]``, ``goal_world`` in the robot base frame at planning time (m).
         kwargs: ``state`` (:class:`PlannerState`: the pose, ``goal_world``, ...), and with observations
-            ``rgb`` (uint8 ``[H, W, 3]``), ``camera`` and ``T_base_camera`` (its 4x4 mounting on the base).
+            ``rgb`` (uint8 ``[H, W, 3]``), ``camera``, ``T_base_camera`` (its 4x4 mounting on the base) and
+            ``footprint`` (the robot's).
         goal_world: float64 ``[3]``, the goal the plan is asked for (world frame, m).
     """
 
@@ -238,7 +239,7 @@ class EpisodeStepper:
             frame = self.observations.render(s, self.t)
             depth = frame.depth
             kwargs.update(rgb=frame.rgb, camera=self.observations.camera,
-                          T_base_camera=self.observations.renderer.T_base_camera)
+                          T_base_camera=self.observations.renderer.T_base_camera, footprint=self.robot.footprint)
             if self.record_frames:
                 self.frames.append((frame, RobotState(s.x, s.y, s.yaw), len(self.path) - 1))
         return PlanRequest(depth, base_goal(s, self.goal), kwargs, self.goal.copy())

@@ -69,6 +69,8 @@ class RefineConfig:
         trigger: ``"always"`` (every plan is re-optimised) or ``"obstacle"`` (default: only plans
             whose trajectory reaches the loss's collision threshold somewhere on the local map; the
             others are returned exactly as the wrapped planner made them).
+        fit_footprint: inflate the local map by at least the robot's own circumscribed radius when the
+            caller passes its ``footprint`` (the Hunter SE's 0.60 m against the training maps' 0.4 m).
 
     The defaults are the variant chosen on the 96-episode ``val-large`` suite and checked on
     ``val-check`` (``docs/vlm-planner.md``, "Refining plans on the depth image").
@@ -81,6 +83,7 @@ class RefineConfig:
     camera_tilt_rad: float = 0.0
     fear: str = "min"
     trigger: str = "obstacle"
+    fit_footprint: bool = False
 
     def __post_init__(self) -> None:
         if self.trigger not in TRIGGERS:
@@ -127,11 +130,13 @@ class DepthRefinedPlanner:
             raise ConfigError(f"refine: camera must be a PinholeCamera, got {type(cam).__name__}")
         return cam if (cam.width, cam.height) == (width, height) else cam.resized(width, height)
 
-    def plan(self, depth, goal, camera=None, T_base_camera=None, **kwargs) -> Plan:
+    def plan(self, depth, goal, camera=None, T_base_camera=None, footprint=None, **kwargs) -> Plan:
         """Refined plan for ``depth [H, W]`` / ``[B, H, W]`` (metres) and ``goal [3]`` / ``[B, 3]``
         (base frame, metres). ``T_base_camera``: the camera's 4x4 mounting on the base, when the caller
         knows it (the evaluator and the robot runtime pass theirs; default: the config's
-        ``camera_height_m`` / ``camera_tilt_rad``). Other keywords go on to the wrapped planner."""
+        ``camera_height_m`` / ``camera_tilt_rad``). ``footprint``: the robot's footprint (an object with
+        ``circumscribed_radius``, metres; read with ``fit_footprint``). Other keywords go on to the
+        wrapped planner."""
         import torch
 
         from dearllava.costmap.lookup import CostMapBank
@@ -154,7 +159,11 @@ class DepthRefinedPlanner:
         cam = self._camera(camera, d.shape[1], d.shape[2])
         cfg = self.config
         T_bc = cfg.T_base_camera if T_base_camera is None else np.asarray(T_base_camera, dtype=np.float64)
-        maps = [costmap_from_depth(d[i], cam, T_bc, cfg.depth_map) for i in range(b)]
+        map_config = cfg.depth_map
+        if cfg.fit_footprint and footprint is not None:
+            radius = max(map_config.costmap.robot_radius, float(footprint.circumscribed_radius))
+            map_config = replace(map_config, costmap=replace(map_config.costmap, robot_radius=radius))
+        maps = [costmap_from_depth(d[i], cam, T_bc, map_config) for i in range(b)]
         self.last_maps = maps
         bank = CostMapBank(maps)
         keypoints = np.asarray(base.keypoints, np.float64).copy()

@@ -613,7 +613,8 @@ class AgentRuntime:
         try:  # the goal (re-grounding may move it), then the plan to it in the depth image's base frame
             goal_odom = self._planner.update_goal(self._goal_odom, d, rgb=rgb_img, camera=camera, state=state)
             goal_base = pose.to_base(np.asarray(goal_odom, dtype=np.float64)[None])[0].astype(np.float32)
-            plan = self._planner.plan(d, goal_base, rgb=rgb_img, camera=camera, state=state)
+            plan = self._planner.plan(d, goal_base, rgb=rgb_img, camera=camera, state=state,
+                                      footprint=self.robot.footprint)
         except Exception as exc:  # noqa: BLE001
             self.latencies_s["plan"] = time.perf_counter() - t
             return self._stop(now_s, "planner_error", f"{type(exc).__name__}: {exc}")
