@@ -342,7 +342,9 @@ REFINE_VARIANTS=("plain" "straight_start=false,trigger=obstacle" "straight_start
   "straight_start=false,trigger=obstacle,lateral_offsets=1/2.5" "trigger=obstacle,fear=min" "fear=min"
   "straight_start=false,fear=min" "straight_start=false,trigger=obstacle,fear=min,iterations=60"
   "straight_start=false,trigger=obstacle,fear=local" "straight_start=false,trigger=obstacle,fear=min,iterations=100")
-REFINE="${REFINE:-straight_start=false,trigger=obstacle,fear=min,iterations=60}"  # the variant chosen on val-large
+# The variant chosen on val-large (straight_start=false,trigger=obstacle,fear=min,iterations=60) is RefineConfig's
+# default, with fit_footprint (the Hunter SE's own radius in the local map, chosen on the Hunter's val-large below).
+REFINE="${REFINE:-}"
 refine_label() { [ "$1" = plain ] && echo plain || echo "$1" | tr -c 'a-z0-9=\n' _; }
 refine_spec() { [ "$1" = plain ] && echo "vlm:$SHIPPED_PLANNING" || echo "refine[$1]:vlm:$SHIPPED_PLANNING"; }
 refine_sweep() {  # every variant on the 96-episode val-large suite
@@ -350,6 +352,16 @@ refine_sweep() {  # every variant on the 96-episode val-large suite
     local out="$RUNS/eval/val-large-refine/$(refine_label "$o")"
     [ -f "$out/results.json" ] || "$DL" eval --planner "$(refine_spec "$o")" --scenario val-large --batch-episodes 8 \
         --image-scale 0.5 --out "$out"
+  done
+}
+refine_hunter_sweep() {  # the local map's inflation for the Hunter SE (0.4 m: the training maps'; 0.6 m: its
+  # circumscribed radius, what fit_footprint gives), on val-large with the Hunter and on realworld-check
+  for r in 0.4 0.5 0.6; do
+    local o="straight_start=false,trigger=obstacle,fear=min,iterations=60,fit_footprint=false,robot_radius=$r"
+    [ -f "$RUNS/eval/val-large-hunter-refine/r$r/results.json" ] || "$DL" eval --planner "$(refine_spec "$o")" \
+        --scenario val-large --robot hunter --batch-episodes 8 --image-scale 0.5 --out "$RUNS/eval/val-large-hunter-refine/r$r"
+    [ -f "$RUNS/eval/realworld-check-refine-r$r/realworld-check.json" ] || "$DL" navigate --suite realworld-check \
+        --refine "$o" --out "$RUNS/eval/realworld-check-refine-r$r"
   done
 }
 refine_check() {  # the chosen variant on val-check (the plain adapter's: val-check/planning-balanced-long-2),

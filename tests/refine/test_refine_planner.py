@@ -159,13 +159,13 @@ def test_fit_footprint_inflates_the_local_map_by_the_robots_own_size(world):
     from dearllava.control.vehicle import DiscFootprint, HunterSEConfig
 
     depth = _depth(world)
-    planner = DepthRefinedPlanner(_BatchStraight(), RefineConfig(fit_footprint=True))
+    planner = DepthRefinedPlanner(_BatchStraight())  # on by default
     planner.plan(depth, np.array([3.0, -3.0, 0.0]), camera=CAM, footprint=HunterSEConfig().footprint)
     hunter = planner.last_maps[0]
     planner.plan(depth, np.array([3.0, -3.0, 0.0]), camera=CAM, footprint=DiscFootprint(0.3))
     small = planner.last_maps[0]  # smaller than the training maps' 0.4 m: their radius stays
-    plain = DepthRefinedPlanner(_BatchStraight())
+    plain = DepthRefinedPlanner(_BatchStraight(), RefineConfig(fit_footprint=False))
     plain.plan(depth, np.array([3.0, -3.0, 0.0]), camera=CAM, footprint=HunterSEConfig().footprint)
     cell = (int((2.95 - hunter.origin[0]) / 0.1), int((0.0 - hunter.origin[1]) / 0.1))  # 0.5 m before the crate
     assert hunter.cost[cell] > 0.5 > small.cost[cell]
-    np.testing.assert_array_equal(small.cost, plain.last_maps[0].cost)  # off by default
+    np.testing.assert_array_equal(small.cost, plain.last_maps[0].cost)  # the training radius either way

@@ -70,7 +70,8 @@ class RefineConfig:
             whose trajectory reaches the loss's collision threshold somewhere on the local map; the
             others are returned exactly as the wrapped planner made them).
         fit_footprint: inflate the local map by at least the robot's own circumscribed radius when the
-            caller passes its ``footprint`` (the Hunter SE's 0.60 m against the training maps' 0.4 m).
+            caller passes its ``footprint`` (default True: the Hunter SE's 0.60 m against the training
+            maps' 0.4 m; the point robot's 0.3 m keeps 0.4 m).
 
     The defaults are the variant chosen on the 96-episode ``val-large`` suite and checked on
     ``val-check`` (``docs/vlm-planner.md``, "Refining plans on the depth image").
@@ -83,7 +84,7 @@ class RefineConfig:
     camera_tilt_rad: float = 0.0
     fear: str = "min"
     trigger: str = "obstacle"
-    fit_footprint: bool = False
+    fit_footprint: bool = True
 
     def __post_init__(self) -> None:
         if self.trigger not in TRIGGERS:
