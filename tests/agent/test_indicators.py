@@ -146,12 +146,14 @@ def test_nearest_entity_uses_the_footprint():
 
 
 def test_navigate_prints_what_it_reached_not_success(tmp_path, capsys):
-    """The shipped adapters (session 8) on realworld trial 12: the goal is the desk, not the person at it."""
+    """The shipped adapters (session 8) on realworld trial 12: the goal is the desk, not the person at it.
+    The network's own plans (``--no-refine``) stop at the desk; refined ones touch it on the way (a
+    collision, another line)."""
     from dearllava.cli.main import main
 
     start = "8.24374430250003,7.348104269172904,-2.429545862175698"
     rc = main(["navigate", "--world", "office:1009", "--query", "person sitting at the desk", f"--start={start}",
-               "--out", str(tmp_path)])
+               "--no-refine", "--out", str(tmp_path)])
     out = capsys.readouterr().out
     line = next(s for s in out.splitlines() if s.startswith("'person sitting at the desk'"))
     assert ": success" not in line and "NOT the target" in line and "(desk: 'the brown lab desk'" in line
