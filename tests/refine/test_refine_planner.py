@@ -169,3 +169,14 @@ def test_fit_footprint_inflates_the_local_map_by_the_robots_own_size(world):
     cell = (int((2.95 - hunter.origin[0]) / 0.1), int((0.0 - hunter.origin[1]) / 0.1))  # 0.5 m before the crate
     assert hunter.cost[cell] > 0.5 > small.cost[cell]
     np.testing.assert_array_equal(small.cost, plain.last_maps[0].cost)  # the training radius either way
+
+
+def test_bad_inputs_fail_with_one_clear_line(world):
+    depth = _depth(world)
+    planner = DepthRefinedPlanner(_BatchStraight())
+    with pytest.raises(ConfigError, match="PinholeCamera"):
+        planner.plan(depth, np.array([5.0, 0.0, 0.0]), camera="front")
+    with pytest.raises(ConfigError, match="2 depth images, 3 goals"):
+        planner.plan(np.stack([depth, depth]), np.zeros((3, 3)) + [5.0, 0.0, 0.0], camera=CAM)
+    with pytest.raises(ConfigError, match="trigger"):
+        RefineConfig(trigger="sometimes")
