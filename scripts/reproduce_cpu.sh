@@ -341,7 +341,8 @@ SHIPPED_PLANNING=src/dearllava/assets/checkpoints/planning
 REFINE_VARIANTS=("plain" "straight_start=false,trigger=obstacle" "straight_start=false,trigger=obstacle,fear=min"
   "straight_start=false,trigger=obstacle,lateral_offsets=1/2.5" "trigger=obstacle,fear=min" "fear=min"
   "straight_start=false,fear=min" "straight_start=false,trigger=obstacle,fear=min,iterations=60"
-  "straight_start=false,trigger=obstacle,fear=local" "straight_start=false,trigger=obstacle,fear=min,iterations=100")
+  "straight_start=false,trigger=obstacle,fear=local" "straight_start=false,trigger=obstacle,fear=min,iterations=100"
+  "straight_start=false,trigger=obstacle,fear=min,iterations=60,lateral_offsets=1/2.5")
 # The variant chosen on val-large (straight_start=false,trigger=obstacle,fear=min,iterations=60) is RefineConfig's
 # default, with fit_footprint (the Hunter SE's own radius in the local map, chosen on the Hunter's val-large below).
 REFINE="${REFINE:-}"

@@ -240,7 +240,9 @@ def test_scenario_table_is_the_realworld_suite():
 
     got = sorted((s.world, s.target_id, s.query, s.start) for s in BUILTIN_SCENARIOS)
     want = sorted((t.world, t.target_id, t.query, tuple(t.start)) for t in realworld_trials())
-    assert got == want
+    assert [g[:3] for g in got] == [w[:3] for w in want]
+    # the starts are computed (start_facing): another numpy build may round the last bit differently
+    np.testing.assert_allclose(np.array([g[3] for g in got]), np.array([w[3] for w in want]), rtol=0, atol=1e-9)
 
 
 @pytest.mark.parametrize("argv, message", [
