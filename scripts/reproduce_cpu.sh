@@ -343,6 +343,12 @@ REFINE_VARIANTS=("plain" "straight_start=false,trigger=obstacle" "straight_start
   "straight_start=false,fear=min" "straight_start=false,trigger=obstacle,fear=min,iterations=60"
   "straight_start=false,trigger=obstacle,fear=local" "straight_start=false,trigger=obstacle,fear=min,iterations=100"
   "straight_start=false,trigger=obstacle,fear=min,iterations=60,lateral_offsets=1/2.5")
+refine_straight() {  # the control: the straight line refined the same way (no network)
+  [ -f "$RUNS/eval/val-large-refine/refine_straight/results.json" ] || "$DL" eval --planner refine:straight \
+      --scenario val-large --image-scale 0.5 --out "$RUNS/eval/val-large-refine/refine_straight"
+  [ -f "$RUNS/eval/paper/refine-straight/results.json" ] || "$DL" eval --planner refine:straight --scenario paper \
+      --image-scale 0.5 --out "$RUNS/eval/paper/refine-straight"
+}
 # The variant chosen on val-large (straight_start=false,trigger=obstacle,fear=min,iterations=60) is RefineConfig's
 # default, with fit_footprint (the Hunter SE's own radius in the local map, chosen on the Hunter's val-large below).
 REFINE="${REFINE:-}"

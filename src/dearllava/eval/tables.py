@@ -59,6 +59,7 @@ ROW_NAMES = {
     "lossopt": "loss optimum, paper weights (privileged)",
     "oracle": "oracle (geodesic, upper reference)",
     "straight": "straight (lower reference)",
+    "refine-straight": "straight line refined on the depth image the same way (`refine:straight`, session 12: what the refinement does without the network)",
 }
 
 # Optional rows of the SPL table, shown when their run exists.
@@ -68,7 +69,7 @@ EXTRA_ROWS = ("vlm-2x", "vlm-sim")
 # trained on) and the bounds. LOSS_REFERENCE is the row targets are measured against.
 LOSS_ROWS = ("planning-refine", "planning-balanced-long-2", "planning-lora-all", "planning-lora-all-2", "planning-wide", "planning-balanced", "planning-balanced-long", "planning-extra", "planning-extra-last", "planning-more", "planning-depth-distill-36", "planning-depth-distill-24-last", "planning-depth-distill-16", "planning-depth-distill", "planning-depth-distill-w4", "planning-depth-hard",
              "planning-depth-cosine", "planning-sim-labelfree", "planning-sim", "iplanner-recipe", "vlm-sim", "lossopt-g0.5", "lossopt",
-             "oracle", "straight")
+             "oracle", "straight", "refine-straight")
 LOSS_REFERENCE = "lossopt-g0.5"
 LOSS_LEARNED = "planning-balanced-long-2"  # the shipped planning adapter (session 10)
 LOSS_REFINED = "planning-refine"  # the same with run-time refinement on its depth image (session 12)
