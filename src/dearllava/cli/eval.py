@@ -27,7 +27,7 @@ def register(subparsers) -> None:
                         "ImperativeLossConfig / LossOptConfig fields, costmap=training|eval, fear=label|off, "
                         "warm_start=true|false (e.g. lossopt:gamma=0.5,iterations=50); refine[KEY=VALUE,...]:SPEC "
                         "re-optimises SPEC's plans on the cost map of their own depth image (beyond the paper; "
-                        "e.g. refine[straight_start=false,trigger=obstacle]:vlm:CKPT)")
+                        "what the agent drives; e.g. refine:vlm:CKPT, refine[iterations=30]:vlm:CKPT)")
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--scenario", action="append", help="scenario file or suite name (repeatable); suites: paper, realworld, val")
     src.add_argument("--world", help="sample episodes in this world ('<family>:<seed>' or a world folder)")
