@@ -338,6 +338,9 @@ grounding_places_2() {  # session 11: does the place-query accuracy keep rising?
 # Session 12: the shipped planning adapter's plans re-optimised at run time on the cost map of their own depth image
 # (`refine[OPTIONS]:SPEC`, dearllava.refine; no training). Variants are chosen on val-large only, then checked once.
 SHIPPED_PLANNING=src/dearllava/assets/checkpoints/planning
+# The sweep's variants are overrides of the settings it started from (every plan re-optimised, the network's fear,
+# 30 iterations, the straight start on, the training maps' radius), not of RefineConfig's present defaults.
+REFINE_SWEEP_BASE="trigger=always,fear=net,iterations=30,straight_start=true,fit_footprint=false"
 REFINE_VARIANTS=("plain" "straight_start=false,trigger=obstacle" "straight_start=false,trigger=obstacle,fear=min"
   "straight_start=false,trigger=obstacle,lateral_offsets=1/2.5" "trigger=obstacle,fear=min" "fear=min"
   "straight_start=false,fear=min" "straight_start=false,trigger=obstacle,fear=min,iterations=60"
@@ -354,10 +357,11 @@ refine_straight() {  # the control: the straight line refined the same way (no n
 REFINE="${REFINE:-}"
 refine_label() { [ "$1" = plain ] && echo plain || echo "$1" | tr -c 'a-z0-9=\n' _; }
 refine_spec() { [ "$1" = plain ] && echo "vlm:$SHIPPED_PLANNING" || echo "refine[$1]:vlm:$SHIPPED_PLANNING"; }
-refine_sweep() {  # every variant on the 96-episode val-large suite
+refine_sweep() {  # every variant on the 96-episode val-large suite (a later KEY=VALUE overrides an earlier one)
   for o in "${REFINE_VARIANTS[@]}"; do
-    local out="$RUNS/eval/val-large-refine/$(refine_label "$o")"
-    [ -f "$out/results.json" ] || "$DL" eval --planner "$(refine_spec "$o")" --scenario val-large --batch-episodes 8 \
+    local out="$RUNS/eval/val-large-refine/$(refine_label "$o")" spec
+    spec=$(refine_spec "$o"); [ "$o" = plain ] || spec=$(refine_spec "$REFINE_SWEEP_BASE,$o")
+    [ -f "$out/results.json" ] || "$DL" eval --planner "$spec" --scenario val-large --batch-episodes 8 \
         --image-scale 0.5 --out "$out"
   done
 }

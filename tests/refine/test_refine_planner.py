@@ -49,7 +49,7 @@ def test_a_straight_line_through_the_crate_is_bent_round_it(world):
     assert plan.keypoints.shape == (1, 5, 3) and plan.trajectory.shape == (1, 51, 3)
     assert _max_true_cost(world, plan.trajectory[0]) < 0.5  # round it, in the world's own map
     assert np.linalg.norm(plan.trajectory[0, -1] - goal) < 0.3
-    assert plan.fear[0] == 0.0  # fear "net": the straight planner's own
+    assert plan.fear[0] == 0.0  # fear "min": never above the straight planner's own 0
 
 
 def test_only_the_plans_that_meet_an_obstacle_change_with_trigger_obstacle(world):
@@ -113,6 +113,7 @@ def test_specs_parse_and_fail_with_one_clear_line():
     assert (c.solver.iterations, c.loss.gamma, c.depth_map.surface_thickness_m, c.fear, c.trigger) == \
         (5, 1.0, 0.2, "min", "obstacle")
     assert c.loss.beta == 5.0 and RefineConfig().loss.gamma == 0.5  # the shipped adapter's training loss
+    assert make_planner("refine[iterations=5,iterations=7]:straight").config.solver.iterations == 7  # the last
     wide = make_planner("refine[robot_radius=0.6]:straight").config.depth_map
     assert wide.costmap.robot_radius == 0.6 and wide.resolution == 0.1  # the local map's inflation only
     assert planner_fingerprint("refine:straight") is None

@@ -371,8 +371,8 @@ def refine_config(text: str):
     ``RefineConfig`` (``fear``, ``camera_height_m``, ``camera_tilt_rad``), of ``DepthCostMapConfig``
     (``resolution``, ``surface_thickness_m``, ...), the local map's ``robot_radius``, ``safety_margin``,
     ``smoothing_sigma`` and obstacle band (``CostMapConfig``), of ``LossOptConfig`` (``iterations``,
-    ``lateral_offsets`` as ``1/2.5``, ...) or of ``ImperativeLossConfig`` (``alpha``, ``gamma``, ...)."""
-    from dearllava.losses.optimum import LossOptConfig
+    ``lateral_offsets`` as ``1/2.5``, ...) or of ``ImperativeLossConfig`` (``alpha``, ``gamma``, ...).
+    A KEY given twice takes its last value."""
     from dearllava.refine import RefineConfig
 
     base = RefineConfig()
@@ -399,7 +399,7 @@ def refine_config(text: str):
             depth_map=dataclasses.replace(base.depth_map, **parts["depth_map"][1],
                                           costmap=dataclasses.replace(base.depth_map.costmap, **parts["costmap"][1])),
             loss=dataclasses.replace(base.loss, **parts["loss"][1]),
-            solver=LossOptConfig(**{**dataclasses.asdict(base.solver), **parts["solver"][1]}),
+            solver=dataclasses.replace(base.solver, **parts["solver"][1]),
             **parts["top"][1],
         )
     except TypeError as exc:

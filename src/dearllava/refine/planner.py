@@ -1,7 +1,7 @@
 """:class:`DepthRefinedPlanner`: a planner's keypoints re-optimised on the cost map of its depth image.
 
 Why: the learned planners are trained on the imperative loss but do not reach its optimum (their
-loss on unseen frames is about twice the per-sample optimum, ``docs/vlm-planner.md``), and most of
+loss on unseen frames is about twice the per-sample optimum, ``docs/vlm-planner.md``), and many of
 their collisions are plans that cross an obstacle already visible in the depth image. The same loss
 can be minimised at run time on what the camera sees: each call
 
@@ -25,6 +25,7 @@ frame at planning time (x forward, y left, z up; the base frame on the floor); t
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -34,6 +35,9 @@ from dearllava.geometry.camera import IPLANNER_SIM_CAMERA, PinholeCamera
 from dearllava.geometry.frames import camera_mount
 from dearllava.losses.imperative_config import ImperativeLossConfig
 from dearllava.planning import Plan
+
+if TYPE_CHECKING:  # torch-based; imported when a solver is first made
+    from dearllava.losses.optimum import LossOptConfig
 
 FEAR_MODES = ("net", "local", "min")
 TRIGGERS = ("always", "obstacle")
@@ -79,7 +83,7 @@ class RefineConfig:
 
     depth_map: DepthCostMapConfig = field(default_factory=DepthCostMapConfig)
     loss: ImperativeLossConfig = field(default_factory=_training_loss)
-    solver: object = field(default_factory=_refine_solver)
+    solver: LossOptConfig = field(default_factory=_refine_solver)
     camera_height_m: float = 0.5
     camera_tilt_rad: float = 0.0
     fear: str = "min"
@@ -107,7 +111,8 @@ class DepthRefinedPlanner:
     the robot runtime pass it); without one, iPlanner's simulator camera resized to the image is
     assumed (the camera of the training data), and a camera whose size differs from the image's is
     resized to it. Batches whenever ``inner`` does (each row has its own map and is optimised
-    independently).
+    independently). ``last_maps``: the local maps of the last call, for inspection only (no call reads
+    them).
     """
 
     needs_observations = True
@@ -178,9 +183,8 @@ class DepthRefinedPlanner:
         if len(rows):
             solver = replace(cfg.solver, num_keypoints=int(keypoints.shape[1]))
             identity = torch.tensor([[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]], dtype=torch.float64).repeat(len(rows), 1)
-            result = optimise_keypoints(torch.from_numpy(g[rows]), identity, CostMapBank([maps[i] for i in rows]),
-                                        torch.arange(len(rows)), cfg.loss, solver,
-                                        extra_starts=torch.from_numpy(keypoints[rows]))
+            result = optimise_keypoints(torch.from_numpy(g[rows]), identity, bank, torch.from_numpy(rows), cfg.loss,
+                                        solver, extra_starts=torch.from_numpy(keypoints[rows]))
             refined = result.trajectory.double().numpy()
             if refined.shape[1] != trajectory.shape[1]:
                 # A planner whose trajectory is not the solver's spline of its keypoints (the straight
