@@ -424,6 +424,38 @@ grounding_lm256() {  # session 5: is the language model the cap? The same ground
       --lr 1e-3 --patience 4 --max-minutes 45 --seed 0 --cpu
 }
 
+# Session 13: test-time views of the grounding adapter (no training) and a Hunter SE that may back up.
+SHIPPED_GROUNDING=src/dearllava/assets/checkpoints/grounding
+test_time_grounding() {  # the shipped adapter on the held-out set and the place set: one view, the view + its
+  # mirror (boxes averaged where they agree; navigate --mirror), and a zoomed second look
+  local gd="docs/results/grounding"
+  for set in "grounding_data2/val:heldout" "grounding_places/val:places_val"; do
+    local data="$RUNS/${set%%:*}" name="${set##*:}"
+    [ -f "$RUNS/eval/grounding/shipped_${name}.json" ] || "$DL" grounding eval --checkpoint "$SHIPPED_GROUNDING" \
+        --data "$data" --out "$RUNS/eval/grounding/shipped_${name}.json"
+    for view in mirror zoom; do
+      [ -f "$RUNS/eval/grounding/shipped_${view}_${name}.json" ] || "$DL" grounding eval \
+          --checkpoint "$SHIPPED_GROUNDING" --data "$data" --"$view" --out "$RUNS/eval/grounding/shipped_${view}_${name}.json"
+    done
+  done
+  mkdir -p "$gd" && cp "$RUNS"/eval/grounding/shipped_*.json "$gd/"
+}
+mirror_agent() {  # the agent with the mirrored view (navigate --mirror) on both agent suites
+  for suite in realworld realworld-check; do
+    [ -f "$RUNS/eval/$suite-mirror/$suite.json" ] || "$DL" navigate --suite "$suite" --mirror --out "$RUNS/eval/$suite-mirror"
+  done
+}
+reverse_hunter() {  # the Hunter SE allowed to back up (--reverse-speed 0.3): the geodesic oracle on paper, the
+  # refined shipped planner on val-large (each against its forward-only run)
+  [ -f "$RUNS/eval/paper_hunter/oracle-reverse/results.json" ] || "$DL" eval --planner oracle --scenario paper \
+      --robot hunter --reverse-speed 0.3 --workers 2 --out "$RUNS/eval/paper_hunter/oracle-reverse"
+  for rev in 0 0.3; do
+    [ -f "$RUNS/eval/val-large-hunter-reverse/rev$rev/results.json" ] || "$DL" eval --planner "refine:vlm:$SHIPPED_PLANNING" \
+        --scenario val-large --robot hunter --reverse-speed "$rev" --batch-episodes 8 --image-scale 0.5 \
+        --out "$RUNS/eval/val-large-hunter-reverse/rev$rev"
+  done
+}
+
 # The shipped pair (src/dearllava/assets/checkpoints): the runs whose best/ the `checkpoints` step copies
 PLANNING_RUN="${PLANNING_RUN:-planning-balanced-long-2}"  # session 10 (8: planning-extra, 7: planning-more, 6: planning-depth-distill-36)
 GROUNDING_RUN="${GROUNDING_RUN:-grounding-more-5}"   # session 8 (7: grounding-more-3, 6: grounding-more)

@@ -30,3 +30,28 @@ def test_cli_eval_bad_scenario_is_one_line_error(tmp_path, capsys):
     assert rc == 2
     err = capsys.readouterr().err.strip()
     assert str(bad) in err and "\n" not in err
+
+
+def test_cli_eval_reverse_speed_lets_the_hunter_turn_where_it_collided(tmp_path, capsys):
+    """`paper` episode indoor-1000/15 (the oracle's path): forward only, the Hunter SE's 1.3 m turning
+    radius puts its footprint into a wall; with --reverse-speed it backs up and reaches the goal."""
+    from dearllava.eval.scenario import Scenario, save_scenario
+    from dearllava.eval.suites import get_suite
+
+    paper = {s.name: s for s in get_suite("paper")}["indoor-1000"]
+    save_scenario(Scenario("indoor-1000-15", paper.world, [paper.episodes[15]]), tmp_path / "sc.json")
+    outcome = {}
+    for rev in ("0", "0.3"):
+        out = tmp_path / f"rev{rev}"
+        rc = main(["eval", "--planner", "oracle", "--scenario", str(tmp_path / "sc.json"), "--robot", "hunter",
+                   "--reverse-speed", rev, "--out", str(out)])
+        assert rc == 0
+        run = json.loads((out / "run.json").read_text())
+        assert run["episode_config"]["follower"]["reverse_speed"] == float(rev)  # a resume never mixes the two
+        (ep,) = json.loads((out / "results.json").read_text())["scenarios"]["indoor-1000-15"]["episodes"]
+        outcome[rev] = ep["reason"]
+    assert outcome == {"0": "collision", "0.3": "success"}
+    capsys.readouterr()
+    assert main(["eval", "--planner", "oracle", "--scenario", str(tmp_path / "sc.json"), "--robot", "hunter",
+                 "--reverse-speed", "-1", "--out", str(tmp_path / "bad")]) == 2
+    assert "reverse-speed" in capsys.readouterr().err

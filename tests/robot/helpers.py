@@ -61,11 +61,12 @@ class FakeAgent:
         self.active = adapter
         return 0.0
 
-    def ground(self, rgb, depth, camera, T_world_base, T_base_camera, query, time_s=0.0, keep_images=True):
+    def ground(self, rgb, depth, camera, T_world_base, T_base_camera, query, time_s=0.0, keep_images=True,
+               footprint=None):
         from dearllava.agent.agent import GroundingOutcome
 
         self.grounded.append({"depth": np.asarray(depth).copy(), "pose": np.asarray(T_world_base).copy(),
-                              "query": query, "time_s": time_s})
+                              "query": query, "time_s": time_s, "footprint": footprint})
         status = self.status(len(self.grounded)) if callable(self.status) else self.status
         if status == "found":
             ans = GroundingAnswer("found", Box(0.4, 0.4, 0.6, 0.6), "[0.40, 0.40, 0.60, 0.60]")

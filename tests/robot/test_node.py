@@ -118,3 +118,14 @@ def test_build_agent_refines_the_plans_when_the_config_asks():
     assert agent.planner.config.trigger == "always" and agent.planner.config.solver.iterations == 20
     assert isinstance(build_agent(AgentSection()).planner, DepthRefinedPlanner)  # on by default
     assert not isinstance(build_agent(AgentSection(refine=None)).planner, DepthRefinedPlanner)
+
+
+def test_build_agent_keeps_the_goal_clear_unless_the_config_says_no():
+    from dearllava.errors import ConfigError
+    from dearllava.robot.config import AgentSection
+    from dearllava.robot.node import build_agent
+
+    assert build_agent(AgentSection()).config.goal_clearance is True
+    assert build_agent(AgentSection(goal_clearance=False)).config.goal_clearance is False
+    with pytest.raises(ConfigError, match="goal_clearance"):
+        AgentSection(goal_clearance="yes")

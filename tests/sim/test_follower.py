@@ -92,3 +92,30 @@ def test_ackermann_command_respects_steering_limit():
     f.set_path_world(np.array([[0.0, 0.0], [0.0, 1.0], [-1.0, 1.0]]))
     _, steer = f.command(RobotState(0.0, 0.0, 0.0))
     assert abs(steer) <= cfg.max_steer + 1e-12 and steer > 0
+
+
+def test_ackermann_backs_up_into_a_turn_it_cannot_steer_forward():
+    """A point 1 m to the left and a little behind: forward, the Hunter SE (1.3 m turning radius) can only
+    circle it; with reverse_speed it backs up with opposite lock, then drives to it."""
+    cfg = HunterSEConfig()
+    path_world = np.array([[0.0, 0.0], [-0.3, 0.5], [-0.4, 1.0]])
+    reached = {}
+    for rev in (0.0, 0.3):
+        f = PurePursuit(cfg, PurePursuitConfig(reverse_speed=rev, end_tolerance=0.15))
+        f.set_path_world(path_world)
+        robot = HunterSE(cfg)
+        path, speeds = drive(robot, f, steps=600)
+        end = np.hypot(*(path - path_world[-1]).T).min()
+        reached[rev] = (end, speeds.min())
+    assert reached[0.0][1] >= 0.0  # never backs up by default
+    assert reached[0.3][1] == pytest.approx(-0.3)  # backed up at the set speed
+    assert reached[0.3][0] < 0.25  # ends at the point (0.18 m)
+    assert reached[0.0][0] > 0.8  # forward only, it never gets closer than 1.08 m
+
+
+@pytest.mark.parametrize("bad", [-0.1, float("nan"), float("inf")])
+def test_reverse_speed_must_be_a_finite_non_negative_speed(bad):
+    from dearllava.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="reverse_speed"):
+        PurePursuitConfig(reverse_speed=bad)

@@ -45,9 +45,17 @@ from dearllava.errors import ConfigError, GroundingError, TargetNotFoundError, U
 from dearllava.models.grounding.adapter import GROUNDING_ADAPTER
 from dearllava.models.grounding.answer import GroundingAnswer
 from dearllava.models.grounding.inference import GenerationConfig, Grounder
-from dearllava.models.grounding.projection import ProjectedGoal, ProjectionConfig, project_box, stand_off
+from dearllava.models.grounding.projection import (
+    ProjectedGoal,
+    ProjectionConfig,
+    clear_goal,
+    project_box,
+    stand_off,
+)
 from dearllava.models.grounding.prompt import clean_query
 from dearllava.models.grounding.prompt_order import DEFAULT_PROMPT_ORDER
+from dearllava.models.grounding.mirror import NO_MIRROR, MirrorConfig
+from dearllava.models.grounding.zoom import NO_ZOOM, ZoomConfig
 from dearllava.models.vlm.adapters import PLANNING_ADAPTER
 from dearllava.planning import Plan
 from dearllava.refine import RefineConfig
@@ -71,7 +79,19 @@ class AgentConfig:
             origin) within reach of the target before the base is 0.8 m from the goal. The point on the
             target stays in ``ProjectedGoal.target_world`` (what the grounding indicators judge). 0: the
             paper's goal on the target.
+        goal_clearance: then move the goal further back towards the robot until the robot's footprint
+            (its circumscribed radius) placed there touches nothing the grounding's depth image shows between
+            0.05 and 1.5 m above the floor (:func:`~dearllava.models.grounding.projection.clear_goal`; beyond
+            the paper; on by default, docs/grounding.md session 13): a person lying across the approach or the
+            desk in front of a sitting one no longer covers the goal. False: the stand-off alone.
         generation: greedy decoding of the box.
+        mirror: ground the mirrored view too (left/right swapped in the query) and average the two boxes
+            where they agree (:class:`~dearllava.models.grounding.mirror.MirrorConfig`, beyond the paper;
+            it grounds better on the held-out renders but did not pass its agent check, docs/grounding.md,
+            session 13); default ``NO_MIRROR``: the view alone, as in the paper.
+        zoom: a second look at a small box in an enlarged crop around it
+            (:class:`~dearllava.models.grounding.zoom.ZoomConfig`, beyond the paper; measured worse, so off);
+            ``NO_ZOOM``: one look.
         refine: re-optimise the planning phase's plans that meet an obstacle of their depth image on
             that image's cost map, and fear-stop only where it also sees a collision ahead
             (:class:`~dearllava.refine.RefineConfig`, beyond the paper; default: its defaults, chosen
@@ -82,8 +102,11 @@ class AgentConfig:
     max_ground_attempts: int = 2
     reground_wait_s: float = 0.5
     goal_standoff_m: float = 0.3
+    goal_clearance: bool = True
     projection: ProjectionConfig = field(default_factory=ProjectionConfig)
     generation: GenerationConfig = field(default_factory=GenerationConfig)
+    mirror: MirrorConfig = NO_MIRROR
+    zoom: ZoomConfig = NO_ZOOM
     reground: RegroundConfig = field(default_factory=RegroundConfig)
     refine: RefineConfig | None = field(default_factory=RefineConfig)
 
@@ -213,7 +236,7 @@ class Agent:
         if GROUNDING_ADAPTER not in backbone.adapters:
             raise ConfigError(f"the backbone has no {GROUNDING_ADAPTER!r} adapter (have {backbone.adapters})")
         self.grounder = Grounder(backbone, GROUNDING_ADAPTER, self.config.generation, grounding_grid,
-                                 grounding_prompt_order)
+                                 grounding_prompt_order, self.config.zoom, self.config.mirror)
         self.switch_s: list[float] = []
 
     # ------------------------------------------------------------------ construction
@@ -253,8 +276,12 @@ class Agent:
         return dt
 
     def ground(self, rgb, depth, camera, T_world_base, T_base_camera, query: str, time_s: float = 0.0,
-               keep_images: bool = True) -> GroundingOutcome:
-        """Ground ``query`` in one RGB-D view and project the box to a world goal (see module doc)."""
+               keep_images: bool = True, footprint=None) -> GroundingOutcome:
+        """Ground ``query`` in one RGB-D view and project the box to a world goal (see module doc).
+
+        ``footprint`` (an object with ``circumscribed_radius``, metres): with ``config.goal_clearance``
+        the goal is moved back until the footprint placed there touches nothing of ``depth``
+        (:func:`~dearllava.models.grounding.projection.clear_goal`); None: the stand-off alone."""
         q = clean_query(query)
         if rgb is None:
             raise GroundingError("grounding needs an RGB image (the renderer / camera gave none)")
@@ -270,6 +297,8 @@ class Agent:
         try:
             goal = project_box(answer.box, depth, camera, pose, T_base_camera, self.config.projection)
             goal = stand_off(goal, pose[:2, 3], self.config.goal_standoff_m)
+            if self.config.goal_clearance and footprint is not None:
+                goal = clear_goal(goal, depth, camera, pose, T_base_camera, float(footprint.circumscribed_radius))
         except TargetNotFoundError as exc:
             status = "not_found" if exc.reason == "no_depth_mode" else "no_valid_depth"
             msg = f"target not found ({exc})" if status == "not_found" else str(exc)
@@ -298,7 +327,7 @@ class Agent:
         for attempt in range(self.config.max_ground_attempts):
             frame = observations.render(s0, t)
             g = self.ground(frame.rgb, frame.depth, observations.camera, s0.matrix(),
-                            observations.renderer.T_base_camera, q, t)
+                            observations.renderer.T_base_camera, q, t, footprint=robot.footprint)
             g.instance = frame.instance
             groundings.append(g)
             if g.status != "no_valid_depth":
@@ -309,7 +338,8 @@ class Agent:
             return AgentResult(q, first.status, groundings, None, None, list(self.switch_s), first.message)
         self.use(PLANNING_ADAPTER)
         planner = GroundedPlanner(self, q, observations.camera, observations.renderer.T_base_camera,
-                                  reground=self.config.reground, target_world=first.goal.target_point)
+                                  reground=self.config.reground, target_world=first.goal.target_point,
+                                  footprint=robot.footprint)
         goal_world = first.goal.goal_world
         try:
             shortest_m = env.shortest_path(s0.as_array()[:2], goal_world[:2], robot.geodesic_radius)
@@ -342,15 +372,17 @@ class GroundedPlanner:
     Every re-grounding is appended to :attr:`regroundings`. ``target_world`` is the point on the
     target behind the loop's first goal (``ProjectedGoal.target_point``): the gate compares points on
     the target, since each goal stands off its target towards where the robot was
-    (``AgentConfig.goal_standoff_m``); None compares the goals themselves.
+    (``AgentConfig.goal_standoff_m``, ``goal_clearance``); None compares the goals themselves.
+    ``footprint``: the robot's, for ``AgentConfig.goal_clearance`` at every re-grounding.
     """
 
     needs_observations = True
     moves_goal = True
 
     def __init__(self, agent: Agent, query: str, camera, T_base_camera, reground_every_m=None,
-                 reground: RegroundConfig | None = None, target_world=None):
+                 reground: RegroundConfig | None = None, target_world=None, footprint=None):
         self.agent = agent
+        self.footprint = footprint
         self.kept_target = None if target_world is None else np.asarray(target_world, dtype=np.float64).copy()
         self.name = f"agent[{getattr(agent.planner, 'name', 'planner')}]"
         self.query = query
@@ -442,7 +474,8 @@ class GroundedPlanner:
         trigger = self.reground_trigger(remaining, goal_world, pose, cam) if self.reground.enabled else None
         if trigger is not None and rgb is not None and depth is not None:
             g = self.agent.ground(rgb, depth, cam, pose.matrix(), self.T_base_camera,
-                                  self.query, float(getattr(state, "time_s", 0.0)), keep_images=False)
+                                  self.query, float(getattr(state, "time_s", 0.0)), keep_images=False,
+                                  footprint=self.footprint)
             g.trigger, g.remaining_m = trigger, remaining
             goal_world = self.consider(g, goal_world)
             self.regroundings.append(g)

@@ -32,7 +32,8 @@ AGENT_DEFAULT = object()  # navigate_once(refine=...) not given: the agent confi
 def navigate_once(world: str, query: str, out_dir, start=None, checkpoint=None, robot: str = "hunter",
                   reground_every_m: float | None = None, seed: int = 0, device: str = "cpu",
                   image_scale: float = 0.5, progress: bool = False, target_id: int | None = None,
-                  projection=None, reground=None, refine=AGENT_DEFAULT) -> NavigationRun:
+                  projection=None, reground=None, refine=AGENT_DEFAULT, follower=None,
+                  mirror=AGENT_DEFAULT, goal_clearance: bool = True) -> NavigationRun:
     """Ground ``query`` in ``world`` (built-in ``name:seed`` or a folder) and drive there; write a trace.
 
     Args:
@@ -49,6 +50,11 @@ def navigate_once(world: str, query: str, out_dir, start=None, checkpoint=None, 
         refine: :class:`~dearllava.refine.RefineConfig` of the plan refinement on the depth image's
             cost map (default: the agent's, :class:`~dearllava.agent.agent.AgentConfig`; None: the
             network's plans and fear as they are, as in the paper).
+        mirror: :class:`~dearllava.models.grounding.mirror.MirrorConfig` of the test-time mirrored view
+            (default: the agent's; ``NO_MIRROR``: the view alone).
+        goal_clearance: ``AgentConfig.goal_clearance`` (the goal kept clear of what the depth image shows).
+        follower: :class:`~dearllava.control.follower.PurePursuitConfig` of the path follower (None: its
+            defaults; ``reverse_speed`` > 0 lets the Hunter SE back up in a multi-point turn).
         target_id: the entity the start must face when the query names several (and, if the query does
             not name it by the generator's rules, the entity I is judged against). Otherwise I is
             judged against every entity the query describes.
@@ -93,8 +99,12 @@ def navigate_once(world: str, query: str, out_dir, start=None, checkpoint=None, 
         config.projection = projection
     if refine is not AGENT_DEFAULT:
         config.refine = refine
+    if mirror is not AGENT_DEFAULT:
+        config.mirror = mirror
+    config.goal_clearance = bool(goal_clearance)
     agent = Agent.from_checkpoints(planning_dir, grounding_dir, device, config)
-    result = agent.run(env, start, query, robot_config, EpisodeConfig(image_scale=image_scale),
+    episode = EpisodeConfig(image_scale=image_scale, **({} if follower is None else {"follower": follower}))
+    result = agent.run(env, start, query, robot_config, episode,
                        record_frames=True, progress=progress)
     indicators = trial_indicators(result, targets, world=env.world)
     write_trace(result, env, out_dir, indicators, targets, start)

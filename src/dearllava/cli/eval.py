@@ -51,6 +51,9 @@ def register(subparsers) -> None:
     add_option(p, EpisodeConfig, "fear_threshold", "--fear-threshold",
                "stop the episode (fear_stop) when the planner's collision probability exceeds this; 1 never "
                "stops; the paper's value")
+    from dearllava.cli.navigate import add_reverse_speed
+
+    add_reverse_speed(p)
     p.add_argument("--gif", metavar="SCENARIO/INDEX", help="also write a camera + top-view GIF of this episode")
     p.set_defaults(func=run)
 
@@ -80,6 +83,7 @@ def resolve_scenarios(args):
 def run(args) -> int:
     from dearllava.errors import ConfigError
     from dearllava.eval.episode import EpisodeConfig
+    from dearllava.cli.navigate import follower_from_args
     from dearllava.eval.runner import EvalOptions, evaluate
     from dearllava.safeio import prepare_output_dir
 
@@ -87,12 +91,14 @@ def run(args) -> int:
         raise ConfigError("--limit must be >= 1")
     if args.batch_episodes < 1:
         raise ConfigError(f"--batch-episodes must be >= 1, got {args.batch_episodes}")
+    follower = follower_from_args(args)
     prepare_output_dir(args.out)  # a file in the way fails before scenarios are sampled
     scenarios = resolve_scenarios(args)
     options = EvalOptions(robot=args.robot, workers=args.workers, batch_episodes=args.batch_episodes,
                           limit=args.limit, device=args.device,
-                          fresh=args.fresh, progress=True, episode=EpisodeConfig(image_scale=args.image_scale,
-                                                                  fear_threshold=args.fear_threshold))
+                          fresh=args.fresh, progress=True,
+                          episode=EpisodeConfig(image_scale=args.image_scale, fear_threshold=args.fear_threshold,
+                                                **({} if follower is None else {"follower": follower})))
     run_ = evaluate(scenarios, args.planner, args.out, options)
     results = json.loads((args.out / "results.json").read_text(encoding="utf-8"))
     print((args.out / "results.md").read_text(encoding="utf-8"))

@@ -224,6 +224,11 @@ def register(subparsers) -> None:
     e.add_argument("--out", type=Path, default=None, help="write metrics JSON here")
     e.add_argument("--num-beams", type=int, default=1,
                    help="beam search over the answer (1 = greedy, the adapter's decoding; more was measured worse)")
+    e.add_argument("--mirror", action="store_true",
+                   help="also ground the mirrored view (left/right swapped in the query) and average the boxes where "
+                        "they agree (navigate --mirror; docs/grounding.md)")
+    e.add_argument("--zoom", action="store_true",
+                   help="a second look at small boxes in an enlarged crop around them (measured worse; docs/grounding.md)")
     e.set_defaults(func=_eval)
     g = sub.add_parser("goal-error", help="goal error (m) of the box -> goal projection rules on held-out renders")
     g.add_argument("--data", nargs="+", type=Path, required=True,
@@ -269,10 +274,13 @@ def _collect(args) -> int:
 
 def _eval(args) -> int:
     from dearllava.models.grounding.inference import GenerationConfig
+    from dearllava.models.grounding.mirror import MirrorConfig
     from dearllava.models.grounding.pipeline import evaluate_checkpoint
+    from dearllava.models.grounding.zoom import ZoomConfig
 
+    test_time = {**({"mirror": MirrorConfig()} if args.mirror else {}), **({"zoom": ZoomConfig()} if args.zoom else {})}
     metrics, records = evaluate_checkpoint(args.checkpoint, args.data, args.limit,
-                                           generation=GenerationConfig(num_beams=args.num_beams))
+                                           generation=GenerationConfig(num_beams=args.num_beams), **test_time)
     print(f"{len(records)} samples: " + metrics.summary())
     for line in metrics.split_lines():
         print(line)

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -67,6 +68,28 @@ def reground_config(args) -> RegroundConfig:
     return cfg if gate is None else replace(cfg, gate=bool(gate))
 
 
+def add_reverse_speed(parser) -> None:
+    """``--reverse-speed`` (shared with ``eval``): the Ackermann follower's multi-point turns."""
+    from dearllava.cli.options import add_option
+    from dearllava.control.follower import PurePursuitConfig
+
+    add_option(parser, PurePursuitConfig, "reverse_speed", "--reverse-speed",
+               "Hunter SE: back up at this speed (m/s) with opposite lock when the plan's next point is behind "
+               "it or sharper than its 1.3 m turning radius (a multi-point turn; the camera looks forward, "
+               "so it backs up blind); 0 never reverses, as in the paper", metavar="M/S")
+
+
+def follower_from_args(args):
+    """The :class:`PurePursuitConfig` of ``--reverse-speed`` (None when left at its default)."""
+    from dearllava.control.follower import PurePursuitConfig
+    from dearllava.errors import ConfigError
+
+    v = getattr(args, "reverse_speed", 0.0)
+    if not (math.isfinite(v) and v >= 0):
+        raise ConfigError(f"--reverse-speed must be >= 0 (m/s), got {v!r}")
+    return None if v == 0 else PurePursuitConfig(reverse_speed=float(v))
+
+
 def register(subparsers) -> None:
     # Defaults of --reground-near and --projection (light modules: no torch).
     from dearllava.agent.reground import RegroundConfig
@@ -110,6 +133,14 @@ def register(subparsers) -> None:
                              "docs/vlm-planner.md)")
     refine.add_argument("--no-refine", action="store_true",
                         help="drive the network's plans and fear as they are (the paper's agent)")
+    p.add_argument("--no-goal-clearance", action="store_true",
+                   help="drive to the stand-off goal as it is, not moved back until the robot's footprint there "
+                        "touches nothing the depth image shows (the default, beyond the paper; docs/grounding.md)")
+    p.add_argument("--mirror", action="store_true",
+                   help="also ground the mirror image of the view (left/right swapped in the query) and average the "
+                        "two boxes where they agree (beyond the paper; better boxes on the held-out renders, not the "
+                        "default: docs/grounding.md)")
+    add_reverse_speed(p)
     p.add_argument("--out", type=Path, required=True, help="trace folder")
     p.set_defaults(func=run)
 
@@ -129,6 +160,10 @@ def run(args) -> int:
         from dearllava.eval.planners import refine_config
 
         refine = refine_config(args.refine)
+    follower = follower_from_args(args)
+    from dearllava.models.grounding.mirror import NO_MIRROR, MirrorConfig
+
+    mirror = MirrorConfig() if args.mirror else NO_MIRROR
     if args.suite:
         from dearllava.agent.agent import Agent, AgentConfig
         from dearllava.agent.realworld import run_realworld
@@ -138,8 +173,10 @@ def run(args) -> int:
         agent = Agent.from_checkpoints(planning_dir, grounding_dir, args.device,
                                        AgentConfig(reground=reground_config(args),
                                                    projection=ProjectionConfig(rule=args.projection),
-                                                   refine=refine))
-        summary = run_realworld(agent, args.out, traces=args.traces, image_scale=args.image_scale, suite=args.suite)
+                                                   refine=refine, mirror=mirror,
+                                                   goal_clearance=not args.no_goal_clearance))
+        summary = run_realworld(agent, args.out, traces=args.traces, image_scale=args.image_scale, suite=args.suite,
+                                follower=follower)
         print(table_markdown(summary, title=suite_title(args.suite)))
         return 0
     if not args.world or args.query is None:
@@ -149,7 +186,8 @@ def run(args) -> int:
     run_ = navigate_once(args.world, args.query, args.out, start=args.start, checkpoint=args.checkpoint,
                          robot=args.robot, reground=reground_config(args), seed=args.seed,
                          device=args.device, image_scale=args.image_scale, progress=True,
-                         projection=ProjectionConfig(rule=args.projection), refine=refine)
+                         projection=ProjectionConfig(rule=args.projection), refine=refine,
+                         follower=follower, mirror=mirror, goal_clearance=not args.no_goal_clearance)
     print_run(run_, args.world)
     ok = run_.result.status == "not_found" or (run_.result.status == "success" and run_.indicators.get("I") is not False)
     return 0 if ok else 1

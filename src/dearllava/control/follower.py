@@ -69,6 +69,8 @@ class PurePursuitConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ConfigError(f"PurePursuitConfig.{name} must be positive, got {value!r}")
+        if not (math.isfinite(self.reverse_speed) and self.reverse_speed >= 0):
+            raise ConfigError(f"PurePursuitConfig.reverse_speed must be >= 0 (m/s; 0: never), got {self.reverse_speed!r}")
 
 
 class PurePursuit:

@@ -58,9 +58,13 @@ ROW_NAMES = {
     "lossopt-g0.5": "loss optimum, gamma 0.5 (privileged; the new recipe's loss)",
     "lossopt": "loss optimum, paper weights (privileged)",
     "oracle": "oracle (geodesic, upper reference)",
+    "oracle-reverse": "oracle (geodesic), the Hunter SE allowed to back up (`--reverse-speed 0.3`, session 13)",
     "straight": "straight (lower reference)",
     "refine-straight": "straight line refined on the depth image the same way (`refine:straight`, session 12: what the refinement does without the network)",
 }
+
+# Rows of the Hunter SE table only (runs with settings only an Ackermann base has), shown when they exist.
+HUNTER_ROWS = ("oracle-reverse",)
 
 # Optional rows of the SPL table, shown when their run exists.
 EXTRA_ROWS = ("vlm-2x", "vlm-sim")
@@ -183,7 +187,7 @@ def loss_section(paper: dict[str, PaperRun], gaps: dict[str, dict], robot: dict[
                 "training run):", "", "\n".join(g_lines), ""]
     if robot:
         r_lines = ["| model (Hunter SE) | mean SPL | success | collisions | fear stops |", "|---|---:|---:|---:|---:|"]
-        for label in LOSS_ROWS:
+        for label in (*LOSS_ROWS, *HUNTER_ROWS):
             run = robot.get(label)
             if run is not None:
                 s = run.summary

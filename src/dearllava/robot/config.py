@@ -193,6 +193,8 @@ class AgentSection:
             of ``frames.T_base_camera`` (:mod:`dearllava.refine`): ``KEY=VALUE,...`` options (``""``,
             the default: the agent's defaults; the evaluator's ``refine[...]`` keys), or None (off:
             the network's plans and fear as they are, the paper's agent).
+        goal_clearance: move the grounded goal back towards the robot until its footprint there touches
+            nothing the depth image shows (``AgentConfig.goal_clearance``; default true; false: the stand-off alone).
     """
 
     checkpoint: str | None = None
@@ -200,8 +202,11 @@ class AgentSection:
     planner: str = "agent"
     torch_threads: int | None = None
     refine: str | None = ""
+    goal_clearance: bool = True
 
     def __post_init__(self) -> None:
+        if not isinstance(self.goal_clearance, bool):
+            raise ConfigError(f"agent.goal_clearance must be true or false, got {echo(self.goal_clearance)}")
         if self.planner not in ("agent", "straight"):
             raise ConfigError(f"agent.planner must be 'agent' or 'straight', got {echo(self.planner)}")
         if self.refine is not None:
@@ -403,5 +408,6 @@ agent:
   device: cpu
   planner: agent                   # agent, or straight (transport check only)
   refine: ""                       # plan refinement on the depth image's cost map: "" (defaults), "KEY=VALUE,..." or null (off)
+  goal_clearance: true             # goal moved back until the footprint there touches nothing the depth image shows
   torch_threads: null
 """

@@ -42,7 +42,8 @@ def build_agent(section, verbose: bool = False):
     planning_dir, grounding_dir = resolve_checkpoints(section.checkpoint)
     from dearllava.eval.planners import refine_config
 
-    config = AgentConfig(refine=None if section.refine is None else refine_config(str(section.refine)))
+    config = AgentConfig(refine=None if section.refine is None else refine_config(str(section.refine)),
+                         goal_clearance=section.goal_clearance)
     agent = Agent.from_checkpoints(planning_dir, grounding_dir, section.device, config)
     if section.planner == "straight":
         from dearllava.eval.planners import StraightPlanner

@@ -516,7 +516,7 @@ class AgentRuntime:
         t = time.perf_counter()
         try:
             g = self.agent.ground(rgb.rgb, d, camera, T, self.T_base_camera, self._query, rgb.stamp_s,
-                                  keep_images=False)
+                                  keep_images=False, footprint=self.robot.footprint)
         except Exception as exc:  # noqa: BLE001 - the model failing stops the robot, never crashes the loop
             self.latencies_s["ground"] = time.perf_counter() - t
             return self._stop(now_s, "planner_error", f"grounding failed: {type(exc).__name__}: {exc}")
@@ -537,7 +537,7 @@ class AgentRuntime:
 
         self._goal_odom = goal
         self._planner = GroundedPlanner(self.agent, self._query, camera, self.T_base_camera, cfg.reground_every_m,
-                                        target_world=g.goal.target_point)
+                                        target_world=g.goal.target_point, footprint=self.robot.footprint)
         self._regroundings_seen = 0
         self._phase, self._reason, self._message = "driving", "", ""
         self._need_fresh_plan = True

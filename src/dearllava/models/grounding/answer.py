@@ -112,12 +112,15 @@ class GroundingAnswer:
         box: normalised box or None.
         raw: the generated text as given.
         reason: empty for ``found``/``not_found``; a short explanation for ``malformed``.
+        window: the crop of the view whose enlarged second look gave ``box`` (``models.grounding.zoom``;
+            ``box`` is in the whole view's coordinates all the same); None: the whole view.
     """
 
     status: Status
     box: Box | None
     raw: str
     reason: str = ""
+    window: Box | None = None
 
     @property
     def found(self) -> bool:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import torch
@@ -12,6 +12,8 @@ from dearllava.models.grounding.adapter import GROUNDING_ADAPTER
 from dearllava.models.grounding.answer import GroundingAnswer, parse_answer
 from dearllava.models.grounding.prompt import clean_query, encode_prompts
 from dearllava.models.grounding.prompt_order import DEFAULT_PROMPT_ORDER, check_prompt_order
+from dearllava.models.grounding.mirror import NO_MIRROR, MirrorConfig, fuse_mirrored, mirror_query, mirror_view
+from dearllava.models.grounding.zoom import NO_ZOOM, ZoomConfig, box_from_window, crop_view, zoom_window
 
 
 @dataclass
@@ -60,11 +62,16 @@ class Grounder:
     active) and leaves it active; the agent switches back to ``planning`` itself. ``grid``: the
     adapter's Any-Res grid (``GroundingAdapterConfig.grid``; None: the backbone's), set around each
     call only, so the planner's grid is left as it was. ``prompt_order``: where the adapter's prompt
-    puts the query (``GroundingAdapterConfig.prompt_order``).
+    puts the query (``GroundingAdapterConfig.prompt_order``). Test-time views, both off by default here (the
+    agent's own defaults are ``AgentConfig.mirror`` / ``zoom``): ``mirror`` grounds the mirrored view too and
+    averages the two boxes where they agree (:mod:`~dearllava.models.grounding.mirror`); ``zoom`` takes a
+    second look at a small box in an enlarged crop around it (:mod:`~dearllava.models.grounding.zoom`,
+    measured worse; after the mirror when both are on).
     """
 
     def __init__(self, backbone, adapter: str = GROUNDING_ADAPTER, generation: GenerationConfig = GenerationConfig(),
-                 grid: tuple[int, int] | None = None, prompt_order: str = DEFAULT_PROMPT_ORDER):
+                 grid: tuple[int, int] | None = None, prompt_order: str = DEFAULT_PROMPT_ORDER,
+                 zoom: ZoomConfig = NO_ZOOM, mirror: MirrorConfig = NO_MIRROR):
         from dearllava.models.grounding.adapter import adapter_pinpoints
 
         self.backbone = backbone
@@ -73,6 +80,8 @@ class Grounder:
         self.grid = None if grid is None else tuple(grid)
         self.prompt_order = check_prompt_order(prompt_order)
         self._pinpoints = adapter_pinpoints(backbone, self.grid)
+        self.zoom = zoom
+        self.mirror = mirror
 
     def ground(self, rgb: np.ndarray, query: str) -> GroundingAnswer:
         """``rgb`` uint8 ``[H, W, 3]``; returns the parsed answer (never raises on bad generations).
@@ -83,6 +92,24 @@ class Grounder:
 
     def ground_batch(self, rgbs, queries) -> list[GroundingAnswer]:
         queries = [clean_query(q) for q in queries]
+        answers = self._generate(rgbs, queries)
+        if self.mirror.enabled:
+            found = [i for i, a in enumerate(answers) if a.found]
+            if found:
+                second = self._generate([mirror_view(rgbs[i]) for i in found], [mirror_query(queries[i]) for i in found])
+                for i, a in zip(found, second):
+                    answers[i] = fuse_mirrored(answers[i], a, self.mirror)
+        looks = [(i, w) for i, a in enumerate(answers) if a.found and (w := zoom_window(a.box, self.zoom)) is not None]
+        if looks:
+            second = self._generate([crop_view(np.asarray(rgbs[i]), w) for i, w in looks], [queries[i] for i, _ in looks])
+            for (i, w), a in zip(looks, second):
+                if a.found:
+                    answers[i] = replace(a, box=box_from_window(a.box, w), window=w)
+                elif self.zoom.on_lost == "not_found":
+                    answers[i] = replace(a, window=w)
+        return answers
+
+    def _generate(self, rgbs, queries) -> list[GroundingAnswer]:
         if self.backbone.active != self.adapter:
             self.backbone.use(self.adapter)
         from dearllava.models.vlm.planner import anyres_grid

@@ -53,14 +53,18 @@ def evaluate_grounder(grounder: Grounder, dataset, limit: int | None = None) -> 
 
 
 def evaluate_checkpoint(ckpt_dir, data_dirs, limit: int | None = None, device: str = "cpu",
-                        generation: GenerationConfig = GenerationConfig()) -> tuple[GroundingMetrics, list[dict]]:
-    """Load a grounding checkpoint on its backbone and evaluate it on sample folders."""
+                        generation: GenerationConfig = GenerationConfig(), **test_time) -> tuple[GroundingMetrics, list[dict]]:
+    """Load a grounding checkpoint on its backbone and evaluate it on sample folders (``test_time``:
+    the :class:`Grounder`'s ``mirror`` / ``zoom``)."""
     from dearllava.data.grounding import GroundingDataset
 
-    return evaluate_grounder(load_grounder(ckpt_dir, device, generation), GroundingDataset(data_dirs), limit)
+    return evaluate_grounder(load_grounder(ckpt_dir, device, generation, **test_time), GroundingDataset(data_dirs), limit)
 
 
-def load_grounder(ckpt_dir, device: str = "cpu", generation: GenerationConfig = GenerationConfig()) -> Grounder:
-    """A :class:`Grounder` for a saved grounding checkpoint, on the backbone its config names."""
+def load_grounder(ckpt_dir, device: str = "cpu", generation: GenerationConfig = GenerationConfig(),
+                  **test_time) -> Grounder:
+    """A :class:`Grounder` for a saved grounding checkpoint, on the backbone its config names (``test_time``:
+    its ``mirror`` / ``zoom``, off unless given)."""
     adapter = GroundingAdapter.from_pretrained(ckpt_dir, device=device)
-    return Grounder(adapter.backbone, adapter.name, generation, adapter.config.grid, adapter.config.prompt_order)
+    return Grounder(adapter.backbone, adapter.name, generation, adapter.config.grid, adapter.config.prompt_order,
+                    **test_time)

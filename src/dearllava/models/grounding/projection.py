@@ -366,3 +366,48 @@ def project_box(
     g_world = transform_points(T_world_camera, g_cam[None, :])[0]
     return ProjectedGoal(np.asarray(g_world, dtype=np.float64), g_cam, (float(u), float(v)), d, n, rule, share,
                          float(half_w), float(spread))
+
+
+#: Height band (metres above the floor) of the returns a goal must keep clear of (:func:`clear_goal`):
+#: lower than the cost maps' 0.25 m, so a person lying on the floor counts.
+CLEARANCE_BAND_M = (0.05, 1.5)
+
+
+def clear_goal(goal: ProjectedGoal, depth: np.ndarray, camera: PinholeCamera, T_world_base: np.ndarray,
+               T_base_camera: np.ndarray, clearance_m: float, step_m: float = 0.05) -> ProjectedGoal:
+    """``goal`` moved back towards the robot (ground plane, along the line from the robot to the goal)
+    until it lies at least ``clearance_m`` from every return of ``depth`` in :data:`CLEARANCE_BAND_M`.
+
+    Beyond the paper. The projected point lies on the target's visible surface, and a stand-off of a
+    fixed distance does not take a long target off the goal: a person lying across the approach, or a
+    desk in front of a sitting one, still covers the goal, and the robot touches it before its base is
+    within the success radius (``docs/grounding.md``, session 13). With ``clearance_m`` the robot's
+    circumscribed radius, a robot whose base reaches the goal touches nothing the camera saw there.
+    ``target_world`` keeps the point on the target. A goal that is already clear is returned as it is;
+    when no point of the line is clear (the robot stands in clutter), ``goal`` is returned unchanged.
+    """
+    if not (math.isfinite(clearance_m) and clearance_m >= 0):
+        raise ConfigError(f"goal clearance must be >= 0 m, got {clearance_m!r}")
+    if clearance_m == 0:
+        return goal
+    from dearllava.costmap.build import CostMapConfig
+    from dearllava.costmap.depth import DepthCostMapConfig, obstacle_points
+
+    band = CostMapConfig(obstacle_z_min=CLEARANCE_BAND_M[0], obstacle_z_max=CLEARANCE_BAND_M[1])
+    pts = obstacle_points(depth, camera, T_base_camera, DepthCostMapConfig(costmap=band, surface_thickness_m=0.0))
+    if not len(pts):
+        return goal
+    T = np.asarray(T_world_base, dtype=np.float64)
+    obstacles = transform_points(T, pts)[:, :2]
+    start, robot = np.asarray(goal.goal_world, dtype=np.float64), T[:2, 3]
+    delta = robot - start[:2]
+    length = float(np.hypot(*delta))
+    for s in np.arange(0.0, length + 1e-9, step_m):
+        p = start[:2] + delta / max(length, 1e-12) * s
+        if float(np.min(np.hypot(*(obstacles - p).T))) >= clearance_m:
+            if s == 0.0:
+                return goal
+            moved = start.copy()
+            moved[:2] = p
+            return replace(goal, goal_world=moved, target_world=np.asarray(goal.target_point, dtype=np.float64))
+    return goal

@@ -1,0 +1,91 @@
+"""Test-time mirroring (models.grounding.mirror): the mirrored query, view and box, the fusion, and the
+shipped adapter on a real render with the mirror on."""
+
+import numpy as np
+import pytest
+
+from dearllava.errors import ConfigError
+from dearllava.models.grounding.answer import Box, GroundingAnswer
+from dearllava.models.grounding.mirror import (
+    NO_MIRROR,
+    MirrorConfig,
+    fuse_mirrored,
+    mirror_box,
+    mirror_query,
+    mirror_view,
+)
+
+
+@pytest.mark.parametrize("query, mirrored", [
+    ("the chair on the left", "the chair on the right"),
+    ("Left box next to the right shelf", "Right box next to the left shelf"),
+    ("the leftmost person", "the rightmost person"),
+    ("person sitting at the desk", "person sitting at the desk"),
+    ("the bright lamp", "the bright lamp"),  # "bright" is not "right"
+])
+def test_mirrored_query_swaps_the_sides_only(query, mirrored):
+    assert mirror_query(query) == mirrored
+    assert mirror_query(mirrored) == query
+
+
+def test_mirrored_box_and_view_agree():
+    rgb = np.zeros((180, 320, 3), np.uint8)
+    rgb[50:90, 20:60] = 255  # a square near the left edge
+    box = Box.from_pixels(20, 50, 60, 90, 320, 180)
+    seen = mirror_view(rgb)
+    rows, cols = np.nonzero(seen[..., 0])
+    seen_box = Box.from_pixels(cols.min(), rows.min(), cols.max() + 1, rows.max() + 1, 320, 180)
+    assert np.allclose(mirror_box(box).as_list(), seen_box.as_list())
+    assert np.allclose(mirror_box(mirror_box(box)).as_list(), box.as_list())
+    assert seen.flags["C_CONTIGUOUS"]
+
+
+def _found(box):
+    return GroundingAnswer("found", box, str(box.as_list()))
+
+
+def test_agreeing_boxes_are_averaged_and_others_keep_the_first():
+    first = _found(Box(0.40, 0.30, 0.50, 0.60))
+    near = _found(mirror_box(Box(0.42, 0.30, 0.52, 0.62)))  # as the mirrored view answers it
+    fused = fuse_mirrored(first, near, MirrorConfig(min_agreement=0.2))
+    assert np.allclose(fused.box.as_list(), [0.41, 0.30, 0.51, 0.61]) and fused.found
+    far = _found(mirror_box(Box(0.80, 0.30, 0.90, 0.60)))  # another object
+    assert fuse_mirrored(first, far, MirrorConfig()) is first
+    lost = GroundingAnswer("not_found", None, "not found")
+    assert fuse_mirrored(first, lost, MirrorConfig()) is first
+    assert fuse_mirrored(lost, near, MirrorConfig()) is lost  # the view alone decides "not found"
+
+
+@pytest.mark.parametrize("bad", [-0.1, 1.5])
+def test_bad_agreement_is_a_clear_error(bad):
+    with pytest.raises(ConfigError, match="min_agreement"):
+        MirrorConfig(min_agreement=bad)
+
+
+def test_shipped_adapter_with_the_mirror_averages_its_two_answers():
+    """The demo trial's first view (campus:1000, the injured person) and the shipped grounding adapter: with
+    the mirror on, the box is the mean of the view's box and the mirrored view's box mirrored back."""
+    from dearllava.agent.checkpoints import resolve_checkpoints
+    from dearllava.eval.evalworld import open_world
+    from dearllava.geometry.camera import IPLANNER_SIM_CAMERA
+    from dearllava.models.grounding.answer import iou
+    from dearllava.models.grounding.pipeline import load_grounder
+    from dearllava.sim.camera import Renderer
+    from dearllava.sim.robot import RobotState
+
+    world = open_world("campus:1000")
+    start = RobotState(33.5366, 24.0710, -2.7272)  # the realworld suite's first first-aid trial (the demo's)
+    rgb = Renderer(world, IPLANNER_SIM_CAMERA.resized(320, 180)).render(start.matrix(), 0.0).rgb
+    query = "injured person"
+    _, grounding_dir = resolve_checkpoints(None)
+    g = load_grounder(grounding_dir)
+    assert g.mirror == NO_MIRROR
+    one = g.ground(rgb, query)
+    mirrored = g.ground(mirror_view(rgb), mirror_query(query))
+    assert one.found and mirrored.found
+    back = mirror_box(mirrored.box)
+    assert iou(one.box, back) > 0.5  # the two draws agree on the person
+    g.mirror = MirrorConfig()
+    both = g.ground(rgb, query)
+    assert np.allclose(both.box.as_list(), 0.5 * (np.array(one.box.as_list()) + np.array(back.as_list())))
+    assert both.box != one.box
