@@ -427,7 +427,7 @@ grounding_lm256() {  # session 5: is the language model the cap? The same ground
 # Session 13: test-time views of the grounding adapter (no training) and a Hunter SE that may back up.
 SHIPPED_GROUNDING=src/dearllava/assets/checkpoints/grounding
 test_time_grounding() {  # the shipped adapter on the held-out set and the place set: one view, the view + its
-  # mirror (boxes averaged where they agree; navigate --mirror), and a zoomed second look
+  # mirror (boxes averaged where they agree; the agent's default since session 13), and a zoomed second look
   local gd="docs/results/grounding"
   for set in "grounding_data2/val:heldout" "grounding_places/val:places_val"; do
     local data="$RUNS/${set%%:*}" name="${set##*:}"
@@ -440,9 +440,17 @@ test_time_grounding() {  # the shipped adapter on the held-out set and the place
   done
   mkdir -p "$gd" && cp "$RUNS"/eval/grounding/shipped_*.json "$gd/"
 }
-mirror_agent() {  # the agent with the mirrored view (navigate --mirror) on both agent suites
+agent_session13() {  # the agent on both agent suites: the goal kept clear of what the depth image shows, that
+  # and the mirrored view (the agent's defaults since session 13), and the mirrored view alone (the session-12
+  # agent, neither: realworld-refine / realworld-check-refine, or --no-goal-clearance --no-mirror)
+  local variant flags
   for suite in realworld realworld-check; do
-    [ -f "$RUNS/eval/$suite-mirror/$suite.json" ] || "$DL" navigate --suite "$suite" --mirror --out "$RUNS/eval/$suite-mirror"
+    for variant in "clearance:--no-mirror" "clearance-mirror:" "mirror:--no-goal-clearance"; do
+      flags=${variant#*:}
+      # shellcheck disable=SC2086  # the flags are words
+      [ -f "$RUNS/eval/$suite-${variant%%:*}/$suite.json" ] || "$DL" navigate --suite "$suite" $flags \
+          --out "$RUNS/eval/$suite-${variant%%:*}"
+    done
   done
 }
 reverse_hunter() {  # the Hunter SE allowed to back up (--reverse-speed 0.3): the geodesic oracle on paper, the

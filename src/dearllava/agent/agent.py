@@ -54,7 +54,7 @@ from dearllava.models.grounding.projection import (
 )
 from dearllava.models.grounding.prompt import clean_query
 from dearllava.models.grounding.prompt_order import DEFAULT_PROMPT_ORDER
-from dearllava.models.grounding.mirror import NO_MIRROR, MirrorConfig
+from dearllava.models.grounding.mirror import MirrorConfig
 from dearllava.models.grounding.zoom import NO_ZOOM, ZoomConfig
 from dearllava.models.vlm.adapters import PLANNING_ADAPTER
 from dearllava.planning import Plan
@@ -87,8 +87,8 @@ class AgentConfig:
         generation: greedy decoding of the box.
         mirror: ground the mirrored view too (left/right swapped in the query) and average the two boxes
             where they agree (:class:`~dearllava.models.grounding.mirror.MirrorConfig`, beyond the paper;
-            it grounds better on the held-out renders but did not pass its agent check, docs/grounding.md,
-            session 13); default ``NO_MIRROR``: the view alone, as in the paper.
+            on by default: chosen on the held-out renders, checked on both agent suites, docs/grounding.md,
+            session 13); ``NO_MIRROR``: the view alone, as in the paper.
         zoom: a second look at a small box in an enlarged crop around it
             (:class:`~dearllava.models.grounding.zoom.ZoomConfig`, beyond the paper; measured worse, so off);
             ``NO_ZOOM``: one look.
@@ -105,7 +105,7 @@ class AgentConfig:
     goal_clearance: bool = True
     projection: ProjectionConfig = field(default_factory=ProjectionConfig)
     generation: GenerationConfig = field(default_factory=GenerationConfig)
-    mirror: MirrorConfig = NO_MIRROR
+    mirror: MirrorConfig = field(default_factory=MirrorConfig)
     zoom: ZoomConfig = NO_ZOOM
     reground: RegroundConfig = field(default_factory=RegroundConfig)
     refine: RefineConfig | None = field(default_factory=RefineConfig)

@@ -226,7 +226,7 @@ def register(subparsers) -> None:
                    help="beam search over the answer (1 = greedy, the adapter's decoding; more was measured worse)")
     e.add_argument("--mirror", action="store_true",
                    help="also ground the mirrored view (left/right swapped in the query) and average the boxes where "
-                        "they agree (navigate --mirror; docs/grounding.md)")
+                        "they agree (what the agent does unless navigate --no-mirror; docs/grounding.md)")
     e.add_argument("--zoom", action="store_true",
                    help="a second look at small boxes in an enlarged crop around them (measured worse; docs/grounding.md)")
     e.set_defaults(func=_eval)

@@ -136,10 +136,10 @@ def register(subparsers) -> None:
     p.add_argument("--no-goal-clearance", action="store_true",
                    help="drive to the stand-off goal as it is, not moved back until the robot's footprint there "
                         "touches nothing the depth image shows (the default, beyond the paper; docs/grounding.md)")
-    p.add_argument("--mirror", action="store_true",
-                   help="also ground the mirror image of the view (left/right swapped in the query) and average the "
-                        "two boxes where they agree (beyond the paper; better boxes on the held-out renders, not the "
-                        "default: docs/grounding.md)")
+    p.add_argument("--no-mirror", action="store_true",
+                   help="ground the view alone (as in the paper), not also its mirror image with left/right swapped "
+                        "in the query, the two boxes averaged where they agree (the default, beyond the paper; "
+                        "docs/grounding.md)")
     add_reverse_speed(p)
     p.add_argument("--out", type=Path, required=True, help="trace folder")
     p.set_defaults(func=run)
@@ -163,7 +163,7 @@ def run(args) -> int:
     follower = follower_from_args(args)
     from dearllava.models.grounding.mirror import NO_MIRROR, MirrorConfig
 
-    mirror = MirrorConfig() if args.mirror else NO_MIRROR
+    mirror = NO_MIRROR if args.no_mirror else MirrorConfig()
     if args.suite:
         from dearllava.agent.agent import Agent, AgentConfig
         from dearllava.agent.realworld import run_realworld
