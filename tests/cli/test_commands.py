@@ -169,3 +169,23 @@ def test_navigate_with_the_papers_plans_and_with_refine_options(tmp_path):
                "--out", tmp_path / "both")
     both.check(2)  # argparse: not allowed together
     assert "not allowed with" in both.err
+
+
+def test_navigate_passes_the_mirror_the_goal_clearance_and_the_reverse_speed_to_the_agent(tmp_path, monkeypatch):
+    """The agent the suite runs with: the defaults (mirrored view, goal clearance, no reversing) and each flag."""
+    import dearllava.agent.realworld as realworld
+    from dearllava.cli.main import main
+    from dearllava.eval.suites_realworld import summary_table
+
+    seen = []
+
+    def fake_run(agent, out, follower=None, **kwargs):
+        seen.append((agent.config.mirror.enabled, agent.config.goal_clearance, agent.grounder.mirror.enabled,
+                     None if follower is None else follower.reverse_speed))
+        return summary_table([])
+
+    monkeypatch.setattr(realworld, "run_realworld", fake_run)
+    assert main(["navigate", "--suite", "realworld", "--out", str(tmp_path / "a")]) == 0
+    assert main(["navigate", "--suite", "realworld", "--no-mirror", "--no-goal-clearance", "--reverse-speed", "0.3",
+                 "--out", str(tmp_path / "b")]) == 0
+    assert seen == [(True, True, True, None), (False, False, False, 0.3)]

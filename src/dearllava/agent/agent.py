@@ -45,6 +45,7 @@ from dearllava.errors import ConfigError, GroundingError, TargetNotFoundError, U
 from dearllava.models.grounding.adapter import GROUNDING_ADAPTER
 from dearllava.models.grounding.answer import GroundingAnswer
 from dearllava.models.grounding.inference import GenerationConfig, Grounder
+from dearllava.models.grounding.mirror import MirrorConfig
 from dearllava.models.grounding.projection import (
     ProjectedGoal,
     ProjectionConfig,
@@ -54,7 +55,6 @@ from dearllava.models.grounding.projection import (
 )
 from dearllava.models.grounding.prompt import clean_query
 from dearllava.models.grounding.prompt_order import DEFAULT_PROMPT_ORDER
-from dearllava.models.grounding.mirror import MirrorConfig
 from dearllava.models.grounding.zoom import NO_ZOOM, ZoomConfig
 from dearllava.models.vlm.adapters import PLANNING_ADAPTER
 from dearllava.planning import Plan

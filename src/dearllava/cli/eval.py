@@ -81,9 +81,9 @@ def resolve_scenarios(args):
 
 
 def run(args) -> int:
+    from dearllava.cli.navigate import follower_from_args
     from dearllava.errors import ConfigError
     from dearllava.eval.episode import EpisodeConfig
-    from dearllava.cli.navigate import follower_from_args
     from dearllava.eval.runner import EvalOptions, evaluate
     from dearllava.safeio import prepare_output_dir
 

@@ -148,6 +148,7 @@ def register(subparsers) -> None:
 def run(args) -> int:
     from dearllava.agent.checkpoints import resolve_checkpoints
     from dearllava.errors import ConfigError
+    from dearllava.models.grounding.mirror import NO_MIRROR, MirrorConfig
     from dearllava.models.grounding.projection import ProjectionConfig
     from dearllava.models.grounding.prompt import clean_query
     from dearllava.safeio import prepare_output_dir
@@ -161,8 +162,6 @@ def run(args) -> int:
 
         refine = refine_config(args.refine)
     follower = follower_from_args(args)
-    from dearllava.models.grounding.mirror import NO_MIRROR, MirrorConfig
-
     mirror = NO_MIRROR if args.no_mirror else MirrorConfig()
     if args.suite:
         from dearllava.agent.agent import Agent, AgentConfig
