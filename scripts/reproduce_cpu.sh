@@ -457,10 +457,13 @@ reverse_hunter() {  # the Hunter SE allowed to back up (--reverse-speed 0.3): th
   # refined shipped planner on val-large (each against its forward-only run)
   [ -f "$RUNS/eval/paper_hunter/oracle-reverse/results.json" ] || "$DL" eval --planner oracle --scenario paper \
       --robot hunter --reverse-speed 0.3 --workers 2 --out "$RUNS/eval/paper_hunter/oracle-reverse"
-  for rev in 0 0.3; do
-    [ -f "$RUNS/eval/val-large-hunter-reverse/rev$rev/results.json" ] || "$DL" eval --planner "refine:vlm:$SHIPPED_PLANNING" \
-        --scenario val-large --robot hunter --reverse-speed "$rev" --batch-episodes 8 --image-scale 0.5 \
-        --out "$RUNS/eval/val-large-hunter-reverse/rev$rev"
+  local v
+  for v in "rev0:0:behind_or_sharp" "rev0.3:0.3:behind_or_sharp" "rev0.3_behind:0.3:behind"; do
+    local label rev on
+    IFS=: read -r label rev on <<< "$v"
+    [ -f "$RUNS/eval/val-large-hunter-reverse/$label/results.json" ] || "$DL" eval \
+        --planner "refine:vlm:$SHIPPED_PLANNING" --scenario val-large --robot hunter --reverse-speed "$rev" \
+        --reverse-on "$on" --batch-episodes 8 --image-scale 0.5 --out "$RUNS/eval/val-large-hunter-reverse/$label"
   done
 }
 

@@ -119,3 +119,25 @@ def test_reverse_speed_must_be_a_finite_non_negative_speed(bad):
 
     with pytest.raises(ConfigError, match="reverse_speed"):
         PurePursuitConfig(reverse_speed=bad)
+
+
+def test_reverse_on_behind_only_steers_forward_into_a_sharp_point_ahead():
+    """A point ahead but sharper than the 1.3 m turning radius allows: the default backs up into a multi-point
+    turn, ``reverse_on="behind"`` drives forward at full lock; a point behind backs up in both."""
+    cfg = HunterSEConfig()
+    sharp_ahead = np.array([[0.0, 0.0], [0.3, 1.0]])
+    behind = np.array([[0.0, 0.0], [-0.5, 0.3], [-1.0, 0.3]])
+    first = {}
+    for on in ("behind_or_sharp", "behind"):
+        for name, path in (("sharp", sharp_ahead), ("behind", behind)):
+            f = PurePursuit(cfg, PurePursuitConfig(reverse_speed=0.3, reverse_on=on))
+            f.set_path_world(path)
+            first[on, name] = f.command(RobotState(0.0, 0.0, 0.0))
+    assert first["behind_or_sharp", "sharp"][0] == pytest.approx(-0.3)
+    v, steer = first["behind", "sharp"]
+    assert v > 0 and steer == pytest.approx(cfg.max_steer)
+    assert first["behind_or_sharp", "behind"][0] == pytest.approx(-0.3) == first["behind", "behind"][0]
+    from dearllava.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="reverse_on"):
+        PurePursuitConfig(reverse_on="always")

@@ -77,17 +77,22 @@ def add_reverse_speed(parser) -> None:
                "Hunter SE: back up at this speed (m/s) with opposite lock when the plan's next point is behind "
                "it or sharper than its 1.3 m turning radius (a multi-point turn; the camera looks forward, "
                "so it backs up blind); 0 never reverses, as in the paper", metavar="M/S")
+    add_option(parser, PurePursuitConfig, "reverse_on", "--reverse-on", "with --reverse-speed: back up when the "
+               "next point is behind or too sharp (behind_or_sharp), or only when it is behind (behind)",
+               choices=("behind_or_sharp", "behind"))
 
 
 def follower_from_args(args):
-    """The :class:`PurePursuitConfig` of ``--reverse-speed`` (None when left at its default)."""
+    """The :class:`PurePursuitConfig` of ``--reverse-speed`` / ``--reverse-on`` (None when left at the
+    default: never reversing)."""
     from dearllava.control.follower import PurePursuitConfig
     from dearllava.errors import ConfigError
 
     v = getattr(args, "reverse_speed", 0.0)
     if not (math.isfinite(v) and v >= 0):
         raise ConfigError(f"--reverse-speed must be >= 0 (m/s), got {v!r}")
-    return None if v == 0 else PurePursuitConfig(reverse_speed=float(v))
+    on = getattr(args, "reverse_on", PurePursuitConfig.reverse_on)
+    return None if v == 0 else PurePursuitConfig(reverse_speed=float(v), reverse_on=on)
 
 
 def register(subparsers) -> None:

@@ -50,6 +50,8 @@ class PurePursuitConfig:
         reverse_speed: an Ackermann robot whose pursuit point is behind it or needs more curvature
             than its steering allows backs up at this speed (m/s) with opposite lock (a multi-point
             turn) until the point is reachable; 0 disables reversing.
+        reverse_on: what starts a multi-point turn: ``"behind_or_sharp"`` (the pursuit point is behind the
+            robot or needs more curvature than its steering allows) or ``"behind"`` (only a point behind it).
     """
 
     lookahead: float = 0.5
@@ -63,12 +65,15 @@ class PurePursuitConfig:
     turn_in_place_angle: float = 0.35
     yaw_gain: float = 2.5
     reverse_speed: float = 0.0
+    reverse_on: str = "behind_or_sharp"
 
     def __post_init__(self) -> None:
         for name in ("lookahead", "max_speed", "min_speed", "max_lateral_accel", "end_tolerance"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ConfigError(f"PurePursuitConfig.{name} must be positive, got {value!r}")
+        if self.reverse_on not in ("behind_or_sharp", "behind"):
+            raise ConfigError(f"PurePursuitConfig.reverse_on must be 'behind_or_sharp' or 'behind', got {self.reverse_on!r}")
         if not (math.isfinite(self.reverse_speed) and self.reverse_speed >= 0):
             raise ConfigError(f"PurePursuitConfig.reverse_speed must be >= 0 (m/s; 0: never), got {self.reverse_speed!r}")
 
@@ -207,7 +212,8 @@ class PurePursuit:
             k_reach = 1.0 / self.robot.min_turning_radius
             side = ly if abs(ly) > 1e-9 else 1.0
             if cfg.reverse_speed > 0:
-                if lx <= 0.0 or abs(kappa) > 1.05 * k_reach:
+                sharp = cfg.reverse_on == "behind_or_sharp" and abs(kappa) > 1.05 * k_reach
+                if lx <= 0.0 or sharp:
                     self._reversing = True
                 elif self._reversing and lx > 0.0 and abs(kappa) < 0.6 * k_reach:
                     self._reversing = False
