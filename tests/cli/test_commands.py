@@ -173,7 +173,7 @@ def test_navigate_with_the_papers_plans_and_with_refine_options(tmp_path):
 
 def test_navigate_passes_the_mirror_the_goal_clearance_and_the_reverse_speed_to_the_agent(tmp_path, monkeypatch):
     """The agent the suite runs with: the defaults (mirrored view, goal clearance, no reversing) and each flag."""
-    import dearllava.agent.realworld as realworld
+    from dearllava.agent import realworld
     from dearllava.cli.main import main
     from dearllava.eval.suites_realworld import summary_table
 

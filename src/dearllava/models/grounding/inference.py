@@ -10,9 +10,15 @@ import torch
 from dearllava.errors import ConfigError
 from dearllava.models.grounding.adapter import GROUNDING_ADAPTER
 from dearllava.models.grounding.answer import GroundingAnswer, parse_answer
+from dearllava.models.grounding.mirror import (
+    NO_MIRROR,
+    MirrorConfig,
+    fuse_mirrored,
+    mirror_query,
+    mirror_view,
+)
 from dearllava.models.grounding.prompt import clean_query, encode_prompts
 from dearllava.models.grounding.prompt_order import DEFAULT_PROMPT_ORDER, check_prompt_order
-from dearllava.models.grounding.mirror import NO_MIRROR, MirrorConfig, fuse_mirrored, mirror_query, mirror_view
 from dearllava.models.grounding.zoom import NO_ZOOM, ZoomConfig, box_from_window, crop_view, zoom_window
 
 
