@@ -326,7 +326,7 @@ grounding_places() {  # session 11: the delivery query ("person sitting at the d
       --paraphrase-split --relation-weight 6
   [ -d "$out/best" ] || train_grounding_more "$out" "${GROUNDING_MINUTES:-60}" --data "$RUNS/grounding_data2/train" \
       "$RUNS/grounding_data6/train" "$more/train" --lr 3e-4 --backbone tiny-sim-depth \
-      --init-from "$RUNS/train/grounding-more-5/best"
+      --init-from "${GROUNDING_PLACES_INIT:-$RUNS/train/grounding-more-5/best}"
 }
 grounding_places_2() {  # session 11: does the place-query accuracy keep rising? 30 more minutes from grounding-places/last
   # on the place view set and the fifth view set only, at 1e-4
@@ -451,6 +451,21 @@ agent_session13() {  # the agent on both agent suites: the goal kept clear of wh
       [ -f "$RUNS/eval/$suite-${variant%%:*}/$suite.json" ] || "$DL" navigate --suite "$suite" $flags \
           --out "$RUNS/eval/$suite-${variant%%:*}"
     done
+  done
+}
+places_2_agent() {  # session 13: grounding_places + grounding_places_2 retrained (with
+  # GROUNDING_PLACES_INIT=src/dearllava/assets/checkpoints/grounding, the shipped grounding-more-5/best), checked with
+  # the session-13 agent
+  local root="$RUNS/checkpoints-places-2"
+  [ -d "$root/grounding" ] || { mkdir -p "$root" && cp -r "$SHIPPED_PLANNING" "$root/planning" \
+      && cp -r "$RUNS/train/grounding-places-2/best" "$root/grounding"; }
+  for suite in realworld realworld-check; do
+    [ -f "$RUNS/eval/$suite-places2/$suite.json" ] || "$DL" navigate --suite "$suite" --checkpoint "$root" \
+        --out "$RUNS/eval/$suite-places2"
+  done
+  for set in "grounding_data2/val:heldout" "grounding_places/val:places_val"; do
+    [ -f "$RUNS/eval/grounding/places2_${set##*:}.json" ] || "$DL" grounding eval --checkpoint \
+        "$RUNS/train/grounding-places-2/best" --data "$RUNS/${set%%:*}" --out "$RUNS/eval/grounding/places2_${set##*:}.json"
   done
 }
 reverse_hunter() {  # the Hunter SE allowed to back up (--reverse-speed 0.3): the geodesic oracle on paper, the
