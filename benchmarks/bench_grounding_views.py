@@ -1,9 +1,10 @@
-"""Grounding latency with the agent's test-time views: the view alone against the view and its mirror image.
+"""Grounding latency with the agent's test-time views: the view alone, with its mirror image, and with the
+mirror image and the view shifted 8 px left and right (the agent's four views).
 
 The shipped grounding adapter on the demo trial's first view (campus:1000, "injured person", 320 x 180,
 the adapter finds the person, so the mirrored second generation runs) on one CPU thread: median wall time
-of ``Grounder.ground`` with ``NO_MIRROR`` and with ``MirrorConfig()`` (the agent's default since session 13,
-docs/grounding.md). The agent grounds once at the start and at most twice more on the way, so the mirror's
+of ``Grounder.ground`` with ``NO_MIRROR``, ``MirrorConfig()`` and ``MirrorConfig(shift_px=8)`` (the agent's
+default since session 13, docs/grounding.md). The agent grounds once at the start and at most twice more on the way, so the mirror's
 cost is paid three times per drive, not per plan.
 
 Usage: ``OMP_NUM_THREADS=1 python benchmarks/bench_grounding_views.py [--repeats 10] [--out results.json]``.
@@ -39,7 +40,7 @@ def main() -> int:
     rgb = Renderer(world, IPLANNER_SIM_CAMERA.resized(320, 180)).render(start.matrix(), 0.0).rgb
     g = load_grounder(resolve_checkpoints(None)[1])
     res = {"device": "cpu", "threads": 1, "view": "campus:1000 demo start, 320x180", "query": "injured person"}
-    for name, mirror in (("one_view", NO_MIRROR), ("mirror", MirrorConfig())):
+    for name, mirror in (("one_view", NO_MIRROR), ("mirror", MirrorConfig()), ("four_views", MirrorConfig(shift_px=8))):
         g.mirror = mirror
         answer = g.ground(rgb, "injured person")  # warm-up
         times = []
@@ -50,6 +51,7 @@ def main() -> int:
         res[f"{name}_ms_median"] = 1e3 * statistics.median(times)
         res[f"{name}_found"] = answer.found
     res["mirror_over_one_view"] = res["mirror_ms_median"] / res["one_view_ms_median"]
+    res["four_views_over_one_view"] = res["four_views_ms_median"] / res["one_view_ms_median"]
     print(json.dumps(res, indent=1))
     if args.out:
         with open(args.out, "w") as fh:

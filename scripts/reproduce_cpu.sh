@@ -427,25 +427,28 @@ grounding_lm256() {  # session 5: is the language model the cap? The same ground
 # Session 13: test-time views of the grounding adapter (no training) and a Hunter SE that may back up.
 SHIPPED_GROUNDING=src/dearllava/assets/checkpoints/grounding
 test_time_grounding() {  # the shipped adapter on the held-out set and the place set: one view, the view + its
-  # mirror (boxes averaged where they agree; the agent's default since session 13), and a zoomed second look
+  # mirror (boxes averaged where they agree), both and the view shifted 8 px left and right (the agent's default
+  # since session 13), and a zoomed second look
   local gd="docs/results/grounding"
   for set in "grounding_data2/val:heldout" "grounding_places/val:places_val"; do
     local data="$RUNS/${set%%:*}" name="${set##*:}"
     [ -f "$RUNS/eval/grounding/shipped_${name}.json" ] || "$DL" grounding eval --checkpoint "$SHIPPED_GROUNDING" \
         --data "$data" --out "$RUNS/eval/grounding/shipped_${name}.json"
-    for view in mirror zoom; do
-      [ -f "$RUNS/eval/grounding/shipped_${view}_${name}.json" ] || "$DL" grounding eval \
-          --checkpoint "$SHIPPED_GROUNDING" --data "$data" --"$view" --out "$RUNS/eval/grounding/shipped_${view}_${name}.json"
+    for view in "mirror:--mirror" "zoom:--zoom" "views4:--mirror --view-shift 8"; do
+      # shellcheck disable=SC2086  # the flags are words
+      [ -f "$RUNS/eval/grounding/shipped_${view%%:*}_${name}.json" ] || "$DL" grounding eval \
+          --checkpoint "$SHIPPED_GROUNDING" --data "$data" ${view#*:} --out "$RUNS/eval/grounding/shipped_${view%%:*}_${name}.json"
     done
   done
   mkdir -p "$gd" && cp "$RUNS"/eval/grounding/shipped_*.json "$gd/"
 }
 agent_session13() {  # the agent on both agent suites: the goal kept clear of what the depth image shows, that
-  # and the mirrored view (the agent's defaults since session 13), and the mirrored view alone (the session-12
-  # agent, neither: realworld-refine / realworld-check-refine, or --no-goal-clearance --no-mirror)
+  # and the mirrored view, both and the view shifted 8 px left and right (views4: the agent's defaults since session
+  # 13), and the mirrored view alone (the session-12 agent: --no-goal-clearance --no-mirror --view-shift 0)
   local variant flags
   for suite in realworld realworld-check; do
-    for variant in "clearance:--no-mirror" "clearance-mirror:" "mirror:--no-goal-clearance"; do
+    for variant in "clearance:--no-mirror --view-shift 0" "clearance-mirror:--view-shift 0" \
+        "mirror:--no-goal-clearance --view-shift 0" "views4:"; do
       flags=${variant#*:}
       # shellcheck disable=SC2086  # the flags are words
       [ -f "$RUNS/eval/$suite-${variant%%:*}/$suite.json" ] || "$DL" navigate --suite "$suite" $flags \
@@ -461,7 +464,7 @@ places_2_agent() {  # session 13: grounding_places + grounding_places_2 retraine
       && cp -r "$RUNS/train/grounding-places-2/best" "$root/grounding"; }
   for suite in realworld realworld-check; do
     [ -f "$RUNS/eval/$suite-places2/$suite.json" ] || "$DL" navigate --suite "$suite" --checkpoint "$root" \
-        --out "$RUNS/eval/$suite-places2"
+        --view-shift 0 --out "$RUNS/eval/$suite-places2"
   done
   for set in "grounding_data2/val:heldout" "grounding_places/val:places_val"; do
     [ -f "$RUNS/eval/grounding/places2_${set##*:}.json" ] || "$DL" grounding eval --checkpoint \

@@ -89,3 +89,23 @@ def test_shipped_adapter_with_the_mirror_averages_its_two_answers():
     both = g.ground(rgb, query)
     assert np.allclose(both.box.as_list(), 0.5 * (np.array(one.box.as_list()) + np.array(back.as_list())))
     assert both.box != one.box
+
+
+def test_shifted_views_map_back_and_every_agreeing_box_is_averaged():
+    from dearllava.models.grounding.mirror import fuse_views, shift_view, unshift_box
+
+    rgb = np.zeros((180, 320, 3), np.uint8)
+    rgb[50:90, 100:140] = 200
+    for k in (8, -8):
+        moved = shift_view(rgb, k)
+        cols = np.nonzero(moved[70, :, 0])[0]
+        assert (cols.min(), cols.max()) == (100 + k, 139 + k)
+        seen = Box.from_pixels(cols.min(), 50, cols.max() + 1, 90, 320, 180)
+        assert np.allclose(unshift_box(seen, k, 320).as_list(), Box.from_pixels(100, 50, 140, 90, 320, 180).as_list())
+    assert unshift_box(Box(0.0, 0.2, 0.02, 0.4), 8, 320) is None  # shifted out of the view
+    first = _found(Box(0.40, 0.30, 0.50, 0.60))
+    fused = fuse_views(first, [Box(0.42, 0.30, 0.52, 0.60), Box(0.44, 0.30, 0.54, 0.60), Box(0.9, 0.1, 0.95, 0.2)],
+                       MirrorConfig(shift_px=8))
+    assert np.allclose(fused.box.as_list(), [0.42, 0.30, 0.52, 0.60])  # the far box is left out
+    with pytest.raises(ConfigError, match="shift_px"):
+        MirrorConfig(shift_px=-2)

@@ -61,6 +61,10 @@ from dearllava.planning import Plan
 from dearllava.refine import RefineConfig
 
 
+#: The agent's test-time view shift (pixels at 320 x 180; ``AgentConfig.mirror.shift_px``).
+AGENT_VIEW_SHIFT_PX = 8
+
+
 @dataclass
 class AgentConfig:
     """Agent options (metres, seconds).
@@ -85,10 +89,11 @@ class AgentConfig:
             the paper; on by default, docs/grounding.md session 13): a person lying across the approach or the
             desk in front of a sitting one no longer covers the goal. False: the stand-off alone.
         generation: greedy decoding of the box.
-        mirror: ground the mirrored view too (left/right swapped in the query) and average the two boxes
-            where they agree (:class:`~dearllava.models.grounding.mirror.MirrorConfig`, beyond the paper;
-            on by default: chosen on the held-out renders, checked on both agent suites, docs/grounding.md,
-            session 13); ``NO_MIRROR``: the view alone, as in the paper.
+        mirror: ground the mirrored view (left/right swapped in the query) and the view shifted 8 px left
+            and right too, and average the boxes that agree with the first
+            (:class:`~dearllava.models.grounding.mirror.MirrorConfig`, beyond the paper; on by default: chosen
+            on the held-out renders, checked on both agent suites, docs/grounding.md, session 13);
+            ``NO_MIRROR``: the view alone, as in the paper.
         zoom: a second look at a small box in an enlarged crop around it
             (:class:`~dearllava.models.grounding.zoom.ZoomConfig`, beyond the paper; measured worse, so off);
             ``NO_ZOOM``: one look.
@@ -105,7 +110,7 @@ class AgentConfig:
     goal_clearance: bool = True
     projection: ProjectionConfig = field(default_factory=ProjectionConfig)
     generation: GenerationConfig = field(default_factory=GenerationConfig)
-    mirror: MirrorConfig = field(default_factory=MirrorConfig)
+    mirror: MirrorConfig = field(default_factory=lambda: MirrorConfig(shift_px=AGENT_VIEW_SHIFT_PX))
     zoom: ZoomConfig = NO_ZOOM
     reground: RegroundConfig = field(default_factory=RegroundConfig)
     refine: RefineConfig | None = field(default_factory=RefineConfig)

@@ -227,6 +227,9 @@ def register(subparsers) -> None:
     e.add_argument("--mirror", action="store_true",
                    help="also ground the mirrored view (left/right swapped in the query) and average the boxes where "
                         "they agree (what the agent does unless navigate --no-mirror; docs/grounding.md)")
+    e.add_argument("--view-shift", type=int, default=0, metavar="PX",
+                   help="also ground the view shifted PX pixels left and right, boxes averaged where they agree "
+                        "(with or without --mirror; docs/grounding.md)")
     e.add_argument("--zoom", action="store_true",
                    help="a second look at small boxes in an enlarged crop around them (measured worse; docs/grounding.md)")
     e.set_defaults(func=_eval)
@@ -278,7 +281,8 @@ def _eval(args) -> int:
     from dearllava.models.grounding.pipeline import evaluate_checkpoint
     from dearllava.models.grounding.zoom import ZoomConfig
 
-    test_time = {**({"mirror": MirrorConfig()} if args.mirror else {}), **({"zoom": ZoomConfig()} if args.zoom else {})}
+    test_time = {"mirror": MirrorConfig(enabled=args.mirror, shift_px=args.view_shift),
+                 **({"zoom": ZoomConfig()} if args.zoom else {})}
     metrics, records = evaluate_checkpoint(args.checkpoint, args.data, args.limit,
                                            generation=GenerationConfig(num_beams=args.num_beams), **test_time)
     print(f"{len(records)} samples: " + metrics.summary())

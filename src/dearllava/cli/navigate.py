@@ -142,15 +142,20 @@ def register(subparsers) -> None:
                    help="drive to the stand-off goal as it is, not moved back until the robot's footprint there "
                         "touches nothing the depth image shows (the default, beyond the paper; docs/grounding.md)")
     p.add_argument("--no-mirror", action="store_true",
-                   help="ground the view alone (as in the paper), not also its mirror image with left/right swapped "
-                        "in the query, the two boxes averaged where they agree (the default, beyond the paper; "
-                        "docs/grounding.md)")
+                   help="do not also ground the view's mirror image with left/right swapped in the query (the "
+                        "default, beyond the paper, averages the boxes that agree; docs/grounding.md); with "
+                        "--view-shift 0 the view alone, as in the paper")
+    p.add_argument("--view-shift", type=int, default=None, metavar="PX",
+                   help="also ground the view shifted PX pixels left and right and average the boxes that agree "
+                        "(default 8, the agent's; 0: none; docs/grounding.md, session 13)")
     add_reverse_speed(p)
     p.add_argument("--out", type=Path, required=True, help="trace folder")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
+    from dataclasses import replace
+
     from dearllava.agent.checkpoints import resolve_checkpoints
     from dearllava.errors import ConfigError
     from dearllava.models.grounding.mirror import NO_MIRROR, MirrorConfig
@@ -167,7 +172,10 @@ def run(args) -> int:
 
         refine = refine_config(args.refine)
     follower = follower_from_args(args)
-    mirror = NO_MIRROR if args.no_mirror else MirrorConfig()
+    from dearllava.agent.agent import AGENT_VIEW_SHIFT_PX
+
+    shift = AGENT_VIEW_SHIFT_PX if args.view_shift is None else args.view_shift
+    mirror = replace(NO_MIRROR if args.no_mirror else MirrorConfig(), shift_px=shift)
     if args.suite:
         from dearllava.agent.agent import Agent, AgentConfig
         from dearllava.agent.realworld import run_realworld

@@ -13,9 +13,12 @@ from dearllava.models.grounding.answer import GroundingAnswer, parse_answer
 from dearllava.models.grounding.mirror import (
     NO_MIRROR,
     MirrorConfig,
-    fuse_mirrored,
+    fuse_views,
+    mirror_box,
     mirror_query,
     mirror_view,
+    shift_view,
+    unshift_box,
 )
 from dearllava.models.grounding.prompt import clean_query, encode_prompts
 from dearllava.models.grounding.prompt_order import DEFAULT_PROMPT_ORDER, check_prompt_order
@@ -99,12 +102,24 @@ class Grounder:
     def ground_batch(self, rgbs, queries) -> list[GroundingAnswer]:
         queries = [clean_query(q) for q in queries]
         answers = self._generate(rgbs, queries)
-        if self.mirror.enabled:
-            found = [i for i, a in enumerate(answers) if a.found]
-            if found:
-                second = self._generate([mirror_view(rgbs[i]) for i in found], [mirror_query(queries[i]) for i in found])
-                for i, a in zip(found, second):
-                    answers[i] = fuse_mirrored(answers[i], a, self.mirror)
+        found = [i for i, a in enumerate(answers) if a.found] if self.mirror.extra_views else []
+        if found:
+            views, qs, back = [], [], []  # back: (sample, how to map the box to the view)
+            for i in found:
+                if self.mirror.enabled:
+                    views.append(mirror_view(rgbs[i])), qs.append(mirror_query(queries[i])), back.append((i, "mirror"))
+                for k in ((self.mirror.shift_px, -self.mirror.shift_px) if self.mirror.shift_px else ()):
+                    views.append(shift_view(rgbs[i], k)), qs.append(queries[i]), back.append((i, k))
+            boxes: dict[int, list] = {i: [] for i in found}
+            # one view per generation: a batch would pad prompts of different lengths (left, right)
+            second = [self._generate([v], [q])[0] for v, q in zip(views, qs)]
+            for (i, how), a in zip(back, second):
+                if a.found:
+                    b = mirror_box(a.box) if how == "mirror" else unshift_box(a.box, how, np.asarray(rgbs[i]).shape[1])
+                    if b is not None:
+                        boxes[i].append(b)
+            for i in found:
+                answers[i] = fuse_views(answers[i], boxes[i], self.mirror, "further views")
         looks = [(i, w) for i, a in enumerate(answers) if a.found and (w := zoom_window(a.box, self.zoom)) is not None]
         if looks:
             second = self._generate([crop_view(np.asarray(rgbs[i]), w) for i, w in looks], [queries[i] for i, _ in looks])

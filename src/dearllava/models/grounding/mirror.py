@@ -26,15 +26,25 @@ _SIDE = re.compile(r"\b(left|right)(most)?\b", re.IGNORECASE)
 class MirrorConfig:
     """Attributes:
         enabled: also ground the mirrored view.
-        min_agreement: the two boxes are averaged only when their IoU is at least this (0.2).
+        min_agreement: a second box is averaged in only when its IoU with the first is at least this (0.2).
+        shift_px: also ground the view shifted this many pixels left and right (the edge column repeated),
+            two more draws averaged the same way (0: none; with the mirror off, the shifts alone).
     """
 
     enabled: bool = True
     min_agreement: float = 0.2
+    shift_px: int = 0
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.min_agreement <= 1.0:
             raise ConfigError(f"mirror min_agreement must be in [0, 1], got {self.min_agreement}")
+        if int(self.shift_px) != self.shift_px or self.shift_px < 0:
+            raise ConfigError(f"mirror shift_px must be an integer >= 0, got {self.shift_px!r}")
+
+    @property
+    def extra_views(self) -> bool:
+        """Whether any view beside the first is grounded."""
+        return self.enabled or self.shift_px > 0
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -68,11 +78,38 @@ def mirror_box(box: Box) -> Box:
 
 def fuse_mirrored(first: GroundingAnswer, mirrored: GroundingAnswer, config: MirrorConfig) -> GroundingAnswer:
     """The answer from the view's answer and the mirrored view's (its box still in mirrored coordinates)."""
-    if not (first.found and mirrored.found):
+    if not mirrored.found:
         return first
-    other = mirror_box(mirrored.box)
-    if iou(first.box, other) < config.min_agreement:
+    return fuse_views(first, [mirror_box(mirrored.box)], config, f"mirrored: {mirrored.raw}")
+
+
+def fuse_views(first: GroundingAnswer, boxes: list[Box], config: MirrorConfig, note: str = "") -> GroundingAnswer:
+    """The first answer's box averaged with the ``boxes`` (view coordinates) that overlap it by at least
+    ``config.min_agreement``; the first answer as it is when it found nothing or none overlaps."""
+    if not first.found:
         return first
-    a, b = first.box.as_list(), other.as_list()
-    mean = Box(*(0.5 * (u + v) for u, v in zip(a, b)))
-    return GroundingAnswer("found", mean, f"{first.raw} | mirrored: {mirrored.raw}")
+    agree = [b for b in boxes if iou(first.box, b) >= config.min_agreement]
+    if not agree:
+        return first
+    mean = Box(*np.mean([first.box.as_list()] + [b.as_list() for b in agree], axis=0).tolist())
+    return GroundingAnswer("found", mean, f"{first.raw} | {note}" if note else first.raw)
+
+
+def shift_view(rgb: np.ndarray, k: int) -> np.ndarray:
+    """The view's content moved ``k`` px right (left for k < 0), the edge column repeated."""
+    rgb = np.asarray(rgb)
+    out = np.empty_like(rgb)
+    if k > 0:
+        out[:, k:], out[:, :k] = rgb[:, :-k], rgb[:, :1]
+    elif k < 0:
+        out[:, :k], out[:, k:] = rgb[:, -k:], rgb[:, -1:]
+    else:
+        out[:] = rgb
+    return out
+
+
+def unshift_box(box: Box, k: int, width: int) -> Box | None:
+    """A box answered in the view shifted ``k`` px, in the view's coordinates (None: shifted out of it)."""
+    s = k / width
+    x1, x2 = min(max(box.x1 - s, 0.0), 1.0), min(max(box.x2 - s, 0.0), 1.0)
+    return Box(x1, box.y1, x2, box.y2) if x2 > x1 else None
