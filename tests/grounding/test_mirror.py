@@ -9,7 +9,7 @@ from dearllava.models.grounding.answer import Box, GroundingAnswer
 from dearllava.models.grounding.mirror import (
     NO_MIRROR,
     MirrorConfig,
-    fuse_mirrored,
+    fuse_views,
     mirror_box,
     mirror_query,
     mirror_view,
@@ -47,13 +47,13 @@ def _found(box):
 def test_agreeing_boxes_are_averaged_and_others_keep_the_first():
     first = _found(Box(0.40, 0.30, 0.50, 0.60))
     near = _found(mirror_box(Box(0.42, 0.30, 0.52, 0.62)))  # as the mirrored view answers it
-    fused = fuse_mirrored(first, near, MirrorConfig(min_agreement=0.2))
+    fused = fuse_views(first, [mirror_box(near.box)], MirrorConfig(min_agreement=0.2))
     assert np.allclose(fused.box.as_list(), [0.41, 0.30, 0.51, 0.61]) and fused.found
     far = _found(mirror_box(Box(0.80, 0.30, 0.90, 0.60)))  # another object
-    assert fuse_mirrored(first, far, MirrorConfig()) is first
+    assert fuse_views(first, [mirror_box(far.box)], MirrorConfig()) is first
+    assert fuse_views(first, [], MirrorConfig()) is first  # the mirror found nothing
     lost = GroundingAnswer("not_found", None, "not found")
-    assert fuse_mirrored(first, lost, MirrorConfig()) is first
-    assert fuse_mirrored(lost, near, MirrorConfig()) is lost  # the view alone decides "not found"
+    assert fuse_views(lost, [mirror_box(near.box)], MirrorConfig()) is lost  # the view alone decides "not found"
 
 
 @pytest.mark.parametrize("bad", [-0.1, 1.5])
@@ -92,7 +92,7 @@ def test_shipped_adapter_with_the_mirror_averages_its_two_answers():
 
 
 def test_shifted_views_map_back_and_every_agreeing_box_is_averaged():
-    from dearllava.models.grounding.mirror import fuse_views, shift_view, unshift_box
+    from dearllava.models.grounding.mirror import shift_view, unshift_box
 
     rgb = np.zeros((180, 320, 3), np.uint8)
     rgb[50:90, 100:140] = 200

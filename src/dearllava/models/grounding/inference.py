@@ -104,16 +104,16 @@ class Grounder:
         answers = self._generate(rgbs, queries)
         found = [i for i, a in enumerate(answers) if a.found] if self.mirror.extra_views else []
         if found:
-            views, qs, back = [], [], []  # back: (sample, how to map the box to the view)
+            looks = []  # (sample, view, query, how its box maps back: "mirror" or the shift in px)
             for i in found:
                 if self.mirror.enabled:
-                    views.append(mirror_view(rgbs[i])), qs.append(mirror_query(queries[i])), back.append((i, "mirror"))
+                    looks.append((i, mirror_view(rgbs[i]), mirror_query(queries[i]), "mirror"))
                 for k in ((self.mirror.shift_px, -self.mirror.shift_px) if self.mirror.shift_px else ()):
-                    views.append(shift_view(rgbs[i], k)), qs.append(queries[i]), back.append((i, k))
+                    looks.append((i, shift_view(rgbs[i], k), queries[i], k))
             boxes: dict[int, list] = {i: [] for i in found}
             # one view per generation: a batch would pad prompts of different lengths (left, right)
-            second = [self._generate([v], [q])[0] for v, q in zip(views, qs)]
-            for (i, how), a in zip(back, second):
+            second = [self._generate([view], [q])[0] for _, view, q, _ in looks]
+            for (i, _, _, how), a in zip(looks, second):
                 if a.found:
                     b = mirror_box(a.box) if how == "mirror" else unshift_box(a.box, how, np.asarray(rgbs[i]).shape[1])
                     if b is not None:

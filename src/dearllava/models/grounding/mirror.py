@@ -76,13 +76,6 @@ def mirror_box(box: Box) -> Box:
     return Box(1.0 - box.x2, box.y1, 1.0 - box.x1, box.y2)
 
 
-def fuse_mirrored(first: GroundingAnswer, mirrored: GroundingAnswer, config: MirrorConfig) -> GroundingAnswer:
-    """The answer from the view's answer and the mirrored view's (its box still in mirrored coordinates)."""
-    if not mirrored.found:
-        return first
-    return fuse_views(first, [mirror_box(mirrored.box)], config, f"mirrored: {mirrored.raw}")
-
-
 def fuse_views(first: GroundingAnswer, boxes: list[Box], config: MirrorConfig, note: str = "") -> GroundingAnswer:
     """The first answer's box averaged with the ``boxes`` (view coordinates) that overlap it by at least
     ``config.min_agreement``; the first answer as it is when it found nothing or none overlaps."""
