@@ -45,7 +45,7 @@ from dearllava.errors import ConfigError, GroundingError, TargetNotFoundError, U
 from dearllava.models.grounding.adapter import GROUNDING_ADAPTER
 from dearllava.models.grounding.answer import GroundingAnswer
 from dearllava.models.grounding.inference import GenerationConfig, Grounder
-from dearllava.models.grounding.mirror import MirrorConfig
+from dearllava.models.grounding.mirror import AGENT_VIEW_SHIFT_PX, MirrorConfig
 from dearllava.models.grounding.projection import (
     ProjectedGoal,
     ProjectionConfig,
@@ -59,10 +59,6 @@ from dearllava.models.grounding.zoom import NO_ZOOM, ZoomConfig
 from dearllava.models.vlm.adapters import PLANNING_ADAPTER
 from dearllava.planning import Plan
 from dearllava.refine import RefineConfig
-
-
-#: The agent's test-time view shift (pixels at 320 x 180; ``AgentConfig.mirror.shift_px``).
-AGENT_VIEW_SHIFT_PX = 8
 
 
 @dataclass

@@ -98,6 +98,7 @@ def follower_from_args(args):
 def register(subparsers) -> None:
     # Defaults of --reground-near and --projection (light modules: no torch).
     from dearllava.agent.reground import RegroundConfig
+    from dearllava.models.grounding.mirror import AGENT_VIEW_SHIFT_PX
     from dearllava.models.grounding.projection import PROJECTION_RULES, ProjectionConfig
 
     p = subparsers.add_parser(COMMAND, help=HELP, description=__doc__.split("\n\n")[1])
@@ -145,9 +146,9 @@ def register(subparsers) -> None:
                    help="do not also ground the view's mirror image with left/right swapped in the query (the "
                         "default, beyond the paper, averages the boxes that agree; docs/grounding.md); with "
                         "--view-shift 0 the view alone, as in the paper")
-    p.add_argument("--view-shift", type=int, default=None, metavar="PX",
+    p.add_argument("--view-shift", type=int, default=AGENT_VIEW_SHIFT_PX, metavar="PX",
                    help="also ground the view shifted PX pixels left and right and average the boxes that agree "
-                        "(default 8, the agent's; 0: none; docs/grounding.md, session 13)")
+                        "(default %(default)s, the agent's; 0: none; docs/grounding.md, session 13)")
     add_reverse_speed(p)
     p.add_argument("--out", type=Path, required=True, help="trace folder")
     p.set_defaults(func=run)
@@ -172,10 +173,7 @@ def run(args) -> int:
 
         refine = refine_config(args.refine)
     follower = follower_from_args(args)
-    from dearllava.agent.agent import AGENT_VIEW_SHIFT_PX
-
-    shift = AGENT_VIEW_SHIFT_PX if args.view_shift is None else args.view_shift
-    mirror = replace(NO_MIRROR if args.no_mirror else MirrorConfig(), shift_px=shift)
+    mirror = replace(NO_MIRROR if args.no_mirror else MirrorConfig(), shift_px=args.view_shift)
     if args.suite:
         from dearllava.agent.agent import Agent, AgentConfig
         from dearllava.agent.realworld import run_realworld

@@ -9,7 +9,8 @@
 * :mod:`.adapter`: :class:`GroundingAdapterConfig`, :func:`add_grounding_adapter` (peft LoRA next to ``planning``).
 * :mod:`.train`: the answer-token loss and the adapter's parameter groups (the loop is the shared trainer's:
   :mod:`dearllava.train.grounding`).
-* :mod:`.inference`: :class:`Grounder` (greedy ``generate`` + parse).
+* :mod:`.inference`: :class:`Grounder` (greedy ``generate`` + parse; optional test-time views:
+  :mod:`.mirror`, the mirror image and shifted copies, and :mod:`.zoom`, a crop around a small box).
 * :mod:`.metrics`: accuracy at IoU >= 0.5, "not found" precision / recall.
 * :mod:`.checkpoint`: save / load the adapter with a ``config.json``.
 

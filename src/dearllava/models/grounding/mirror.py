@@ -1,12 +1,13 @@
-"""Test-time mirroring: ground the query in the view and in its mirror image, and average the two boxes.
+"""Test-time views: ground the query in the view, its mirror image and shifted copies, and average the boxes.
 
 Beyond the paper. The adapter's box for one view is one noisy draw: at the tiny scale a target spans a
 few image tokens and each coordinate is a two-decimal number token. The mirrored view (left and right
 swapped in the image and in the query: "the chair on the left" becomes "the chair on the right") asks
-the same question of a view the adapter has not seen, and its box, mirrored back, is a second draw.
-Where the two boxes agree (IoU >= ``min_agreement``) their mean is the answer; where they do not, the
-first box is kept (the mirror may have found another object). The first view alone decides "found" /
-"not found". Measured on the held-out renders (docs/grounding.md, session 13).
+the same question of a view the adapter has not seen, and its box, mirrored back, is a second draw; the
+view shifted ``shift_px`` left and right (:attr:`MirrorConfig.shift_px`) gives two more. Every further box
+that agrees with the first (IoU >= ``min_agreement``) is averaged with it; one that does not is left out
+(that view may have found another object). The first view alone decides "found" / "not found". Measured
+on the held-out renders and the agent suites (docs/grounding.md, session 13).
 """
 
 from __future__ import annotations
@@ -52,6 +53,9 @@ class MirrorConfig:
 
 #: One look at the view only (the grounding of sessions 1-12).
 NO_MIRROR = MirrorConfig(enabled=False)
+
+#: The agent's view shift (pixels of its 320 x 180 view; ``AgentConfig.mirror``: the mirror and these shifts).
+AGENT_VIEW_SHIFT_PX = 8
 
 
 def mirror_query(query: str) -> str:
