@@ -74,6 +74,21 @@ def test_a_batch_gives_each_row_what_it_gets_alone(world):
         np.testing.assert_allclose(both.trajectory[i], one.trajectory[0], atol=1e-5)
 
 
+
+def test_a_planner_that_plans_one_goal_at_a_time_is_asked_row_by_row(world):
+    # The straight planner answers a batch with one plan; the wrapper still refines every row on its
+    # own map (what `dearllava loss-gap` asks of `refine:straight`, the optimum of what the camera sees).
+    depths = np.stack([_depth(world), _depth(world, 0.5, -1.0, 0.3)])
+    goals = np.array([[8.0, 0.0, 0.0], [3.0, -3.0, 0.0]])
+    planner = make_planner("refine[trigger=always,lateral_offsets=1/2.5]:straight")
+    assert not planner.batch_planning
+    both = planner.plan(depths, goals, camera=CAM)
+    assert both.keypoints.shape == (2, 5, 3) and both.trajectory.shape == (2, 51, 3)
+    for i in range(2):
+        one = planner.plan(depths[i], goals[i], camera=CAM)
+        np.testing.assert_allclose(both.trajectory[i], one.trajectory[0], atol=1e-5)
+    assert _max_true_cost(world, both.trajectory[0]) < 0.5  # round the crate
+
 def test_fear_modes_and_the_camera_fallback(world):
     from dearllava.losses.optimum import LossOptConfig
 

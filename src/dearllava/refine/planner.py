@@ -148,9 +148,6 @@ class DepthRefinedPlanner:
         from dearllava.costmap.lookup import CostMapBank
         from dearllava.losses.optimum import optimise_keypoints
 
-        base = self.inner.plan(depth, goal, camera=camera, **kwargs)
-        if not base.is_finite:
-            return base  # the evaluator ends the episode as an invalid plan, as without refinement
         d = np.asarray(depth, dtype=np.float32)
         if d.ndim == 2:
             d = d[None]
@@ -160,6 +157,22 @@ class DepthRefinedPlanner:
         g = np.asarray(goal, dtype=np.float64).reshape(-1, 3)
         if g.shape[0] == 1 and b > 1:
             g = np.repeat(g, b, axis=0)
+        base = self.inner.plan(depth, goal, camera=camera, **kwargs)
+        if b > 1 and base.keypoints.shape[0] == 1 and not self.batch_planning:
+            # A planner that plans one goal at a time (the straight line) answers a batch with one
+            # plan: ask it row by row, so that every row is refined on its own map.
+            # Their trajectories may differ in length (the straight line's is sampled every 0.1 m):
+            # the batch then carries the spline through each row's keypoints, as the solver does.
+            from dearllava.geometry.spline import spline_trajectory
+
+            rows = [self.inner.plan(d[i], g[i], camera=camera, **kwargs) for i in range(b)]
+            kp = np.concatenate([r.keypoints for r in rows])
+            lengths = {r.trajectory.shape[1] for r in rows}
+            traj = (np.concatenate([r.trajectory for r in rows]) if len(lengths) == 1
+                    else spline_trajectory(torch.from_numpy(kp.astype(np.float64)), self.config.solver.step).numpy())
+            base = Plan(kp, traj, np.concatenate([r.fear for r in rows]))
+        if not base.is_finite:
+            return base  # the evaluator ends the episode as an invalid plan, as without refinement
         if g.shape[0] != b or base.keypoints.shape[0] != b:
             raise ConfigError(f"refine: {b} depth images, {g.shape[0]} goals, {base.keypoints.shape[0]} plans")
         cam = self._camera(camera, d.shape[1], d.shape[2])
