@@ -57,3 +57,33 @@ def test_cli_writes_the_figures(iplanner_env_dir, tmp_path, capsys):
     res = json.loads(out.read_text())
     assert res["pairs"] == 8 and res["loss_config"]["gamma"] == 0.5
     assert "ratio" in capsys.readouterr().out
+
+
+def test_the_breakdown_says_where_the_gap_is(iplanner_env_dir, tmp_path):
+    ds = PlannerDataset([iplanner_env_dir], "all", DatasetConfig(val_fraction=0.0, persist_split=False))
+    res = loss_gap(Shifted(), ds, solver=FAST, limit=24)
+    br = res["breakdown"]
+    for key in ("by_goal_distance", "by_goal_bearing", "by_folder"):
+        groups = [g for g in br[key].values() if g["pairs"]]
+        assert sum(g["pairs"] for g in groups) == 24  # every pair in exactly one group
+        assert sum(g["gap_share"] for g in groups) == pytest.approx(1.0)
+        # the groups' means, weighted by their pairs, give the overall means
+        assert sum(g["pairs"] * g["planner"] for g in groups) / 24 == pytest.approx(res["planner"]["total"], rel=1e-5)
+    assert list(br["by_folder"]) == [iplanner_env_dir.name]
+    tail = br["tail"]
+    # the worst pairs hold at least their own share of the gap (1 of 24 pairs, then 2, then 6)
+    assert 1 / 24 - 1e-9 <= tail["worst 5%"] <= tail["worst 10%"] <= tail["worst 25%"] <= 1.0 + 1e-9
+    assert tail["worst 25%"] >= 6 / 24 - 1e-9
+
+
+def test_gap_breakdown_groups_by_distance_and_bearing():
+    from dearllava.eval.loss_gap import gap_breakdown
+
+    goals = np.array([[1.0, 0.0, 0.0], [2.0, 2.0, 0.0], [-5.0, 0.1, 0.0], [0.0, 6.0, 0.0]])
+    br = gap_breakdown(np.array([2.0, 3.0, 9.0, 1.0]), np.array([1.0, 1.0, 1.0, 1.0]), goals, ["a", "a", "b", "b"])
+    assert [g["pairs"] for g in br["by_goal_distance"].values()] == [1, 1, 2]  # 1 m, 2.8 m, 5 m and 6 m
+    assert br["by_goal_bearing"]["0-30 deg"]["pairs"] == 1  # (2, 2) is at 45 deg, (0, 6) at 90: beside
+    assert br["by_goal_bearing"]["30-90 deg"]["pairs"] == 1 and br["by_goal_bearing"]["90-180 deg"]["pairs"] == 2
+    assert br["by_goal_bearing"]["90-180 deg"]["gap_share"] == pytest.approx(8 / 11)  # gaps 1, 2, 8, 0
+    assert br["by_folder"]["b"]["ratio"] == pytest.approx(5.0)
+    assert br["tail"]["worst 25%"] == pytest.approx(8 / 11)  # one pair of four

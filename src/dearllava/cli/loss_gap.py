@@ -44,6 +44,19 @@ def _checkpoint_loss_config(spec: str) -> dict | None:
     return read_loss_config(Path(directory))
 
 
+def breakdown_lines(breakdown: dict) -> list[str]:
+    """Where the gap is, one line per grouping: ratio and share of the summed gap of every group."""
+    lines = []
+    for key, title in (("by_goal_distance", "goal distance"), ("by_goal_bearing", "goal bearing"),
+                       ("by_folder", "folder")):
+        parts = [f"{name} {g['ratio']:.2f}x ({100 * g['gap_share']:.0f}% of the gap, {g['pairs']} pairs)"
+                 for name, g in breakdown[key].items() if g["pairs"]]
+        lines.append(f"  by {title}: " + "; ".join(parts))
+    lines.append("  the worst pairs' share of the gap: " + ", ".join(
+        f"{k} {100 * v:.0f}%" for k, v in breakdown["tail"].items()))
+    return lines
+
+
 def run(args: argparse.Namespace) -> int:
     from dearllava.data.dataset import DatasetConfig, PlannerDataset
     from dearllava.eval.loss_gap import loss_gap
@@ -65,6 +78,8 @@ def run(args: argparse.Namespace) -> int:
     print(f"{args.planner}: mean loss {res['planner']['total']:.3f}, optimum {res['optimum']['total']:.3f}, "
           f"straight {res['straight']['total']:.3f} -> ratio {res['ratio']:.2f} (straight {res['straight_ratio']:.2f}); "
           f"{100 * res['crossing_rate']:.0f}% of plans touch an obstacle; {res['pairs']} pairs")
+    for line in breakdown_lines(res["breakdown"]):
+        print(line)
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps(res, indent=2))

@@ -8,11 +8,17 @@ with its fear label as mu) and the straight line to the goal (with its own fear 
 
 Planners go through the one door (``plan(depth, goal) -> Plan``), so learned and reference planners
 are scored alike; trajectories are the spline through the plan's keypoints (what training scores).
+
+Where the gap is (``breakdown``): the same totals over groups of pairs, by the goal's distance and
+bearing in the base frame at the frame (x forward, y left; metres, degrees), and by data folder, and
+``tail``: the share of the summed gap (planner - optimum, over pairs) held by the worst 5 %, 10 % and
+25 % of pairs. A gap held by a few pairs is a few bad plans, not a uniformly weak planner.
 """
 
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -29,6 +35,55 @@ def _terms(keypoints, fear, batch, bank, config) -> dict[str, torch.Tensor]:
                         batch["map_index"], config, reduction="none")
     return {"total": t.total, "obstacle": t.obstacle, "goal": t.goal, "motion": t.motion, "fear": t.fear,
             "label": t.fear_labels}
+
+
+#: Groups of :func:`gap_breakdown`: goal distance bands (metres) and |bearing| bands (degrees; 90 and
+#: more: behind the robot).
+DISTANCE_BANDS_M = ((0.0, 2.0), (2.0, 4.0), (4.0, float("inf")))
+BEARING_BANDS_DEG = ((0.0, 30.0), (30.0, 90.0), (90.0, 180.01))
+TAIL_SHARES = (0.05, 0.10, 0.25)
+
+
+def _band_name(lo: float, hi: float, unit: str) -> str:
+    if hi == float("inf"):
+        return f">= {lo:g} {unit}"
+    return f"{lo:g}-{min(hi, 180.0):g} {unit}"
+
+
+def gap_breakdown(planner_total: np.ndarray, optimum_total: np.ndarray, goals: np.ndarray,
+                  folders: list[str]) -> dict:
+    """Per-group totals of a loss gap (module doc): ``{"by_goal_distance", "by_goal_bearing", "by_folder"}``
+    each ``{group: {"pairs", "planner", "optimum", "ratio", "gap_share"}}``, and ``tail``.
+
+    ``planner_total`` / ``optimum_total``: per-pair losses ``[N]``; ``goals``: ``[N, 3]`` base frame,
+    metres; ``folders``: each pair's data folder name.
+    """
+    p, o = np.asarray(planner_total, np.float64), np.asarray(optimum_total, np.float64)
+    g = np.asarray(goals, np.float64).reshape(-1, 3)
+    gap = p - o
+    total_gap = float(gap.sum())
+
+    def group(mask) -> dict:
+        n = int(mask.sum())
+        if n == 0:
+            return {"pairs": 0}
+        pm, om = float(p[mask].mean()), float(o[mask].mean())
+        return {"pairs": n, "planner": pm, "optimum": om, "ratio": pm / max(om, 1e-9),
+                "gap_share": float(gap[mask].sum()) / total_gap if total_gap > 0 else float("nan")}
+
+    dist = np.hypot(g[:, 0], g[:, 1])
+    bearing = np.degrees(np.abs(np.arctan2(g[:, 1], g[:, 0])))
+    names = np.asarray(folders)
+    worst = np.sort(gap)[::-1]
+    tail = {f"worst {round(100 * q)}%": (float(worst[:max(1, int(round(q * len(gap))))].sum()) / total_gap
+                                        if total_gap > 0 else float("nan")) for q in TAIL_SHARES}
+    return {
+        "by_goal_distance": {_band_name(lo, hi, "m"): group((dist >= lo) & (dist < hi)) for lo, hi in DISTANCE_BANDS_M},
+        "by_goal_bearing": {_band_name(lo, hi, "deg"): group((bearing >= lo) & (bearing < hi))
+                            for lo, hi in BEARING_BANDS_DEG},
+        "by_folder": {str(f): group(names == f) for f in dict.fromkeys(folders)},
+        "tail": tail,
+    }
 
 
 def _plan_batch(planner, depth: np.ndarray, goals: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
@@ -69,6 +124,9 @@ def loss_gap(planner, dataset, loss_config=None, solver=None, batch_size: int = 
         items = Subset(dataset, sorted(idx.tolist()))
     bank = dataset.bank()
     sums: dict[str, dict[str, float]] = {k: {} for k in ("planner", "optimum", "straight")}
+    per_pair: dict[str, list] = {"planner": [], "optimum": [], "goal": [], "folder": []}
+    folder_names = [getattr(env, "path", None) for env in getattr(dataset, "envs", [])]
+    folder_names = [Path(f).name if f is not None else str(k) for k, f in enumerate(folder_names)]
     n, t_plan, t0 = 0, 0.0, time.perf_counter()
     K = solver.num_keypoints
     for batch in DataLoader(items, batch_size=batch_size, shuffle=False, num_workers=0):
@@ -87,6 +145,11 @@ def loss_gap(planner, dataset, loss_config=None, solver=None, batch_size: int = 
         for who, terms in scored.items():
             for k, v in terms.items():
                 sums[who][k] = sums[who].get(k, 0.0) + float(v.detach().sum())
+        per_pair["planner"].append(scored["planner"]["total"].detach().double().numpy())
+        per_pair["optimum"].append(scored["optimum"]["total"].detach().double().numpy())
+        per_pair["goal"].append(batch["goal"].double().numpy())
+        per_pair["folder"] += [folder_names[int(k)] if int(k) < len(folder_names) else str(int(k))
+                               for k in batch["map_index"]]
         n += B
     means = {who: {k: v / n for k, v in s.items()} for who, s in sums.items()}
     opt = max(means["optimum"]["total"], 1e-9)
@@ -101,4 +164,6 @@ def loss_gap(planner, dataset, loss_config=None, solver=None, batch_size: int = 
         "loss_config": {k: getattr(loss_config, k) for k in ("alpha", "beta", "gamma", "fear_weight")},
         "planner_ms_per_pair": 1000 * t_plan / n,
         "time_s": time.perf_counter() - t0,
+        "breakdown": gap_breakdown(np.concatenate(per_pair["planner"]), np.concatenate(per_pair["optimum"]),
+                                   np.concatenate(per_pair["goal"]), per_pair["folder"]),
     }
