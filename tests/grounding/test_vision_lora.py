@@ -11,10 +11,9 @@ from dearllava.models.grounding.adapter import (
     GROUNDING_ADAPTER,
     GroundingAdapterConfig,
     add_grounding_adapter,
-    vision_feature_layers,
-    vision_lora_regex,
 )
 from dearllava.models.grounding.inference import Grounder
+from dearllava.models.vlm.backbone import vision_feature_layers, vision_lora_regex
 from dearllava.train.grounding import GroundingTrainConfig, train_grounding
 
 

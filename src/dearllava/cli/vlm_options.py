@@ -25,6 +25,7 @@ from dearllava.models.vlm.config import (
     LORA_TARGET_NAMES,
     POOLINGS,
     QUANTIZATIONS,
+    VISION_TARGET_NAMES,
     VLMPlannerConfig,
 )
 from dearllava.models.vlm.prompt import DEFAULT_PROMPT, GOAL_ENCODINGS, PROMPT_TEMPLATES
@@ -50,6 +51,10 @@ def add_train_arguments(group) -> None:
                "embedding: a learned embedding of <goal>", choices=GOAL_ENCODINGS, unset=True)
     add_option(group, c, "lora_targets", "--lora-targets",
                f"planning LoRA's LM projections, comma-separated, any of {', '.join(LORA_TARGET_NAMES)}",
+               to_flag=comma_list, unset=True)
+    add_option(group, c, "vision_lora_targets", "--vision-lora-targets",
+               "beyond the paper: planning LoRA also in the vision tower's feature layers, comma-separated, any "
+               f"of {', '.join(VISION_TARGET_NAMES)} (none: the frozen tower, the paper)",
                to_flag=comma_list, unset=True)
     add_option(group, c, "lora_r", "--lora-r", "planning LoRA rank", unset=True)
     add_option(group, c, "lora_alpha", "--lora-alpha", "planning LoRA alpha", unset=True)

@@ -255,3 +255,48 @@ def test_lora_on_more_projections_starts_as_the_checkpoint_drives(tmp_path, make
     grown.save_checkpoint(tmp_path / "all")
     with pytest.raises(CheckpointError, match="not in the model"):
         _planner(goal_encoding="embedding").load_weights(tmp_path / "all")
+
+
+def test_vision_lora_adapts_the_tower_for_planning_only(tmp_path, make_batch):
+    """``vision_lora_targets``: the planning adapter's own LoRA inside the tower. Grown from a checkpoint
+    without it, the planner drives as the checkpoint; training moves the tower's LoRA (the tower's base
+    weights never), and another adapter on the same backbone still sees the base tower."""
+    from dearllava.errors import ConfigError
+    from dearllava.models.registry import load_planner_module
+
+    p, batch, ref = _saved_nontrivial_planner(tmp_path / "ckpt", make_batch)
+    tower = _planner(goal_encoding="embedding", vision_lora_targets=("q", "k", "v", "out", "fc1", "fc2"))
+    names = tower.load_weights(tmp_path / "ckpt")
+    assert names and all("vision_tower" in n for n in names)  # layer 0 of the 2-layer tower feeds the features
+    assert tower.backbone.has_vision_lora(PLANNING_ADAPTER)
+    with torch.no_grad():
+        again = tower(batch)
+    assert torch.allclose(again.keypoints, ref.keypoints, atol=1e-6)
+    base = tower.backbone.vision_state()
+    tower.train()
+    opt = torch.optim.AdamW([q for q in tower.parameters() if q.requires_grad], lr=1e-2)
+    for seed in range(2):
+        out = tower(make_batch(2, seed=seed))
+        (out.trajectory.pow(2).mean() + out.fear.mean()).backward()
+        opt.step()
+        opt.zero_grad()
+    moved = [n for n, q in tower.named_parameters() if "vision_tower" in n and "lora_B" in n and q.abs().max() > 0]
+    assert moved  # the tower's LoRA learned
+    after = tower.backbone.vision_state()
+    assert all(torch.equal(base[k], after[k]) for k in base if "lora_" not in k)  # its base weights did not
+    tower.eval()
+    with torch.no_grad():
+        trained = tower(batch).keypoints
+    # the same checkpoint saved and reloaded plans the same (the tower LoRA is in the adapter's files)
+    tower.save_checkpoint(tmp_path / "tower")
+    with torch.no_grad():
+        reloaded = load_planner_module(f"vlm:{tmp_path / 'tower'}")(batch).keypoints
+    assert torch.allclose(reloaded, trained, atol=1e-5)
+    assert not torch.allclose(trained, ref.keypoints, atol=1e-4)
+    # a second adapter without tower LoRA sees the base tower: its features are the untouched ones
+    bb = tower.backbone
+    bb.add_lora("grounding", LoraSpec(targets=("q",)))
+    bb.use("grounding")
+    assert not bb.has_vision_lora("grounding")
+    with pytest.raises(ConfigError, match="vision_lora_targets"):
+        VLMPlannerConfig(vision_lora_targets=("conv",))

@@ -44,55 +44,12 @@ Checkpoints: :class:`GroundingAdapter` (``from_pretrained(dir, backbone=None)`` 
 
 from __future__ import annotations
 
-import re
 from dataclasses import asdict, dataclass
 
 from dearllava.errors import ConfigError
 from dearllava.models.grounding.prompt_order import DEFAULT_PROMPT_ORDER, check_prompt_order
 from dearllava.models.vlm.adapters import GROUNDING_ADAPTER
-
-#: Short names of vision-tower LoRA targets -> module paths inside a CLIP encoder layer.
-VISION_TARGET_NAMES: dict[str, str] = {
-    "q": "self_attn.q_proj",
-    "k": "self_attn.k_proj",
-    "v": "self_attn.v_proj",
-    "out": "self_attn.out_proj",
-    "fc1": "mlp.fc1",
-    "fc2": "mlp.fc2",
-}
-
-
-def vision_feature_layers(model) -> list[int]:
-    """Indices of the vision encoder layers whose output reaches the projector.
-
-    LLaVA-NeXT reads ``hidden_states[vision_feature_layer]`` of the tower (index 0 = embeddings,
-    ``i`` = output of layer ``i - 1``; negative from the end, or a list of such indices).
-    """
-    cfg = model.config
-    n = int(cfg.vision_config.num_hidden_layers)
-    sel = cfg.vision_feature_layer
-    sel = [sel] if isinstance(sel, int) else list(sel)
-    deepest = max(s if s >= 0 else n + 1 + s for s in sel)
-    return list(range(deepest))
-
-
-def vision_lora_regex(model, targets) -> str:
-    """peft regex for the vision-tower LoRA: ``targets`` (keys of :data:`VISION_TARGET_NAMES`) in the
-    encoder layers that feed the selected features. Raises :class:`ConfigError` if nothing matches."""
-    from dearllava.models.vlm.backbone import vision_tower_prefix
-
-    unknown = [t for t in targets if t not in VISION_TARGET_NAMES]
-    if unknown or not targets:
-        raise ConfigError(f"vision LoRA targets must be among {sorted(VISION_TARGET_NAMES)}, got {list(targets)}")
-    layers = vision_feature_layers(model)
-    if not layers:
-        raise ConfigError("the vision features are the raw embeddings: no encoder layer to adapt")
-    prefix = re.escape(vision_tower_prefix(model))
-    paths = "|".join(re.escape(VISION_TARGET_NAMES[t]) for t in targets)
-    regex = rf"(.*\.)?{prefix}\.(.*\.)?layers\.({'|'.join(map(str, layers))})\.({paths})"
-    if not any(re.fullmatch(regex, name) for name, _ in model.named_modules()):
-        raise ConfigError(f"no vision-tower module matches {regex!r} (not a CLIP-style tower?)")
-    return regex
+from dearllava.models.vlm.config import VISION_TARGET_NAMES
 
 
 @dataclass
@@ -156,7 +113,7 @@ class GroundingAdapterConfig:
         with ``vision_lora``)."""
         from peft import LoraConfig
 
-        from dearllava.models.vlm.backbone import lora_target_regex
+        from dearllava.models.vlm.backbone import lora_target_regex, vision_lora_regex
 
         regex = lora_target_regex(model, self.targets)
         if self.vision_lora:

@@ -29,6 +29,7 @@ _OPTION_FIELDS = {
     "lora_alpha": "lora_alpha",
     "lora_dropout": "lora_dropout",
     "lora_targets": "lora_targets",
+    "vision_lora_targets": "vision_lora_targets",
     "num_keypoints": "num_keypoints",
     "spline_step": "spline_step",
     "dtype": "dtype",

@@ -37,7 +37,13 @@ import torch
 from torch import nn
 
 from dearllava.errors import CheckpointError, ConfigError
-from dearllava.models.vlm.config import DTYPES, LORA_TARGET_NAMES, check_dtype, check_quantization
+from dearllava.models.vlm.config import (
+    DTYPES,
+    LORA_TARGET_NAMES,
+    VISION_TARGET_NAMES,
+    check_dtype,
+    check_quantization,
+)
 from dearllava.models.vlm.tiny import TINY_BACKBONES, tiny_backbone_asset_dir
 
 log = logging.getLogger(__name__)
@@ -279,6 +285,37 @@ def lora_target_regex(model: nn.Module, targets: Sequence[str]) -> str:
     return rf"(.*\.)?{prefix}\..*\.({'|'.join(re.escape(n) for n in names)})"
 
 
+def vision_feature_layers(model) -> list[int]:
+    """Indices of the vision encoder layers whose output reaches the projector.
+
+    LLaVA-NeXT reads ``hidden_states[vision_feature_layer]`` of the tower (index 0 = embeddings,
+    ``i`` = output of layer ``i - 1``; negative from the end, or a list of such indices).
+    """
+    cfg = model.config
+    n = int(cfg.vision_config.num_hidden_layers)
+    sel = cfg.vision_feature_layer
+    sel = [sel] if isinstance(sel, int) else list(sel)
+    deepest = max(s if s >= 0 else n + 1 + s for s in sel)
+    return list(range(deepest))
+
+
+def vision_lora_regex(model, targets) -> str:
+    """peft regex for the vision-tower LoRA: ``targets`` (keys of :data:`VISION_TARGET_NAMES`) in the
+    encoder layers that feed the selected features. Raises :class:`ConfigError` if nothing matches."""
+    unknown = [t for t in targets if t not in VISION_TARGET_NAMES]
+    if unknown or not targets:
+        raise ConfigError(f"vision LoRA targets must be among {sorted(VISION_TARGET_NAMES)}, got {list(targets)}")
+    layers = vision_feature_layers(model)
+    if not layers:
+        raise ConfigError("the vision features are the raw embeddings: no encoder layer to adapt")
+    prefix = re.escape(vision_tower_prefix(model))
+    paths = "|".join(re.escape(VISION_TARGET_NAMES[t]) for t in targets)
+    regex = rf"(.*\.)?{prefix}\.(.*\.)?layers\.({'|'.join(map(str, layers))})\.({paths})"
+    if not any(re.fullmatch(regex, name) for name, _ in model.named_modules()):
+        raise ConfigError(f"no vision-tower module matches {regex!r} (not a CLIP-style tower?)")
+    return regex
+
+
 @dataclass
 class LoraSpec:
     """A LoRA adapter (defaults: the paper's planning adapter).
@@ -286,13 +323,17 @@ class LoraSpec:
     Attributes:
         r: rank (16). alpha: scaling numerator, scale = alpha / r (32). dropout: on the adapter input (0.05).
         targets: projections of the language model (``("q", "k", "v")``; options ``o``, ``gate``,
-            ``up``, ``down``). vision: also adapt the vision tower (False; the planner never does).
+            ``up``, ``down``).
+        vision_targets: projections of the vision tower's feature layers that carry LoRA too
+            (:func:`vision_lora_regex`; empty: none, the paper's planner).
+        extra_regex: further modules (a peft regex) that carry LoRA.
     """
 
     r: int = 16
     alpha: int = 32
     dropout: float = 0.05
     targets: tuple[str, ...] = ("q", "k", "v")
+    vision_targets: tuple[str, ...] = ()
     extra_regex: str | None = None
     extra: dict = field(default_factory=dict)
 
@@ -302,6 +343,8 @@ class LoraSpec:
         if self.r < 1:
             raise ConfigError(f"LoRA rank must be >= 1, got {self.r}")
         regex = lora_target_regex(model, self.targets)
+        if self.vision_targets:
+            regex = f"(?:{regex})|(?:{vision_lora_regex(model, self.vision_targets)})"
         if self.extra_regex:
             regex = f"(?:{regex})|(?:{self.extra_regex})"
         return LoraConfig(

@@ -40,6 +40,16 @@ LORA_TARGET_NAMES: dict[str, str] = {
     "down": "down_proj",
 }
 
+#: Short names of vision-tower LoRA targets -> module paths inside a CLIP encoder layer.
+VISION_TARGET_NAMES: dict[str, str] = {
+    "q": "self_attn.q_proj",
+    "k": "self_attn.k_proj",
+    "v": "self_attn.v_proj",
+    "out": "self_attn.out_proj",
+    "fc1": "mlp.fc1",
+    "fc2": "mlp.fc2",
+}
+
 
 def check_dtype(dtype: str) -> None:
     """Raise :class:`ConfigError` unless ``dtype`` names one of :data:`DTYPES`."""
@@ -91,6 +101,11 @@ class VLMPlannerConfig:
             the paper's ``5 x 3 x 336 x 336``). None keeps the backbone's own pinpoints.
         lora_r / lora_alpha / lora_dropout / lora_targets: the planning adapter (16, 32, 0.05,
             ``("q", "k", "v")``; options ``o``, ``gate``, ``up``, ``down``).
+        vision_lora_targets: planning LoRA also inside the vision tower, on these projections of the
+            encoder layers that feed the features (keys of :data:`VISION_TARGET_NAMES`: ``q``, ``k``,
+            ``v``, ``out``, ``fc1``, ``fc2``; same rank). Empty (default): the tower is the frozen base's,
+            as in the paper. Beyond the paper: the tower's features may then adapt to planning while the
+            shared base, and so the grounding adapter, is untouched (the LoRA is the planning adapter's).
         num_keypoints: K (5). head_widths: (1024, 512). fear_width: 128.
         head_keypoints: ``"absolute"`` (the paper) or ``"straight_residual"`` (the head predicts
             offsets from the straight line to the goal; beyond the paper, see :mod:`.head`).
@@ -116,6 +131,7 @@ class VLMPlannerConfig:
     lora_alpha: int = 32
     lora_dropout: float = 0.05
     lora_targets: tuple[str, ...] = ("q", "k", "v")
+    vision_lora_targets: tuple[str, ...] = ()
     num_keypoints: int = 5
     head_widths: tuple[int, int] = (1024, 512)
     fear_width: int = 128
@@ -138,6 +154,12 @@ class VLMPlannerConfig:
         if isinstance(self.lora_targets, str):
             self.lora_targets = tuple(t for t in self.lora_targets.split(",") if t.strip())
         self.lora_targets = tuple(t.strip() for t in self.lora_targets)
+        if isinstance(self.vision_lora_targets, str):
+            self.vision_lora_targets = tuple(t for t in self.vision_lora_targets.split(",") if t.strip())
+        self.vision_lora_targets = tuple(t.strip() for t in self.vision_lora_targets)
+        unknown = [t for t in self.vision_lora_targets if t not in VISION_TARGET_NAMES]
+        if unknown:
+            raise ConfigError(f"vision_lora_targets must be among {', '.join(VISION_TARGET_NAMES)}, got {unknown}")
         self.head_widths = tuple(int(w) for w in self.head_widths)
         if self.image_size is not None:
             self.image_size = (int(self.image_size[0]), int(self.image_size[1]))
@@ -166,7 +188,7 @@ class VLMPlannerConfig:
         if unknown:
             log.warning("ignoring unknown VLM planner config keys: %s", sorted(unknown))
         kw = {k: v for k, v in d.items() if k in names}
-        for k in ("image_size", "grid", "lora_targets", "head_widths"):
+        for k in ("image_size", "grid", "lora_targets", "vision_lora_targets", "head_widths"):
             if kw.get(k) is not None:
                 kw[k] = tuple(kw[k])
         return cls(**kw)

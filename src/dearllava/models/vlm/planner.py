@@ -130,7 +130,8 @@ class VLMPlanner(nn.Module):
         self.backbone = backbone
         if new_adapter:
             backbone.add_lora(PLANNING_ADAPTER, LoraSpec(r=config.lora_r, alpha=config.lora_alpha,
-                                                          dropout=config.lora_dropout, targets=config.lora_targets))
+                                                          dropout=config.lora_dropout, targets=config.lora_targets,
+                                                          vision_targets=config.vision_lora_targets))
         if config.gradient_checkpointing:
             backbone.enable_gradient_checkpointing()
 
