@@ -179,6 +179,14 @@ train_planning_lora_all_2() {  # session 11: one more epoch from planning-lora-a
   WORLDS="$ALL_84 $BALANCE_WORLDS" fine_tune_planning planning-lora-all-2 \
       "$RUNS/train/planning-lora-all/best" 1 1e-4 --lora-targets q,k,v,o,gate,up,down
 }
+train_planning_tower() {  # session 14: the shipped adapter given its own LoRA inside the vision tower (layer 0's
+  # q,k,v,out,fc1,fc2; they start at zero, so the start drives as the shipped adapter), 2 epochs on the 104 worlds, a
+  # fresh AdamW and cosine from 3e-4, every epoch kept, best/ on val-large: planning_lora_all's recipe, the tower instead
+  local out="$RUNS/train/planning-tower"
+  mkdir -p "$out" && cp -n "$RUNS/train/planning-balanced/optimum_targets.npz" "$out/" 2>/dev/null || true
+  WORLDS="$ALL_84 $BALANCE_WORLDS" fine_tune_planning planning-tower \
+      "${PLANNING_INIT:-$SHIPPED_PLANNING}" 2 3e-4 --keep-epochs --vision-lora-targets q,k,v,out,fc1,fc2
+}
 check_planning_balanced_long() {  # session 10: its best/ (epoch 3 on val-large) and epoch 2 on the independent val-check
   # suite, and the paper figures (paper, paper_hunter, loss gap) of both
   local r="$RUNS/train/planning-balanced-long" vc="$RUNS/eval/val-check"
