@@ -48,7 +48,8 @@ def _parse(*argv: str) -> dict:
 
 
 def test_the_vlm_group_is_the_documented_flags():
-    assert VLM_FLAGS == ["--backbone", "--pooling", "--goal-encoding", "--lora-targets", "--lora-r", "--lora-alpha",
+    assert VLM_FLAGS == ["--backbone", "--pooling", "--goal-encoding", "--lora-targets", "--vision-lora-targets",
+                         "--lora-r", "--lora-alpha",
                          "--lora-dropout", "--grid", "--prompt", "--head-keypoints", "--head-goal-skip",
                          "--pool-queries", "--dtype", "--quantization", "--gradient-checkpointing"]
     for action in VLM_ACTIONS:
@@ -98,6 +99,7 @@ GIVEN = [
     (["--pooling", "mean"], "pooling", "mean"),
     (["--goal-encoding", "embedding"], "goal_encoding", "embedding"),
     (["--lora-targets", "q,k,v,o"], "lora_targets", ("q", "k", "v", "o")),
+    (["--vision-lora-targets", "q,v,fc1"], "vision_lora_targets", ("q", "v", "fc1")),
     (["--lora-r", "8"], "lora_r", 8),
     (["--lora-alpha", "4"], "lora_alpha", 4),
     (["--lora-dropout", "0.2"], "lora_dropout", 0.2),
