@@ -126,17 +126,22 @@ def test_save_load_round_trip_through_registry(tmp_path, make_batch):
     np.testing.assert_allclose(plan.keypoints, ref.keypoints.numpy(), atol=1e-5)
 
 
+def _train_two_steps(planner, make_batch) -> None:
+    """Two AdamW steps on a loss that moves every trainable weight."""
+    opt = torch.optim.AdamW([q for q in planner.parameters() if q.requires_grad], lr=1e-2)
+    for seed in range(2):
+        out = planner(make_batch(2, seed=seed))
+        (out.trajectory.pow(2).mean() + out.fear.mean()).backward()
+        opt.step()
+        opt.zero_grad()
+
+
 def test_vision_tower_stays_bit_identical_while_training(make_batch):
     p = _planner()
     p.train()
     before = p.backbone.vision_state()
     lora_before = {n: q.detach().clone() for n, q in p.named_parameters() if "lora_B" in n}
-    opt = torch.optim.AdamW([q for q in p.parameters() if q.requires_grad], lr=1e-2)
-    for seed in range(2):
-        out = p(make_batch(2, seed=seed))
-        (out.trajectory.pow(2).mean() + out.fear.mean()).backward()
-        opt.step()
-        opt.zero_grad()
+    _train_two_steps(p, make_batch)
     after = p.backbone.vision_state()
     assert all(torch.equal(before[k], after[k]) for k in before)
     assert any(not torch.equal(lora_before[n], q) for n, q in p.named_parameters() if "lora_B" in n)
@@ -274,12 +279,7 @@ def test_vision_lora_adapts_the_tower_for_planning_only(tmp_path, make_batch):
     assert torch.allclose(again.keypoints, ref.keypoints, atol=1e-6)
     base = tower.backbone.vision_state()
     tower.train()
-    opt = torch.optim.AdamW([q for q in tower.parameters() if q.requires_grad], lr=1e-2)
-    for seed in range(2):
-        out = tower(make_batch(2, seed=seed))
-        (out.trajectory.pow(2).mean() + out.fear.mean()).backward()
-        opt.step()
-        opt.zero_grad()
+    _train_two_steps(tower, make_batch)
     moved = [n for n, q in tower.named_parameters() if "vision_tower" in n and "lora_B" in n and q.abs().max() > 0]
     assert moved  # the tower's LoRA learned
     after = tower.backbone.vision_state()
