@@ -109,3 +109,19 @@ def test_shifted_views_map_back_and_every_agreeing_box_is_averaged():
     assert np.allclose(fused.box.as_list(), [0.42, 0.30, 0.52, 0.60])  # the far box is left out
     with pytest.raises(ConfigError, match="shift_px"):
         MirrorConfig(shift_px=-2)
+
+
+def test_consensus_lets_the_further_views_outvote_a_first_box_on_another_object():
+    desk = Box(0.10, 0.50, 0.40, 0.90)  # the first view boxed the desk
+    person = [Box(0.60, 0.20, 0.70, 0.60), Box(0.62, 0.20, 0.72, 0.60), Box(0.61, 0.22, 0.71, 0.62)]
+    first = _found(desk)
+    assert fuse_views(first, person, MirrorConfig(shift_px=8)) is first  # "first": nothing agrees with the desk
+    fused = fuse_views(first, person, MirrorConfig(shift_px=8, fuse="consensus"))
+    assert fused.found and np.allclose(fused.box.as_list(), [0.61, 0.20 + 0.02 / 3, 0.71, 0.60 + 0.02 / 3])
+    # a tie keeps the first view's box: one further view agrees with it, one with another object
+    tie = fuse_views(first, [Box(0.12, 0.50, 0.42, 0.90), person[0]], MirrorConfig(fuse="consensus"))
+    assert np.allclose(tie.box.as_list(), [0.11, 0.50, 0.41, 0.90])
+    # no agreement at all: the first answer as it is, in either rule
+    assert fuse_views(first, [person[0]], MirrorConfig(fuse="consensus")) is first
+    with pytest.raises(ConfigError, match="fuse"):
+        MirrorConfig(fuse="vote")

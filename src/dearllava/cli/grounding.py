@@ -31,6 +31,7 @@ import argparse
 import json
 from pathlib import Path
 
+from dearllava.models.grounding.mirror import FUSE_RULES
 from dearllava.models.grounding.prompt_order import PROMPT_ORDERS
 
 COMMAND = "grounding"
@@ -230,6 +231,9 @@ def register(subparsers) -> None:
     e.add_argument("--view-shift", type=int, default=0, metavar="PX",
                    help="also ground the view shifted PX pixels left and right, boxes averaged where they agree "
                         "(with or without --mirror; docs/grounding.md)")
+    e.add_argument("--fuse", choices=FUSE_RULES, default="first",
+                   help="how the views' boxes are fused: first (the first view's box, averaged with those that "
+                        "agree) or consensus (the box most views agree with; docs/grounding.md, session 14)")
     e.add_argument("--zoom", action="store_true",
                    help="a second look at small boxes in an enlarged crop around them (measured worse; docs/grounding.md)")
     e.set_defaults(func=_eval)
@@ -281,7 +285,7 @@ def _eval(args) -> int:
     from dearllava.models.grounding.pipeline import evaluate_checkpoint
     from dearllava.models.grounding.zoom import ZoomConfig
 
-    test_time = {"mirror": MirrorConfig(enabled=args.mirror, shift_px=args.view_shift),
+    test_time = {"mirror": MirrorConfig(enabled=args.mirror, shift_px=args.view_shift, fuse=args.fuse),
                  **({"zoom": ZoomConfig()} if args.zoom else {})}
     metrics, records = evaluate_checkpoint(args.checkpoint, args.data, args.limit,
                                            generation=GenerationConfig(num_beams=args.num_beams), **test_time)

@@ -6,8 +6,10 @@ swapped in the image and in the query: "the chair on the left" becomes "the chai
 the same question of a view the adapter has not seen, and its box, mirrored back, is a second draw; the
 view shifted ``shift_px`` left and right (:attr:`MirrorConfig.shift_px`) gives two more. Every further box
 that agrees with the first (IoU >= ``min_agreement``) is averaged with it; one that does not is left out
-(that view may have found another object). The first view alone decides "found" / "not found". Measured
-on the held-out renders and the agent suites (docs/grounding.md, session 13).
+(that view may have found another object). With ``fuse="consensus"`` the first view's box has no
+precedence: the box that the most views agree with is the one averaged (the first view only breaks
+ties), so one view that boxed the wrong object is outvoted. The first view alone decides "found" /
+"not found". Measured on the held-out renders and the agent suites (docs/grounding.md, sessions 13-14).
 """
 
 from __future__ import annotations
@@ -22,6 +24,9 @@ from dearllava.models.grounding.answer import Box, GroundingAnswer, iou
 
 _SIDE = re.compile(r"\b(left|right)(most)?\b", re.IGNORECASE)
 
+#: How the views' boxes are fused (:attr:`MirrorConfig.fuse`).
+FUSE_RULES = ("first", "consensus")
+
 
 @dataclass(frozen=True)
 class MirrorConfig:
@@ -30,17 +35,22 @@ class MirrorConfig:
         min_agreement: a second box is averaged in only when its IoU with the first is at least this (0.2).
         shift_px: also ground the view shifted this many pixels left and right (the edge column repeated),
             two more draws averaged the same way (0: none; with the mirror off, the shifts alone).
+        fuse: ``"first"`` (the first view's box, averaged with the boxes that agree with it) or
+            ``"consensus"`` (the box most views agree with, averaged with those; see the module doc).
     """
 
     enabled: bool = True
     min_agreement: float = 0.2
     shift_px: int = 0
+    fuse: str = "first"
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.min_agreement <= 1.0:
             raise ConfigError(f"mirror min_agreement must be in [0, 1], got {self.min_agreement}")
         if int(self.shift_px) != self.shift_px or self.shift_px < 0:
             raise ConfigError(f"mirror shift_px must be an integer >= 0, got {self.shift_px!r}")
+        if self.fuse not in FUSE_RULES:
+            raise ConfigError(f"mirror fuse must be one of {', '.join(FUSE_RULES)}, got {self.fuse!r}")
 
     @property
     def extra_views(self) -> bool:
@@ -56,6 +66,8 @@ NO_MIRROR = MirrorConfig(enabled=False)
 
 #: The agent's view shift (pixels of its 320 x 180 view; ``AgentConfig.mirror``: the mirror and these shifts).
 AGENT_VIEW_SHIFT_PX = 8
+#: How the agent fuses its views' boxes (``AgentConfig.mirror``; :data:`FUSE_RULES`).
+AGENT_FUSE = "first"
 
 
 def mirror_query(query: str) -> str:
@@ -81,14 +93,22 @@ def mirror_box(box: Box) -> Box:
 
 
 def fuse_views(first: GroundingAnswer, boxes: list[Box], config: MirrorConfig, note: str = "") -> GroundingAnswer:
-    """The first answer's box averaged with the ``boxes`` (view coordinates) that overlap it by at least
-    ``config.min_agreement``; the first answer as it is when it found nothing or none overlaps."""
+    """The first answer fused with the further views' ``boxes`` (view coordinates), by ``config.fuse``:
+    ``"first"``: its box averaged with the boxes that overlap it by at least ``config.min_agreement``;
+    ``"consensus"``: the box (the first's or a further one) that the most boxes overlap so, averaged
+    with them (the earlier box wins a tie). The first answer as it is when it found nothing or no box
+    agrees with the chosen one."""
     if not first.found:
         return first
-    agree = [b for b in boxes if iou(first.box, b) >= config.min_agreement]
-    if not agree:
+    every = [first.box] + list(boxes)
+    centre = first.box
+    if config.fuse == "consensus":
+        support = [sum(iou(b, c) >= config.min_agreement for c in every) for b in every]
+        centre = every[int(np.argmax(support))]  # argmax takes the first of equals: the first view's
+    agree = [b for b in every if iou(centre, b) >= config.min_agreement]
+    if len(agree) < 2:
         return first
-    mean = Box(*np.mean([first.box.as_list()] + [b.as_list() for b in agree], axis=0).tolist())
+    mean = Box(*np.mean([b.as_list() for b in agree], axis=0).tolist())
     return GroundingAnswer("found", mean, f"{first.raw} | {note}" if note else first.raw)
 
 
