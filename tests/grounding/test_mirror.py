@@ -125,3 +125,41 @@ def test_consensus_lets_the_further_views_outvote_a_first_box_on_another_object(
     assert fuse_views(first, [person[0]], MirrorConfig(fuse="consensus")) is first
     with pytest.raises(ConfigError, match="fuse"):
         MirrorConfig(fuse="vote")
+
+
+def test_six_views_are_the_view_and_its_mirror_each_shifted():
+    assert MirrorConfig(shift_px=8).looks() == [(True, 0), (False, 8), (False, -8)]
+    assert MirrorConfig(shift_px=8, shift_mirror=True).looks() == [(True, 0), (False, 8), (False, -8), (True, 8),
+                                                                    (True, -8)]
+    assert MirrorConfig(enabled=False, shift_px=8, shift_mirror=True).looks() == [(False, 8), (False, -8)]
+    assert NO_MIRROR.looks() == []
+
+
+def test_shipped_adapter_answers_for_a_shifted_mirror_map_back_to_the_view():
+    """The same real render: the answer for the mirrored view shifted 8 px, mapped back, is the box the
+    six-view grounder averages in (each further view is grounded on its own, so it can be replayed)."""
+    from dearllava.agent.checkpoints import resolve_checkpoints
+    from dearllava.eval.evalworld import open_world
+    from dearllava.geometry.camera import IPLANNER_SIM_CAMERA
+    from dearllava.models.grounding.answer import iou
+    from dearllava.models.grounding.mirror import shift_view, unshift_box
+    from dearllava.models.grounding.pipeline import load_grounder
+    from dearllava.sim.camera import Renderer
+    from dearllava.sim.robot import RobotState
+
+    world = open_world("campus:1000")
+    rgb = Renderer(world, IPLANNER_SIM_CAMERA.resized(320, 180)).render(
+        RobotState(33.5366, 24.0710, -2.7272).matrix(), 0.0).rgb
+    query = "injured person"
+    g = load_grounder(resolve_checkpoints(None)[1])
+    boxes = []
+    for mirrored, k in [(False, 0)] + MirrorConfig(shift_px=8, shift_mirror=True).looks():
+        view = mirror_view(rgb) if mirrored else rgb
+        a = g.ground(shift_view(view, k) if k else view, mirror_query(query) if mirrored else query)
+        assert a.found
+        b = unshift_box(a.box, k, 320) if k else a.box
+        boxes.append(mirror_box(b) if mirrored else b)
+    assert all(iou(boxes[0], b) > 0.3 for b in boxes)  # every view finds the same person
+    g.mirror = MirrorConfig(shift_px=8, shift_mirror=True, fuse="consensus")
+    six = g.ground(rgb, query)
+    assert np.allclose(six.box.as_list(), np.mean([b.as_list() for b in boxes], axis=0), atol=1e-6)

@@ -45,7 +45,7 @@ from dearllava.errors import ConfigError, GroundingError, TargetNotFoundError, U
 from dearllava.models.grounding.adapter import GROUNDING_ADAPTER
 from dearllava.models.grounding.answer import GroundingAnswer
 from dearllava.models.grounding.inference import GenerationConfig, Grounder
-from dearllava.models.grounding.mirror import AGENT_FUSE, AGENT_VIEW_SHIFT_PX, MirrorConfig
+from dearllava.models.grounding.mirror import AGENT_FUSE, AGENT_SHIFT_MIRROR, AGENT_VIEW_SHIFT_PX, MirrorConfig
 from dearllava.models.grounding.projection import (
     ProjectedGoal,
     ProjectionConfig,
@@ -106,7 +106,8 @@ class AgentConfig:
     goal_clearance: bool = True
     projection: ProjectionConfig = field(default_factory=ProjectionConfig)
     generation: GenerationConfig = field(default_factory=GenerationConfig)
-    mirror: MirrorConfig = field(default_factory=lambda: MirrorConfig(shift_px=AGENT_VIEW_SHIFT_PX, fuse=AGENT_FUSE))
+    mirror: MirrorConfig = field(default_factory=lambda: MirrorConfig(shift_px=AGENT_VIEW_SHIFT_PX, fuse=AGENT_FUSE,
+                                                                      shift_mirror=AGENT_SHIFT_MIRROR))
     zoom: ZoomConfig = NO_ZOOM
     reground: RegroundConfig = field(default_factory=RegroundConfig)
     refine: RefineConfig | None = field(default_factory=RefineConfig)

@@ -231,6 +231,8 @@ def register(subparsers) -> None:
     e.add_argument("--view-shift", type=int, default=0, metavar="PX",
                    help="also ground the view shifted PX pixels left and right, boxes averaged where they agree "
                         "(with or without --mirror; docs/grounding.md)")
+    e.add_argument("--shift-mirror", action="store_true",
+                   help="shift the mirrored view too: with --mirror --view-shift PX, six views (docs/grounding.md)")
     e.add_argument("--fuse", choices=FUSE_RULES, default="first",
                    help="how the views' boxes are fused: first (the first view's box, averaged with those that "
                         "agree) or consensus (the box most views agree with; docs/grounding.md, session 14)")
@@ -285,7 +287,8 @@ def _eval(args) -> int:
     from dearllava.models.grounding.pipeline import evaluate_checkpoint
     from dearllava.models.grounding.zoom import ZoomConfig
 
-    test_time = {"mirror": MirrorConfig(enabled=args.mirror, shift_px=args.view_shift, fuse=args.fuse),
+    test_time = {"mirror": MirrorConfig(enabled=args.mirror, shift_px=args.view_shift, fuse=args.fuse,
+                                           shift_mirror=args.shift_mirror),
                  **({"zoom": ZoomConfig()} if args.zoom else {})}
     metrics, records = evaluate_checkpoint(args.checkpoint, args.data, args.limit,
                                            generation=GenerationConfig(num_beams=args.num_beams), **test_time)

@@ -98,7 +98,7 @@ def follower_from_args(args):
 def register(subparsers) -> None:
     # Defaults of --reground-near and --projection (light modules: no torch).
     from dearllava.agent.reground import RegroundConfig
-    from dearllava.models.grounding.mirror import AGENT_FUSE, AGENT_VIEW_SHIFT_PX, FUSE_RULES
+    from dearllava.models.grounding.mirror import AGENT_FUSE, AGENT_SHIFT_MIRROR, AGENT_VIEW_SHIFT_PX, FUSE_RULES
     from dearllava.models.grounding.projection import PROJECTION_RULES, ProjectionConfig
 
     p = subparsers.add_parser(COMMAND, help=HELP, description=__doc__.split("\n\n")[1])
@@ -149,6 +149,8 @@ def register(subparsers) -> None:
     p.add_argument("--view-shift", type=int, default=AGENT_VIEW_SHIFT_PX, metavar="PX",
                    help="also ground the view shifted PX pixels left and right and average the boxes that agree "
                         "(default %(default)s, the agent's; 0: none; docs/grounding.md, session 13)")
+    p.add_argument("--shift-mirror", action=argparse.BooleanOptionalAction, default=AGENT_SHIFT_MIRROR,
+                   help="shift the mirrored view too (six views with the mirror and --view-shift); default: the agent's")
     p.add_argument("--fuse", choices=FUSE_RULES, default=AGENT_FUSE,
                    help="how the views' boxes are fused: first (the first view's box, averaged with those that "
                         "agree) or consensus (the box most views agree with); default %(default)s, the agent's")
@@ -176,7 +178,8 @@ def run(args) -> int:
 
         refine = refine_config(args.refine)
     follower = follower_from_args(args)
-    mirror = replace(NO_MIRROR if args.no_mirror else MirrorConfig(), shift_px=args.view_shift, fuse=args.fuse)
+    mirror = replace(NO_MIRROR if args.no_mirror else MirrorConfig(), shift_px=args.view_shift, fuse=args.fuse,
+                     shift_mirror=args.shift_mirror)
     if args.suite:
         from dearllava.agent.agent import Agent, AgentConfig
         from dearllava.agent.realworld import run_realworld

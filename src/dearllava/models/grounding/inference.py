@@ -104,18 +104,20 @@ class Grounder:
         answers = self._generate(rgbs, queries)
         found = [i for i, a in enumerate(answers) if a.found] if self.mirror.extra_views else []
         if found:
-            looks = []  # (sample, view, query, how its box maps back: "mirror" or the shift in px)
+            looks = []  # (sample, view, query, mirrored, shift in px)
             for i in found:
-                if self.mirror.enabled:
-                    looks.append((i, mirror_view(rgbs[i]), mirror_query(queries[i]), "mirror"))
-                for k in ((self.mirror.shift_px, -self.mirror.shift_px) if self.mirror.shift_px else ()):
-                    looks.append((i, shift_view(rgbs[i], k), queries[i], k))
+                for mirrored, k in self.mirror.looks():
+                    view = mirror_view(rgbs[i]) if mirrored else np.asarray(rgbs[i])
+                    looks.append((i, shift_view(view, k) if k else view,
+                                  mirror_query(queries[i]) if mirrored else queries[i], mirrored, k))
             boxes: dict[int, list] = {i: [] for i in found}
             # one view per generation: a batch would pad prompts of different lengths (left, right)
-            second = [self._generate([view], [q])[0] for _, view, q, _ in looks]
-            for (i, _, _, how), a in zip(looks, second):
+            second = [self._generate([view], [q])[0] for _, view, q, _, _ in looks]
+            for (i, _, _, mirrored, k), a in zip(looks, second):
                 if a.found:
-                    b = mirror_box(a.box) if how == "mirror" else unshift_box(a.box, how, np.asarray(rgbs[i]).shape[1])
+                    b = unshift_box(a.box, k, np.asarray(rgbs[i]).shape[1]) if k else a.box
+                    if b is not None and mirrored:
+                        b = mirror_box(b)
                     if b is not None:
                         boxes[i].append(b)
             for i in found:

@@ -37,12 +37,15 @@ class MirrorConfig:
             two more draws averaged the same way (0: none; with the mirror off, the shifts alone).
         fuse: ``"first"`` (the first view's box, averaged with the boxes that agree with it) or
             ``"consensus"`` (the box most views agree with, averaged with those; see the module doc).
+        shift_mirror: shift the mirrored view too (with ``enabled`` and ``shift_px``: six views, the
+            view and its mirror each at 0 and +-``shift_px``).
     """
 
     enabled: bool = True
     min_agreement: float = 0.2
     shift_px: int = 0
     fuse: str = "first"
+    shift_mirror: bool = False
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.min_agreement <= 1.0:
@@ -57,6 +60,15 @@ class MirrorConfig:
         """Whether any view beside the first is grounded."""
         return self.enabled or self.shift_px > 0
 
+    def looks(self) -> list[tuple[bool, int]]:
+        """The further views, each ``(mirrored, shift in px)``, in the order they are grounded."""
+        shifts = (self.shift_px, -self.shift_px) if self.shift_px else ()
+        out = [(True, 0)] if self.enabled else []
+        out += [(False, k) for k in shifts]
+        if self.enabled and self.shift_mirror:
+            out += [(True, k) for k in shifts]
+        return out
+
     def to_dict(self) -> dict:
         return asdict(self)
 
@@ -68,6 +80,8 @@ NO_MIRROR = MirrorConfig(enabled=False)
 AGENT_VIEW_SHIFT_PX = 8
 #: How the agent fuses its views' boxes (``AgentConfig.mirror``; :data:`FUSE_RULES`).
 AGENT_FUSE = "first"
+#: Whether the agent shifts its mirrored view too (``AgentConfig.mirror``).
+AGENT_SHIFT_MIRROR = False
 
 
 def mirror_query(query: str) -> str:
