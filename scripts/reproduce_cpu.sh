@@ -480,8 +480,8 @@ places_2_agent() {  # session 13: grounding_places + grounding_places_2 retraine
   done
 }
 views_session14() {  # session 14: the view and its mirror each shifted 8 px (six views), boxes fused by consensus
-  # (the box most views agree with), on the held-out and place sets, four views by consensus on the place set, and the
-  # six views by consensus in the agent on both agent suites (the offline choice of the rule: docs/grounding.md)
+  # (the box most views agree with), on the held-out and place sets, four views by consensus on the place set, and
+  # both in the agent on both agent suites (the offline choice of the rule: docs/grounding.md)
   local out="$RUNS/eval/grounding"
   [ -f "$out/shipped_views6c_heldout.json" ] || "$DL" grounding eval --checkpoint "$SHIPPED_GROUNDING" \
       --data "$RUNS/grounding_data2/val" --mirror --view-shift 8 --shift-mirror --fuse consensus --out "$out/shipped_views6c_heldout.json"
@@ -492,6 +492,8 @@ views_session14() {  # session 14: the view and its mirror each shifted 8 px (si
   for suite in realworld realworld-check; do
     [ -f "$RUNS/eval/$suite-views6c/$suite.json" ] || "$DL" navigate --suite "$suite" --shift-mirror --fuse consensus \
         --out "$RUNS/eval/$suite-views6c"
+    [ -f "$RUNS/eval/$suite-views4c/$suite.json" ] || "$DL" navigate --suite "$suite" --fuse consensus \
+        --out "$RUNS/eval/$suite-views4c"
   done
 }
 reverse_hunter() {  # the Hunter SE allowed to back up (--reverse-speed 0.3): the geodesic oracle on paper, the
