@@ -1,5 +1,6 @@
-"""Grounding latency with the agent's test-time views: the view alone, with its mirror image, and with the
-mirror image and the view shifted 8 px left and right (the agent's four views).
+"""Grounding latency with the agent's test-time views: the view alone, with its mirror image, with the
+mirror image and the view shifted 8 px left and right (the agent's four views), and with the mirror image
+shifted too (six views, fused by consensus; session 14).
 
 The shipped grounding adapter on the demo trial's first view (campus:1000, "injured person", 320 x 180,
 the adapter finds the person, so the mirrored second generation runs) on one CPU thread: median wall time
@@ -40,7 +41,8 @@ def main() -> int:
     rgb = Renderer(world, IPLANNER_SIM_CAMERA.resized(320, 180)).render(start.matrix(), 0.0).rgb
     g = load_grounder(resolve_checkpoints(None)[1])
     res = {"device": "cpu", "threads": 1, "view": "campus:1000 demo start, 320x180", "query": "injured person"}
-    for name, mirror in (("one_view", NO_MIRROR), ("mirror", MirrorConfig()), ("four_views", MirrorConfig(shift_px=8))):
+    for name, mirror in (("one_view", NO_MIRROR), ("mirror", MirrorConfig()), ("four_views", MirrorConfig(shift_px=8)),
+                         ("six_views", MirrorConfig(shift_px=8, shift_mirror=True, fuse="consensus"))):
         g.mirror = mirror
         answer = g.ground(rgb, "injured person")  # warm-up
         times = []
@@ -52,6 +54,7 @@ def main() -> int:
         res[f"{name}_found"] = answer.found
     res["mirror_over_one_view"] = res["mirror_ms_median"] / res["one_view_ms_median"]
     res["four_views_over_one_view"] = res["four_views_ms_median"] / res["one_view_ms_median"]
+    res["six_views_over_one_view"] = res["six_views_ms_median"] / res["one_view_ms_median"]
     print(json.dumps(res, indent=1))
     if args.out:
         with open(args.out, "w") as fh:
