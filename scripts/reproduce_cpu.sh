@@ -187,6 +187,13 @@ train_planning_tower() {  # session 14: the shipped adapter given its own LoRA i
   WORLDS="$ALL_84 $BALANCE_WORLDS" fine_tune_planning planning-tower \
       "${PLANNING_INIT:-$SHIPPED_PLANNING}" 2 3e-4 --keep-epochs --vision-lora-targets q,k,v,out,fc1,fc2
 }
+check_planning_tower() {  # session 14: planning-tower's best/ (by val-large) on the independent val-check suite,
+  # paper (point robot, Hunter SE) and the loss gap
+  local vc="$RUNS/eval/val-check"
+  [ -f "$vc/planning-tower/results.json" ] || "$DL" eval --planner "vlm:$RUNS/train/planning-tower/best" \
+      --scenario val-check --batch-episodes 8 --image-scale 0.5 --out "$vc/planning-tower"
+  [ -f "$RUNS/eval/loss_gap/planning-tower.json" ] || LEARNED_ONLY=1 bash scripts/evaluate_planning.sh planning-tower
+}
 check_planning_balanced_long() {  # session 10: its best/ (epoch 3 on val-large) and epoch 2 on the independent val-check
   # suite, and the paper figures (paper, paper_hunter, loss gap) of both
   local r="$RUNS/train/planning-balanced-long" vc="$RUNS/eval/val-check"
