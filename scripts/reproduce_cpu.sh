@@ -114,6 +114,9 @@ fine_tune_planning() {  # label init epochs lr [extra args...]: the recipe on $W
   # and a cosine from LR down to 1e-5), best/ on val-large; a rerun resumes the run instead
   local label=$1 from=$2 epochs=$3 lr=$4 init=()
   shift 4
+  # the shipped adapters' tower is the package's tiny-sim-depth: a machine without the session-4 folder links it
+  [ -e "$TINY_SIM_DEPTH" ] || { mkdir -p "$(dirname "$TINY_SIM_DEPTH")" \
+      && ln -s "$PWD/src/dearllava/assets/tiny-sim-depth-llava-next" "$TINY_SIM_DEPTH"; }
   [ -d "$RUNS/train/$label/last" ] || init=(--init-from "$from")
   EPOCHS=$epochs train_planning_sim "$label" 1 "$TINY_SIM_DEPTH" \
       --lr-schedule cosine --lr "$lr" --min-lr 1e-5 --select-suite val-large "${init[@]}" "$@"
