@@ -196,6 +196,16 @@ check_planning_tower() {  # session 14: planning-tower's best/ (by val-large) on
   [ -f "$vc/planning-tower/results.json" ] || "$DL" eval --planner "vlm:$RUNS/train/planning-tower/best" \
       --scenario val-check --batch-episodes 8 --image-scale 0.5 --out "$vc/planning-tower"
   [ -f "$RUNS/eval/loss_gap/planning-tower.json" ] || LEARNED_ONLY=1 bash scripts/evaluate_planning.sh planning-tower
+  [ -f "$RUNS/eval/paper/planning-tower-refine/results.json" ] || "$DL" eval --planner \
+      "refine:vlm:$RUNS/train/planning-tower/best" --scenario paper --batch-episodes 8 --image-scale 0.5 \
+      --out "$RUNS/eval/paper/planning-tower-refine"
+  local root="$RUNS/checkpoints-tower"  # the agent with it and the shipped grounding adapter
+  [ -d "$root/grounding" ] || { mkdir -p "$root" && cp -r "$RUNS/train/planning-tower/best" "$root/planning" \
+      && cp -r "$SHIPPED_GROUNDING" "$root/grounding"; }
+  for suite in realworld realworld-check; do
+    [ -f "$RUNS/eval/$suite-tower/$suite.json" ] || "$DL" navigate --suite "$suite" --checkpoint "$root" \
+        --out "$RUNS/eval/$suite-tower"
+  done
 }
 check_planning_balanced_long() {  # session 10: its best/ (epoch 3 on val-large) and epoch 2 on the independent val-check
   # suite, and the paper figures (paper, paper_hunter, loss gap) of both
