@@ -81,7 +81,8 @@ def _fused(rec: dict, looks: list[str], config: MirrorConfig) -> Box | None:
 
 
 def replay(args) -> None:
-    recs = [json.loads(line) for line in open(args.looks)]
+    with open(args.looks) as f:
+        recs = [json.loads(line) for line in f]
     groups = {"all": lambda r: True, "office": lambda r: r["world"].startswith("office"),
               "seen": lambda r: r["phrasing"] != "heldout", "held-out phrasing": lambda r: r["phrasing"] == "heldout"}
     print(f"{len(recs)} samples; acc@IoU>=0.5 of the positives: " + " / ".join(groups))

@@ -75,7 +75,7 @@ def gap_breakdown(planner_total: np.ndarray, optimum_total: np.ndarray, goals: n
     bearing = np.degrees(np.abs(np.arctan2(g[:, 1], g[:, 0])))
     names = np.asarray(folders)
     worst = np.sort(gap)[::-1]
-    tail = {f"worst {round(100 * q)}%": (float(worst[:max(1, int(round(q * len(gap))))].sum()) / total_gap
+    tail = {f"worst {round(100 * q)}%": (float(worst[:max(1, round(q * len(gap)))].sum()) / total_gap
                                         if total_gap > 0 else float("nan")) for q in TAIL_SHARES}
     return {
         "by_goal_distance": {_band_name(lo, hi, "m"): group((dist >= lo) & (dist < hi)) for lo, hi in DISTANCE_BANDS_M},
