@@ -531,9 +531,9 @@ reverse_hunter() {  # the Hunter SE allowed to back up (--reverse-speed 0.3): th
 }
 
 # The shipped pair (src/dearllava/assets/checkpoints): the runs whose best/ the `checkpoints` step copies
-PLANNING_RUN="${PLANNING_RUN:-planning-balanced-long-2}"  # session 10 (8: planning-extra, 7: planning-more, 6: planning-depth-distill-36)
+PLANNING_RUN="${PLANNING_RUN:-planning-tower}"  # session 14 (10: planning-balanced-long-2, 8: planning-extra, 7: planning-more, 6: planning-depth-distill-36)
 GROUNDING_RUN="${GROUNDING_RUN:-grounding-more-5}"   # session 8 (7: grounding-more-3, 6: grounding-more)
-PREVIOUS_PLANNING_RUN="${PREVIOUS_PLANNING_RUN:-planning-extra}"  # the adapter it replaced (its val-large score is recorded)
+PREVIOUS_PLANNING_RUN="${PREVIOUS_PLANNING_RUN:-planning-balanced-long-2}"  # the adapter it replaced (its val-large score is recorded)
 checkpoints() {  # the agent's checkpoint root (what src/dearllava/assets/checkpoints holds):
   # planning = $PLANNING_RUN's best epoch on the 96-episode val-large suite (the trainer's selection.json, plus
   # the session-5 adapter's val-large score it beat), grounding = $GROUNDING_RUN's best epoch; both name their

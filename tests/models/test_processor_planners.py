@@ -122,16 +122,16 @@ def test_shipped_vlm_plan_equals_the_module_on_the_formula_batch(shipped_vlm):
     with torch.no_grad():
         out = vlm(ref_batch(depth, goal, (180, 320), 10.0))
     assert_same_plan(plan, out)
-    # A recorded output of the shipped planning adapter (session 10: 104 training worlds, 3 epochs and one
-    # more at 1e-4, chosen on the val-large suite; the processor's code unchanged since the first recording,
-    # and the session-8 adapter's recorded output was checked unchanged before this one was recorded): the
-    # trajectory head's keypoints and fear. A change here means the preprocessing or the checkpoint changed.
-    # The tolerance is for other CPUs' float summation order only.
-    before = np.array([[[0.7699659467, -0.1563475132, 0.0400000028], [1.6006273031, -0.3385666609, 0.0800000057],
-                        [2.4608769417, -0.5205775499, 0.1200000048], [3.2783095837, -0.7109725475, 0.1600000113],
-                        [4.0000286102, -0.9999825954, 0.2000000030]]], np.float32)
+    # A recorded output of the shipped planning adapter (session 14: `planning-tower`, the session-10 adapter
+    # with LoRA inside the vision tower, 2 epochs, chosen on the val-large suite; the processor's code unchanged
+    # since the first recording, and the session-10 adapter's recorded output was checked unchanged before this
+    # one was recorded): the trajectory head's keypoints and fear. A change here means the preprocessing or the
+    # checkpoint changed. The tolerance is for other CPUs' float summation order only.
+    before = np.array([[[0.7379999757, -0.1598543972, 0.0400000028], [1.5769376755, -0.3588216305, 0.0800000057],
+                        [2.4663465023, -0.5687826872, 0.1200000048], [3.2737996578, -0.7614127994, 0.1600000113],
+                        [3.9999887943, -0.9999614358, 0.2000000030]]], np.float32)
     np.testing.assert_allclose(plan.keypoints, before, atol=2e-5)
-    np.testing.assert_allclose(plan.fear, [0.0482563563], atol=2e-5)
+    np.testing.assert_allclose(plan.fear, [0.0491325371], atol=2e-5)
 
 
 def test_shipped_vlm_resizes_a_clean_batch_of_another_size_as_before(shipped_vlm):

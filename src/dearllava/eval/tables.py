@@ -49,10 +49,10 @@ ROW_NAMES = {
     "planning-balanced": "Ours on `tiny-sim-depth`, 104 training worlds (20 more office and campus), 1 epoch from `planning-wide` at 1e-4 (session 9; not shipped: validation below `planning-extra`)",
     "planning-balanced-long": "Ours on `tiny-sim-depth`, the same 104 worlds, 3 epochs from `planning-extra`, best epoch (3, the last) on `val-large` (session 10; not shipped: `realworld` SR 11/35 against 12)",
     "planning-balanced-long-e2": "Ours on `tiny-sim-depth`, the same run's epoch 2 (measured after, not selected)",
-    "planning-tower": "Ours on `tiny-sim-depth`, the shipped adapter given its own LoRA inside the vision tower (q,k,v,out,fc1,fc2 of the feature layer; they start at zero), 2 epochs on the 104 worlds at 3e-4, best epoch (2) on `val-large` (session 14, beyond the paper)",
-    "planning-tower-refine": "The same (`planning-tower`) with its plans refined on the depth image as the agent does (`refine:vlm:CKPT`, session 14)",
-    "planning-refine": "Ours, the agent's planning adapter (`planning-balanced-long-2`) with every plan that meets an obstacle of its depth image re-optimised on that image's cost map, fear stop only where that map also sees a collision ahead (session 12, beyond the paper; `refine:vlm:CKPT`, what the agent drives)",
-    "planning-balanced-long-2": "Ours on `tiny-sim-depth`, the same 104 worlds, one more epoch from `planning-balanced-long` at 1e-4 (session 10: the agent's planning adapter)",
+    "planning-tower": "Ours on `tiny-sim-depth`, the shipped adapter given its own LoRA inside the vision tower (q,k,v,out,fc1,fc2 of the feature layer; they start at zero), 2 epochs on the 104 worlds at 3e-4, best epoch (2) on `val-large` (session 14, beyond the paper; the agent's planning adapter since session 14)",
+    "planning-tower-refine": "Ours, the agent's planning adapter since session 14 (`planning-tower`) with its plans refined on the depth image as in session 12 (`refine:vlm:CKPT`, what the agent drives)",
+    "planning-refine": "Ours, the agent's planning adapter in sessions 10-13 (`planning-balanced-long-2`) with every plan that meets an obstacle of its depth image re-optimised on that image's cost map, fear stop only where that map also sees a collision ahead (session 12, beyond the paper; `refine:vlm:CKPT`, what the agent drives)",
+    "planning-balanced-long-2": "Ours on `tiny-sim-depth`, the same 104 worlds, one more epoch from `planning-balanced-long` at 1e-4 (the agent's planning adapter in sessions 10-13)",
     "planning-lora-all": "Ours on `tiny-sim-depth`, the shipped adapter grown to LoRA on every projection (q,k,v,o,gate,up,down; the new modules start at zero), 2 epochs on the 104 worlds at 3e-4, best epoch (2) on `val-large` (session 11; not shipped: pooled validation 0.507 against 0.513, `realworld` SR 10/35)",
     "planning-lora-all-2": "Ours on `tiny-sim-depth`, `planning-lora-all` one more epoch at 1e-4 (session 11; not shipped: pooled validation 0.516 but `realworld` SR 10/35)",
     "planning-extra-last": "Ours on `tiny-sim-depth`, the same run's last epoch (6; measured after, not selected)",
@@ -73,13 +73,13 @@ EXTRA_ROWS = ("vlm-2x", "vlm-sim")
 
 # The learning-the-loss table: learned rows, their reference (the optimum of the loss they were
 # trained on) and the bounds. LOSS_REFERENCE is the row targets are measured against.
-LOSS_ROWS = ("planning-refine", "planning-balanced-long-2", "planning-tower-refine", "planning-tower", "planning-lora-all", "planning-lora-all-2", "planning-wide", "planning-balanced", "planning-balanced-long", "planning-extra", "planning-extra-last", "planning-more", "planning-depth-distill-36", "planning-depth-distill-24-last", "planning-depth-distill-16", "planning-depth-distill", "planning-depth-distill-w4", "planning-depth-hard",
+LOSS_ROWS = ("planning-tower-refine", "planning-tower", "planning-refine", "planning-balanced-long-2", "planning-lora-all", "planning-lora-all-2", "planning-wide", "planning-balanced", "planning-balanced-long", "planning-extra", "planning-extra-last", "planning-more", "planning-depth-distill-36", "planning-depth-distill-24-last", "planning-depth-distill-16", "planning-depth-distill", "planning-depth-distill-w4", "planning-depth-hard",
              "planning-depth-cosine", "planning-sim-labelfree", "planning-sim", "iplanner-recipe", "vlm-sim", "lossopt-g0.5", "lossopt",
              "oracle", "straight", "refine-straight")
 LOSS_REFERENCE = "lossopt-g0.5"
-LOSS_LEARNED = "planning-balanced-long-2"  # the shipped planning adapter (session 10)
-LOSS_REFINED = "planning-refine"  # the same with run-time refinement on its depth image (session 12)
-LOSS_VARIANTS = ("planning-extra", "planning-tower", "planning-lora-all", "planning-lora-all-2", "planning-wide", "planning-balanced", "planning-balanced-long", "planning-extra-last", "planning-more", "planning-depth-distill-36", "planning-depth-distill-24-last", "planning-depth-distill-16", "planning-depth-distill", "planning-depth-distill-w4", "planning-depth-hard",
+LOSS_LEARNED = "planning-tower"  # the shipped planning adapter (session 14)
+LOSS_REFINED = "planning-tower-refine"  # the same with run-time refinement on its depth image (session 12's)
+LOSS_VARIANTS = ("planning-balanced-long-2", "planning-extra", "planning-lora-all", "planning-lora-all-2", "planning-wide", "planning-balanced", "planning-balanced-long", "planning-extra-last", "planning-more", "planning-depth-distill-36", "planning-depth-distill-24-last", "planning-depth-distill-16", "planning-depth-distill", "planning-depth-distill-w4", "planning-depth-hard",
                  "planning-sim-labelfree", "planning-depth-cosine", "planning-sim")
 LOSS_BASELINE = "iplanner-recipe"
 
