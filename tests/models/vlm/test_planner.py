@@ -295,8 +295,21 @@ def test_vision_lora_adapts_the_tower_for_planning_only(tmp_path, make_batch):
     assert not torch.allclose(trained, ref.keypoints, atol=1e-4)
     # a second adapter without tower LoRA sees the base tower: its features are the untouched ones
     bb = tower.backbone
+    vt = bb.model.get_submodule(bb._vision_prefix)
+    size = int(bb.model.config.vision_config.image_size)
+    pixels = torch.randn(1, 3, size, size, generator=torch.Generator().manual_seed(3))
+
+    def features():
+        with torch.no_grad():
+            return vt(pixel_values=pixels, output_hidden_states=True).hidden_states[1]  # layer 0's output
+
+    with bb.peft.disable_adapter():
+        base_features = features()
+    bb.use(PLANNING_ADAPTER)
+    assert not torch.allclose(features(), base_features, atol=1e-6)  # planning: its trained tower LoRA
     bb.add_lora("grounding", LoraSpec(targets=("q",)))
     bb.use("grounding")
     assert not bb.has_vision_lora("grounding")
+    assert torch.equal(features(), base_features)  # grounding: the base tower, bit for bit
     with pytest.raises(ConfigError, match="vision_lora_targets"):
         VLMPlannerConfig(vision_lora_targets=("conv",))

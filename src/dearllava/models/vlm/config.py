@@ -51,6 +51,12 @@ VISION_TARGET_NAMES: dict[str, str] = {
 }
 
 
+def _name_list(value) -> tuple[str, ...]:
+    """``"q,k,v"`` or a sequence of names -> ``("q", "k", "v")`` (blanks dropped, names stripped)."""
+    items = value.split(",") if isinstance(value, str) else value
+    return tuple(t.strip() for t in items if t.strip())
+
+
 def check_dtype(dtype: str) -> None:
     """Raise :class:`ConfigError` unless ``dtype`` names one of :data:`DTYPES`."""
     if dtype not in DTYPES:
@@ -151,12 +157,8 @@ class VLMPlannerConfig:
             raise ConfigError(f"goal encoding must be one of {GOAL_ENCODINGS}, got {self.goal_encoding!r}")
         if self.max_depth <= 0:
             raise ConfigError(f"max_depth must be positive, got {self.max_depth}")
-        if isinstance(self.lora_targets, str):
-            self.lora_targets = tuple(t for t in self.lora_targets.split(",") if t.strip())
-        self.lora_targets = tuple(t.strip() for t in self.lora_targets)
-        if isinstance(self.vision_lora_targets, str):
-            self.vision_lora_targets = tuple(t for t in self.vision_lora_targets.split(",") if t.strip())
-        self.vision_lora_targets = tuple(t.strip() for t in self.vision_lora_targets)
+        self.lora_targets = _name_list(self.lora_targets)
+        self.vision_lora_targets = _name_list(self.vision_lora_targets)
         unknown = [t for t in self.vision_lora_targets if t not in VISION_TARGET_NAMES]
         if unknown:
             raise ConfigError(f"vision_lora_targets must be among {', '.join(VISION_TARGET_NAMES)}, got {unknown}")
