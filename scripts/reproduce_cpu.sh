@@ -207,6 +207,30 @@ check_planning_tower() {  # session 14: planning-tower's best/ (by val-large) on
         --out "$RUNS/eval/$suite-tower"
   done
 }
+# Session 15: the loss gap is mostly far goals in offices (office:970 holds 73% of it), and offices are 18 of the
+# 104 training worlds: 15 more offices (19-33; grounding's place set uses offices 34-45 for views, not for planning)
+OFFICE_MORE_WORLDS="$(for i in $(seq 19 33); do printf 'office:%s ' "$i"; done)"
+collect_office_more() { WORLDS="$ALL_84 $BALANCE_WORLDS $OFFICE_MORE_WORLDS" collect; }
+train_planning_office() {  # session 15: the shipped adapter (planning-tower) 2 more epochs on the 119 worlds, a fresh
+  # AdamW and cosine from 3e-4, every epoch kept, best/ on val-large
+  WORLDS="$ALL_84 $BALANCE_WORLDS $OFFICE_MORE_WORLDS" fine_tune_planning planning-office \
+      "${PLANNING_INIT:-$SHIPPED_PLANNING}" 2 3e-4 --keep-epochs
+}
+check_planning_office() {  # session 15: planning-office's best/ (by val-large) on val-check, the loss gap with its
+  # breakdown, paper refined as the agent drives it, and the agent on both suites (shipped grounding adapter)
+  local vc="$RUNS/eval/val-check" r="$RUNS/train/planning-office/best"
+  [ -f "$vc/planning-office/results.json" ] || "$DL" eval --planner "vlm:$r" \
+      --scenario val-check --batch-episodes 8 --image-scale 0.5 --out "$vc/planning-office"
+  [ -f "$RUNS/eval/loss_gap/planning-office.json" ] || LEARNED_ONLY=1 bash scripts/evaluate_planning.sh planning-office
+  [ -f "$RUNS/eval/paper/planning-office-refine/results.json" ] || "$DL" eval --planner "refine:vlm:$r" \
+      --scenario paper --batch-episodes 8 --image-scale 0.5 --out "$RUNS/eval/paper/planning-office-refine"
+  local root="$RUNS/checkpoints-office"
+  [ -d "$root/grounding" ] || { mkdir -p "$root" && cp -r "$r" "$root/planning" && cp -r "$SHIPPED_GROUNDING" "$root/grounding"; }
+  for suite in realworld realworld-check; do
+    [ -f "$RUNS/eval/$suite-office/$suite.json" ] || "$DL" navigate --suite "$suite" --checkpoint "$root" \
+        --out "$RUNS/eval/$suite-office"
+  done
+}
 check_planning_balanced_long() {  # session 10: its best/ (epoch 3 on val-large) and epoch 2 on the independent val-check
   # suite, and the paper figures (paper, paper_hunter, loss gap) of both
   local r="$RUNS/train/planning-balanced-long" vc="$RUNS/eval/val-check"
