@@ -216,21 +216,29 @@ train_planning_office() {  # session 15: the shipped adapter (planning-tower) 2 
   WORLDS="$ALL_84 $BALANCE_WORLDS $OFFICE_MORE_WORLDS" fine_tune_planning planning-office \
       "${PLANNING_INIT:-$SHIPPED_PLANNING}" 2 3e-4 --keep-epochs
 }
-check_planning_office() {  # session 15: planning-office's best/ (by val-large) on val-check, the loss gap with its
-  # breakdown, paper refined as the agent drives it, and the agent on both suites (shipped grounding adapter)
-  local vc="$RUNS/eval/val-check" r="$RUNS/train/planning-office/best"
-  [ -f "$vc/planning-office/results.json" ] || "$DL" eval --planner "vlm:$r" \
-      --scenario val-check --batch-episodes 8 --image-scale 0.5 --out "$vc/planning-office"
-  [ -f "$RUNS/eval/loss_gap/planning-office.json" ] || LEARNED_ONLY=1 bash scripts/evaluate_planning.sh planning-office
-  [ -f "$RUNS/eval/paper/planning-office-refine/results.json" ] || "$DL" eval --planner "refine:vlm:$r" \
-      --scenario paper --batch-episodes 8 --image-scale 0.5 --out "$RUNS/eval/paper/planning-office-refine"
-  local root="$RUNS/checkpoints-office"
+check_planning_s15() {  # label: a session-15 run's best/ (by val-large) on val-check, the loss gap with its breakdown,
+  # paper refined as the agent drives it, and the agent on both suites with the shipped grounding adapter
+  local label=$1 vc="$RUNS/eval/val-check" r="$RUNS/train/$1/best" root="$RUNS/checkpoints-$1"
+  [ -f "$vc/$label/results.json" ] || "$DL" eval --planner "vlm:$r" \
+      --scenario val-check --batch-episodes 8 --image-scale 0.5 --out "$vc/$label"
+  [ -f "$RUNS/eval/loss_gap/$label.json" ] || LEARNED_ONLY=1 bash scripts/evaluate_planning.sh "$label"
+  [ -f "$RUNS/eval/paper/$label-refine/results.json" ] || "$DL" eval --planner "refine:vlm:$r" \
+      --scenario paper --batch-episodes 8 --image-scale 0.5 --out "$RUNS/eval/paper/$label-refine"
   [ -d "$root/grounding" ] || { mkdir -p "$root" && cp -r "$r" "$root/planning" && cp -r "$SHIPPED_GROUNDING" "$root/grounding"; }
   for suite in realworld realworld-check; do
-    [ -f "$RUNS/eval/$suite-office/$suite.json" ] || "$DL" navigate --suite "$suite" --checkpoint "$root" \
-        --out "$RUNS/eval/$suite-office"
+    [ -f "$RUNS/eval/$suite-$label/$suite.json" ] || "$DL" navigate --suite "$suite" --checkpoint "$root" \
+        --out "$RUNS/eval/$suite-$label"
   done
 }
+check_planning_office() { check_planning_s15 planning-office; }
+# Session 15, a second run beside planning-office: data had paid where epochs flattened (sessions 7-10), so 150 worlds
+# no run has trained on (offices and indoor weighted: the loss gap's and the paper suite's families), one epoch
+FRESH_WORLDS="$(for i in $(seq 46 95); do printf 'office:%s ' "$i"; done)$(for i in $(seq 33 72); do printf 'indoor:%s ' "$i"; done)$(for i in $(seq 21 40); do printf 'forest:%s ' "$i"; done)$(for i in $(seq 19 33); do printf 'campus:%s ' "$i"; done)$(for i in $(seq 9 23); do printf 'warehouse:%s ' "$i"; done)$(for i in $(seq 9 18); do printf 'maze:%s ' "$i"; done)"
+collect_fresh() { WORLDS="$FRESH_WORLDS" collect; }
+train_planning_fresh() {  # session 15: the shipped adapter one epoch on the 150 fresh worlds, cosine from 3e-4, best/ on val-large
+  WORLDS="$FRESH_WORLDS" fine_tune_planning planning-fresh "${PLANNING_INIT:-$SHIPPED_PLANNING}" 1 3e-4 --keep-epochs
+}
+check_planning_fresh() { check_planning_s15 planning-fresh; }
 check_planning_balanced_long() {  # session 10: its best/ (epoch 3 on val-large) and epoch 2 on the independent val-check
   # suite, and the paper figures (paper, paper_hunter, loss gap) of both
   local r="$RUNS/train/planning-balanced-long" vc="$RUNS/eval/val-check"
