@@ -214,7 +214,7 @@ collect_office_more() { WORLDS="$ALL_84 $BALANCE_WORLDS $OFFICE_MORE_WORLDS" col
 train_planning_office() {  # session 15: the shipped adapter (planning-tower) 2 more epochs on the 119 worlds, a fresh
   # AdamW and cosine from 3e-4, every epoch kept, best/ on val-large
   WORLDS="$ALL_84 $BALANCE_WORLDS $OFFICE_MORE_WORLDS" fine_tune_planning planning-office \
-      "${PLANNING_INIT:-$SHIPPED_PLANNING}" 2 3e-4 --keep-epochs
+      "${PLANNING_INIT:-$SHIPPED_PLANNING}" 2 3e-4 --keep-epochs --vision-lora-targets q,k,v,out,fc1,fc2
 }
 check_planning_s15() {  # label: a session-15 run's best/ (by val-large) on val-check, the loss gap with its breakdown,
   # paper refined as the agent drives it, and the agent on both suites with the shipped grounding adapter
@@ -236,7 +236,8 @@ check_planning_office() { check_planning_s15 planning-office; }
 FRESH_WORLDS="$(for i in $(seq 46 95); do printf 'office:%s ' "$i"; done)$(for i in $(seq 33 72); do printf 'indoor:%s ' "$i"; done)$(for i in $(seq 21 40); do printf 'forest:%s ' "$i"; done)$(for i in $(seq 19 33); do printf 'campus:%s ' "$i"; done)$(for i in $(seq 9 23); do printf 'warehouse:%s ' "$i"; done)$(for i in $(seq 9 18); do printf 'maze:%s ' "$i"; done)"
 collect_fresh() { WORLDS="$FRESH_WORLDS" collect; }
 train_planning_fresh() {  # session 15: the shipped adapter one epoch on the 150 fresh worlds, cosine from 3e-4, best/ on val-large
-  WORLDS="$FRESH_WORLDS" fine_tune_planning planning-fresh "${PLANNING_INIT:-$SHIPPED_PLANNING}" 1 3e-4 --keep-epochs
+  WORLDS="$FRESH_WORLDS" fine_tune_planning planning-fresh "${PLANNING_INIT:-$SHIPPED_PLANNING}" 1 3e-4 --keep-epochs \
+      --vision-lora-targets q,k,v,out,fc1,fc2
 }
 check_planning_fresh() { check_planning_s15 planning-fresh; }
 check_planning_balanced_long() {  # session 10: its best/ (epoch 3 on val-large) and epoch 2 on the independent val-check

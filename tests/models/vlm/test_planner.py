@@ -258,7 +258,7 @@ def test_lora_on_more_projections_starts_as_the_checkpoint_drives(tmp_path, make
         other.load_weights(tmp_path / "ckpt")
     # the other way round (a checkpoint with modules this planner lacks) stays an error
     grown.save_checkpoint(tmp_path / "all")
-    with pytest.raises(CheckpointError, match="not in the model"):
+    with pytest.raises(CheckpointError, match="not in the model.*--lora-targets q,k,v,o,gate,up,down"):
         _planner(goal_encoding="embedding").load_weights(tmp_path / "all")
 
 
@@ -293,6 +293,11 @@ def test_vision_lora_adapts_the_tower_for_planning_only(tmp_path, make_batch):
         reloaded = load_planner_module(f"vlm:{tmp_path / 'tower'}")(batch).keypoints
     assert torch.allclose(reloaded, trained, atol=1e-5)
     assert not torch.allclose(trained, ref.keypoints, atol=1e-4)
+    # into a planner built without the tower's LoRA (``--init-from`` without the flag): the error names it
+    from dearllava.errors import CheckpointError
+
+    with pytest.raises(CheckpointError, match="--vision-lora-targets q,k,v,out,fc1,fc2: give the same"):
+        _planner(goal_encoding="embedding").load_weights(tmp_path / "tower")
     # a second adapter without tower LoRA sees the base tower: its features are the untouched ones
     bb = tower.backbone
     vt = bb.model.get_submodule(bb._vision_prefix)

@@ -112,6 +112,19 @@ def _check_goal_token(planner, cfg: dict, directory: Path) -> None:
         )
 
 
+def _lora_hint(planner, cfg: dict) -> str:
+    """Which LoRA option the checkpoint was trained with and the planner lacks ("" if none differs)."""
+    have = getattr(planner, "config", None)
+    hints = []
+    for key, flag in (("vision_lora_targets", "--vision-lora-targets"), ("lora_targets", "--lora-targets")):
+        saved = (cfg.get("config") or {}).get(key) or []
+        mine = list(getattr(have, key, ()) or ())
+        missing = [t for t in saved if t not in mine]
+        if missing:
+            hints.append(f"{flag} {','.join(saved)}")
+    return f" (the checkpoint was trained with {' and '.join(hints)}: give the same)" if hints else ""
+
+
 def load_vlm_weights(planner, directory: str | Path) -> list[str]:
     """Load a checkpoint's adapter, head and goal encoder into an existing ``planner`` (same config).
 
@@ -131,7 +144,8 @@ def load_vlm_weights(planner, directory: str | Path) -> list[str]:
     result = set_peft_model_state_dict(planner.backbone.peft, state, adapter_name=PLANNING_ADAPTER)
     unexpected = getattr(result, "unexpected_keys", [])
     if unexpected:
-        raise CheckpointError(f"{d / ADAPTER_DIR}: adapter tensors not in the model: {unexpected[:3]}...")
+        raise CheckpointError(f"{d / ADAPTER_DIR}: adapter tensors not in the model: {unexpected[:3]}..."
+                              + _lora_hint(planner, cfg))
     grown = _grown_lora_modules(planner, getattr(result, "missing_keys", []), d)
     _load_module(planner.head, d / HEAD_FILE)
     _load_module(planner.goal_encoder, d / GOAL_FILE)
