@@ -231,11 +231,11 @@ check_planning_s15() {  # label: a session-15 run's best/ (by val-large) on val-
   done
 }
 check_planning_office() { check_planning_s15 planning-office; }
-# Session 15, a second run beside planning-office: data had paid where epochs flattened (sessions 7-10), so 150 worlds
-# no run has trained on (offices and indoor weighted: the loss gap's and the paper suite's families), one epoch
-FRESH_WORLDS="$(for i in $(seq 46 95); do printf 'office:%s ' "$i"; done)$(for i in $(seq 33 72); do printf 'indoor:%s ' "$i"; done)$(for i in $(seq 21 40); do printf 'forest:%s ' "$i"; done)$(for i in $(seq 19 33); do printf 'campus:%s ' "$i"; done)$(for i in $(seq 9 23); do printf 'warehouse:%s ' "$i"; done)$(for i in $(seq 9 18); do printf 'maze:%s ' "$i"; done)"
+# Session 15, a second run beside planning-office: data had paid where epochs flattened (sessions 7-10), so 100 worlds
+# no run has trained on (half of them offices, the loss gap's family, then indoor, the paper suite's weakest), one epoch
+FRESH_WORLDS="$(for i in $(seq 46 95); do printf 'office:%s ' "$i"; done)$(for i in $(seq 33 57); do printf 'indoor:%s ' "$i"; done)$(for i in $(seq 21 30); do printf 'forest:%s ' "$i"; done)$(for i in $(seq 19 25); do printf 'campus:%s ' "$i"; done)$(for i in $(seq 9 13); do printf 'warehouse:%s ' "$i"; done)$(for i in $(seq 9 11); do printf 'maze:%s ' "$i"; done)"
 collect_fresh() { WORLDS="$FRESH_WORLDS" collect; }
-train_planning_fresh() {  # session 15: the shipped adapter one epoch on the 150 fresh worlds, cosine from 3e-4, best/ on val-large
+train_planning_fresh() {  # session 15: the shipped adapter one epoch on the 100 fresh worlds, cosine from 3e-4, best/ on val-large
   WORLDS="$FRESH_WORLDS" fine_tune_planning planning-fresh "${PLANNING_INIT:-$SHIPPED_PLANNING}" 1 3e-4 --keep-epochs \
       --vision-lora-targets q,k,v,out,fc1,fc2
 }
