@@ -31,11 +31,9 @@ def register(subparsers) -> None:
 
 
 def _checkpoint_loss_config(spec: str) -> dict | None:
-    from dearllava.eval.planners import split_refine_spec
+    from dearllava.eval.planners import unwrapped_spec
 
-    refined = split_refine_spec(spec)
-    if refined is not None:  # a refined checkpoint is scored on the checkpoint's own loss
-        spec = refined[1]
+    spec = unwrapped_spec(spec)  # a refined or mirrored checkpoint is scored on the checkpoint's own loss
     _, _, directory = spec.partition(":")
     if not directory:
         return None

@@ -346,23 +346,57 @@ BUILTIN_PLANNERS: dict[str, Callable[[], object]] = {
 
 
 REFINE_PREFIX = "refine"
+MIRROR_PREFIX = "mirror"
+WRAPPER_PREFIXES = (REFINE_PREFIX, MIRROR_PREFIX)
+
+
+def split_wrapper_spec(spec: str) -> tuple[str, str, str] | None:
+    """``"refine:INNER"`` -> ``("refine", "", INNER)``, ``"mirror[KEY=VALUE,...]:INNER"`` -> ``("mirror",
+    "KEY=VALUE,...", INNER)``: a planner wrapped by a test-time wrapper; None for a spec that is not
+    one. ConfigError for a malformed one."""
+    for prefix in WRAPPER_PREFIXES:
+        if spec.startswith(prefix) and spec[len(prefix):len(prefix) + 1] in (":", "["):
+            break
+    else:
+        return None
+    rest = spec[len(prefix):]
+    options = ""
+    if rest.startswith("["):
+        close = rest.find("]")
+        if close < 0:
+            raise ConfigError(f"planner {echo(spec)}: '[' without ']' (expected {prefix}[KEY=VALUE,...]:INNER)")
+        options, rest = rest[1:close], rest[close + 1:]
+    if not rest.startswith(":") or not rest[1:]:
+        raise ConfigError(f"planner {echo(spec)}: expected {prefix}:INNER or {prefix}[KEY=VALUE,...]:INNER")
+    return prefix, options, rest[1:]
 
 
 def split_refine_spec(spec: str) -> tuple[str, str] | None:
     """``"refine:INNER"`` -> ``("", INNER)``, ``"refine[KEY=VALUE,...]:INNER"`` -> ``("KEY=VALUE,...",
     INNER)``; None for a spec that is not a refinement. ConfigError for a malformed one."""
-    if not spec.startswith(REFINE_PREFIX) or spec[len(REFINE_PREFIX):len(REFINE_PREFIX) + 1] not in (":", "["):
+    wrapped = split_wrapper_spec(spec)
+    if wrapped is None or wrapped[0] != REFINE_PREFIX:
         return None
-    rest = spec[len(REFINE_PREFIX):]
-    options = ""
-    if rest.startswith("["):
-        close = rest.find("]")
-        if close < 0:
-            raise ConfigError(f"planner {echo(spec)}: '[' without ']' (expected refine[KEY=VALUE,...]:INNER)")
-        options, rest = rest[1:close], rest[close + 1:]
-    if not rest.startswith(":") or not rest[1:]:
-        raise ConfigError(f"planner {echo(spec)}: expected refine:INNER or refine[KEY=VALUE,...]:INNER")
-    return options, rest[1:]
+    return wrapped[1], wrapped[2]
+
+
+def unwrapped_spec(spec: str) -> str:
+    """The planner inside every test-time wrapper of ``spec`` (``refine:mirror:vlm:DIR`` -> ``vlm:DIR``)."""
+    while (wrapped := split_wrapper_spec(spec)) is not None:
+        spec = wrapped[2]
+    return spec
+
+
+def mirror_config(text: str):
+    """:class:`~dearllava.refine.mirror.MirrorPlanConfig` from ``"KEY=VALUE,..."`` (``agree_m``)."""
+    from dearllava.refine.mirror import MirrorPlanConfig
+
+    values = {}
+    for key, value in option_items(text, "mirror"):
+        if key != "agree_m":
+            raise ConfigError(f"mirror: unknown option {echo(key)}; known: agree_m")
+        values[key] = _parse_option(key, value, MirrorPlanConfig.agree_m)
+    return MirrorPlanConfig(**values)
 
 
 def refine_config(text: str):
@@ -411,12 +445,19 @@ def make_planner(spec: str, device: str = "cpu"):
     ``lossopt:KEY=VALUE,...``, see :class:`LossOptPlanner`), a checkpoint ``iplanner:DIR``,
     ``vlm:DIR`` (loaded through :func:`dearllava.models.registry.load_planner`, imported lazily), or
     any of them refined on its depth image's cost map, ``refine:INNER`` / ``refine[KEY=VALUE,...]:INNER``
-    (:class:`dearllava.refine.DepthRefinedPlanner`, options: :func:`refine_config`)."""
-    refined = split_refine_spec(spec)
-    if refined is not None:
+    (:class:`dearllava.refine.DepthRefinedPlanner`, options: :func:`refine_config`), or a checkpoint
+    planner asked on its view and the view's mirror image, ``mirror:INNER`` / ``mirror[agree_m=M]:INNER``
+    (:class:`dearllava.refine.mirror.MirroredPlanner`, options: :func:`mirror_config`)."""
+    wrapped = split_wrapper_spec(spec)
+    if wrapped is not None:
+        kind, options, inner = wrapped
+        if kind == MIRROR_PREFIX:
+            from dearllava.refine.mirror import MirroredPlanner
+
+            config = mirror_config(options)
+            return MirroredPlanner(make_planner(inner, device), config, name=spec)
         from dearllava.refine import DepthRefinedPlanner
 
-        options, inner = refined
         config = refine_config(options)
         return DepthRefinedPlanner(make_planner(inner, device), config, name=spec)
     if spec in BUILTIN_PLANNERS:
@@ -441,9 +482,9 @@ def planner_fingerprint(spec: str) -> str | None:
     evaluation resumes on (:mod:`dearllava.eval.runner`); None for built-in planners, whose spec
     string is the whole identity (a refinement: its inner planner's). Raises CheckpointError for a
     spec naming no checkpoint."""
-    refined = split_refine_spec(spec)
-    if refined is not None:
-        return planner_fingerprint(refined[1])
+    wrapped = split_wrapper_spec(spec)
+    if wrapped is not None:
+        return planner_fingerprint(wrapped[2])
     head = spec.partition(":")[0]
     if spec in BUILTIN_PLANNERS or head in BUILTIN_PLANNERS or not spec:
         return None
