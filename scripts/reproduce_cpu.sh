@@ -240,6 +240,23 @@ train_planning_fresh() {  # session 15: the shipped adapter one epoch on the 100
       --vision-lora-targets q,k,v,out,fc1,fc2
 }
 check_planning_fresh() { check_planning_s15 planning-fresh; }
+mirror_planner() {  # session 15: the shipped planning adapter asked on its view and the view's mirror image, the two
+  # plans averaged where every keypoint pair is within agree_m (mirror[agree_m=M]:vlm:CKPT): the loss gap for several
+  # agree_m, then the network alone and refined (as the agent drives) on paper, and the network alone on val-check
+  local lg="$RUNS/eval/loss_gap_s15" spec="vlm:$SHIPPED_PLANNING"
+  mkdir -p "$lg"
+  [ -f "$lg/mirror.json" ] || "$DL" loss-gap --planner "mirror:$spec" --data "$RUNS"/data_unseen/* --out "$lg/mirror.json"
+  for a in 1.0 0.25 100; do
+    [ -f "$lg/mirror_a$a.json" ] || "$DL" loss-gap --planner "mirror[agree_m=$a]:$spec" --data "$RUNS"/data_unseen/* \
+        --out "$lg/mirror_a$a.json"
+  done
+  [ -f "$RUNS/eval/paper/planning-tower-mirror/results.json" ] || "$DL" eval --planner "mirror:$spec" --scenario paper \
+      --batch-episodes 8 --image-scale 0.5 --out "$RUNS/eval/paper/planning-tower-mirror"
+  [ -f "$RUNS/eval/paper/planning-tower-mirror-refine/results.json" ] || "$DL" eval --planner "refine:mirror:$spec" \
+      --scenario paper --batch-episodes 8 --image-scale 0.5 --out "$RUNS/eval/paper/planning-tower-mirror-refine"
+  [ -f "$RUNS/eval/val-check/planning-tower-mirror/results.json" ] || "$DL" eval --planner "mirror:$spec" \
+      --scenario val-check --batch-episodes 8 --image-scale 0.5 --out "$RUNS/eval/val-check/planning-tower-mirror"
+}
 check_planning_balanced_long() {  # session 10: its best/ (epoch 3 on val-large) and epoch 2 on the independent val-check
   # suite, and the paper figures (paper, paper_hunter, loss gap) of both
   local r="$RUNS/train/planning-balanced-long" vc="$RUNS/eval/val-check"

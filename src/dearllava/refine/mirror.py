@@ -22,6 +22,7 @@ import numpy as np
 
 from dearllava.errors import ConfigError
 from dearllava.planning import Plan
+from dearllava.refine.inputs import depth_goal_batch
 
 _FLIP_Y = np.array([1.0, -1.0, 1.0], dtype=np.float32)
 
@@ -64,17 +65,8 @@ class MirroredPlanner:
             self.inner.reset()
 
     def plan(self, depth, goal, rgb=None, **kwargs) -> Plan:
-        d = np.asarray(depth, dtype=np.float32)
-        if d.ndim == 2:
-            d = d[None]
-        if d.ndim != 3:
-            raise ConfigError(f"mirror: depth must be [H, W] or [B, H, W] metres, got shape {list(d.shape)}")
+        d, g = depth_goal_batch(depth, goal, "mirror")
         b = d.shape[0]
-        g = np.asarray(goal, dtype=np.float32).reshape(-1, 3)
-        if g.shape[0] == 1 and b > 1:
-            g = np.repeat(g, b, axis=0)
-        if g.shape[0] != b:
-            raise ConfigError(f"mirror: {b} depth images, {g.shape[0]} goals")
         views = np.concatenate([d, d[:, :, ::-1]])  # the views, then their mirror images
         goals = np.concatenate([g, g * _FLIP_Y])
         images = None

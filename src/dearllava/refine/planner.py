@@ -35,6 +35,7 @@ from dearllava.geometry.camera import IPLANNER_SIM_CAMERA, PinholeCamera
 from dearllava.geometry.frames import camera_mount
 from dearllava.losses.imperative_config import ImperativeLossConfig
 from dearllava.planning import Plan
+from dearllava.refine.inputs import depth_goal_batch
 
 if TYPE_CHECKING:  # torch-based; imported when a solver is first made
     from dearllava.losses.optimum import LossOptConfig
@@ -148,15 +149,8 @@ class DepthRefinedPlanner:
         from dearllava.costmap.lookup import CostMapBank
         from dearllava.losses.optimum import optimise_keypoints
 
-        d = np.asarray(depth, dtype=np.float32)
-        if d.ndim == 2:
-            d = d[None]
-        if d.ndim != 3:
-            raise ConfigError(f"refine: depth must be [H, W] or [B, H, W] metres, got shape {list(d.shape)}")
+        d, g = depth_goal_batch(depth, goal, "refine")
         b = d.shape[0]
-        g = np.asarray(goal, dtype=np.float64).reshape(-1, 3)
-        if g.shape[0] == 1 and b > 1:
-            g = np.repeat(g, b, axis=0)
         base = self.inner.plan(depth, goal, camera=camera, **kwargs)
         if b > 1 and base.keypoints.shape[0] == 1 and not self.batch_planning:
             # A planner that plans one goal at a time (the straight line) answers a batch with one
