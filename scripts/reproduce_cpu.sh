@@ -243,9 +243,20 @@ check_planning_fresh() { check_planning_s15 planning-fresh; }
 mirror_planner() {  # session 15: the shipped planning adapter asked on its view and the view's mirror image, the two
   # plans averaged where every keypoint pair is within agree_m (mirror[agree_m=M]:vlm:CKPT): the loss gap for several
   # agree_m, then the network alone and refined (as the agent drives) on paper, and the network alone on val-check
+  # agree_m chosen on frames of three other unseen worlds (971), then reported on the loss gap's own (970)
   local lg="$RUNS/eval/loss_gap_s15" spec="vlm:$SHIPPED_PLANNING"
   mkdir -p "$lg"
-  [ -f "$lg/mirror.json" ] || "$DL" loss-gap --planner "mirror:$spec" --data "$RUNS"/data_unseen/* --out "$lg/mirror.json"
+  for w in indoor:971 forest:971 office:971; do
+    [ -f "$RUNS/data_select/${w/:/_}/odom_ground_truth.txt" ] || "$DL" collect --world "$w" --frames 100 \
+        --image-scale 0.5 --out "$RUNS/data_select/${w/:/_}"
+  done
+  [ -f "$lg/select_plain.json" ] || "$DL" loss-gap --planner "$spec" --data "$RUNS"/data_select/* --out "$lg/select_plain.json"
+  for a in 0.5 1.0 2.0 100; do
+    [ -f "$lg/select_a$a.json" ] || "$DL" loss-gap --planner "mirror[agree_m=$a]:$spec" --data "$RUNS"/data_select/* \
+        --out "$lg/select_a$a.json"
+  done
+  [ -f "$lg/mirror.json" ] || "$DL" loss-gap --planner "mirror[agree_m=0.5]:$spec" --data "$RUNS"/data_unseen/* \
+      --out "$lg/mirror.json"
   for a in 1.0 0.25 100; do
     [ -f "$lg/mirror_a$a.json" ] || "$DL" loss-gap --planner "mirror[agree_m=$a]:$spec" --data "$RUNS"/data_unseen/* \
         --out "$lg/mirror_a$a.json"

@@ -63,7 +63,7 @@ def test_the_mirror_cancels_a_lean_and_keeps_the_first_plan_where_the_two_disagr
 
 def test_the_shipped_planner_mirrored_plans_one_view_like_its_batch():
     planner = make_planner(f"mirror:vlm:{SHIPPED}")
-    assert isinstance(planner, MirroredPlanner) and planner.config.agree_m == 0.5
+    assert isinstance(planner, MirroredPlanner) and planner.config.agree_m == 1.0
     depth = np.full((2, 180, 320), 6.0, np.float32)  # open space ahead: the two plans agree
     goals = np.array([[4.0, 1.0, 0.0], [6.0, -2.0, 0.0]])
     both = planner.plan(depth, goals)

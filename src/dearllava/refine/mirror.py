@@ -30,10 +30,13 @@ _FLIP_Y = np.array([1.0, -1.0, 1.0], dtype=np.float32)
 @dataclass
 class MirrorPlanConfig:
     """``agree_m``: metres; the two plans are averaged only where every pair of corresponding keypoints
-    lies within this distance (0.5 m: a plan passing an obstacle on the other side differs by more than
-    the robot's width). 0 never averages (the first plan always stands)."""
+    lies within this distance. 0 never averages (the first plan always stands). The default, 1.0 m, was
+    chosen on the loss gap of frames of three worlds no suite uses (indoor, forest and office 971; the
+    shipped adapter: 0.5 m 1.61x, 1.0 m 1.60x, 2.0 m and always 1.59x, plain 1.64x; the smallest within
+    0.005 of the best mean loss, since a mean of plans that pass an obstacle on both sides runs into
+    it; ``docs/vlm-planner.md``)."""
 
-    agree_m: float = 0.5
+    agree_m: float = 1.0
 
     def __post_init__(self) -> None:
         if not np.isfinite(self.agree_m) or self.agree_m < 0:
