@@ -181,14 +181,17 @@ def test_navigate_passes_the_mirror_the_goal_clearance_and_the_reverse_speed_to_
     seen = []
 
     def fake_run(agent, out, follower=None, **kwargs):
+        mirrored = agent.config.mirror_plans
         seen.append((agent.config.mirror.enabled, agent.config.goal_clearance, agent.grounder.mirror.shift_px,
                      agent.grounder.mirror.fuse, agent.grounder.mirror.shift_mirror,
-                     None if follower is None else (follower.reverse_speed, follower.reverse_on)))
+                     None if follower is None else (follower.reverse_speed, follower.reverse_on),
+                     None if mirrored is None else (mirrored.agree_m, agent.planner.name)))
         return summary_table([])
 
     monkeypatch.setattr(realworld, "run_realworld", fake_run)
     assert main(["navigate", "--suite", "realworld", "--out", str(tmp_path / "a")]) == 0
     assert main(["navigate", "--suite", "realworld", "--no-mirror", "--no-goal-clearance", "--reverse-speed", "0.3",
-                 "--reverse-on", "behind", "--view-shift", "0", "--fuse", "consensus", "--shift-mirror", "--out", str(tmp_path / "b")]) == 0
-    assert seen == [(True, True, 8, AGENT_FUSE, AGENT_SHIFT_MIRROR, None),
-                    (False, False, 0, "consensus", True, (0.3, "behind"))]
+                 "--reverse-on", "behind", "--view-shift", "0", "--fuse", "consensus", "--shift-mirror",
+                 "--mirror-plans", "agree_m=0.7", "--out", str(tmp_path / "b")]) == 0
+    assert seen == [(True, True, 8, AGENT_FUSE, AGENT_SHIFT_MIRROR, None, None),
+                    (False, False, 0, "consensus", True, (0.3, "behind"), (0.7, "vlm+mirror+refine"))]

@@ -129,3 +129,19 @@ def test_build_agent_keeps_the_goal_clear_unless_the_config_says_no():
     assert build_agent(AgentSection(goal_clearance=False)).config.goal_clearance is False
     with pytest.raises(ConfigError, match="goal_clearance"):
         AgentSection(goal_clearance="yes")
+
+
+def test_build_agent_mirrors_the_plans_only_when_the_config_asks():
+    from dearllava.errors import ConfigError
+    from dearllava.refine import DepthRefinedPlanner
+    from dearllava.refine.mirror import MirroredPlanner
+    from dearllava.robot.config import AgentSection
+    from dearllava.robot.node import build_agent
+
+    agent = build_agent(AgentSection(mirror_plans="agree_m=0.7"))
+    assert isinstance(agent.planner, DepthRefinedPlanner)  # the mirrored plan is refined as the plain one
+    assert isinstance(agent.planner.inner, MirroredPlanner) and agent.planner.inner.config.agree_m == 0.7
+    assert not isinstance(build_agent(AgentSection()).planner.inner, MirroredPlanner)  # off by default
+    assert isinstance(build_agent(AgentSection(mirror_plans="", refine=None)).planner, MirroredPlanner)
+    with pytest.raises(ConfigError, match="unknown option 'agree'"):
+        AgentSection(mirror_plans="agree=1")

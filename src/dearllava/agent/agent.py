@@ -59,6 +59,7 @@ from dearllava.models.grounding.zoom import NO_ZOOM, ZoomConfig
 from dearllava.models.vlm.adapters import PLANNING_ADAPTER
 from dearllava.planning import Plan
 from dearllava.refine import RefineConfig
+from dearllava.refine.mirror import MirrorPlanConfig
 
 
 @dataclass
@@ -97,6 +98,9 @@ class AgentConfig:
             that image's cost map, and fear-stop only where it also sees a collision ahead
             (:class:`~dearllava.refine.RefineConfig`, beyond the paper; default: its defaults, chosen
             on the validation suites). None: the network's plans and fear as they are, as in the paper.
+        mirror_plans: also plan on the mirror image of each depth image (goal mirrored) and average the two
+            plans where they agree, before any refinement (:class:`~dearllava.refine.mirror.MirrorPlanConfig`,
+            beyond the paper, session 15). None (the default): one plan per image.
     """
 
     reground_every_m: float | None = None
@@ -111,6 +115,7 @@ class AgentConfig:
     zoom: ZoomConfig = NO_ZOOM
     reground: RegroundConfig = field(default_factory=RegroundConfig)
     refine: RefineConfig | None = field(default_factory=RefineConfig)
+    mirror_plans: MirrorPlanConfig | None = None
 
     def __post_init__(self) -> None:
         if self.reground_every_m is not None and not self.reground_every_m > 0:
@@ -258,10 +263,14 @@ class Agent:
         bb.model.eval()
         planner = ModulePlanner(vlm, name="vlm", device=device)
         config = config or AgentConfig()
+        if config.mirror_plans is not None:
+            from dearllava.refine.mirror import MirroredPlanner
+
+            planner = MirroredPlanner(planner, config.mirror_plans, name="vlm+mirror")
         if config.refine is not None:
             from dearllava.refine import DepthRefinedPlanner
 
-            planner = DepthRefinedPlanner(planner, config.refine, name="vlm+refine")
+            planner = DepthRefinedPlanner(planner, config.refine, name=f"{planner.name}+refine")
         agent = cls(bb, planner, config, grounding.config.grid, grounding.config.prompt_order)
         agent.vlm = vlm
         return agent

@@ -33,7 +33,7 @@ def navigate_once(world: str, query: str, out_dir, start=None, checkpoint=None, 
                   reground_every_m: float | None = None, seed: int = 0, device: str = "cpu",
                   image_scale: float = 0.5, progress: bool = False, target_id: int | None = None,
                   projection=None, reground=None, refine=AGENT_DEFAULT, follower=None,
-                  mirror=AGENT_DEFAULT, goal_clearance: bool = True) -> NavigationRun:
+                  mirror=AGENT_DEFAULT, goal_clearance: bool = True, mirror_plans=AGENT_DEFAULT) -> NavigationRun:
     """Ground ``query`` in ``world`` (built-in ``name:seed`` or a folder) and drive there; write a trace.
 
     Args:
@@ -53,6 +53,8 @@ def navigate_once(world: str, query: str, out_dir, start=None, checkpoint=None, 
         mirror: :class:`~dearllava.models.grounding.mirror.MirrorConfig` of the test-time mirrored view
             (default: the agent's; ``NO_MIRROR``: the view alone).
         goal_clearance: ``AgentConfig.goal_clearance`` (the goal kept clear of what the depth image shows).
+        mirror_plans: ``AgentConfig.mirror_plans`` (:class:`~dearllava.refine.mirror.MirrorPlanConfig`: also plan
+            on the mirrored depth image; default: the agent's; None: one plan per image).
         follower: :class:`~dearllava.control.follower.PurePursuitConfig` of the path follower (None: its
             defaults; ``reverse_speed`` > 0 lets the Hunter SE back up in a multi-point turn).
         target_id: the entity the start must face when the query names several (and, if the query does
@@ -101,6 +103,8 @@ def navigate_once(world: str, query: str, out_dir, start=None, checkpoint=None, 
         config.refine = refine
     if mirror is not AGENT_DEFAULT:
         config.mirror = mirror
+    if mirror_plans is not AGENT_DEFAULT:
+        config.mirror_plans = mirror_plans
     config.goal_clearance = bool(goal_clearance)
     agent = Agent.from_checkpoints(planning_dir, grounding_dir, device, config)
     episode = EpisodeConfig(image_scale=image_scale, **({} if follower is None else {"follower": follower}))

@@ -139,6 +139,9 @@ def register(subparsers) -> None:
                              "docs/vlm-planner.md)")
     refine.add_argument("--no-refine", action="store_true",
                         help="drive the network's plans and fear as they are (the paper's agent)")
+    p.add_argument("--mirror-plans", nargs="?", const="", default=None, metavar="KEY=VALUE",
+                   help="also plan on each depth image's mirror image and average the two plans where they agree "
+                        "(beyond the paper, off by default; options: agree_m=M, metres; docs/vlm-planner.md)")
     p.add_argument("--no-goal-clearance", action="store_true",
                    help="drive to the stand-off goal as it is, not moved back until the robot's footprint there "
                         "touches nothing the depth image shows (the default, beyond the paper; docs/grounding.md)")
@@ -177,6 +180,11 @@ def run(args) -> int:
         from dearllava.eval.planners import refine_config
 
         refine = refine_config(args.refine)
+    mirror_plans = None
+    if args.mirror_plans is not None:
+        from dearllava.eval.planners import mirror_config
+
+        mirror_plans = mirror_config(args.mirror_plans)
     follower = follower_from_args(args)
     mirror = replace(NO_MIRROR if args.no_mirror else MirrorConfig(), shift_px=args.view_shift, fuse=args.fuse,
                      shift_mirror=args.shift_mirror)
@@ -189,7 +197,7 @@ def run(args) -> int:
         agent = Agent.from_checkpoints(planning_dir, grounding_dir, args.device,
                                        AgentConfig(reground=reground_config(args),
                                                    projection=ProjectionConfig(rule=args.projection),
-                                                   refine=refine, mirror=mirror,
+                                                   refine=refine, mirror=mirror, mirror_plans=mirror_plans,
                                                    goal_clearance=not args.no_goal_clearance))
         summary = run_realworld(agent, args.out, traces=args.traces, image_scale=args.image_scale, suite=args.suite,
                                 follower=follower)
@@ -203,7 +211,8 @@ def run(args) -> int:
                          robot=args.robot, reground=reground_config(args), seed=args.seed,
                          device=args.device, image_scale=args.image_scale, progress=True,
                          projection=ProjectionConfig(rule=args.projection), refine=refine,
-                         follower=follower, mirror=mirror, goal_clearance=not args.no_goal_clearance)
+                         follower=follower, mirror=mirror, goal_clearance=not args.no_goal_clearance,
+                         mirror_plans=mirror_plans)
     print_run(run_, args.world)
     ok = run_.result.status == "not_found" or (run_.result.status == "success" and run_.indicators.get("I") is not False)
     return 0 if ok else 1

@@ -195,6 +195,9 @@ class AgentSection:
             the network's plans and fear as they are, the paper's agent).
         goal_clearance: move the grounded goal back towards the robot until its footprint there touches
             nothing the depth image shows (``AgentConfig.goal_clearance``; default true; false: the stand-off alone).
+        mirror_plans: also plan on each depth image's mirror image and average the plans that agree
+            (``AgentConfig.mirror_plans``): ``KEY=VALUE,...`` options (``""``: the defaults, ``agree_m=M``), or
+            None (the default: one plan per image).
     """
 
     checkpoint: str | None = None
@@ -203,6 +206,7 @@ class AgentSection:
     torch_threads: int | None = None
     refine: str | None = ""
     goal_clearance: bool = True
+    mirror_plans: str | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.goal_clearance, bool):
@@ -213,6 +217,10 @@ class AgentSection:
             from dearllava.eval.planners import refine_config
 
             refine_config(str(self.refine))  # a bad option fails when the file is read
+        if self.mirror_plans is not None:
+            from dearllava.eval.planners import mirror_config
+
+            mirror_config(str(self.mirror_plans))
 
 
 @dataclass
@@ -409,5 +417,6 @@ agent:
   planner: agent                   # agent, or straight (transport check only)
   refine: ""                       # plan refinement on the depth image's cost map: "" (defaults), "KEY=VALUE,..." or null (off)
   goal_clearance: true             # goal moved back until the footprint there touches nothing the depth image shows
+  mirror_plans: null               # also plan on the mirrored depth image: null (off), "" (defaults) or "agree_m=M"
   torch_threads: null
 """
