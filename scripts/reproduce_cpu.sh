@@ -212,7 +212,8 @@ check_planning_tower() {  # session 14: planning-tower's best/ (by val-large) on
 OFFICE_MORE_WORLDS="$(for i in $(seq 19 33); do printf 'office:%s ' "$i"; done)"
 collect_office_more() { WORLDS="$ALL_84 $BALANCE_WORLDS $OFFICE_MORE_WORLDS" collect; }
 train_planning_office() {  # session 15: the shipped adapter (planning-tower) 2 more epochs on the 119 worlds, a fresh
-  # AdamW and cosine from 3e-4, every epoch kept, best/ on val-large
+  # AdamW and cosine from 3e-4, every epoch kept, best/ on val-large. Session 15 stopped it after its first epoch
+  # (time: best/ = epochs/epoch_001), and check_planning_office measured that epoch
   WORLDS="$ALL_84 $BALANCE_WORLDS $OFFICE_MORE_WORLDS" fine_tune_planning planning-office \
       "${PLANNING_INIT:-$SHIPPED_PLANNING}" 2 3e-4 --keep-epochs --vision-lora-targets q,k,v,out,fc1,fc2
 }
