@@ -240,7 +240,13 @@ train_planning_fresh() {  # session 15: the shipped adapter one epoch on the 100
   WORLDS="$FRESH_WORLDS" fine_tune_planning planning-fresh "${PLANNING_INIT:-$SHIPPED_PLANNING}" 1 3e-4 --keep-epochs \
       --vision-lora-targets q,k,v,out,fc1,fc2
 }
-check_planning_fresh() { check_planning_s15 planning-fresh; }
+check_planning_fresh() {  # session 15 stopped it after the loss gap: its validation had failed the rule, so the
+  # refined paper run and the agent suites were not needed
+  check_planning_s15 planning-fresh
+  local lg="$RUNS/eval/loss_gap_s15"  # and its plans mirrored, open loop
+  [ -f "$lg/fresh_mirror.json" ] || "$DL" loss-gap --planner "mirror:vlm:$RUNS/train/planning-fresh/best" \
+      --data "$RUNS"/data_unseen/* --out "$lg/fresh_mirror.json"
+}
 mirror_planner() {  # session 15: the shipped planning adapter asked on its view and the view's mirror image, the two
   # plans averaged where every keypoint pair is within agree_m (mirror[agree_m=M]:vlm:CKPT): the loss gap for several
   # agree_m, then the network alone and refined (as the agent drives) on paper, and the network alone on val-check
