@@ -87,6 +87,7 @@ def test_run_realworld_writes_the_table(tmp_path):
     assert data["refine"]["trigger"] == "obstacle"  # the agent's default: plans refined on the depth image
     assert data["mirror"] == {"enabled": True, "min_agreement": 0.2, "shift_px": 8, "fuse": "first", "shift_mirror": False}  # the default: 4 views
     assert data["goal_clearance"] is True  # the default: the goal moved clear of what the depth image shows
+    assert data["mirror_plans"] is None  # the default: one plan per depth image
     assert data["follower"]["reverse_speed"] == 0.0  # the Hunter SE never backs up unless told to
     assert "| First-Aid Response | 1 |" in (tmp_path / "realworld.md").read_text()
 

@@ -65,6 +65,8 @@ def run_realworld(agent, out_dir, trials: list[RealWorldTrial] | None = None, tr
     record = {"summary": summary, "refine": None if refine is None else dataclasses.asdict(refine),
               "mirror": dataclasses.asdict(getattr(getattr(agent, "config", None), "mirror", NO_MIRROR)),
               "goal_clearance": bool(getattr(getattr(agent, "config", None), "goal_clearance", False)),
+              "mirror_plans": None if (mp := getattr(getattr(agent, "config", None), "mirror_plans", None)) is None
+              else dataclasses.asdict(mp),
               "follower": dataclasses.asdict(episode.follower), "trials": rows}
     (out / f"{suite}.json").write_text(json.dumps(record, indent=1, default=float) + "\n")
     (out / f"{suite}.md").write_text(table_markdown(summary, title=suite_title(suite)))
