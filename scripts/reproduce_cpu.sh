@@ -231,7 +231,10 @@ check_planning_s15() {  # label: a session-15 run's best/ (by val-large) on val-
         --out "$RUNS/eval/$suite-$label"
   done
 }
-check_planning_office() { check_planning_s15 planning-office; }
+check_planning_office() {  # session 15 ran its val-check and loss gap only (the paper rows come with the loss gap):
+  # its validation had failed the rule, so the refined paper run and the agent suites were not needed
+  check_planning_s15 planning-office
+}
 # Session 15, a second run beside planning-office: data had paid where epochs flattened (sessions 7-10), so 100 worlds
 # no run has trained on (half of them offices, the loss gap's family, then indoor, the paper suite's weakest), one epoch
 FRESH_WORLDS="$(for i in $(seq 46 95); do printf 'office:%s ' "$i"; done)$(for i in $(seq 33 57); do printf 'indoor:%s ' "$i"; done)$(for i in $(seq 21 30); do printf 'forest:%s ' "$i"; done)$(for i in $(seq 19 25); do printf 'campus:%s ' "$i"; done)$(for i in $(seq 9 13); do printf 'warehouse:%s ' "$i"; done)$(for i in $(seq 9 11); do printf 'maze:%s ' "$i"; done)"

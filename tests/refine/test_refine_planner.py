@@ -6,7 +6,7 @@ import torch
 
 from dearllava.costmap.lookup import CostMapBank
 from dearllava.errors import ConfigError
-from dearllava.eval.planners import StraightPlanner, make_planner, planner_fingerprint, split_refine_spec
+from dearllava.eval.planners import StraightPlanner, make_planner, planner_fingerprint, split_wrapper_spec
 from dearllava.geometry.camera import PinholeCamera
 from dearllava.geometry.frames import camera_mount, se2_to_matrix, transform_points
 from dearllava.planning import Plan
@@ -120,9 +120,10 @@ def test_an_invalid_inner_plan_is_passed_on_unrefined(world):
 
 
 def test_specs_parse_and_fail_with_one_clear_line():
-    assert split_refine_spec("refine:straight") == ("", "straight")
-    assert split_refine_spec("refine[iterations=5,fear=min]:vlm:a:b") == ("iterations=5,fear=min", "vlm:a:b")
-    assert split_refine_spec("refinery:x") is None and split_refine_spec("straight") is None
+    assert split_wrapper_spec("refine:straight") == ("refine", "", "straight")
+    assert split_wrapper_spec("refine[iterations=5,fear=min]:vlm:a:b") == ("refine", "iterations=5,fear=min", "vlm:a:b")
+    assert split_wrapper_spec("mirror[agree_m=1]:vlm:a") == ("mirror", "agree_m=1", "vlm:a")
+    assert split_wrapper_spec("refinery:x") is None and split_wrapper_spec("straight") is None
     p = make_planner("refine[iterations=5,gamma=1,surface_thickness_m=0.2,fear=min,trigger=obstacle]:straight")
     c = p.config
     assert (c.solver.iterations, c.loss.gamma, c.depth_map.surface_thickness_m, c.fear, c.trigger) == \

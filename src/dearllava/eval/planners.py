@@ -371,15 +371,6 @@ def split_wrapper_spec(spec: str) -> tuple[str, str, str] | None:
     return prefix, options, rest[1:]
 
 
-def split_refine_spec(spec: str) -> tuple[str, str] | None:
-    """``"refine:INNER"`` -> ``("", INNER)``, ``"refine[KEY=VALUE,...]:INNER"`` -> ``("KEY=VALUE,...",
-    INNER)``; None for a spec that is not a refinement. ConfigError for a malformed one."""
-    wrapped = split_wrapper_spec(spec)
-    if wrapped is None or wrapped[0] != REFINE_PREFIX:
-        return None
-    return wrapped[1], wrapped[2]
-
-
 def unwrapped_spec(spec: str) -> str:
     """The planner inside every test-time wrapper of ``spec`` (``refine:mirror:vlm:DIR`` -> ``vlm:DIR``)."""
     while (wrapped := split_wrapper_spec(spec)) is not None:
