@@ -250,6 +250,26 @@ check_planning_fresh() {  # session 15 stopped it after the loss gap: its valida
   [ -f "$lg/fresh_mirror.json" ] || "$DL" loss-gap --planner "mirror:vlm:$RUNS/train/planning-fresh/best" \
       --data "$RUNS"/data_unseen/* --out "$lg/fresh_mirror.json"
 }
+# Session 16: every planning world so far mixed (the 119 of planning-office and the 100 fresh ones, 246,375 training
+# pairs), one epoch from the shipped adapter, cosine from 3e-4, best/ on val-large. A missing optimum-targets cache is
+# recomputed (about 25 minutes); session 16 joined the two runs' caches (the same items in the same order)
+ALL_219="$ALL_84 $BALANCE_WORLDS $OFFICE_MORE_WORLDS $FRESH_WORLDS"
+collect_all() { WORLDS="$ALL_219" collect; }
+train_planning_all() {
+  WORLDS="$ALL_219" fine_tune_planning planning-all "${PLANNING_INIT:-$SHIPPED_PLANNING}" 1 3e-4 --keep-epochs \
+      --vision-lora-targets q,k,v,out,fc1,fc2
+}
+check_planning_all() { check_planning_s15 planning-all; }
+# Session 16: the head proposes 3 candidate plans (the shipped plan, and it bent 1 m left and right) and scores them,
+# each sample training its cheapest and the score learning to pick it (--head-hypotheses; beyond the paper). A pilot of
+# 1,500 steps (24,000 samples) from the shipped adapter on the 119 worlds of planning-office (its targets cache)
+train_planning_candidates_pilot() {
+  local out="$RUNS/train/planning-cand3-pilot"
+  mkdir -p "$out" && cp -n "$RUNS/train/planning-office/optimum_targets.npz" "$out/" 2>/dev/null || true
+  WORLDS="$ALL_84 $BALANCE_WORLDS $OFFICE_MORE_WORLDS" fine_tune_planning planning-cand3-pilot \
+      "${PLANNING_INIT:-$SHIPPED_PLANNING}" 1 3e-4 --vision-lora-targets q,k,v,out,fc1,fc2 --head-hypotheses 3 \
+      --max-steps 1500
+}
 mirror_planner() {  # session 15: the shipped planning adapter asked on its view and the view's mirror image, the two
   # plans averaged where every keypoint pair is within agree_m (mirror[agree_m=M]:vlm:CKPT): the loss gap for several
   # agree_m, then the network alone and refined (as the agent drives) on paper, and the network alone on val-check

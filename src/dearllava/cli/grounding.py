@@ -109,7 +109,7 @@ NOT_FOR_GROUNDING: dict[str, object] = {
     "optimum_weight": 0.0, "hard_fraction": 0.0, "hard_weight": 1.0, "select_suite": None, "select_every": 1,
     "select_episodes": None, "select_image_scale": None, "goal_channels": None, "num_keypoints": None,
     "pooling": None, "goal_encoding": None, "prompt": None, "head_keypoints": None,
-    "head_goal_skip": None, "pool_queries": None, "dtype": None, "quantization": None,
+    "head_goal_skip": None, "pool_queries": None, "head_hypotheses": None, "dtype": None, "quantization": None,
     "gradient_checkpointing": None, "vision_lora_targets": None,  # grounding's own tower LoRA: --vision-lora
 }
 

@@ -74,6 +74,9 @@ def add_train_arguments(group) -> None:
     add_option(group, c, "pool_queries", "--pool-queries",
                "attention-pooling queries whose pooled vectors the head reads; more than 1 is beyond the paper",
                unset=True)
+    add_option(group, c, "head_hypotheses", "--head-hypotheses",
+               "beyond the paper: candidate plans the head proposes and scores; the best-scored one is the plan, "
+               "training trains each sample's cheapest (1: one plan, the paper)", unset=True)
     add_option(group, c, "dtype", "--dtype", "backbone weight dtype; bfloat16 for 7B on GPU", choices=DTYPES,
                unset=True)
     add_option(group, c, "quantization", "--quantization",

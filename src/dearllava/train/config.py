@@ -59,6 +59,12 @@ class TrainConfig:
             share of the mean. Logged as the ``hard`` term; the validation loss stays the imperative
             loss alone. Beyond the paper.
         hard_weight: weight of that term relative to the obstacle term's alpha (1.0).
+        candidate_spread / candidate_score_weight: a head with several candidate plans
+            (``--head-hypotheses``; beyond the paper): each sample trains its cheapest candidate on the
+            imperative loss, every candidate also with ``candidate_spread`` (0.05) times its own loss (so
+            none is left untrained), and the score to pick the cheapest with a cross-entropy weighted
+            ``candidate_score_weight`` (1.0). The logged ``total`` is the best-scored candidate's (the plan
+            that drives), ``best`` the cheapest one's and ``choice`` the cross-entropy.
     """
 
     epochs: int = 50
@@ -87,8 +93,13 @@ class TrainConfig:
     optimum_weight: float = 0.0
     hard_fraction: float = 0.0
     hard_weight: float = 1.0
+    candidate_spread: float = 0.05
+    candidate_score_weight: float = 1.0
 
     def __post_init__(self) -> None:
+        for name in ("candidate_spread", "candidate_score_weight"):
+            if not 0 <= getattr(self, name) < float("inf"):
+                raise ConfigError(f"{name} must be a finite number >= 0, got {getattr(self, name)}")
         if not 0 <= self.hard_fraction <= 1 or not (0 <= self.hard_weight < float("inf")):
             raise ConfigError(f"hard_fraction must be in [0, 1] and hard_weight finite >= 0, got "
                               f"{self.hard_fraction}, {self.hard_weight}")

@@ -172,11 +172,12 @@ class PlanningTask(TrainTask):
     score_term = "total"
 
     def __init__(self, loss_config=None, optimum_weight: float = 0.0, hard_fraction: float = 0.0,
-                 hard_weight: float = 1.0):
+                 hard_weight: float = 1.0, candidate_spread: float = 0.05, candidate_score_weight: float = 1.0):
         from dearllava.losses import ImperativeLossConfig
 
         self.loss_config = loss_config or ImperativeLossConfig()
         self.optimum_weight, self.hard_fraction, self.hard_weight = optimum_weight, hard_fraction, hard_weight
+        self.candidate_spread, self.candidate_score_weight = candidate_spread, candidate_score_weight
         self.term_names = (loss_term_names() + (["optimum"] if optimum_weight > 0 else [])
                            + (["hard"] if hard_fraction > 0 else []))
         self.train_set = None
@@ -185,12 +186,15 @@ class PlanningTask(TrainTask):
     @classmethod
     def from_config(cls, config, loss_config=None) -> PlanningTask:
         """The task of a :class:`~dearllava.train.config.TrainConfig` (its optimum / hard options)."""
-        return cls(loss_config, config.optimum_weight, config.hard_fraction, config.hard_weight)
+        return cls(loss_config, config.optimum_weight, config.hard_fraction, config.hard_weight,
+                   config.candidate_spread, config.candidate_score_weight)
 
     def check_model(self, model: nn.Module) -> None:
         for attr in ("save_checkpoint", "load_weights"):
             if not callable(getattr(model, attr, None)):
                 raise ConfigError(f"{type(model).__name__} lacks {attr}(dir), required by the trainer")
+        if int(getattr(getattr(model, "config", None), "head_hypotheses", 1)) > 1:
+            self.term_names = list(self.term_names) + [n for n in ("best", "choice") if n not in self.term_names]
 
     def setup(self, train_set, val_set, device: torch.device) -> None:
         self.train_set = train_set
@@ -203,11 +207,12 @@ class PlanningTask(TrainTask):
 
     def loss(self, model: nn.Module, batch, ctx: StepContext):
         from dearllava.losses import imperative_loss
-        from dearllava.losses.imperative import worst_mean
 
         model_batch = {k: batch[k] for k in BATCH_KEYS if k in batch}
         with ctx.autocast():
             out = model(model_batch)
+        if out.candidate_trajectories is not None:
+            return self._candidates_loss(out, batch, ctx)
         # The loss runs in float32 outside autocast (BCE is not autocast-safe in fp16).
         terms = imperative_loss(
             out.trajectory.float(),
@@ -219,6 +224,13 @@ class PlanningTask(TrainTask):
             self.loss_config,
             reduction="none",
         )
+        return self._objective(terms, out.keypoints, batch)
+
+    def _objective(self, terms, keypoints: torch.Tensor, batch, extra: torch.Tensor | float = 0.0):
+        """Per-sample ``terms`` -> their means plus the optional terms, and ``objective`` (what is minimised):
+        the imperative loss, distillation of ``keypoints [B, K, 3]``, worst-plan weighting and ``extra``."""
+        from dearllava.losses.imperative import worst_mean
+
         hard = worst_mean(terms.obstacle, self.hard_fraction) if self.hard_fraction > 0 else None
         terms = terms.mean()
         if hard is not None:  # worst-plan weighting (TrainConfig.hard_fraction), training objective only
@@ -230,11 +242,47 @@ class PlanningTask(TrainTask):
             target = batch.get("optimum_keypoints")
             if target is not None:
                 terms.optimum = torch.nn.functional.smooth_l1_loss(
-                    out.keypoints.float(), target.float().to(out.keypoints.device), reduction="none"
+                    keypoints.float(), target.float().to(keypoints.device), reduction="none"
                 ).sum((1, 2)).mean()
         # What is minimised; ``total`` (logged, validated, selected on) stays the imperative loss.
         terms.objective = (terms.total + self.optimum_weight * getattr(terms, "optimum", 0.0)
-                           + self.loss_config.alpha * self.hard_weight * getattr(terms, "hard", 0.0))
+                           + self.loss_config.alpha * self.hard_weight * getattr(terms, "hard", 0.0) + extra)
+        return terms
+
+    def _candidates_loss(self, out, batch, ctx: StepContext):
+        """A head with several candidate plans (``TrainConfig.candidate_spread``): every candidate is scored on
+        the imperative loss; the cheapest of each sample is trained (and distilled), every candidate a little,
+        and the score learns to pick the cheapest. The terms logged are the best-scored candidate's."""
+        from dearllava.losses import LossTerms, imperative_loss
+
+        logits = out.candidate_logits.float()
+        B, H = logits.shape
+        map_index = batch["map_index"]
+        if torch.is_tensor(map_index) and map_index.dim() > 0:
+            map_index = map_index.repeat_interleave(H, dim=0)
+        every = imperative_loss(
+            out.candidate_trajectories.flatten(0, 1).float(),
+            out.fear.float().reshape(-1).repeat_interleave(H, dim=0),
+            batch["goal"].float().repeat_interleave(H, dim=0),
+            batch["odom"].float().repeat_interleave(H, dim=0),
+            self.banks[ctx.training],
+            map_index,
+            self.loss_config,
+            reduction="none",
+        )
+        cost = every.total.view(B, H)
+        rows = torch.arange(B, device=cost.device)
+        cheapest = cost.detach().argmin(dim=1)
+        chosen = logits.detach().argmax(dim=1).to(cost.device)
+        picked = LossTerms(*(getattr(every, f.name).reshape(B, H)[rows, chosen] for f in dataclasses.fields(LossTerms)))
+        best = cost[rows, cheapest]
+        choice = torch.nn.functional.cross_entropy(logits, cheapest.to(logits.device))
+        # The objective trains the cheapest candidate, not the chosen one: its imperative loss replaces the
+        # chosen candidate's (``picked.total``, logged and validated) in what is minimised.
+        extra = (best.mean() - picked.total.mean() + self.candidate_spread * cost.mean()
+                 + self.candidate_score_weight * choice)
+        terms = self._objective(picked, out.candidates[rows.to(out.candidates.device), cheapest], batch, extra)
+        terms.best, terms.choice = best.mean(), choice
         return terms
 
     def save(self, model: nn.Module, directory: Path, record: CheckpointRecord) -> None:

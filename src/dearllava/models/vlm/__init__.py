@@ -39,6 +39,7 @@ _OPTION_FIELDS = {
     "head_keypoints": "head_keypoints",
     "head_goal_skip": "head_goal_skip",
     "pool_queries": "pool_queries",
+    "head_hypotheses": "head_hypotheses",
 }
 
 

@@ -89,10 +89,14 @@ def read_vlm_config(directory: str | Path) -> dict:
     return cfg
 
 
-def _load_module(module, path: Path) -> None:
+def _load_module(module, path: Path, grow=None) -> None:
+    """Load ``path`` into ``module`` (the same tensors and shapes, else ``CheckpointError``); ``grow`` maps the
+    saved state to the module's first (``--init-from`` a smaller head: :meth:`TrajectoryHead.grow_hypotheses`)."""
     from dearllava.safeio import load_safetensors
 
     state = load_safetensors(path, what="VLM planner weights")
+    if grow is not None:
+        state = grow(state)
     ref = module.state_dict()
     if set(state) != set(ref):
         raise CheckpointError(f"{path}: tensors {sorted(state)} do not match the model's {sorted(ref)}")
@@ -131,7 +135,9 @@ def load_vlm_weights(planner, directory: str | Path) -> list[str]:
     The planner may carry LoRA on *more* projections than the checkpoint (``--lora-targets
     q,k,v,o,gate,up,down`` from a ``q,k,v`` run, ``--init-from``): those modules keep their fresh
     initialisation, whose ``lora_B`` is zero, so the planner starts driving exactly as the
-    checkpoint. Returns the names of such grown modules. A module the checkpoint has only in part,
+    checkpoint. Returns the names of such grown modules. A head with several candidate plans
+    (``--head-hypotheses``) loads a one-plan head's weights the same way: every candidate starts
+    from its plan and the choice from candidate 0 (:meth:`TrajectoryHead.grow_hypotheses`). A module the checkpoint has only in part,
     or a grown one whose ``lora_B`` is not zero, is a :class:`CheckpointError`."""
     from peft import set_peft_model_state_dict
 
@@ -147,7 +153,12 @@ def load_vlm_weights(planner, directory: str | Path) -> list[str]:
         raise CheckpointError(f"{d / ADAPTER_DIR}: adapter tensors not in the model: {unexpected[:3]}..."
                               + _lora_hint(planner, cfg))
     grown = _grown_lora_modules(planner, getattr(result, "missing_keys", []), d)
-    _load_module(planner.head, d / HEAD_FILE)
+    saved_h = int((cfg.get("config") or {}).get("head_hypotheses", 1))
+    mine_h = int(getattr(getattr(planner, "config", None), "head_hypotheses", 1))
+    if saved_h != mine_h and saved_h != 1:
+        raise CheckpointError(f"{d}: its head proposes {saved_h} candidate plans, this planner's {mine_h} "
+                              f"(give --head-hypotheses {saved_h})")
+    _load_module(planner.head, d / HEAD_FILE, grow=getattr(planner.head, "grow_hypotheses", None))
     _load_module(planner.goal_encoder, d / GOAL_FILE)
     return grown
 

@@ -116,6 +116,8 @@ class VLMPlannerConfig:
         head_keypoints: ``"absolute"`` (the paper) or ``"straight_residual"`` (the head predicts
             offsets from the straight line to the goal; beyond the paper, see :mod:`.head`).
         head_goal_skip: the head also reads the goal directly (False: the paper; see :mod:`.head`).
+        head_hypotheses: candidate plans the head proposes and scores, the best-scored one the plan (1: the
+            paper; more is beyond the paper, see :mod:`.head`).
         spline_step: keypoint-index step of the trajectory samples (0.1, iPlanner's).
         dtype: backbone weight dtype (``"float32"``; ``"bfloat16"`` for 7B on GPU). The head is float32.
         quantization: None or ``"4bit"``/``"8bit"`` (bitsandbytes) for the frozen base.
@@ -143,6 +145,7 @@ class VLMPlannerConfig:
     fear_width: int = 128
     head_keypoints: str = "absolute"
     head_goal_skip: bool = False
+    head_hypotheses: int = 1
     spline_step: float = 0.1
     dtype: str = "float32"
     quantization: str | None = None
@@ -175,6 +178,9 @@ class VLMPlannerConfig:
             raise ConfigError(f"pool_init_weight must be in (0, 1), got {self.pool_init_weight}")
         check_dtype(self.dtype)
         check_head_options(self.pooling, self.head_keypoints, self.pool_queries)
+        if int(self.head_hypotheses) < 1:
+            raise ConfigError(f"head_hypotheses must be >= 1, got {self.head_hypotheses}")
+        self.head_hypotheses = int(self.head_hypotheses)
 
     def to_dict(self) -> dict:
         d = asdict(self)

@@ -16,6 +16,12 @@ Two options go beyond the paper (both off in :class:`HeadConfig`'s paper setting
 * ``keypoints = "straight_residual"``: ``fc3`` predicts offsets from the evenly spaced straight line
   to the goal, ``k_i = (i / K) g + delta_i`` (i = 1..K), with ``fc3`` initialised to zero, so an
   untrained head plans the straight line and learning only has to bend it round obstacles.
+* ``hypotheses = H > 1``: ``fc3`` predicts H candidate keypoint sets and a ``score`` layer (from the
+  512-wide layer) one logit each; the plan is the best-scored candidate. Training (see
+  :class:`~dearllava.train.task.PlanningTask`) scores every candidate on the imperative loss, trains
+  the cheapest of each sample and teaches the score to pick it, so the head can hold a detour left *and*
+  one right of an obstacle instead of one plan between them. Candidate ``h >= 1`` starts bent sideways
+  (:func:`hypothesis_offsets`); the score starts at zero, so an untrained choice is candidate 0.
 
 The head always runs in float32 (hidden states of a bf16 backbone are cast up first).
 """
@@ -110,6 +116,7 @@ class HeadConfig:
         goal_skip: feed ``goal / goal_scale`` to ``fc1`` beside the pooled vector (False: the paper).
         goal_scale: metres per unit of the skipped goal (5.0).
         pool_queries: attention-pooling queries (1: the paper; more: see :class:`AttentionPooling`).
+        hypotheses: candidate plans H (1: the paper; more: see the module doc).
     """
 
     hidden: int
@@ -121,14 +128,32 @@ class HeadConfig:
     goal_skip: bool = False
     goal_scale: float = 5.0
     pool_queries: int = 1
+    hypotheses: int = 1
 
     def __post_init__(self) -> None:
         check_head_options(self.pooling, self.keypoints, self.pool_queries)
+        if self.hypotheses < 1:
+            raise ConfigError(f"hypotheses must be >= 1, got {self.hypotheses}")
         if self.goal_scale <= 0:
             raise ConfigError(f"goal_scale must be positive, got {self.goal_scale}")
         if self.hidden < 1 or self.num_keypoints < 1:
             raise ConfigError(f"bad head sizes hidden={self.hidden}, num_keypoints={self.num_keypoints}")
         self.widths = tuple(int(w) for w in self.widths)
+
+
+def hypothesis_offsets(hypotheses: int, num_keypoints: int, step_m: float = 1.0) -> torch.Tensor:
+    """Starting bends of the candidate plans, ``[H, K, 3]`` metres in the robot base frame (y left).
+
+    Candidate 0 is not bent; candidate ``h`` is pushed sideways by ``a sin(pi i / K)`` at keypoint
+    ``i = 1..K`` (the last keypoint, on the goal, is not moved), with ``a = +step_m, -step_m,
+    +2 step_m, -2 step_m, ...`` for ``h = 1, 2, 3, 4, ...``: a detour left, one right, wider ones."""
+    frac = torch.arange(1, num_keypoints + 1, dtype=torch.float32) / num_keypoints
+    bump = torch.sin(torch.pi * frac)
+    bump[-1] = 0.0
+    out = torch.zeros(hypotheses, num_keypoints, 3)
+    for h in range(1, hypotheses):
+        out[h, :, 1] = (1.0 if h % 2 else -1.0) * step_m * ((h + 1) // 2) * bump
+    return out
 
 
 class TrajectoryHead(nn.Module):
@@ -142,20 +167,53 @@ class TrajectoryHead(nn.Module):
         self.pool = AttentionPooling(d, config.pool_queries) if config.pooling == "attention" else MeanPooling()
         self.fc1 = nn.Linear(d * config.pool_queries + (3 if config.goal_skip else 0), w1)
         self.fc2 = nn.Linear(w1, w2)
-        self.fc3 = nn.Linear(w2, config.num_keypoints * 3)
+        self.fc3 = nn.Linear(w2, config.hypotheses * config.num_keypoints * 3)
         self.fear1 = nn.Linear(w1, config.fear_width)
         self.fear2 = nn.Linear(config.fear_width, 1)
         self.act = nn.ReLU()
         if config.keypoints == "straight_residual":
             nn.init.zeros_(self.fc3.weight)  # start on the straight line to the goal
             nn.init.zeros_(self.fc3.bias)
+        if config.hypotheses > 1:
+            self.score = nn.Linear(w2, config.hypotheses)
+            nn.init.zeros_(self.score.weight)  # no preference: the first candidate until trained
+            nn.init.zeros_(self.score.bias)
+            with torch.no_grad():
+                self.fc3.bias += hypothesis_offsets(config.hypotheses, config.num_keypoints).flatten()
+
+    def grow_hypotheses(self, state: dict) -> dict:
+        """A one-candidate head's ``state`` (its ``fc3`` for K keypoints, no ``score``) as this head's: every
+        candidate starts as that head's plan plus its :func:`hypothesis_offsets` bend, and the score at
+        zero, so the grown head drives exactly as the saved one (candidate 0). Other states are returned as
+        they are (the loader then checks them)."""
+        cfg = self.config
+        w, b = state.get("fc3.weight"), state.get("fc3.bias")
+        if cfg.hypotheses == 1 or "score.weight" in state or w is None or b is None \
+                or w.shape[0] != cfg.num_keypoints * 3:
+            return state
+        H = cfg.hypotheses
+        offsets = hypothesis_offsets(H, cfg.num_keypoints).flatten().to(b.dtype)
+        return dict(state) | {
+            "fc3.weight": w.repeat(H, 1),
+            "fc3.bias": b.repeat(H) + offsets,
+            "score.weight": torch.zeros_like(self.score.weight),
+            "score.bias": torch.zeros_like(self.score.bias),
+        }
 
     def forward(
         self, hidden: torch.Tensor, mask: torch.Tensor, goal: torch.Tensor | None = None
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """``hidden [B, T, d]`` (any dtype), ``mask [B, T]``, ``goal [B, 3]`` (robot base frame, m;
         needed with ``goal_skip`` or ``straight_residual``) -> ``(keypoints [B, K, 3] base frame m,
-        fear [B])``, float32."""
+        fear [B])``, float32; with several hypotheses the best-scored candidate's keypoints."""
+        candidates, logits, fear = self.forward_hypotheses(hidden, mask, goal)
+        return select_hypothesis(candidates, logits), fear
+
+    def forward_hypotheses(
+        self, hidden: torch.Tensor, mask: torch.Tensor, goal: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """As :meth:`forward`, but every candidate: ``(keypoints [B, H, K, 3] base frame m, score logits
+        [B, H], fear [B])``, float32 (``H = 1``: logits are zero)."""
         cfg = self.config
         if goal is None and (cfg.goal_skip or cfg.keypoints != "absolute"):
             raise ConfigError("this trajectory head needs the goal (goal_skip / straight_residual)")
@@ -166,9 +224,19 @@ class TrajectoryHead(nn.Module):
                 pooled = torch.cat([pooled, goal.float().to(pooled.device) / cfg.goal_scale], dim=-1)
             x = self.act(self.fc1(pooled))
             fear = torch.sigmoid(self.fear2(self.act(self.fear1(x)))).squeeze(-1)
-            keypoints = self.fc3(self.act(self.fc2(x))).view(-1, cfg.num_keypoints, 3)
+            x2 = self.act(self.fc2(x))
+            keypoints = self.fc3(x2).view(-1, cfg.hypotheses, cfg.num_keypoints, 3)
             if cfg.keypoints == "straight_residual":
                 frac = torch.arange(1, cfg.num_keypoints + 1, device=keypoints.device, dtype=keypoints.dtype)
                 frac = frac / cfg.num_keypoints
-                keypoints = keypoints + frac[None, :, None] * goal.float().to(keypoints.device)[:, None, :]
-        return keypoints, fear
+                keypoints = keypoints + frac[None, None, :, None] * goal.float().to(keypoints.device)[:, None, None, :]
+            logits = self.score(x2) if cfg.hypotheses > 1 else keypoints.new_zeros(keypoints.shape[:2])
+        return keypoints, logits, fear
+
+
+def select_hypothesis(candidates: torch.Tensor, logits: torch.Tensor, index: torch.Tensor | None = None) -> torch.Tensor:
+    """``candidates [B, H, K, 3]`` -> ``[B, K, 3]``: each row's candidate ``index [B]`` (default: the best
+    score of ``logits [B, H]``; ties go to the lowest index)."""
+    if index is None:
+        index = logits.argmax(dim=1)
+    return candidates[torch.arange(candidates.shape[0], device=candidates.device), index.to(candidates.device)]

@@ -150,6 +150,7 @@ class VLMPlanner(nn.Module):
                 keypoints=config.head_keypoints,
                 goal_skip=config.head_goal_skip,
                 pool_queries=config.pool_queries,
+                hypotheses=config.head_hypotheses,
             )
         )
         dev = emb.device
@@ -256,9 +257,18 @@ class VLMPlanner(nn.Module):
         goal_mask = tok.goal_mask.to(device)
         goal_vec = self.goal_encoder(batch["goal"].to(device))
         hidden = self.backbone.hidden_states(ids, mask, pixels, sizes, goal_mask, goal_vec)
-        keypoints, fear = self.head(hidden, mask, batch["goal"].to(device))
-        trajectory = spline_trajectory(keypoints, step=self.config.spline_step)
-        return PlannerOutput(keypoints=keypoints, trajectory=trajectory, fear=fear)
+        candidates, logits, fear = self.head.forward_hypotheses(hidden, mask, batch["goal"].to(device))
+        if candidates.shape[1] == 1:
+            keypoints = candidates[:, 0]
+            return PlannerOutput(keypoints=keypoints, trajectory=spline_trajectory(keypoints, step=self.config.spline_step),
+                                 fear=fear)
+        B, H = candidates.shape[:2]
+        trajectories = spline_trajectory(candidates.flatten(0, 1), step=self.config.spline_step)
+        trajectories = trajectories.view(B, H, *trajectories.shape[1:])
+        best = logits.argmax(dim=1)
+        rows = torch.arange(B, device=best.device)
+        return PlannerOutput(keypoints=candidates[rows, best], trajectory=trajectories[rows, best], fear=fear,
+                             candidates=candidates, candidate_trajectories=trajectories, candidate_logits=logits)
 
     def token_counts(self, height: int, width: int) -> dict[str, int]:
         """Sequence length of one planning prompt for an ``H x W`` image: ``image``, ``text``, ``total``."""
