@@ -116,3 +116,26 @@ def test_head_shapes_fresh(make_batch):
     # untrained: straight lines bent by the offsets
     straight = torch.arange(1, 6)[:, None] / 5 * torch.tensor([4.0, 0.0, 0.0])
     assert torch.allclose(cand[0], straight + hypothesis_offsets(4, 5), atol=1e-5)
+
+
+def test_train_cli_with_candidates_and_init_from(iplanner_env_dir, tmp_path):
+    """``dearllava train --head-hypotheses 3 --init-from ONE_PLAN_CKPT``: grown from a one-plan run, logs the
+    cheapest candidate's loss and the choice's cross-entropy, and the saved planner plans with 3 candidates."""
+    import csv
+
+    from dearllava.cli.main import main
+    from dearllava.models.registry import load_planner
+
+    common = ["train", "--planner", "vlm", "--backbone", "tiny", "--data", str(iplanner_env_dir), "--epochs", "1",
+              "--max-steps", "2", "--batch-size", "2", "--num-workers", "0", "--no-progress", "--image-size", "72",
+              "128", "--goal-encoding", "embedding", "--head-keypoints", "straight_residual"]
+    assert main(common + ["--out", str(tmp_path / "one")]) == 0
+    assert main(common + ["--out", str(tmp_path / "three"), "--head-hypotheses", "3",
+                          "--init-from", str(tmp_path / "one" / "last")]) == 0
+    with open(tmp_path / "three" / "metrics.csv", encoding="utf-8") as f:
+        row = next(csv.DictReader(f))
+    assert float(row["train_best"]) <= float(row["train_total"]) + 1e-6 and float(row["train_choice"]) > 0
+    planner = load_planner(f"vlm:{tmp_path / 'three' / 'last'}")
+    assert planner.module.config.head_hypotheses == 3
+    plan = planner.plan(torch.full((144, 256), 4.0).numpy(), torch.tensor([3.0, 0.5, 0.0]).numpy())
+    assert plan.trajectory.shape == (1, 51, 3) and plan.is_finite
