@@ -268,7 +268,17 @@ train_planning_candidates_pilot() {
   mkdir -p "$out" && cp -n "$RUNS/train/planning-office/optimum_targets.npz" "$out/" 2>/dev/null || true
   WORLDS="$ALL_84 $BALANCE_WORLDS $OFFICE_MORE_WORLDS" fine_tune_planning planning-cand3-pilot \
       "${PLANNING_INIT:-$SHIPPED_PLANNING}" 1 3e-4 --vision-lora-targets q,k,v,out,fc1,fc2 --head-hypotheses 3 \
-      --max-steps 1500
+      --candidate-choice cross_entropy --max-steps 1500
+}
+# Session 16, after the pilot (the score picked candidate 0 in 1,494 of 1,500 unseen pairs; the cheapest candidate was
+# another in 16%): the score taught by the expected extra loss of its pick (--candidate-choice regret, the default
+# since), one full epoch on the 119 worlds
+train_planning_candidates() {
+  local out="$RUNS/train/planning-cand3"
+  mkdir -p "$out" && cp -n "$RUNS/train/planning-office/optimum_targets.npz" "$out/" 2>/dev/null || true
+  WORLDS="$ALL_84 $BALANCE_WORLDS $OFFICE_MORE_WORLDS" fine_tune_planning planning-cand3 \
+      "${PLANNING_INIT:-$SHIPPED_PLANNING}" 1 3e-4 --keep-epochs --vision-lora-targets q,k,v,out,fc1,fc2 \
+      --head-hypotheses 3 --candidate-choice regret
 }
 mirror_planner() {  # session 15: the shipped planning adapter asked on its view and the view's mirror image, the two
   # plans averaged where every keypoint pair is within agree_m (mirror[agree_m=M]:vlm:CKPT): the loss gap for several

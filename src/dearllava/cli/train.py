@@ -59,7 +59,7 @@ def register(subparsers) -> None:
     p.add_argument("--data", nargs="+", type=Path, required=True, help="iPlanner env folders (each with its cost map); grounding sample folders for --planner grounding")
     p.add_argument("--out", type=Path, required=True, help="output folder (last/, best/, metrics.csv, tb/)")
     from dearllava.cli.options import add_option
-    from dearllava.train.config import LR_SCHEDULES, MIXED_PRECISION, TrainConfig
+    from dearllava.train.config import CANDIDATE_CHOICES, LR_SCHEDULES, MIXED_PRECISION, TrainConfig
 
     # Defaults and types come from TrainConfig (the field each flag sets in run()).
     g = p.add_argument_group("training")
@@ -99,6 +99,11 @@ def register(subparsers) -> None:
                "beyond the paper: fraction of each batch, the plans with the highest obstacle cost, whose "
                "obstacle cost is added again (a CVaR term; 0: off)")
     add_option(lo, TrainConfig, "hard_weight", "--hard-weight", "weight of that term relative to alpha")
+    add_option(lo, TrainConfig, "candidate_choice", "--candidate-choice",
+               "with --head-hypotheses: how the score learns its pick: regret (the expected extra loss of its "
+               "pick) or cross_entropy (the cheapest as a class)", choices=CANDIDATE_CHOICES)
+    add_option(lo, TrainConfig, "candidate_spread", "--candidate-spread",
+               "with --head-hypotheses: weight of every candidate's own loss beside the cheapest's")
     d = p.add_argument_group("data")
     d.add_argument("--image-size", nargs=2, type=int, metavar=("H", "W"), default=None,
                    help="resize images to H W (default: the stored size)")
@@ -314,6 +319,8 @@ def run(args: argparse.Namespace) -> int:
         optimum_weight=_optimum_weight(args),
         hard_fraction=args.hard_fraction,
         hard_weight=args.hard_weight,
+        candidate_choice=args.candidate_choice,
+        candidate_spread=args.candidate_spread,
     )
     loss_cfg = _loss_config(args)
     if args.optimum_weight > 0:

@@ -8,6 +8,8 @@ from dearllava.errors import ConfigError
 
 MIXED_PRECISION = ("no", "fp16", "bf16")
 LR_SCHEDULES = ("plateau", "cosine", "constant")
+#: How a multi-candidate head's score learns its pick (``TrainConfig.candidate_choice``).
+CANDIDATE_CHOICES = ("regret", "cross_entropy")
 
 
 @dataclass
@@ -59,12 +61,15 @@ class TrainConfig:
             share of the mean. Logged as the ``hard`` term; the validation loss stays the imperative
             loss alone. Beyond the paper.
         hard_weight: weight of that term relative to the obstacle term's alpha (1.0).
-        candidate_spread / candidate_score_weight: a head with several candidate plans
-            (``--head-hypotheses``; beyond the paper): each sample trains its cheapest candidate on the
-            imperative loss, every candidate also with ``candidate_spread`` (0.05) times its own loss (so
-            none is left untrained), and the score to pick the cheapest with a cross-entropy weighted
-            ``candidate_score_weight`` (1.0). The logged ``total`` is the best-scored candidate's (the plan
-            that drives), ``best`` the cheapest one's and ``choice`` the cross-entropy.
+        candidate_spread / candidate_score_weight / candidate_choice: a head with several candidate
+            plans (``--head-hypotheses``; beyond the paper): each sample trains its cheapest candidate on
+            the imperative loss, every candidate also with ``candidate_spread`` (0.05) times its own loss
+            (so none is left untrained), and the score learns its pick, weighted
+            ``candidate_score_weight`` (1.0): ``"regret"`` (default) minimises the expected extra loss of
+            the pick, ``sum_h softmax(score)_h (loss_h - min loss)``, so samples where the pick matters
+            teach most; ``"cross_entropy"`` treats the cheapest as the class to predict. The logged
+            ``total`` is the best-scored candidate's (the plan that drives), ``best`` the cheapest one's
+            and ``choice`` the score's term.
     """
 
     epochs: int = 50
@@ -95,8 +100,11 @@ class TrainConfig:
     hard_weight: float = 1.0
     candidate_spread: float = 0.05
     candidate_score_weight: float = 1.0
+    candidate_choice: str = "regret"
 
     def __post_init__(self) -> None:
+        if self.candidate_choice not in CANDIDATE_CHOICES:
+            raise ConfigError(f"candidate_choice must be one of {CANDIDATE_CHOICES}, got {self.candidate_choice!r}")
         for name in ("candidate_spread", "candidate_score_weight"):
             if not 0 <= getattr(self, name) < float("inf"):
                 raise ConfigError(f"{name} must be a finite number >= 0, got {getattr(self, name)}")

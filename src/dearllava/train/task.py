@@ -166,18 +166,20 @@ class PlanningTask(TrainTask):
 
     Args:
         loss_config: :class:`dearllava.losses.ImperativeLossConfig` (default: the paper's weights).
-        optimum_weight / hard_fraction / hard_weight: as in :class:`~dearllava.train.config.TrainConfig`.
+        optimum_weight / hard_fraction / hard_weight / candidate_*: as in :class:`~dearllava.train.config.TrainConfig`.
     """
 
     score_term = "total"
 
     def __init__(self, loss_config=None, optimum_weight: float = 0.0, hard_fraction: float = 0.0,
-                 hard_weight: float = 1.0, candidate_spread: float = 0.05, candidate_score_weight: float = 1.0):
+                 hard_weight: float = 1.0, candidate_spread: float = 0.05, candidate_score_weight: float = 1.0,
+                 candidate_choice: str = "regret"):
         from dearllava.losses import ImperativeLossConfig
 
         self.loss_config = loss_config or ImperativeLossConfig()
         self.optimum_weight, self.hard_fraction, self.hard_weight = optimum_weight, hard_fraction, hard_weight
         self.candidate_spread, self.candidate_score_weight = candidate_spread, candidate_score_weight
+        self.candidate_choice = candidate_choice
         self.term_names = (loss_term_names() + (["optimum"] if optimum_weight > 0 else [])
                            + (["hard"] if hard_fraction > 0 else []))
         self.train_set = None
@@ -187,7 +189,7 @@ class PlanningTask(TrainTask):
     def from_config(cls, config, loss_config=None) -> PlanningTask:
         """The task of a :class:`~dearllava.train.config.TrainConfig` (its optimum / hard options)."""
         return cls(loss_config, config.optimum_weight, config.hard_fraction, config.hard_weight,
-                   config.candidate_spread, config.candidate_score_weight)
+                   config.candidate_spread, config.candidate_score_weight, config.candidate_choice)
 
     def check_model(self, model: nn.Module) -> None:
         for attr in ("save_checkpoint", "load_weights"):
@@ -252,7 +254,7 @@ class PlanningTask(TrainTask):
     def _candidates_loss(self, out, batch, ctx: StepContext):
         """A head with several candidate plans (``TrainConfig.candidate_spread``): every candidate is scored on
         the imperative loss; the cheapest of each sample is trained (and distilled), every candidate a little,
-        and the score learns to pick the cheapest. The terms logged are the best-scored candidate's."""
+        and the score learns its pick (``candidate_choice``). The terms logged are the best-scored candidate's."""
         from dearllava.losses import LossTerms, imperative_loss
 
         logits = out.candidate_logits.float()
@@ -276,7 +278,11 @@ class PlanningTask(TrainTask):
         chosen = logits.detach().argmax(dim=1).to(cost.device)
         picked = LossTerms(*(getattr(every, f.name).reshape(B, H)[rows, chosen] for f in dataclasses.fields(LossTerms)))
         best = cost[rows, cheapest]
-        choice = torch.nn.functional.cross_entropy(logits, cheapest.to(logits.device))
+        if self.candidate_choice == "regret":  # the expected extra loss of the score's pick
+            regret = (cost - best[:, None]).detach().to(logits.device)
+            choice = (torch.softmax(logits, dim=1) * regret).sum(dim=1).mean()
+        else:
+            choice = torch.nn.functional.cross_entropy(logits, cheapest.to(logits.device))
         # The objective trains the cheapest candidate, not the chosen one: its imperative loss replaces the
         # chosen candidate's (``picked.total``, logged and validated) in what is minimised.
         extra = (best.mean() - picked.total.mean() + self.candidate_spread * cost.mean()

@@ -71,8 +71,8 @@ def test_objective_trains_the_cheapest_and_teaches_the_choice(iplanner_env_facto
     env = iplanner_env_factory("env_candidates", num_frames=12, image_size=(72, 128))
     data = PlannerDataset([env], "train", DatasetConfig(val_fraction=0.2, seed=0))
     batch = torch.utils.data.default_collate([data[i] for i in range(4)])
-    model = _planner(head_hypotheses=3).train()
-    task = PlanningTask.from_config(TrainConfig(candidate_spread=0.0))
+    model = _planner(head_hypotheses=3)  # eval mode: no LoRA dropout, so a second forward gives the same plans
+    task = PlanningTask.from_config(TrainConfig(candidate_spread=0.0, candidate_choice="cross_entropy"))
     task.check_model(model)
     assert task.term_names[-2:] == ["best", "choice"]
     task.setup(data, None, torch.device("cpu"))
@@ -106,6 +106,25 @@ def test_objective_trains_the_cheapest_and_teaches_the_choice(iplanner_env_facto
     # only the cheapest candidates' rows of fc3 move (spread 0); a candidate no sample prefers gets none
     g = model.head.fc3.bias.grad.view(3, 5, 3).abs().sum(dim=(1, 2))
     assert all(bool(g[h] > 0) == bool(counts[h] > 0) for h in range(3)), (g, counts)
+    # the default choice term: the expected extra loss of the pick (uniform scores: the mean regret)
+    regret_task = PlanningTask.from_config(TrainConfig(candidate_spread=0.0))
+    regret_task.check_model(model)
+    regret_task.setup(data, None, torch.device("cpu"))
+    model.zero_grad()
+    terms = regret_task.loss(model, batch, Ctx())
+    with torch.no_grad():
+        out = model(batch)
+        per = torch.stack([imperative_loss(out.candidate_trajectories[:, h], out.fear, batch["goal"], batch["odom"],
+                                           task.banks[True], batch["map_index"], task.loss_config,
+                                           reduction="none").total for h in range(3)], dim=1)
+    regret = per - per.min(dim=1, keepdim=True).values
+    assert torch.allclose(terms.choice, regret.mean(), rtol=1e-4)
+    terms.objective.backward()
+    # d/d logit_h of mean_b sum_h softmax_h regret_bh at uniform scores: (regret_bh - mean_h regret_b) / (3 B)
+    expect = ((regret - regret.mean(dim=1, keepdim=True)) / 3).mean(dim=0)
+    assert torch.allclose(model.head.score.bias.grad, expect, atol=1e-5)
+    with pytest.raises(Exception, match="candidate_choice"):
+        TrainConfig(candidate_choice="vote")
 
 
 def test_head_shapes_fresh(make_batch):
