@@ -271,8 +271,8 @@ train_planning_candidates_pilot() {
       --candidate-choice cross_entropy --max-steps 1500
 }
 # Session 16, after the pilot (the score picked candidate 0 in 1,494 of 1,500 unseen pairs; the cheapest candidate was
-# another in 16%): the score taught by the expected extra loss of its pick (--candidate-choice regret, the default
-# since), one full epoch on the 119 worlds
+# another in 16%): the score taught by the expected extra loss of its pick (--candidate-choice regret), one full epoch
+# on the 119 worlds. Session 16 stopped it after 1,300 steps: the picked plan's loss rose (docs/vlm-planner.md)
 train_planning_candidates() {
   local out="$RUNS/train/planning-cand3"
   mkdir -p "$out" && cp -n "$RUNS/train/planning-office/optimum_targets.npz" "$out/" 2>/dev/null || true

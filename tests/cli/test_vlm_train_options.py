@@ -51,7 +51,7 @@ def test_the_vlm_group_is_the_documented_flags():
     assert VLM_FLAGS == ["--backbone", "--pooling", "--goal-encoding", "--lora-targets", "--vision-lora-targets",
                          "--lora-r", "--lora-alpha",
                          "--lora-dropout", "--grid", "--prompt", "--head-keypoints", "--head-goal-skip",
-                         "--pool-queries", "--dtype", "--quantization", "--gradient-checkpointing"]
+                         "--pool-queries", "--head-hypotheses", "--dtype", "--quantization", "--gradient-checkpointing"]
     for action in VLM_ACTIONS:
         if action.dest == "prompt":  # no single field: it selects VLMPlannerConfig.template
             assert getattr(action, SOURCE_ATTR, None) is None

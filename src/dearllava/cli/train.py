@@ -100,8 +100,8 @@ def register(subparsers) -> None:
                "obstacle cost is added again (a CVaR term; 0: off)")
     add_option(lo, TrainConfig, "hard_weight", "--hard-weight", "weight of that term relative to alpha")
     add_option(lo, TrainConfig, "candidate_choice", "--candidate-choice",
-               "with --head-hypotheses: how the score learns its pick: regret (the expected extra loss of its "
-               "pick) or cross_entropy (the cheapest as a class)", choices=CANDIDATE_CHOICES)
+               "with --head-hypotheses: how the score learns its pick: cross_entropy (the cheapest as a class) "
+               "or regret (the expected extra loss of its pick)", choices=CANDIDATE_CHOICES)
     add_option(lo, TrainConfig, "candidate_spread", "--candidate-spread",
                "with --head-hypotheses: weight of every candidate's own loss beside the cheapest's")
     d = p.add_argument_group("data")

@@ -9,7 +9,7 @@ from dearllava.errors import ConfigError
 MIXED_PRECISION = ("no", "fp16", "bf16")
 LR_SCHEDULES = ("plateau", "cosine", "constant")
 #: How a multi-candidate head's score learns its pick (``TrainConfig.candidate_choice``).
-CANDIDATE_CHOICES = ("regret", "cross_entropy")
+CANDIDATE_CHOICES = ("cross_entropy", "regret")
 
 
 @dataclass
@@ -65,9 +65,10 @@ class TrainConfig:
             plans (``--head-hypotheses``; beyond the paper): each sample trains its cheapest candidate on
             the imperative loss, every candidate also with ``candidate_spread`` (0.05) times its own loss
             (so none is left untrained), and the score learns its pick, weighted
-            ``candidate_score_weight`` (1.0): ``"regret"`` (default) minimises the expected extra loss of
-            the pick, ``sum_h softmax(score)_h (loss_h - min loss)``, so samples where the pick matters
-            teach most; ``"cross_entropy"`` treats the cheapest as the class to predict. The logged
+            ``candidate_score_weight`` (1.0): ``"cross_entropy"`` (default) treats the cheapest as the class
+            to predict; ``"regret"`` minimises the expected extra loss of the pick, ``sum_h softmax(score)_h
+            (loss_h - min loss)``, so samples where the pick matters teach most (it picked worse plans the
+            longer it trained in session 16's run, ``docs/vlm-planner.md``). The logged
             ``total`` is the best-scored candidate's (the plan that drives), ``best`` the cheapest one's
             and ``choice`` the score's term.
     """
@@ -100,7 +101,7 @@ class TrainConfig:
     hard_weight: float = 1.0
     candidate_spread: float = 0.05
     candidate_score_weight: float = 1.0
-    candidate_choice: str = "regret"
+    candidate_choice: str = "cross_entropy"
 
     def __post_init__(self) -> None:
         if self.candidate_choice not in CANDIDATE_CHOICES:

@@ -173,7 +173,7 @@ class PlanningTask(TrainTask):
 
     def __init__(self, loss_config=None, optimum_weight: float = 0.0, hard_fraction: float = 0.0,
                  hard_weight: float = 1.0, candidate_spread: float = 0.05, candidate_score_weight: float = 1.0,
-                 candidate_choice: str = "regret"):
+                 candidate_choice: str = "cross_entropy"):
         from dearllava.losses import ImperativeLossConfig
 
         self.loss_config = loss_config or ImperativeLossConfig()

@@ -72,7 +72,7 @@ def test_objective_trains_the_cheapest_and_teaches_the_choice(iplanner_env_facto
     data = PlannerDataset([env], "train", DatasetConfig(val_fraction=0.2, seed=0))
     batch = torch.utils.data.default_collate([data[i] for i in range(4)])
     model = _planner(head_hypotheses=3)  # eval mode: no LoRA dropout, so a second forward gives the same plans
-    task = PlanningTask.from_config(TrainConfig(candidate_spread=0.0, candidate_choice="cross_entropy"))
+    task = PlanningTask.from_config(TrainConfig(candidate_spread=0.0))  # the default pick: cross-entropy
     task.check_model(model)
     assert task.term_names[-2:] == ["best", "choice"]
     task.setup(data, None, torch.device("cpu"))
@@ -106,8 +106,8 @@ def test_objective_trains_the_cheapest_and_teaches_the_choice(iplanner_env_facto
     # only the cheapest candidates' rows of fc3 move (spread 0); a candidate no sample prefers gets none
     g = model.head.fc3.bias.grad.view(3, 5, 3).abs().sum(dim=(1, 2))
     assert all(bool(g[h] > 0) == bool(counts[h] > 0) for h in range(3)), (g, counts)
-    # the default choice term: the expected extra loss of the pick (uniform scores: the mean regret)
-    regret_task = PlanningTask.from_config(TrainConfig(candidate_spread=0.0))
+    # the other pick: the expected extra loss of the pick (uniform scores: the mean regret)
+    regret_task = PlanningTask.from_config(TrainConfig(candidate_spread=0.0, candidate_choice="regret"))
     regret_task.check_model(model)
     regret_task.setup(data, None, torch.device("cpu"))
     model.zero_grad()
