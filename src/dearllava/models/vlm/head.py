@@ -235,8 +235,9 @@ class TrajectoryHead(nn.Module):
 
 
 def select_hypothesis(candidates: torch.Tensor, logits: torch.Tensor, index: torch.Tensor | None = None) -> torch.Tensor:
-    """``candidates [B, H, K, 3]`` -> ``[B, K, 3]``: each row's candidate ``index [B]`` (default: the best
-    score of ``logits [B, H]``; ties go to the lowest index)."""
+    """``candidates [B, H, ...]`` (keypoints ``[B, H, K, 3]`` or trajectories ``[B, H, M, 3]``) -> ``[B, ...]``:
+    each row's candidate ``index [B]`` (default: the best score of ``logits [B, H]``; ties go to the lowest
+    index)."""
     if index is None:
         index = logits.argmax(dim=1)
     return candidates[torch.arange(candidates.shape[0], device=candidates.device), index.to(candidates.device)]

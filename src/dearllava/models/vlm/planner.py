@@ -39,7 +39,7 @@ from dearllava.models.vlm.checkpoint import (
 )
 from dearllava.models.vlm.config import VLMPlannerConfig  # re-exported: defined in the light config module
 from dearllava.models.vlm.goal import GoalEncoder
-from dearllava.models.vlm.head import HeadConfig, TrajectoryHead
+from dearllava.models.vlm.head import HeadConfig, TrajectoryHead, select_hypothesis
 from dearllava.models.vlm.inputs import AnyResSplitter, PromptEncoder
 from dearllava.models.vlm.prompt import ensure_goal_token
 
@@ -258,17 +258,14 @@ class VLMPlanner(nn.Module):
         goal_vec = self.goal_encoder(batch["goal"].to(device))
         hidden = self.backbone.hidden_states(ids, mask, pixels, sizes, goal_mask, goal_vec)
         candidates, logits, fear = self.head.forward_hypotheses(hidden, mask, batch["goal"].to(device))
-        if candidates.shape[1] == 1:
-            keypoints = candidates[:, 0]
-            return PlannerOutput(keypoints=keypoints, trajectory=spline_trajectory(keypoints, step=self.config.spline_step),
-                                 fear=fear)
         B, H = candidates.shape[:2]
         trajectories = spline_trajectory(candidates.flatten(0, 1), step=self.config.spline_step)
         trajectories = trajectories.view(B, H, *trajectories.shape[1:])
-        best = logits.argmax(dim=1)
-        rows = torch.arange(B, device=best.device)
-        return PlannerOutput(keypoints=candidates[rows, best], trajectory=trajectories[rows, best], fear=fear,
-                             candidates=candidates, candidate_trajectories=trajectories, candidate_logits=logits)
+        out = PlannerOutput(keypoints=select_hypothesis(candidates, logits),
+                            trajectory=select_hypothesis(trajectories, logits), fear=fear)
+        if H > 1:  # every candidate too, for the training objective (PlanningTask)
+            out.candidates, out.candidate_trajectories, out.candidate_logits = candidates, trajectories, logits
+        return out
 
     def token_counts(self, height: int, width: int) -> dict[str, int]:
         """Sequence length of one planning prompt for an ``H x W`` image: ``image``, ``text``, ``total``."""
