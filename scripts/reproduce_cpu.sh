@@ -259,7 +259,15 @@ train_planning_all() {
   WORLDS="$ALL_219" fine_tune_planning planning-all "${PLANNING_INIT:-$SHIPPED_PLANNING}" 1 3e-4 --keep-epochs \
       --vision-lora-targets q,k,v,out,fc1,fc2
 }
-check_planning_all() { check_planning_s15 planning-all; }
+check_planning_all() {  # val-check, then paper, Hunter SE paper and the loss gap; the refined paper run and the agent
+  # suites only where pooled validation beats the shipped 0.530 (session 16: 0.488, so they were not run)
+  local vc="$RUNS/eval/val-check/planning-all"
+  [ -f "$vc/results.json" ] || "$DL" eval --planner "vlm:$RUNS/train/planning-all/best" --scenario val-check \
+      --batch-episodes 8 --image-scale 0.5 --out "$vc"
+  [ -f "$RUNS/eval/loss_gap/planning-all.json" ] || LEARNED_ONLY=1 bash scripts/evaluate_planning.sh planning-all
+  [ -f "$RUNS/eval/loss_gap_s16/all_mirror.json" ] || "$DL" loss-gap --planner "mirror:vlm:$RUNS/train/planning-all/best" \
+      --data "$RUNS"/data_unseen/* --out "$RUNS/eval/loss_gap_s16/all_mirror.json"
+}
 # Session 16: the head proposes 3 candidate plans (the shipped plan, and it bent 1 m left and right) and scores them,
 # each sample training its cheapest and the score learning to pick it (--head-hypotheses; beyond the paper). A pilot of
 # 1,500 steps (24,000 samples) from the shipped adapter on the 119 worlds of planning-office (its targets cache)
