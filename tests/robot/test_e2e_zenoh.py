@@ -99,11 +99,19 @@ def test_agent_drives_the_simulated_hunter_to_the_goal_through_zenoh(tmp_path, t
         query_pub.publish(test_node.codec.string(QUERY))
         deadline = time.time() + TIMEOUT_S
         final = None
+        # The subscription's token can arrive before zenoh routes the publisher to it (a loaded machine): a
+        # query sent into that gap is lost, so it is sent again, as an operator would, while the agent still
+        # reports only "idle" (every 10 s, longer than a loaded tick that grounds; once taken, never again).
+        sent_at = time.time()
         while time.time() < deadline and proc.poll() is None:
             with lock:
                 final = next((s for s in statuses if s["phase"] == "stopped"), None)
+                taken = any(s["phase"] != "idle" for s in statuses)
             if final is not None or bridge.state.collided:
                 break
+            if not taken and time.time() - sent_at > 10.0:
+                query_pub.publish(test_node.codec.string(QUERY))
+                sent_at = time.time()
             time.sleep(0.2)
         assert final is not None, (statuses[-1:] if statuses else None, bridge.state)
         assert final["reason"] == "success", final
