@@ -111,6 +111,29 @@ def test_split_persisted_and_reused(tmp_path):
     assert json.loads(f.read_text())["num_images"] == 20
 
 
+def test_a_run_asking_another_fraction_says_so_and_keeps_the_file(tmp_path, caplog):
+    """The loss gap reads every image (val_fraction 0, not persisted): the saved 0.1 split stays, and the log
+    says why it was not used instead of blaming the folder."""
+    import logging
+
+    env = write_env(tmp_path / "e", poses=[pose(0.3 * k, 0, 0, 0) for k in range(20)])
+    PlannerDataset(env, "train", DatasetConfig(seed=0))
+    saved = split_file(env, 0).read_text()
+    with caplog.at_level(logging.INFO, logger="dearllava.data.dataset"):
+        every = PlannerDataset(env, "all", DatasetConfig(seed=0, val_fraction=0.0, persist_split=False))
+    assert len(every) > 0 and split_file(env, 0).read_text() == saved
+    (rec,) = [r for r in caplog.records if "split_seed0.json" in r.getMessage()]
+    assert rec.levelno == logging.INFO and "val_fraction 0.1" in rec.getMessage() and "asks for val_fraction 0.0" in rec.getMessage()
+    assert "the file is kept" in rec.getMessage()
+    # persisted: a warning, and the new split is saved
+    caplog.clear()
+    with caplog.at_level(logging.INFO, logger="dearllava.data.dataset"):
+        PlannerDataset(env, "train", DatasetConfig(seed=0, val_fraction=0.25))
+    (rec,) = [r for r in caplog.records if "split_seed0.json" in r.getMessage()]
+    assert rec.levelno == logging.WARNING and "saved there" in rec.getMessage()
+    assert json.loads(split_file(env, 0).read_text())["val_fraction"] == 0.25
+
+
 def test_split_files_are_deterministic(tmp_path):
     a = write_env(tmp_path / "a", poses=[pose(0.3 * k, 0, 0, 0) for k in range(30)])
     b = write_env(tmp_path / "b", poses=[pose(0.3 * k, 0, 0, 0) for k in range(30)])

@@ -124,7 +124,14 @@ def load_or_make_split(env: EnvFolder, val_fraction: float, seed: int, persist: 
             raise DataFormatError(f"{path}: unreadable split file ({exc}); delete it to draw a new split") from None
         if consistent:
             return train, val
-        log.warning("%s does not match the folder (%d images); drawing a new split", path, n)
+        why = (f"made for {data.get('num_images')} images with val_fraction {data.get('val_fraction')}; the folder has "
+               f"{n} images and this run asks for val_fraction {val_fraction}")
+        if data.get("num_images") == n and sorted(train + val) != list(range(n)):
+            why = "its indices do not cover the folder's images"
+        if persist:
+            log.warning("%s: %s, so a new split is drawn and saved there", path, why)
+        else:  # a run that does not persist (the loss gap: every image) keeps the file as it is
+            log.info("%s: %s, so this run uses a split drawn in memory (the file is kept)", path, why)
     train, val = split_images(n, val_fraction, seed)
     if persist:
         payload = {"seed": seed, "val_fraction": val_fraction, "num_images": n, "train": train, "val": val}
