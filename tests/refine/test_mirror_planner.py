@@ -61,6 +61,26 @@ def test_the_mirror_cancels_a_lean_and_keeps_the_first_plan_where_the_two_disagr
     assert np.allclose(never.keypoints[..., 1], s[None, :, 0] * goals[:, None, 1] + 0.2, atol=1e-5)
 
 
+class _OneBadMirror(_LeaningPlanner):
+    """As :class:`_LeaningPlanner`, but the plan of the last view it is given (a mirror image) is NaN."""
+
+    def plan(self, depth, goal, **kwargs):
+        out = super().plan(depth, goal, **kwargs)
+        out.keypoints[-1] = np.nan
+        return out
+
+
+def test_an_invalid_mirrored_plan_stops_the_mean_of_its_row_only():
+    depth, goals = _views()
+    planner = MirroredPlanner(_OneBadMirror(lean_m=0.2))
+    plan = planner.plan(depth, goals)
+    assert list(planner.last_agreed) == [True, False]
+    s = np.linspace(0.2, 1.0, 5)[:, None]
+    assert np.allclose(plan.keypoints[0], s * goals[0], atol=1e-5)  # averaged: the lean is gone
+    assert np.allclose(plan.keypoints[1, :, 1], s[:, 0] * goals[1, 1] + 0.2, atol=1e-5)  # its first plan
+    assert plan.is_finite
+
+
 def test_the_shipped_planner_mirrored_plans_one_view_like_its_batch():
     planner = make_planner(f"mirror:vlm:{SHIPPED}")
     assert isinstance(planner, MirroredPlanner) and planner.config.agree_m == 1.0

@@ -79,12 +79,16 @@ class MirroredPlanner:
         both = self.inner.plan(views, goals, **({} if images is None else {"rgb": images}), **kwargs)
         first = Plan(both.keypoints[:b], both.trajectory[:b], both.fear[:b])
         mirrored = Plan(both.keypoints[b:], both.trajectory[b:], both.fear[b:])
-        if not (first.is_finite and mirrored.is_finite):
-            self.last_agreed = np.zeros(first.keypoints.shape[0], dtype=bool)
-            return first  # nothing to average (an invalid plan ends the episode as without the mirror)
         kp_m, traj_m = mirrored.keypoints * _FLIP_Y, mirrored.trajectory * _FLIP_Y
-        gap = np.linalg.norm(first.keypoints - kp_m, axis=-1).max(axis=-1)  # [B] metres
-        agreed = gap <= self.config.agree_m
+        # Each row on its own: a row whose plan or mirrored plan is not finite keeps its first plan (an invalid
+        # first plan then ends that episode as it would without the mirror); the other rows may still average.
+        finite = np.ones(b, dtype=bool)
+        for p in (first, mirrored):
+            finite &= (np.isfinite(p.keypoints).all(axis=(1, 2)) & np.isfinite(p.trajectory).all(axis=(1, 2))
+                       & np.isfinite(p.fear.reshape(b, -1)).all(axis=1))
+        with np.errstate(invalid="ignore"):
+            gap = np.linalg.norm(first.keypoints - kp_m, axis=-1).max(axis=-1)  # [B] metres
+        agreed = finite & (gap <= self.config.agree_m)
         self.last_agreed = agreed
         keypoints, trajectory, fear = first.keypoints.copy(), first.trajectory.copy(), first.fear.copy()
         # The learned planners' trajectory is a spline through the keypoints sampled at fixed parameter
