@@ -78,7 +78,7 @@ def test_agent_drives_the_simulated_hunter_to_the_goal_through_zenoh(tmp_path, t
     test_node.create_subscription(cfg.topics.cmd_vel.name, rm.TWIST, on_cmd)
     bridge.start()
 
-    env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONUNBUFFERED="1")
+    env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONUNBUFFERED="1", PYTHONFAULTHANDLER="1")
     proc = subprocess.Popen([sys.executable, "-m", "dearllava.cli.main", "robot", "run", "--zenoh", endpoint,
                              "--config", str(cfg_path)], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             text=True)
@@ -136,7 +136,12 @@ def test_agent_drives_the_simulated_hunter_to_the_goal_through_zenoh(tmp_path, t
 
         n_before = len(cmds)
         proc.send_signal(signal.SIGTERM)
-        out, _ = proc.communicate(timeout=20)
+        try:  # a loaded 2-core machine (the suite beside it) has once taken longer than 20 s to close
+            out, _ = proc.communicate(timeout=60)
+        except subprocess.TimeoutExpired:
+            proc.send_signal(signal.SIGABRT)  # PYTHONFAULTHANDLER: every thread's stack goes to its output
+            out, _ = proc.communicate(timeout=20)
+            pytest.fail(f"the agent did not exit within 60 s of SIGTERM; where its threads were:\n{out[-8000:]}")
         assert proc.returncode == 0, out
         time.sleep(0.3)
         with lock:
