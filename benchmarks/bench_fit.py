@@ -51,6 +51,14 @@ def _score(model, batch, bank, loss_config):
                                batch["map_index"], loss_config).as_dict()
 
 
+def _optimum_total(batch, bank, loss_config) -> float:
+    """Mean imperative loss of the per-sample optimum of ``batch`` (the fit check's denominator)."""
+    from dearllava.losses.optimum import optimise_keypoints
+
+    best = optimise_keypoints(batch["goal"].float(), batch["odom"].float(), bank, batch["map_index"], loss_config)
+    return float(best.loss.mean())
+
+
 def main(argv=None) -> int:
     from torch.utils.data import DataLoader
 
@@ -73,6 +81,9 @@ def main(argv=None) -> int:
     ap.add_argument("--distill", type=float, default=0.0,
                     help="weight of an extra Huber loss pulling the keypoints to the per-sample optimum (0: off)")
     ap.add_argument("--score-samples", type=int, default=128, help="fixed training samples scored at the end")
+    ap.add_argument("--score-every", type=int, default=0,
+                    help="also score the fixed samples every N optimizer steps (0: only at the end); the curve "
+                         "shows where a variant is heading, not only where it stands after the budget")
     ap.add_argument("--out", type=Path, default=None, help="write the figures as JSON here")
     args = ap.parse_args(argv)
 
@@ -98,6 +109,10 @@ def main(argv=None) -> int:
         train = WithOptimumTargets(train, labels)
         loader = DataLoader(train, batch_size=args.batch_size, shuffle=True, num_workers=0, drop_last=True,
                             generator=torch.Generator().manual_seed(args.seed))
+    idx = torch.randperm(len(train), generator=torch.Generator().manual_seed(123))[: args.score_samples]
+    fixed = next(iter(DataLoader(torch.utils.data.Subset(train, idx.tolist()), batch_size=len(idx))))
+    optimum_total = _optimum_total(fixed, bank, loss_config) if args.score_every > 0 else None
+    scored_curve = []
     curve, steps, samples = [], 0, 0
     t0 = time.perf_counter()
     model.train()
@@ -116,17 +131,23 @@ def main(argv=None) -> int:
             opt.step()
             steps += 1
             samples += batch["goal"].shape[0]
-            curve.append(float(terms.total))
+            curve.append(float(terms.total.detach()))
             if steps % 50 == 0:
                 print(f"step {steps}: loss (mean of last 50) {np.mean(curve[-50:]):.3f}, "
                       f"{samples / (time.perf_counter() - t0):.1f} samples/s", flush=True)
+            if args.score_every > 0 and steps % args.score_every == 0:
+                model.eval()
+                total = _score(model, fixed, bank, loss_config)["total"]
+                model.train()
+                scored_curve.append({"step": steps, "seconds": time.perf_counter() - t0, "total": total,
+                                     "learned_over_optimum": total / max(optimum_total, 1e-9)})
+                print(f"step {steps}: fixed samples {total:.3f} = {total / max(optimum_total, 1e-9):.2f}x the optimum",
+                      flush=True)
             if (steps >= args.steps) if args.steps else (time.perf_counter() - t0 >= args.seconds):
                 done = True
                 break
     elapsed = time.perf_counter() - t0
 
-    idx = torch.randperm(len(train), generator=torch.Generator().manual_seed(123))[: args.score_samples]
-    fixed = next(iter(DataLoader(torch.utils.data.Subset(train, idx.tolist()), batch_size=len(idx))))
     model.eval()
     learned = _score(model, fixed, bank, loss_config)
     K = 5
@@ -143,17 +164,15 @@ def main(argv=None) -> int:
         "train_loss_first50": float(np.mean(curve[:50])), "train_loss_last50": float(np.mean(curve[-50:])),
         "scored_learned": learned, "scored_straight": straight,
     }
+    if scored_curve:
+        result["scored_curve"] = scored_curve
     if args.out:  # written now and again below: the optimum is the slow part
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps(result, indent=2))
-    try:
-        from dearllava.losses.optimum import optimise_keypoints
-    except ImportError:
-        optimise_keypoints = None
-    if optimise_keypoints is not None:
-        best = optimise_keypoints(fixed["goal"].float(), fixed["odom"].float(), bank, fixed["map_index"], loss_config)
-        result["scored_optimum_total"] = float(best.loss.mean())
-        result["learned_over_optimum"] = learned["total"] / max(result["scored_optimum_total"], 1e-9)
+    if optimum_total is None:
+        optimum_total = _optimum_total(fixed, bank, loss_config)
+    result["scored_optimum_total"] = optimum_total
+    result["learned_over_optimum"] = learned["total"] / max(optimum_total, 1e-9)
     print(json.dumps(result, indent=2))
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -145,3 +145,39 @@ def test_pretraining_with_depth_learns_both_tasks(tmp_path, tiny_backbone_dir, i
     assert last["class_accuracy"] > first["class_accuracy"]
     assert rec["depth"]["grid"] == [1, 1] and rec["depth"]["label_classes"] == {"surface": 3, "depth_bin": 9}
     assert rec["depth"]["images"] == 11  # the training split of 12 frames (val fraction 0.1: one held out)
+
+
+def test_class_weights_favour_rare_classes_and_skip_absent_ones():
+    from dearllava.errors import ConfigError
+    from dearllava.models.vlm.vision_pretrain import IGNORE, class_weights, per_class_hits
+
+    labels = torch.tensor([[0] * 90 + [1] * 9 + [3] + [IGNORE] * 5])
+    assert class_weights(labels, 4, "none") is None
+    w = class_weights(labels, 4, "sqrt_inverse")
+    share = torch.tensor([0.9, 0.09, 0.0, 0.01])
+    want = torch.zeros(4)
+    want[[0, 1, 3]] = share[[0, 1, 3]] ** -0.5
+    want = want / want[[0, 1, 3]].mean()
+    assert torch.allclose(w, want, atol=1e-5) and w[2] == 0 and w[3] > w[1] > w[0]
+    with pytest.raises(ConfigError, match="class_weighting"):
+        from dearllava.models.vlm.vision_pretrain import VisionPretrainConfig
+
+        VisionPretrainConfig(class_weighting="focal")
+    hits = per_class_hits(torch.tensor([0, 0, 1, 0]), torch.tensor([0, 1, 1, 1]), 3)
+    assert hits.tolist() == [[1, 1], [1, 3], [0, 0]]
+
+
+def test_weighted_pretraining_reports_the_mean_recall_per_class(tmp_path, tiny_backbone_dir):
+    from dearllava.models.vlm.vision_pretrain import VisionPretrainConfig
+    from dearllava.train.vision_pretrain import pretrain_tiny_backbone
+
+    cfg = VisionPretrainConfig(max_seconds=120, max_steps=25, batch_size=8, log_every=0, val_fraction=0.25,
+                               class_weighting="sqrt_inverse")
+    rec = pretrain_tiny_backbone(["office:1"], tmp_path / "bb", backbone=str(tiny_backbone_dir), views_per_world=12,
+                                 config=cfg, progress=False)
+    first, last = rec["result"]["history"][0], rec["result"]["final"]
+    assert rec["config"]["class_weighting"] == "sqrt_inverse"
+    assert 0 <= first["class_mean_recall"] <= 1 and 0 <= last["colour_mean_recall"] <= 1
+    # the mean recall counts every class once, so it sits below the accuracy that floor and wall carry
+    assert last["class_mean_recall"] > first["class_mean_recall"]
+    assert last["class_mean_recall"] < last["class_accuracy"]

@@ -18,7 +18,7 @@ HELP = "VLM backbone info (parameter/token counts), build the tiny backbone"
 def register(subparsers) -> None:
     from dearllava.cli.options import add_option
     from dearllava.models.vlm.tiny_config import TinyBackboneConfig
-    from dearllava.models.vlm.vision_pretrain_config import VisionPretrainConfig
+    from dearllava.models.vlm.vision_pretrain_config import CLASS_WEIGHTINGS, VisionPretrainConfig
     from dearllava.train.vision_pretrain import pretrain_tiny_backbone  # light until called
 
     parser = subparsers.add_parser(COMMAND, help=HELP)
@@ -69,6 +69,9 @@ def register(subparsers) -> None:
                to_flag=lambda seconds: seconds / 60.0)
     add_option(pre, VisionPretrainConfig, "max_steps", "--max-steps", "optional step cap")
     add_option(pre, VisionPretrainConfig, "seed", "--seed", "seeds the views, the split and the training")
+    add_option(pre, VisionPretrainConfig, "class_weighting", "--class-weighting",
+               "cross-entropy weights per class: none, or sqrt_inverse (rare classes such as people count more)",
+               choices=CLASS_WEIGHTINGS)
     pre.add_argument("--depth-data", nargs="+", default=None, metavar="DIR",
                      help="iPlanner folders whose depth images the tower also learns (floor/obstacle and "
                           "depth-bin labels from the camera geometry; training split only)")
@@ -160,7 +163,8 @@ def run_pretrain_tiny(args: argparse.Namespace) -> int:
     from dearllava.models.vlm.vision_pretrain import VisionPretrainConfig
     from dearllava.train.vision_pretrain import pretrain_tiny_backbone
 
-    cfg = VisionPretrainConfig(max_seconds=args.minutes * 60.0, max_steps=args.max_steps, seed=args.seed)
+    cfg = VisionPretrainConfig(max_seconds=args.minutes * 60.0, max_steps=args.max_steps, seed=args.seed,
+                               class_weighting=args.class_weighting)
     rec = pretrain_tiny_backbone(args.worlds, args.out, backbone=args.backbone, views_per_world=args.views,
                                  image_hw=(args.size[1], args.size[0]), seed=args.seed, config=cfg,
                                  depth_data=args.depth_data, depth_every=args.depth_every,
@@ -168,6 +172,8 @@ def run_pretrain_tiny(args: argparse.Namespace) -> int:
     first, last = rec["result"]["history"][0], rec["result"]["final"]
     views = f"{len(args.worlds) * args.views} views" + (f" + {rec['depth']['images']} depth images" if "depth" in rec else "")
     accs = ", ".join(f"{k[:-len('_accuracy')]} {first[k]:.3f} -> {last[k]:.3f}" for k in last if k.endswith("_accuracy"))
+    accs += "; mean recall per class " + ", ".join(f"{k[:-len('_mean_recall')]} {first[k]:.3f} -> {last[k]:.3f}"
+                                                for k in last if k.endswith("_mean_recall"))
     print(f"vision tower pretrained on {views} in {rec['result']['seconds']:.0f} s "
           f"({rec['result']['steps']} steps): held-out token accuracy {accs}")
     print(f"backbone written to {args.out} (train with --backbone {args.out})")

@@ -118,6 +118,29 @@ class TokenTask:
                                   f"{tuple(lab.shape)}, the views {tuple(self.pixel_values.shape)}")
 
 
+def class_weights(labels: torch.Tensor, n: int, rule: str) -> torch.Tensor | None:
+    """Cross-entropy weights ``[n]`` for ``labels`` (``-100`` ignored) by ``rule``
+    (:attr:`VisionPretrainConfig.class_weighting`); None for ``"none"``. ``"sqrt_inverse"``:
+    ``1 / sqrt(share)`` for every class present, normalised to mean 1 over them; absent classes 0."""
+    if rule == "none":
+        return None
+    if rule != "sqrt_inverse":
+        raise ConfigError(f"unknown class weighting {rule!r}")
+    counts = torch.bincount(labels[labels != IGNORE].reshape(-1), minlength=n)[:n].double()
+    present = counts > 0
+    w = torch.zeros(n, dtype=torch.float64)
+    w[present] = (counts.sum() / counts[present]).sqrt()
+    return (w / w[present].mean()).float()
+
+
+def per_class_hits(pred: torch.Tensor, target: torch.Tensor, n: int) -> torch.Tensor:
+    """``[n, 2]`` per class: tokens predicted right, tokens of the class (for a mean recall that the
+    frequent floor and wall tokens do not dominate)."""
+    tokens = torch.bincount(target, minlength=n)[:n]
+    right = torch.bincount(target[pred == target], minlength=n)[:n]
+    return torch.stack([right, tokens], 1).double()
+
+
 def pretrain_vision_tower(model, pixel_values: torch.Tensor, class_labels: torch.Tensor, colour_labels: torch.Tensor,
                           n_classes: int, n_colours: int, config: VisionPretrainConfig = VisionPretrainConfig(),
                           progress: bool = True) -> VisionPretrainResult:
@@ -154,6 +177,8 @@ def pretrain_vision_tower_tasks(model, tasks: list[TokenTask], config: VisionPre
     for p in params:
         p.requires_grad_(True)
     opt = torch.optim.AdamW(params, lr=config.lr, weight_decay=config.weight_decay)
+    weights = {f"{t.name}__{k}": class_weights(t.labels[k][train], n, config.class_weighting)
+               for t, (train, _) in zip(tasks, splits) for k, n in t.classes.items()}
 
     def loss_and_acc(task: TokenTask, idx) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         feats = _features(model, tower, task.pixel_values[idx])
@@ -161,9 +186,11 @@ def pretrain_vision_tower_tasks(model, tasks: list[TokenTask], config: VisionPre
         for key, n in task.classes.items():
             z = probes[f"{task.name}__{key}"](feats).reshape(-1, n)
             t = task.labels[key][idx].reshape(-1)
-            loss = loss + nn.functional.cross_entropy(z, t, ignore_index=IGNORE)
+            loss = loss + nn.functional.cross_entropy(z, t, weight=weights[f"{task.name}__{key}"],
+                                                      ignore_index=IGNORE)
             k = t != IGNORE
             accs[key] = (z.argmax(1)[k] == t[k]).float().mean()
+            accs[f"{key}_recalls"] = per_class_hits(z.argmax(1)[k], t[k], n)
         return loss, accs
 
     @torch.no_grad()
@@ -175,6 +202,9 @@ def pretrain_vision_tower_tasks(model, tasks: list[TokenTask], config: VisionPre
             row["val_loss"] += float(np.mean([float(p[0]) for p in parts]))
             for key in task.classes:
                 row[f"{key}_accuracy"] = round(float(np.mean([float(p[1][key]) for p in parts])), 4)
+                hits = sum(p[1][f"{key}_recalls"] for p in parts)  # [n, 2]: correct, tokens
+                present = hits[:, 1] > 0
+                row[f"{key}_mean_recall"] = round(float((hits[present, 0] / hits[present, 1]).mean()), 4)
         row["val_loss"] = round(row["val_loss"], 4)
         tower.train()
         return row

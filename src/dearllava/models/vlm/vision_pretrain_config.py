@@ -9,6 +9,9 @@ from dataclasses import dataclass
 
 from dearllava.errors import ConfigError
 
+#: Choices of :attr:`VisionPretrainConfig.class_weighting`.
+CLASS_WEIGHTINGS = ("none", "sqrt_inverse")
+
 
 @dataclass
 class VisionPretrainConfig:
@@ -21,6 +24,11 @@ class VisionPretrainConfig:
         lr: AdamW learning rate (2e-3). weight_decay: 1e-3.
         val_fraction: views held out for the reported accuracies (0.1). seed: 0.
         log_every: steps between held-out evaluations (200).
+        class_weighting: ``"none"`` (plain cross-entropy: the shipped towers) or ``"sqrt_inverse"``
+            (each class weighted by ``1 / sqrt(its share of the training tokens)``, normalised to mean
+            1 over the classes present). With plain cross-entropy the rare classes are left out: on
+            ``tiny-sim-depth``'s frozen tokens a probe finds a sitting person in 11% of its tokens
+            while floor, wall and desk pass 87% (session 17, ``docs/grounding.md``).
     """
 
     max_seconds: float = 360.0
@@ -31,7 +39,10 @@ class VisionPretrainConfig:
     val_fraction: float = 0.1
     seed: int = 0
     log_every: int = 200
+    class_weighting: str = "none"
 
     def __post_init__(self) -> None:
         if not (self.max_seconds > 0) or self.batch_size < 1 or not (self.lr > 0) or not (0 < self.val_fraction < 1):
             raise ConfigError(f"invalid VisionPretrainConfig: {self}")
+        if self.class_weighting not in CLASS_WEIGHTINGS:
+            raise ConfigError(f"class_weighting must be one of {CLASS_WEIGHTINGS}, got {self.class_weighting!r}")
