@@ -1,7 +1,7 @@
 """``dearllava model``: the VLM backbone's parameter counts and token counts; rebuild the tiny backbone.
 
 dearllava model info --backbone llava-v1.6-vicuna-7b|tiny [--json] [--height 360 --width 640]
-dearllava model build-tiny --out DIR [--seed 0] [--text-hidden 128 --text-layers 2 ...] [--vision-from tiny-sim-depth]
+dearllava model build-tiny --out DIR [--seed 0] [--text-hidden 128 --text-layers 2 ...] [--vision-hidden 64 --vision-layers 2 ...] [--vision-from tiny-sim-depth]
 dearllava model pretrain-tiny --out DIR [--worlds office:1 ...] [--views 200] [--minutes 6]
 dearllava model average CKPT CKPT [...] --out DIR
 """
@@ -47,6 +47,11 @@ def register(subparsers) -> None:
     add_option(build, TinyBackboneConfig, "text_layers", "--text-layers", "language model decoder layers")
     add_option(build, TinyBackboneConfig, "text_heads", "--text-heads", "language model attention heads")
     add_option(build, TinyBackboneConfig, "text_intermediate", "--text-intermediate", "language model MLP width")
+    add_option(build, TinyBackboneConfig, "vision_hidden", "--vision-hidden", "vision tower (CLIP) width")
+    add_option(build, TinyBackboneConfig, "vision_layers", "--vision-layers",
+               "vision tower layers (the projector reads the second to last layer's output)")
+    add_option(build, TinyBackboneConfig, "vision_heads", "--vision-heads", "vision tower attention heads")
+    add_option(build, TinyBackboneConfig, "vision_intermediate", "--vision-intermediate", "vision tower MLP width")
     build.add_argument("--vision-from", default=None, metavar="BACKBONE",
                        help="copy the (pretrained) vision tower of this tiny backbone (name or folder, same "
                             "vision sizes), e.g. tiny-sim-depth; the projector stays random (its output width "
@@ -145,7 +150,9 @@ def run_build_tiny(args: argparse.Namespace) -> int:
     from dearllava.models.vlm.tiny import TinyBackboneConfig, build_tiny_backbone
 
     cfg = TinyBackboneConfig(seed=args.seed, text_hidden=args.text_hidden, text_layers=args.text_layers,
-                             text_heads=args.text_heads, text_intermediate=args.text_intermediate)
+                             text_heads=args.text_heads, text_intermediate=args.text_intermediate,
+                             vision_hidden=args.vision_hidden, vision_layers=args.vision_layers,
+                             vision_heads=args.vision_heads, vision_intermediate=args.vision_intermediate)
     out = build_tiny_backbone(args.out, cfg)
     if args.vision_from:
         from dearllava.models.vlm.backbone import resolve_backbone
@@ -154,7 +161,8 @@ def run_build_tiny(args: argparse.Namespace) -> int:
         n = transplant_vision_tower(resolve_backbone(args.vision_from), out)
         print(f"vision tower ({n} tensors) copied from {args.vision_from}")
     size = sum(p.stat().st_size for p in out.iterdir() if p.is_file())
-    print(f"tiny backbone (seed {args.seed}, language model {cfg.text_layers} x {cfg.text_hidden}) written to "
+    print(f"tiny backbone (seed {args.seed}, language model {cfg.text_layers} x {cfg.text_hidden}, vision tower "
+          f"{cfg.vision_layers} x {cfg.vision_hidden}) written to "
           f"{out} ({size / 1e6:.1f} MB)")
     return 0
 

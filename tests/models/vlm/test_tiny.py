@@ -93,3 +93,23 @@ def test_a_wider_language_model_takes_a_pretrained_vision_tower(tmp_path, capsys
     other = build_tiny_backbone(tmp_path / "other", TinyBackboneConfig(vision_hidden=32, vision_intermediate=64))
     with pytest.raises(ConfigError, match="vision towers differ"):
         transplant_vision_tower(src, other)
+
+
+def test_build_tiny_takes_the_vision_tower_sizes(tmp_path, capsys):
+    """``model build-tiny --vision-hidden 32 --vision-layers 3 ...``: a real model with that tower, which the
+    projector reads at the second to last layer."""
+    import json
+
+    from transformers import AutoConfig
+
+    from dearllava.cli.main import main
+
+    out = tmp_path / "tower"
+    assert main(["model", "build-tiny", "--out", str(out), "--vision-hidden", "32", "--vision-layers", "3",
+                 "--vision-heads", "2", "--vision-intermediate", "96"]) == 0
+    assert "vision tower 3 x 32" in capsys.readouterr().out
+    cfg = AutoConfig.from_pretrained(out).vision_config
+    assert (cfg.hidden_size, cfg.num_hidden_layers, cfg.num_attention_heads, cfg.intermediate_size) == (32, 3, 2, 96)
+    weights = load_file(str(out / "model.safetensors"))
+    assert weights["vision_tower.encoder.layers.2.mlp.fc1.weight"].shape == (96, 32)
+    assert json.loads((out / "tiny_build.json").read_text())["vision_layers"] == 3
