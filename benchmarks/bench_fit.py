@@ -51,6 +51,22 @@ def _score(model, batch, bank, loss_config):
                                batch["map_index"], loss_config).as_dict()
 
 
+def _unfreeze(model, parts) -> int:
+    """Make the backbone's ``parts`` (``language_model``, ``projector``) trainable, LoRA layers aside;
+    returns how many weights that adds."""
+    from dearllava.models.vlm.backbone import language_model_prefix
+
+    hf = model.backbone.model
+    prefixes = [language_model_prefix(hf) + "." if p == "language_model" else "multi_modal_projector" for p in parts]
+    n = 0
+    for name, p in hf.named_parameters():
+        if "lora_" not in name and any(pre in name for pre in prefixes):
+            p.requires_grad_(True)
+            n += p.numel()
+    print(f"training {n} more backbone weights ({', '.join(parts)}) in full", flush=True)
+    return n
+
+
 def _optimum_total(batch, bank, loss_config) -> float:
     """Mean imperative loss of the per-sample optimum of ``batch`` (the fit check's denominator)."""
     from dearllava.losses.optimum import optimise_keypoints
@@ -84,6 +100,9 @@ def main(argv=None) -> int:
     ap.add_argument("--score-every", type=int, default=0,
                     help="also score the fixed samples every N optimizer steps (0: only at the end); the curve "
                          "shows where a variant is heading, not only where it stands after the budget")
+    ap.add_argument("--unfreeze", action="append", default=[], choices=("language_model", "projector"),
+                    help="also train this part of the backbone in full (repeatable; VLM only): how fast a backbone "
+                         "whose weights were trained for the task would fit, which LoRA on a frozen one cannot show")
     ap.add_argument("--out", type=Path, default=None, help="write the figures as JSON here")
     args = ap.parse_args(argv)
 
@@ -93,6 +112,8 @@ def main(argv=None) -> int:
     bank = train.bank()
     options = dict(_parse_option(o) for o in args.option)
     model = build_planner_model(args.planner, options, train)
+    if args.unfreeze:
+        _unfreeze(model, args.unfreeze)
     params = [p for p in model.parameters() if p.requires_grad]
     opt = torch.optim.AdamW(params, lr=args.lr, weight_decay=1e-3)
     loss_config = ImperativeLossConfig()
@@ -162,7 +183,7 @@ def main(argv=None) -> int:
         "planner": args.planner, "options": options, "data": str(args.data), "seconds": elapsed,
         "steps": steps, "samples": samples, "samples_per_s": samples / elapsed,
         "train_loss_first50": float(np.mean(curve[:50])), "train_loss_last50": float(np.mean(curve[-50:])),
-        "scored_learned": learned, "scored_straight": straight,
+        "scored_learned": learned, "scored_straight": straight, "unfreeze": args.unfreeze, "lr": args.lr,
     }
     if scored_curve:
         result["scored_curve"] = scored_curve

@@ -259,6 +259,13 @@ train_planning_all() {
   WORLDS="$ALL_219" fine_tune_planning planning-all "${PLANNING_INIT:-$SHIPPED_PLANNING}" 1 3e-4 --keep-epochs \
       --vision-lora-targets q,k,v,out,fc1,fc2
 }
+# Session 17: the one-world fit check, scored every 500 steps, falls below 1.5x the optimum after about 3,000 steps
+# (40 passes over one world), so a second pass over all 219 worlds (the cosine resumes at half its 3e-4)
+train_planning_all_2() {
+  copy_run planning-all planning-all-2
+  WORLDS="$ALL_219" EPOCHS=2 train_planning_sim planning-all-2 1 "$TINY_SIM_DEPTH" --lr-schedule cosine --lr 3e-4 \
+      --min-lr 1e-5 --select-suite val-large --keep-epochs --vision-lora-targets q,k,v,out,fc1,fc2
+}
 check_planning_all() {  # val-check, then paper, Hunter SE paper and the loss gap; the refined paper run and the agent
   # suites only where pooled validation beats the shipped 0.530 (session 16: 0.488, so they were not run)
   local vc="$RUNS/eval/val-check/planning-all"
