@@ -67,6 +67,26 @@ def _unfreeze(model, parts) -> int:
     return n
 
 
+def _held_out_sets(args, data_cfg, loss_config) -> list:
+    """``(name, batch, bank, optimum total)`` of up to ``--score-samples`` fixed pairs of the ``--data``
+    folder's validation split and of each ``--score-held-out`` folder's training split (other worlds: never trained
+    on either)."""
+    from torch.utils.data import DataLoader, Subset
+
+    from dearllava.data.dataset import PlannerDataset
+
+    sets = []
+    for folder, split in [(args.data, "val")] + [(d, "train") for d in args.score_held_out]:
+        name = f"{folder.name}/{split}"
+        ds = PlannerDataset([folder], split, data_cfg)
+        n = min(args.score_samples, len(ds))
+        idx = torch.randperm(len(ds), generator=torch.Generator().manual_seed(123))[:n]
+        batch = next(iter(DataLoader(Subset(ds, idx.tolist()), batch_size=n)))
+        bank = ds.bank()
+        sets.append((name, batch, bank, _optimum_total(batch, bank, loss_config)))
+    return sets
+
+
 def _optimum_total(batch, bank, loss_config) -> float:
     """Mean imperative loss of the per-sample optimum of ``batch`` (the fit check's denominator)."""
     from dearllava.losses.optimum import optimise_keypoints
@@ -100,6 +120,10 @@ def main(argv=None) -> int:
     ap.add_argument("--score-every", type=int, default=0,
                     help="also score the fixed samples every N optimizer steps (0: only at the end); the curve "
                          "shows where a variant is heading, not only where it stands after the budget")
+    ap.add_argument("--score-held-out", type=Path, nargs="*", default=None, metavar="DIR",
+                    help="also score frames the network never trains on, with --score-every too: the --data "
+                         "folder's own validation split, then each DIR's frames (other worlds): fit against "
+                         "generalisation")
     ap.add_argument("--unfreeze", action="append", default=[], choices=("language_model", "projector"),
                     help="also train this part of the backbone in full (repeatable; VLM only): how fast a backbone "
                          "whose weights were trained for the task would fit, which LoRA on a frozen one cannot show")
@@ -134,6 +158,7 @@ def main(argv=None) -> int:
     fixed = next(iter(DataLoader(torch.utils.data.Subset(train, idx.tolist()), batch_size=len(idx))))
     optimum_total = _optimum_total(fixed, bank, loss_config) if args.score_every > 0 else None
     scored_curve = []
+    held_out = [] if args.score_held_out is None else _held_out_sets(args, data_cfg, loss_config)
     curve, steps, samples = [], 0, 0
     t0 = time.perf_counter()
     model.train()
@@ -159,11 +184,14 @@ def main(argv=None) -> int:
             if args.score_every > 0 and steps % args.score_every == 0:
                 model.eval()
                 total = _score(model, fixed, bank, loss_config)["total"]
+                point = {"step": steps, "seconds": time.perf_counter() - t0, "total": total,
+                         "learned_over_optimum": total / max(optimum_total, 1e-9)}
+                for name, batch, hbank, opt_total in held_out:
+                    point[f"held_out:{name}"] = _score(model, batch, hbank, loss_config)["total"] / max(opt_total, 1e-9)
                 model.train()
-                scored_curve.append({"step": steps, "seconds": time.perf_counter() - t0, "total": total,
-                                     "learned_over_optimum": total / max(optimum_total, 1e-9)})
-                print(f"step {steps}: fixed samples {total:.3f} = {total / max(optimum_total, 1e-9):.2f}x the optimum",
-                      flush=True)
+                scored_curve.append(point)
+                print(f"step {steps}: fixed samples {total:.3f} = {total / max(optimum_total, 1e-9):.2f}x the optimum"
+                      + "".join(f"; {k} {v:.2f}x" for k, v in point.items() if k.startswith("held_out:")), flush=True)
             if (steps >= args.steps) if args.steps else (time.perf_counter() - t0 >= args.seconds):
                 done = True
                 break
@@ -187,6 +215,10 @@ def main(argv=None) -> int:
     }
     if scored_curve:
         result["scored_curve"] = scored_curve
+    for name, batch, hbank, opt_total in held_out:
+        result[f"held_out:{name}"] = {"pairs": len(batch["goal"]), "optimum_total": opt_total,
+                                      "learned_over_optimum": _score(model, batch, hbank, loss_config)["total"]
+                                      / max(opt_total, 1e-9)}
     if args.out:  # written now and again below: the optimum is the slow part
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps(result, indent=2))
