@@ -260,11 +260,21 @@ train_planning_all() {
       --vision-lora-targets q,k,v,out,fc1,fc2
 }
 # Session 17: the one-world fit check, scored every 500 steps, falls below 1.5x the optimum after about 3,000 steps
-# (40 passes over one world), so a second pass over all 219 worlds (the cosine resumes at half its 3e-4)
+# (35 passes over one world), so a second pass over all 219 worlds (the cosine resumes at half its 3e-4), boxed to
+# 85 minutes (the epoch in progress then ends, is validated and saved: session 17 had no time for a whole one)
 train_planning_all_2() {
   copy_run planning-all planning-all-2
   WORLDS="$ALL_219" EPOCHS=2 train_planning_sim planning-all-2 1 "$TINY_SIM_DEPTH" --lr-schedule cosine --lr 3e-4 \
-      --min-lr 1e-5 --select-suite val-large --keep-epochs --vision-lora-targets q,k,v,out,fc1,fc2
+      --min-lr 1e-5 --select-suite val-large --keep-epochs --vision-lora-targets q,k,v,out,fc1,fc2 --max-minutes 85
+}
+check_planning_all_2() {  # its last weights (best/ may stay epoch 1): val-check, paper, Hunter SE paper, the loss gap
+  # plain and mirrored; the refined paper run and the agent suites only where pooled validation beats the shipped 0.530
+  local ck="$RUNS/train/planning-all-2/last" vc="$RUNS/eval/val-check/planning-all-2"
+  [ -f "$vc/results.json" ] || "$DL" eval --planner "vlm:$ck" --scenario val-check --batch-episodes 8 \
+      --image-scale 0.5 --out "$vc"
+  [ -f "$RUNS/eval/loss_gap/planning-all-2.json" ] || LEARNED_ONLY=1 bash scripts/evaluate_planning.sh "planning-all-2=$ck"
+  [ -f "$RUNS/eval/loss_gap_s17/all2_mirror.json" ] || "$DL" loss-gap --planner "mirror:vlm:$ck" \
+      --data "$RUNS"/data_unseen/* --out "$RUNS/eval/loss_gap_s17/all2_mirror.json"
 }
 check_planning_all() {  # val-check, then paper, Hunter SE paper and the loss gap; the refined paper run and the agent
   # suites only where pooled validation beats the shipped 0.530 (session 16: 0.488, so they were not run)
