@@ -48,6 +48,25 @@ def test_splitter_matches_the_backbone_processor():
     assert float(diff.mean()) < 0.01 and float(diff.max()) < 0.06
 
 
+def test_splitter_resizes_a_replicated_depth_channel_once_to_the_same_pixels():
+    """depth_to_image's three channels are one expanded view; the splitter resizes one channel for them,
+    which must give exactly the pixels of three separate channels."""
+    from transformers import AutoProcessor
+
+    from dearllava.models.vlm.backbone import resolve_backbone
+
+    splitter = AnyResSplitter(AutoProcessor.from_pretrained(resolve_backbone("tiny")).image_processor)
+    depth = torch.rand(3, 1, 90, 160, generator=torch.Generator().manual_seed(1)) * 10
+    img = depth_to_image(depth, 10.0)
+    assert img.stride(1) == 0
+    fast, _ = splitter(img)
+    slow, _ = splitter(img.contiguous())
+    assert torch.equal(fast, slow)
+    rgb = torch.rand(1, 3, 90, 160, generator=torch.Generator().manual_seed(2))
+    pixels, _ = splitter(rgb)
+    assert not torch.equal(pixels[0, :, 0], pixels[0, :, 1])  # real RGB keeps its own channels
+
+
 def test_7b_layout_is_5_tiles_of_336():
     from transformers.models.llava_next.image_processing_pil_llava_next import LlavaNextImageProcessorPil
 
