@@ -137,6 +137,8 @@ def main(argv=None) -> int:
     options = dict(_parse_option(o) for o in args.option)
     model = build_planner_model(args.planner, options, train)
     if args.unfreeze:
+        if args.planner != "vlm":
+            raise SystemExit("--unfreeze trains parts of the VLM backbone: use it with --planner vlm")
         _unfreeze(model, args.unfreeze)
     params = [p for p in model.parameters() if p.requires_grad]
     opt = torch.optim.AdamW(params, lr=args.lr, weight_decay=1e-3)

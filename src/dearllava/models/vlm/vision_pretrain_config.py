@@ -26,9 +26,10 @@ class VisionPretrainConfig:
         log_every: steps between held-out evaluations (200).
         class_weighting: ``"none"`` (plain cross-entropy: the shipped towers) or ``"sqrt_inverse"``
             (each class weighted by ``1 / sqrt(its share of the training tokens)``, normalised to mean
-            1 over the classes present). With plain cross-entropy the rare classes are left out: on
-            ``tiny-sim-depth``'s frozen tokens a probe finds a sitting person in 11% of its tokens
-            while floor, wall and desk pass 87% (session 17, ``docs/grounding.md``).
+            1 over the classes present), so that rare classes such as people count. Measured in
+            session 17 (``docs/grounding.md``): it raises the mean recall per class on the
+            pretraining's own held-out views (0.771), but a sitting person in a world never trained
+            on stays near a quarter of its tokens (0.25, ``tiny-sim-depth`` 0.31).
     """
 
     max_seconds: float = 360.0
