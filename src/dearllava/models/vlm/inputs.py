@@ -114,7 +114,8 @@ class AnyResSplitter:
         x = images.float()
         if x.shape[1] == 3 and x.stride(1) == 0:
             # One channel seen three times (depth_to_image's expanded view): the resize is per channel, so
-            # resizing it once gives the same pixels (tested) in 17 instead of 30 ms per batch of 16 at 320 x 180.
+            # resizing it once gives the same pixels (tested) in 6.7 instead of 17.9 ms for 16 images at 320 x 180
+            # (benchmarks/profile_vlm_step.py).
             x = x[:, :1]
         resized = _resize(x, g.resized)
         ch, cw = g.canvas
