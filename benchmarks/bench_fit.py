@@ -101,6 +101,7 @@ def main(argv=None) -> int:
     from dearllava.data.dataset import DatasetConfig, PlannerDataset
     from dearllava.geometry.spline import spline_trajectory, straight_reference
     from dearllava.losses import ImperativeLossConfig, imperative_loss
+    from dearllava.train.augment import mirror_inputs, mirror_mask, unmirror_output
     from dearllava.train.factory import build_planner_model
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -127,6 +128,9 @@ def main(argv=None) -> int:
     ap.add_argument("--unfreeze", action="append", default=[], choices=("language_model", "projector"),
                     help="also train this part of the backbone in full (repeatable; VLM only): how fast a backbone "
                          "whose weights were trained for the task would fit, which LoRA on a frozen one cannot show")
+    ap.add_argument("--mirror", type=float, default=0.0, metavar="P",
+                    help="mirror augmentation as `dearllava train --mirror-augment P` (dearllava.train.augment): each "
+                         "training sample shown flipped left-right with probability P, its plan mirrored back (0: off)")
     ap.add_argument("--out", type=Path, default=None, help="write the figures as JSON here")
     args = ap.parse_args(argv)
 
@@ -167,7 +171,8 @@ def main(argv=None) -> int:
     done = False
     while not done:
         for batch in loader:
-            out = model(batch)
+            rows = mirror_mask(batch["goal"].shape[0], args.mirror)
+            out = unmirror_output(model(mirror_inputs(batch, rows)), rows)
             terms = imperative_loss(out.trajectory, out.fear, batch["goal"], batch["odom"], bank,
                                     batch["map_index"], loss_config)
             total = terms.total
@@ -214,6 +219,7 @@ def main(argv=None) -> int:
         "steps": steps, "samples": samples, "samples_per_s": samples / elapsed,
         "train_loss_first50": float(np.mean(curve[:50])), "train_loss_last50": float(np.mean(curve[-50:])),
         "scored_learned": learned, "scored_straight": straight, "unfreeze": args.unfreeze, "lr": args.lr,
+        "mirror": args.mirror,
     }
     if scored_curve:
         result["scored_curve"] = scored_curve

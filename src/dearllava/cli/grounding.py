@@ -107,7 +107,7 @@ NOT_FOR_GROUNDING: dict[str, object] = {
     "val_fraction": None, "goal_source": None, "freespace_fraction": None, "goal_min_distance": None,
     "goal_max_distance": None, "loss_alpha": None, "loss_beta": None, "loss_gamma": None, "fear_weight": None,
     "optimum_weight": 0.0, "hard_fraction": 0.0, "hard_weight": 1.0, "candidate_choice": "cross_entropy",
-    "candidate_spread": 0.05, "select_suite": None, "select_every": 1,
+    "candidate_spread": 0.05, "mirror_augment": 0.0, "select_suite": None, "select_every": 1,
     "select_episodes": None, "select_image_scale": None, "goal_channels": None, "num_keypoints": None,
     "pooling": None, "goal_encoding": None, "prompt": None, "head_keypoints": None,
     "head_goal_skip": None, "pool_queries": None, "head_hypotheses": None, "dtype": None, "quantization": None,

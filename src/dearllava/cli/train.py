@@ -104,6 +104,9 @@ def register(subparsers) -> None:
                "or regret (the expected extra loss of its pick)", choices=CANDIDATE_CHOICES)
     add_option(lo, TrainConfig, "candidate_spread", "--candidate-spread",
                "with --head-hypotheses: weight of every candidate's own loss beside the cheapest's")
+    add_option(lo, TrainConfig, "mirror_probability", "--mirror-augment",
+               "beyond the paper: probability that a training sample is shown flipped left-right with its goal "
+               "mirrored, its plan mirrored back before the loss (0: off)", metavar="P")
     d = p.add_argument_group("data")
     d.add_argument("--image-size", nargs=2, type=int, metavar=("H", "W"), default=None,
                    help="resize images to H W (default: the stored size)")
@@ -321,6 +324,7 @@ def run(args: argparse.Namespace) -> int:
         hard_weight=args.hard_weight,
         candidate_choice=args.candidate_choice,
         candidate_spread=args.candidate_spread,
+        mirror_probability=args.mirror_augment,
     )
     loss_cfg = _loss_config(args)
     if args.optimum_weight > 0:

@@ -71,6 +71,10 @@ class TrainConfig:
             longer it trained in session 16's run, ``docs/vlm-planner.md``). The logged
             ``total`` is the best-scored candidate's (the plan that drives), ``best`` the cheapest one's
             and ``choice`` the score's term.
+        mirror_probability: mirror augmentation (0.0: off, as in the paper): each training sample is, with
+            this probability, shown flipped left-right with its goal mirrored (``y -> -y``), and the plan is
+            mirrored back before the imperative loss scores it on the sample's own cost map
+            (:mod:`dearllava.train.augment`). Validation never mirrors. Beyond the paper.
     """
 
     epochs: int = 50
@@ -102,8 +106,11 @@ class TrainConfig:
     candidate_spread: float = 0.05
     candidate_score_weight: float = 1.0
     candidate_choice: str = "cross_entropy"
+    mirror_probability: float = 0.0
 
     def __post_init__(self) -> None:
+        if not 0 <= self.mirror_probability <= 1:
+            raise ConfigError(f"mirror_probability must be in [0, 1], got {self.mirror_probability}")
         if self.candidate_choice not in CANDIDATE_CHOICES:
             raise ConfigError(f"candidate_choice must be one of {CANDIDATE_CHOICES}, got {self.candidate_choice!r}")
         for name in ("candidate_spread", "candidate_score_weight"):

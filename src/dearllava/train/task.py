@@ -160,26 +160,29 @@ class PlanningTask(TrainTask):
 
     Model contract: ``forward(batch) -> PlannerOutput``, ``save_checkpoint(dir)`` (config.json +
     weights) and ``load_weights(dir)``. Terms: the :class:`LossTerms` scalars (``total`` selects),
-    plus ``optimum`` (``TrainConfig.optimum_weight > 0``) and ``hard`` (``hard_fraction > 0``).
+    plus ``optimum`` (``TrainConfig.optimum_weight > 0``) and ``hard`` (``hard_fraction > 0``). With
+    ``mirror_probability > 0`` training samples are mirrored at that rate (:mod:`dearllava.train.augment`).
     Checkpoint folders also get ``loss_config.json`` and ``data_config.json`` (the training set's
     ``DatasetConfig``, when it has one).
 
     Args:
         loss_config: :class:`dearllava.losses.ImperativeLossConfig` (default: the paper's weights).
-        optimum_weight / hard_fraction / hard_weight / candidate_*: as in :class:`~dearllava.train.config.TrainConfig`.
+        optimum_weight / hard_fraction / hard_weight / candidate_* / mirror_probability: as in
+            :class:`~dearllava.train.config.TrainConfig`.
     """
 
     score_term = "total"
 
     def __init__(self, loss_config=None, optimum_weight: float = 0.0, hard_fraction: float = 0.0,
                  hard_weight: float = 1.0, candidate_spread: float = 0.05, candidate_score_weight: float = 1.0,
-                 candidate_choice: str = "cross_entropy"):
+                 candidate_choice: str = "cross_entropy", mirror_probability: float = 0.0):
         from dearllava.losses import ImperativeLossConfig
 
         self.loss_config = loss_config or ImperativeLossConfig()
         self.optimum_weight, self.hard_fraction, self.hard_weight = optimum_weight, hard_fraction, hard_weight
         self.candidate_spread, self.candidate_score_weight = candidate_spread, candidate_score_weight
         self.candidate_choice = candidate_choice
+        self.mirror_probability = mirror_probability
         self.term_names = (loss_term_names() + (["optimum"] if optimum_weight > 0 else [])
                            + (["hard"] if hard_fraction > 0 else []))
         self.train_set = None
@@ -189,7 +192,8 @@ class PlanningTask(TrainTask):
     def from_config(cls, config, loss_config=None) -> PlanningTask:
         """The task of a :class:`~dearllava.train.config.TrainConfig` (its optimum / hard options)."""
         return cls(loss_config, config.optimum_weight, config.hard_fraction, config.hard_weight,
-                   config.candidate_spread, config.candidate_score_weight, config.candidate_choice)
+                   config.candidate_spread, config.candidate_score_weight, config.candidate_choice,
+                   config.mirror_probability)
 
     def check_model(self, model: nn.Module) -> None:
         for attr in ("save_checkpoint", "load_weights"):
@@ -209,10 +213,12 @@ class PlanningTask(TrainTask):
 
     def loss(self, model: nn.Module, batch, ctx: StepContext):
         from dearllava.losses import imperative_loss
+        from dearllava.train.augment import mirror_inputs, mirror_mask, unmirror_output
 
         model_batch = {k: batch[k] for k in BATCH_KEYS if k in batch}
+        mirrored = mirror_mask(self.batch_size(batch), self.mirror_probability if ctx.training else 0.0)
         with ctx.autocast():
-            out = model(model_batch)
+            out = unmirror_output(model(mirror_inputs(model_batch, mirrored)), mirrored)
         if out.candidate_trajectories is not None:
             return self._candidates_loss(out, batch, ctx)
         # The loss runs in float32 outside autocast (BCE is not autocast-safe in fp16).
