@@ -7,7 +7,7 @@ reads (``vision_feature_layer``), in the processor's own crop layout; with ``--a
 adapter's vision LoRA is on, as when the adapter grounds.
 
     OMP_NUM_THREADS=1 python scripts/tower_probe.py --backbone tiny-sim-depth \\
-        [--adapter src/dearllava/assets/checkpoints/grounding] --out docs/results/grounding/tower_probe.json
+        [--adapter src/dearllava/assets/checkpoints/grounding] [--mesh-colours] --out docs/results/grounding/tower_probe.json
 
 About 2 minutes on one thread (rendering most of it).
 """
@@ -26,12 +26,12 @@ TRAIN_WORLDS = ("office:1", "office:2", "office:3", "office:4", "campus:1", "ind
 HELD_OUT_WORLDS = ("office:970", "office:971", "campus:970", "indoor:970")
 
 
-def token_features(model, processor, worlds, views_per_world: int, seed: int):
+def token_features(model, processor, worlds, views_per_world: int, seed: int, mesh_colours: bool = False):
     """Features ``[tokens, d]`` and class labels ``[tokens]`` (-100 on canvas padding) of rendered views."""
     from dearllava.models.vlm.vision_pretrain import _features, _tower, token_centres, token_labels
     from dearllava.sim.semantic_views import SemanticViewSet
 
-    views = SemanticViewSet(list(worlds), views_per_world, (180, 320), seed)
+    views = SemanticViewSet(list(worlds), views_per_world, (180, 320), seed, mesh_colours=mesh_colours)
     xs, ys = token_centres(model.config, (180, 320))
     tower = _tower(model)
     feats, labels = [], []
@@ -56,6 +56,8 @@ def main(argv=None) -> int:
     ap.add_argument("--held-out-views", type=int, default=200,
                     help="views per held-out world (200: people cover few tokens, so fewer views give noisy recalls)")
     ap.add_argument("--steps", type=int, default=1500, help="probe optimizer steps (1500)")
+    ap.add_argument("--mesh-colours", action="store_true",
+                    help="render people with skin, shirt and trousers (the meshes' own face colours)")
     ap.add_argument("--out", type=Path, default=None, help="write the figures as JSON here")
     args = ap.parse_args(argv)
 
@@ -68,8 +70,9 @@ def main(argv=None) -> int:
         bb.use("grounding", vision_adapters=True)
     bb.model.eval()
     t0 = time.perf_counter()
-    x_train, y_train = token_features(bb.model, bb.processor, TRAIN_WORLDS, args.views, 0)
-    x_test, y_test = token_features(bb.model, bb.processor, HELD_OUT_WORLDS, args.held_out_views, 1)
+    x_train, y_train = token_features(bb.model, bb.processor, TRAIN_WORLDS, args.views, 0, args.mesh_colours)
+    x_test, y_test = token_features(bb.model, bb.processor, HELD_OUT_WORLDS, args.held_out_views, 1,
+                                    args.mesh_colours)
     n = len(SEMANTIC_CLASSES)
     keep = y_train != IGNORE
     x, y = x_train[keep], y_train[keep]
@@ -100,12 +103,19 @@ def main(argv=None) -> int:
         }
         print(f"{SEMANTIC_CLASSES[c]:16s} tokens {rows[SEMANTIC_CLASSES[c]]['tokens']:6d} "
               f"recall {rows[SEMANTIC_CLASSES[c]]['recall']:.2f}  taken for {rows[SEMANTIC_CLASSES[c]]['taken_for']}")
-    result = {"backbone": args.backbone, "adapter": args.adapter, "train_worlds": list(TRAIN_WORLDS),
+    # People by any pose: standing and walking people are one mesh, so what matters for grounding a person is
+    # whether a person's token is read as some person, not as furniture.
+    person = torch.tensor([c.startswith("person") for c in SEMANTIC_CLASSES])
+    is_person = person[truth]
+    person_recall = round(float(person[pred[is_person]].float().mean()), 3) if bool(is_person.any()) else None
+    print(f"person tokens (any pose) read as some person: {person_recall}")
+    result = {"backbone": args.backbone, "adapter": args.adapter, "mesh_colours": args.mesh_colours,
+              "train_worlds": list(TRAIN_WORLDS),
               "held_out_worlds": list(HELD_OUT_WORLDS), "views_per_train_world": args.views,
               "views_per_held_out_world": args.held_out_views,
               "token_accuracy": round(float((pred == truth).float().mean()), 4),
               "mean_recall": round(sum(r["recall"] for r in rows.values()) / len(rows), 4),
-              "classes": rows, "seconds": round(time.perf_counter() - t0, 1)}
+              "person_any_pose_recall": person_recall, "classes": rows, "seconds": round(time.perf_counter() - t0, 1)}
     print(f"held-out token accuracy {result['token_accuracy']:.3f}, mean recall over classes {result['mean_recall']:.3f}")
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)

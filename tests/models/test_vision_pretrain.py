@@ -57,6 +57,22 @@ def test_semantic_labels_split_people_by_pose():
     assert cls[0] == 0 and col[0] == 0
 
 
+def test_mesh_colours_change_only_the_people_pixels_of_the_views():
+    from dearllava.sim.semantic_views import SEMANTIC_CLASSES, SemanticViewSet
+
+    flat = list(SemanticViewSet(["office:1"], 3, (90, 160), seed=4))
+    detail_set = SemanticViewSet(["office:1"], 3, (90, 160), seed=4, mesh_colours=True)
+    assert detail_set.describe()["mesh_colours"] is True
+    people = [i for i, c in enumerate(SEMANTIC_CLASSES) if c.startswith("person")]
+    changed_people = 0
+    for a, b in zip(flat, detail_set, strict=True):
+        np.testing.assert_array_equal(a.class_map, b.class_map)  # the same views, the same labels
+        person = np.isin(a.class_map, people)
+        np.testing.assert_array_equal(a.rgb[~person], b.rgb[~person])  # only people are drawn otherwise
+        changed_people += int((a.rgb[person] != b.rgb[person]).any(axis=-1).sum())
+    assert changed_people > 20  # heads, forearms and trousers
+
+
 def test_pretrain_tiny_backbone_learns_and_saves_a_loadable_backbone(tmp_path, tiny_backbone_dir):
     from safetensors.torch import load_file
 

@@ -156,3 +156,41 @@ def test_block_wise_render_equals_straightforward_reference_and_keeps_held_frame
         np.testing.assert_array_equal(getattr(first, k), v, err_msg=k)
     o, d = r.rays(poses[1])
     assert o.shape == d.shape == (r.camera.height * r.camera.width, 3) and o.flags.c_contiguous
+
+
+def _person_rows(frame, pid):
+    rows = np.nonzero((frame.instance == pid).any(axis=1))[0]
+    return rows.min(), rows.max()
+
+
+def test_people_drawn_with_skin_shirt_and_trousers_only_with_mesh_colours(tmp_path):
+    from dearllava.sim.primitives import SKIN_TONES
+    from dearllava.sim.worldio import export_world, load_world
+
+    b = WorldBuilder("people", ((-1, -5), (10, 5)))
+    person = b.add_person((3.0, 0.0), yaw=np.pi, color="blue", skin=SKIN_TONES[1])
+    world = b.build()
+    T = se2_to_matrix(0.0, 0.0, 0.0)
+    flat = Renderer(world).render(T)
+    detail = Renderer(world, mesh_colours=True).render(T)
+    np.testing.assert_array_equal(flat.depth, detail.depth)  # colours only: the geometry is the same
+    np.testing.assert_array_equal(flat.instance, detail.instance)
+    top, bottom = _person_rows(detail, person.id)
+    height = bottom - top
+    head = detail.rgb[top + 2: top + height // 12, 300:341][detail.instance[top + 2: top + height // 12, 300:341]
+                                                             == person.id].astype(int)
+    shirt = detail.rgb[top + height // 4, 320].astype(int)
+    legs = detail.rgb[top + 3 * height // 4, 305:336][detail.instance[top + 3 * height // 4, 305:336]
+                                                      == person.id].astype(int)
+    # skin (shaded): red above green above blue, red over 1.4 times blue
+    assert len(head) and (head[:, 0] > head[:, 1]).all() and (head[:, 1] > head[:, 2]).all()
+    assert (head[:, 0] > 1.4 * head[:, 2]).all()
+    assert shirt[2] > 2 * shirt[0]  # the named colour ("person in blue") is the shirt's
+    assert len(legs) and (legs.max(axis=1) < 90).all()  # dark trousers
+    # one colour per entity without the flag: the head is drawn in the shirt's blue
+    head_flat = flat.rgb[top + 2: top + height // 12, 300:341][flat.instance[top + 2: top + height // 12, 300:341]
+                                                                == person.id].astype(int)
+    assert len(head_flat) and (head_flat[:, 2] > 2 * head_flat[:, 0]).all()
+    # the colours travel with the world's PLY meshes
+    again = load_world(export_world(world, tmp_path / "w"))
+    np.testing.assert_array_equal(Renderer(again, mesh_colours=True).render(T).rgb, detail.rgb)

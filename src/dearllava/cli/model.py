@@ -84,6 +84,9 @@ def register(subparsers) -> None:
     add_option(pre, pretrain_tiny_backbone, "depth_grid", "--depth-grid",
                "the depth planner's Any-Res grid the depth images are laid out on", metavar=("ROWS", "COLS"))
     add_option(pre, pretrain_tiny_backbone, "max_depth", "--max-depth", "the depth planner's depth clip, metres")
+    add_option(pre, pretrain_tiny_backbone, "mesh_colours", "--mesh-colours",
+               "render people with skin-coloured heads and forearms, shirt and trousers (the meshes' own face "
+               "colours) instead of one colour per entity, as the shipped towers saw")
     pre.set_defaults(func=run_pretrain_tiny)
 
     avg = sub.add_parser(
@@ -176,7 +179,8 @@ def run_pretrain_tiny(args: argparse.Namespace) -> int:
     rec = pretrain_tiny_backbone(args.worlds, args.out, backbone=args.backbone, views_per_world=args.views,
                                  image_hw=(args.size[1], args.size[0]), seed=args.seed, config=cfg,
                                  depth_data=args.depth_data, depth_every=args.depth_every,
-                                 depth_grid=tuple(args.depth_grid), max_depth=args.max_depth)
+                                 depth_grid=tuple(args.depth_grid), max_depth=args.max_depth,
+                                 mesh_colours=args.mesh_colours)
     first, last = rec["result"]["history"][0], rec["result"]["final"]
     views = f"{len(args.worlds) * args.views} views" + (f" + {rec['depth']['images']} depth images" if "depth" in rec else "")
     accs = ", ".join(f"{k[:-len('_accuracy')]} {first[k]:.3f} -> {last[k]:.3f}" for k in last if k.endswith("_accuracy"))

@@ -86,7 +86,17 @@ class Frame:
         return np.clip(np.round(self.depth * 1000.0), 0, 65535).astype(np.uint16)
 
 
-def _face_tables(entity_meshes, class_index):
+def face_rgb(mesh, color) -> np.ndarray:
+    """``[F, 3]`` float32 sRGB 0..255 of each face: the mesh's own face colours where it carries them (trimesh
+    colour visuals of kind ``"face"``: a person's skin and clothes, a PLY written with face colours), else the
+    entity's one ``color`` on every face (vertex colours and textures are not drawn)."""
+    visual = getattr(mesh, "visual", None)
+    if getattr(visual, "kind", None) == "face":
+        return np.asarray(visual.face_colors, np.float32)[:, :3]
+    return np.tile(np.asarray(color, np.float32), (len(mesh.faces), 1))
+
+
+def _face_tables(entity_meshes, class_index, mesh_colours: bool = False):
     """Per-face lookup arrays of several entities flattened into one triangle list."""
     tris, inst, cls, col, nrm = [], [np.zeros(0, np.int32)], [np.zeros(0, np.int16)], [np.zeros((0, 3), np.float32)], []
     for e, mesh in entity_meshes:
@@ -97,7 +107,7 @@ def _face_tables(entity_meshes, class_index):
         nrm.append(np.asarray(mesh.face_normals, dtype=np.float32))
         inst.append(np.full(f, e.id, np.int32))
         cls.append(np.full(f, class_index[e.cls], np.int16))
-        col.append(np.tile(np.asarray(e.color, np.float32), (f, 1)))
+        col.append(face_rgb(mesh, e.color) if mesh_colours else np.tile(np.asarray(e.color, np.float32), (f, 1)))
     tri = np.concatenate(tris) if tris else np.zeros((0, 3, 3), np.float32)
     normals = np.concatenate(nrm) if nrm else np.zeros((0, 3), np.float32)
     return tri, normals, np.concatenate(inst), np.concatenate(cls), np.concatenate(col)
@@ -121,10 +131,14 @@ class Renderer:
         noise: optional :class:`StereoNoise` applied to depth.
         ambient: RGB shading floor (fraction of the object colour a face turned away from the light keeps).
         attenuation_m: depth (m) at which the light falls to half (RGB only; depths past 32 m shade as 32 m).
+        mesh_colours: draw each mesh's own face colours where it carries them (:func:`face_rgb`: a person's
+            skin, shirt and trousers; a PLY with face colours) instead of its entity's one colour. Off by
+            default: every shipped adapter and figure was made on one colour per entity.
     """
 
     def __init__(self, world, camera: PinholeCamera = IPLANNER_SIM_CAMERA, T_base_camera=None,
-                 noise: StereoNoise | None = None, ambient: float = 0.3, attenuation_m: float = 25.0):
+                 noise: StereoNoise | None = None, ambient: float = 0.3, attenuation_m: float = 25.0,
+                 mesh_colours: bool = False):
         self.world = world
         self.camera = camera
         self.T_base_camera = (camera_mount(DEFAULT_CAMERA_HEIGHT_M, DEFAULT_CAMERA_TILT_RAD)
@@ -134,10 +148,11 @@ class Renderer:
         self.attenuation_m = float(attenuation_m)
         self._class_index = {c: i for i, c in enumerate(world.class_names)}
         self._dynamic = world.dynamic_entities
+        self.mesh_colours = bool(mesh_colours)
         s_tri, s_nrm, s_inst, s_cls, s_col = _face_tables([(e, e.mesh) for e in world.static_entities],
-                                                          self._class_index)
+                                                          self._class_index, self.mesh_colours)
         d_tri, d_nrm, d_inst, d_cls, d_col = _face_tables([(e, e.mesh) for e in self._dynamic],
-                                                          self._class_index)
+                                                          self._class_index, self.mesh_colours)
         self._scene = _scene(s_tri)
         self._n_static = len(s_tri)
         # Lookup tables over [static faces, dynamic faces, "no hit"]: a hit's row is its static primID,

@@ -162,10 +162,11 @@ class ViewSampling:
 
 
 class ViewSampler:
-    """Samples robot poses that see a given entity clearly (renders to check)."""
+    """Samples robot poses that see a given entity clearly (renders to check). ``mesh_colours``: the
+    renderer made here draws the meshes' own face colours (:class:`~dearllava.sim.camera.Renderer`)."""
 
     def __init__(self, world, camera: PinholeCamera, sampling: ViewSampling = ViewSampling(),
-                 rule: VisibilityRule = VisibilityRule(), renderer=None):
+                 rule: VisibilityRule = VisibilityRule(), renderer=None, mesh_colours: bool = False):
         from dearllava.sim.camera import Renderer
         from dearllava.sim.freespace import navigable_mask
 
@@ -174,7 +175,7 @@ class ViewSampler:
         self.sampling = sampling
         self.rule = rule
         self.T_base_camera = camera_mount(sampling.camera_height, sampling.camera_tilt)
-        self.renderer = renderer or Renderer(world, camera, self.T_base_camera)
+        self.renderer = renderer or Renderer(world, camera, self.T_base_camera, mesh_colours=mesh_colours)
         self.T_base_camera = self.renderer.T_base_camera
         self.free_mask, self.grid = navigable_mask(world, clearance=sampling.clearance, resolution=0.1)
 

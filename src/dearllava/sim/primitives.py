@@ -116,46 +116,68 @@ def tree(xy, height: float, trunk_radius: float, crown_radius: float, conifer: b
 # --- people (articulated-looking: boxes, cylinders, spheres), local frame: feet at origin, facing +x ---
 
 PERSON_POSES = ("standing", "sitting", "lying")
+#: Skin tones (sRGB 0..255) of a person's head and bare forearms, light to dark; none of them is a named
+#: colour of :data:`dearllava.sim.world.COLORS`, so a face is not drawn in a piece of furniture's colour.
+SKIN_TONES = ((236, 188, 160), (214, 160, 120), (160, 110, 76), (98, 66, 48))
+#: Trouser colours (sRGB): charcoal and dark denim.
+TROUSER_COLOURS = ((52, 54, 60), (44, 56, 86))
 
 
-def person(pose: str = "standing", height: float = 1.75) -> trimesh.Trimesh:
+def _person_parts(pose: str, s: float, height: float) -> list[tuple[trimesh.Trimesh, str]]:
+    """The parts of :func:`person` with what each is drawn as: ``"clothes"``, ``"trousers"`` or ``"skin"``."""
+    if pose == "standing":
+        leg_h = 0.85 * s
+        sleeve, forearm = [], []
+        for y in (-0.26 * s, 0.26 * s):  # arms: a sleeve to the elbow, then the bare forearm and hand
+            sleeve.append(box((0.0, y, leg_h + 0.42 * s), (0.1 * s, 0.09 * s, 0.3 * s)))
+            forearm.append(box((0.0, y, leg_h + 0.12 * s), (0.1 * s, 0.09 * s, 0.3 * s)))
+        return [
+            (box((0.0, -0.1 * s, leg_h / 2), (0.14 * s, 0.13 * s, leg_h)), "trousers"),
+            (box((0.0, 0.1 * s, leg_h / 2), (0.14 * s, 0.13 * s, leg_h)), "trousers"),
+            (box((0.0, 0.0, leg_h + 0.3 * s), (0.24 * s, 0.42 * s, 0.6 * s)), "clothes"),
+            *((m, "clothes") for m in sleeve), *((m, "skin") for m in forearm),
+            (sphere((0.0, 0.0, height - 0.11 * s), 0.11 * s), "skin"),
+        ]
+    if pose == "sitting":
+        seat = 0.45
+        return [
+            (box((0.22 * s, -0.1 * s, seat - 0.05), (0.45 * s, 0.14 * s, 0.13 * s)), "trousers"),  # thighs
+            (box((0.22 * s, 0.1 * s, seat - 0.05), (0.45 * s, 0.14 * s, 0.13 * s)), "trousers"),
+            (box((0.42 * s, -0.1 * s, (seat - 0.1) / 2), (0.12 * s, 0.12 * s, seat - 0.1)), "trousers"),  # shins
+            (box((0.42 * s, 0.1 * s, (seat - 0.1) / 2), (0.12 * s, 0.12 * s, seat - 0.1)), "trousers"),
+            (box((0.0, 0.0, seat + 0.3 * s), (0.24 * s, 0.42 * s, 0.6 * s)), "clothes"),  # torso
+            (box((0.15 * s, -0.26 * s, seat + 0.3 * s), (0.35 * s, 0.09 * s, 0.1 * s)), "skin"),  # forearms
+            (box((0.15 * s, 0.26 * s, seat + 0.3 * s), (0.35 * s, 0.09 * s, 0.1 * s)), "skin"),
+            (sphere((0.0, 0.0, seat + 0.72 * s), 0.11 * s), "skin"),
+        ]
+    if pose == "lying":
+        return [
+            (box((-0.45 * s, -0.1 * s, 0.08), (0.85 * s, 0.14 * s, 0.14)), "trousers"),  # legs along -x
+            (box((-0.45 * s, 0.1 * s, 0.08), (0.85 * s, 0.14 * s, 0.14)), "trousers"),
+            (box((0.28 * s, 0.0, 0.12), (0.6 * s, 0.42 * s, 0.22)), "clothes"),  # torso
+            (box((0.25 * s, -0.3 * s, 0.06), (0.55 * s, 0.09 * s, 0.1)), "clothes"),  # arms
+            (box((0.25 * s, 0.3 * s, 0.06), (0.55 * s, 0.09 * s, 0.1)), "clothes"),
+            (sphere((0.7 * s, 0.0, 0.12), 0.11 * s), "skin"),
+        ]
+    raise ValueError(f"unknown person pose {pose!r}; expected one of {PERSON_POSES}")
+
+
+def person(pose: str = "standing", height: float = 1.75, clothes=None, skin=None, trousers=None) -> trimesh.Trimesh:
     """A person in their own frame (origin on the floor under the pelvis, facing +x).
 
     Sizes: ``standing`` ~``height`` tall (0.45 m wide); ``sitting`` seat height 0.45 m, top ~1.3 m;
     ``lying`` on the floor along +x, about ``height - 0.05`` long and ~0.3 m tall (injured person).
+
+    Colours (sRGB 0..255 triples): with ``clothes`` given, the mesh carries per-face colours (trimesh face
+    colours, kept by PLY export and drawn by the renderer): the shirt in ``clothes``, the head and the bare
+    forearms in ``skin`` (default the first of :data:`SKIN_TONES`), the legs in ``trousers`` (default the first
+    of :data:`TROUSER_COLOURS`). Without ``clothes`` the mesh has no colours of its own, and is drawn in its
+    entity's one colour.
     """
-    s = height / 1.75
-    if pose == "standing":
-        leg_h = 0.85 * s
-        parts = [
-            box((0.0, -0.1 * s, leg_h / 2), (0.14 * s, 0.13 * s, leg_h)),
-            box((0.0, 0.1 * s, leg_h / 2), (0.14 * s, 0.13 * s, leg_h)),
-            box((0.0, 0.0, leg_h + 0.3 * s), (0.24 * s, 0.42 * s, 0.6 * s)),
-            box((0.0, -0.26 * s, leg_h + 0.27 * s), (0.1 * s, 0.09 * s, 0.6 * s)),
-            box((0.0, 0.26 * s, leg_h + 0.27 * s), (0.1 * s, 0.09 * s, 0.6 * s)),
-            sphere((0.0, 0.0, height - 0.11 * s), 0.11 * s),
-        ]
-    elif pose == "sitting":
-        seat = 0.45
-        parts = [
-            box((0.22 * s, -0.1 * s, seat - 0.05), (0.45 * s, 0.14 * s, 0.13 * s)),  # thighs
-            box((0.22 * s, 0.1 * s, seat - 0.05), (0.45 * s, 0.14 * s, 0.13 * s)),
-            box((0.42 * s, -0.1 * s, (seat - 0.1) / 2), (0.12 * s, 0.12 * s, seat - 0.1)),  # shins
-            box((0.42 * s, 0.1 * s, (seat - 0.1) / 2), (0.12 * s, 0.12 * s, seat - 0.1)),
-            box((0.0, 0.0, seat + 0.3 * s), (0.24 * s, 0.42 * s, 0.6 * s)),  # torso
-            box((0.15 * s, -0.26 * s, seat + 0.3 * s), (0.35 * s, 0.09 * s, 0.1 * s)),  # forearms
-            box((0.15 * s, 0.26 * s, seat + 0.3 * s), (0.35 * s, 0.09 * s, 0.1 * s)),
-            sphere((0.0, 0.0, seat + 0.72 * s), 0.11 * s),
-        ]
-    elif pose == "lying":
-        parts = [
-            box((-0.45 * s, -0.1 * s, 0.08), (0.85 * s, 0.14 * s, 0.14)),  # legs along -x
-            box((-0.45 * s, 0.1 * s, 0.08), (0.85 * s, 0.14 * s, 0.14)),
-            box((0.28 * s, 0.0, 0.12), (0.6 * s, 0.42 * s, 0.22)),  # torso
-            box((0.25 * s, -0.3 * s, 0.06), (0.55 * s, 0.09 * s, 0.1)),  # arms
-            box((0.25 * s, 0.3 * s, 0.06), (0.55 * s, 0.09 * s, 0.1)),
-            sphere((0.7 * s, 0.0, 0.12), 0.11 * s),
-        ]
-    else:
-        raise ValueError(f"unknown person pose {pose!r}; expected one of {PERSON_POSES}")
-    return merge(parts)
+    parts = _person_parts(pose, height / 1.75, height)
+    if clothes is not None:
+        colours = {"clothes": clothes, "skin": SKIN_TONES[0] if skin is None else skin,
+                   "trousers": TROUSER_COLOURS[0] if trousers is None else trousers}
+        for mesh, part in parts:
+            mesh.visual.face_colors = np.array([*np.asarray(colours[part], dtype=np.uint8)[:3], 255], np.uint8)
+    return merge([m for m, _ in parts])

@@ -70,10 +70,11 @@ class SemanticView:
 
 
 def semantic_views(world, camera, n_views: int, rng: np.random.Generator, person_weight: float = 3.0,
-                   time_range_s: float = 30.0) -> Iterator[SemanticView]:
+                   time_range_s: float = 30.0, mesh_colours: bool = False) -> Iterator[SemanticView]:
     """Yield ``n_views`` labelled views of ``world`` (each looking at a randomly chosen targetable
-    entity, people ``person_weight`` times as likely). Raises :class:`WorldError` when the world
-    has no targetable entity or no clear view can be found."""
+    entity, people ``person_weight`` times as likely; ``mesh_colours``: drawn with the meshes' own face
+    colours, people's skin and clothes, see :class:`~dearllava.sim.camera.Renderer`). Raises
+    :class:`WorldError` when the world has no targetable entity or no clear view can be found."""
     from dearllava.sim.grounding_queries import EntityFacts
     from dearllava.sim.grounding_samples import ViewSampler
 
@@ -82,7 +83,7 @@ def semantic_views(world, camera, n_views: int, rng: np.random.Generator, person
         raise WorldError(f"world {world.name!r} has nothing to look at (no targetable entity)")
     weights = np.array([person_weight if e.cls == "person" else 1.0 for e in targets])
     weights = weights / weights.sum()
-    sampler = ViewSampler(world, camera)
+    sampler = ViewSampler(world, camera, mesh_colours=mesh_colours)
     cls_of, col_of = label_tables(world)
     made, attempts = 0, 0
     while made < n_views:
@@ -109,12 +110,14 @@ class SemanticViewSet:
     (``"office:1"``, ...), rendered with the grounding samples' camera at ``image_hw`` (H, W) and drawn
     with ``np.random.default_rng(seed)`` (one generator across the worlds, in order). Rendered anew
     at every iteration (deterministic); ``len()`` views; labels index :data:`SEMANTIC_CLASSES` /
-    :data:`SEMANTIC_COLOURS` (``.classes`` / ``.colours``)."""
+    :data:`SEMANTIC_COLOURS` (``.classes`` / ``.colours``). ``mesh_colours``: people drawn with skin, shirt
+    and trousers (:func:`semantic_views`; off: one colour per entity, as the shipped towers saw)."""
 
     worlds: list[str]
     views_per_world: int = 200
     image_hw: tuple[int, int] = (180, 320)
     seed: int = 0
+    mesh_colours: bool = False
     classes: tuple[str, ...] = field(default=SEMANTIC_CLASSES, repr=False)
     colours: tuple[str, ...] = field(default=SEMANTIC_COLOURS, repr=False)
 
@@ -129,8 +132,10 @@ class SemanticViewSet:
         camera = GroundingCollectConfig(width=w, height=h).camera()
         rng = np.random.default_rng(self.seed)
         for spec in self.worlds:
-            yield from semantic_views(build_world(spec), camera, self.views_per_world, rng)
+            yield from semantic_views(build_world(spec), camera, self.views_per_world, rng,
+                                      mesh_colours=self.mesh_colours)
 
     def describe(self) -> dict:
-        """``worlds``, ``views_per_world``, ``image_hw`` (for the pretraining record)."""
-        return {"worlds": list(self.worlds), "views_per_world": self.views_per_world, "image_hw": list(self.image_hw)}
+        """``worlds``, ``views_per_world``, ``image_hw``, ``mesh_colours`` (for the pretraining record)."""
+        return {"worlds": list(self.worlds), "views_per_world": self.views_per_world, "image_hw": list(self.image_hw),
+                "mesh_colours": self.mesh_colours}

@@ -364,10 +364,18 @@ class WorldBuilder:
 
     def add_person(self, xy, yaw: float = 0.0, pose: str = "standing", motion: WaypointLoop | None = None,
                    color="blue", description: str = "", attributes: dict | None = None,
-                   height: float = 1.75) -> Entity:
-        """A person (``pose`` standing / sitting / lying). With ``motion`` the person walks (dynamic)."""
+                   height: float = 1.75, skin=None) -> Entity:
+        """A person (``pose`` standing / sitting / lying). With ``motion`` the person walks (dynamic).
+
+        ``color`` (a name or RGB) is the shirt's, the colour a query names ("person in blue"); the head and
+        bare forearms are drawn in ``skin`` (a name or RGB; default one of :data:`~dearllava.sim.primitives.SKIN_TONES`
+        and the legs in one of :data:`~dearllava.sim.primitives.TROUSER_COLOURS`, both picked by the person's
+        entity id, so a world looks the same every time it is built)."""
         attrs = {"pose": pose, **(attributes or {})}
-        local = prim.person(pose, height)
+        eid = len(self.entities) + 1  # the id add_mesh gives it
+        tone = prim.SKIN_TONES[eid % len(prim.SKIN_TONES)] if skin is None else color_rgb(skin)
+        local = prim.person(pose, height, clothes=color_rgb(color), skin=tone,
+                            trousers=prim.TROUSER_COLOURS[(eid // len(prim.SKIN_TONES)) % len(prim.TROUSER_COLOURS)])
         if motion is None:
             c, s = np.cos(yaw), np.sin(yaw)
             T = np.eye(4)
