@@ -109,6 +109,11 @@ def main(argv=None) -> int:
     is_person = person[truth]
     person_recall = round(float(person[pred[is_person]].float().mean()), 3) if bool(is_person.any()) else None
     print(f"person tokens (any pose) read as some person: {person_recall}")
+    for name, row in rows.items():
+        if name.startswith("person"):
+            m = truth == SEMANTIC_CLASSES.index(name)
+            row["read_as_some_person"] = round(float(person[pred[m]].float().mean()), 3)
+            print(f"  {name}: read as some person {row['read_as_some_person']:.2f}")
     result = {"backbone": args.backbone, "adapter": args.adapter, "mesh_colours": args.mesh_colours,
               "train_worlds": list(TRAIN_WORLDS),
               "held_out_worlds": list(HELD_OUT_WORLDS), "views_per_train_world": args.views,

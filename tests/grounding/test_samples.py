@@ -95,3 +95,27 @@ def test_relation_weight_draws_more_queries_that_name_a_place(tmp_path):
     assert weighted > plain + 0.2 and weighted > 0.5
     with pytest.raises(Exception, match="weights must be > 0"):
         GroundingCollectConfig(relation_weight=0.0)
+
+
+def test_mesh_colours_render_the_same_samples_with_people_in_skin_and_clothes(tmp_path):
+    world, injured = first_aid_world()
+    rgb = {}
+    for flag in (False, True):
+        cfg = GroundingCollectConfig(views_per_world=3, width=160, height=90, mesh_colours=flag)
+        assert cfg.to_dict()["mesh_colours"] is flag  # recorded in the folder's meta
+        w = GroundingSampleWriter(tmp_path / str(flag))
+        collect_world_samples(world, w, np.random.default_rng(5), cfg, "first-aid:0")
+        w.finish()
+        ds = GroundingDataset(tmp_path / str(flag))
+        rgb[flag] = [(ds[i]["sample"], ds[i]["rgb"]) for i in range(len(ds))]
+    assert [s.query for s, _ in rgb[False]] == [s.query for s, _ in rgb[True]]  # the same views and queries
+    changed = 0
+    for (s, flat), (_, detail) in zip(rgb[False], rgb[True], strict=True):
+        from dearllava.geometry.frames import pose7_to_matrix
+
+        frame = ViewSampler(world, GroundingCollectConfig(width=160, height=90).camera()).renderer.render(
+            pose7_to_matrix(s.odom), s.time_s)
+        people = np.isin(frame.instance, [e.id for e in world.entities if e.cls == "person"])
+        np.testing.assert_array_equal(flat[~people], detail[~people])
+        changed += int((flat[people] != detail[people]).any(axis=-1).sum())
+    assert changed > 10

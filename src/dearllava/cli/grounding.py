@@ -217,6 +217,9 @@ def register(subparsers) -> None:
     c.add_argument("--relation-weight", type=float, default=1.0,
                    help="how much more often entities with a place (people at desks, next to benches) are view "
                         "targets and queries that name one ('person sitting at the desk') are drawn (1.0)")
+    c.add_argument("--mesh-colours", action="store_true",
+                   help="render people with skin-coloured heads and forearms, shirt and trousers (default: one "
+                        "colour per entity, the renders the shipped adapters were trained on)")
     c.set_defaults(func=_collect)
     e = sub.add_parser("eval", help="held-out accuracy at IoU >= 0.5 and 'not found' precision/recall")
     e.add_argument("--checkpoint", type=Path, required=True, help="grounding checkpoint folder")
@@ -263,7 +266,8 @@ def _collect(args) -> int:
     from dearllava.sim.grounding_samples import GroundingCollectConfig, collect_grounding_samples
 
     cfg = GroundingCollectConfig(views_per_world=args.views, width=args.size[0], height=args.size[1],
-                                 paraphrase_prob=args.paraphrase_prob, relation_weight=args.relation_weight)
+                                 paraphrase_prob=args.paraphrase_prob, relation_weight=args.relation_weight,
+                                 mesh_colours=args.mesh_colours)
     para = None
     if args.paraphrase_split is not None:
         if not 0 < args.heldout_fraction < 1:

@@ -230,6 +230,9 @@ class GroundingCollectConfig:
         hard_negative_share: probability that a negative is a hard one (an in-view entity with one
             fact changed), where the view has one (0.5).
         view_queries: also write view-relative level-2 queries ("the person on the left") (True).
+        mesh_colours: render people with skin-coloured heads and forearms, shirt and trousers (the meshes'
+            own face colours, :class:`~dearllava.sim.camera.Renderer`) (False: one colour per entity, the
+            renders every shipped adapter was trained and measured on).
         sampling / rule: view sampling and visibility rule.
     """
 
@@ -246,6 +249,7 @@ class GroundingCollectConfig:
     heldout_share: float = 0.5
     hard_negative_share: float = 0.5
     view_queries: bool = True
+    mesh_colours: bool = False
     sampling: ViewSampling = field(default_factory=ViewSampling)
     rule: VisibilityRule = field(default_factory=VisibilityRule)
 
@@ -343,7 +347,7 @@ def collect_world_samples(world, writer, rng: np.random.Generator, config: Groun
         raise WorldError(f"world {world.name!r} has no grounding targets (classes {sorted({e.cls for e in world.entities})})")
     weights = np.array([(config.person_weight if e.cls == "person" else 1.0)
                         * (config.relation_weight if facts[e.id].relation is not None else 1.0) for e in targets])
-    sampler = ViewSampler(world, camera, config.sampling, config.rule)
+    sampler = ViewSampler(world, camera, config.sampling, config.rule, mesh_colours=config.mesh_colours)
     name = world_name or world.name
     counts = {"views": 0, "positives": 0, "negatives": 0, "skipped_views": 0, "heldout_phrasings": 0,
               "hard_negatives": 0, "view_relative": 0}
