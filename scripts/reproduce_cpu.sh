@@ -437,6 +437,24 @@ grounding_more() {  # session 6: more views (14 further training worlds, the sam
   resume_grounding_once "$out" 40
 }
 
+# Session 18: people drawn with skin, shirt and trousers (--mesh-colours). grounding_data2 rendered again so (the same
+# seed: the same views, queries and boxes; only people's pixels differ), then the shipped adapter fine-tuned on it for
+# 40 minutes at 3e-4 (grounding_skin), beside the same fine-tune on the one-colour renders (grounding_flat_control),
+# the two at once so that they share the machine alike
+grounding_skin() {
+  local data="$RUNS/grounding_data2_skin" out="$RUNS/train/grounding-skin"
+  local worlds="office:1 office:2 office:3 office:4 campus:1 campus:2 campus:3 campus:4 indoor:1 indoor:2 indoor:3 warehouse:1 forest:1 maze:1"
+  [ -d "$data/train" ] || "$DL" grounding collect --worlds $worlds --val-worlds office:900 campus:900 indoor:900 \
+      --out "$data" --views 250 --size 320 180 --seed 11 --paraphrase-split --mesh-colours
+  [ -d "$out/best" ] || train_grounding_more "$out" 40 --data "$data/train" --val-data "$data/val" --lr 3e-4 \
+      --init-from "$SHIPPED_GROUNDING" --backbone tiny-sim-depth  # the name the shipped adapter was saved with
+}
+grounding_flat_control() {
+  local out="$RUNS/train/grounding-flat-control"
+  [ -d "$out/best" ] || train_grounding_more "$out" 40 --data "$RUNS/grounding_data2/train" \
+      --val-data "$RUNS/grounding_data2/val" --lr 3e-4 --init-from "$SHIPPED_GROUNDING" --backbone tiny-sim-depth
+}
+
 grounding_more_2() {  # session 6, measured after the pair shipped (not shipped): a copy of grounding-more resumed
   # for 22 more minutes (the plateau schedule cut the rate to 1.5e-4 in its second epoch)
   local out="$RUNS/train/grounding-more-2"
