@@ -267,15 +267,16 @@ train_planning_all_2() {
   WORLDS="$ALL_219" EPOCHS=2 train_planning_sim planning-all-2 1 "$TINY_SIM_DEPTH" --lr-schedule cosine --lr 3e-4 \
       --min-lr 1e-5 --select-suite val-large --keep-epochs --vision-lora-targets q,k,v,out,fc1,fc2 --max-minutes 85
 }
-check_planning_all_2() {  # its last weights (best/ may stay epoch 1): val-check, paper, Hunter SE paper, the loss gap
-  # plain and mirrored; the refined paper run and the agent suites only where pooled validation beats the shipped 0.530
-  local ck="$RUNS/train/planning-all-2/last" vc="$RUNS/eval/val-check/planning-all-2"
+check_planning_last() {  # label mirrored-gap.json: a run's last weights (best/ may stay an earlier epoch): val-check,
+  # paper, Hunter SE paper, the loss gap plain and mirrored; the refined paper run and the agent suites only where pooled
+  # validation beats the shipped 0.530
+  local label=$1 mirrored=$2 ck="$RUNS/train/$1/last" vc="$RUNS/eval/val-check/$1"
   [ -f "$vc/results.json" ] || "$DL" eval --planner "vlm:$ck" --scenario val-check --batch-episodes 8 \
       --image-scale 0.5 --out "$vc"
-  [ -f "$RUNS/eval/loss_gap/planning-all-2.json" ] || LEARNED_ONLY=1 bash scripts/evaluate_planning.sh "planning-all-2=$ck"
-  [ -f "$RUNS/eval/loss_gap_s17/all2_mirror.json" ] || "$DL" loss-gap --planner "mirror:vlm:$ck" \
-      --data "$RUNS"/data_unseen/* --out "$RUNS/eval/loss_gap_s17/all2_mirror.json"
+  [ -f "$RUNS/eval/loss_gap/$label.json" ] || LEARNED_ONLY=1 bash scripts/evaluate_planning.sh "$label=$ck"
+  [ -f "$mirrored" ] || "$DL" loss-gap --planner "mirror:vlm:$ck" --data "$RUNS"/data_unseen/* --out "$mirrored"
 }
+check_planning_all_2() { check_planning_last planning-all-2 "$RUNS/eval/loss_gap_s17/all2_mirror.json"; }
 # Session 18: a third pass, now with mirror augmentation (--mirror-augment 0.5: half the samples shown flipped
 # left-right with the goal mirrored, the plan mirrored back before the loss; twice the views a pass shows), from
 # planning-all-2's last weights (a fresh AdamW; the cosine from half its 3e-4; seed 0 keeps the goals, the split and the
@@ -286,14 +287,7 @@ train_planning_all_3m() {
   WORLDS="$ALL_219" fine_tune_planning planning-all-3m "$RUNS/train/planning-all-2/last" 1 1.5e-4 --keep-epochs \
       --vision-lora-targets q,k,v,out,fc1,fc2 --mirror-augment 0.5 --max-minutes 85
 }
-check_planning_all_3m() {  # as check_planning_all_2, on its last weights
-  local ck="$RUNS/train/planning-all-3m/last" vc="$RUNS/eval/val-check/planning-all-3m"
-  [ -f "$vc/results.json" ] || "$DL" eval --planner "vlm:$ck" --scenario val-check --batch-episodes 8 \
-      --image-scale 0.5 --out "$vc"
-  [ -f "$RUNS/eval/loss_gap/planning-all-3m.json" ] || LEARNED_ONLY=1 bash scripts/evaluate_planning.sh "planning-all-3m=$ck"
-  [ -f "$RUNS/eval/loss_gap_s18/all3m_mirror.json" ] || "$DL" loss-gap --planner "mirror:vlm:$ck" \
-      --data "$RUNS"/data_unseen/* --out "$RUNS/eval/loss_gap_s18/all3m_mirror.json"
-}
+check_planning_all_3m() { check_planning_last planning-all-3m "$RUNS/eval/loss_gap_s18/all3m_mirror.json"; }
 check_planning_all() {  # val-check, then paper, Hunter SE paper and the loss gap; the refined paper run and the agent
   # suites only where pooled validation beats the shipped 0.530 (session 16: 0.488, so they were not run)
   local vc="$RUNS/eval/val-check/planning-all"

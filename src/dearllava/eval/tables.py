@@ -56,6 +56,7 @@ ROW_NAMES = {
     "planning-office": "Ours on `tiny-sim-depth`, the shipped adapter (`planning-tower`) on 119 worlds (15 more offices), the first epoch of a 2-epoch cosine from 3e-4 (stopped for time) (session 15; not shipped: pooled validation 0.493 against 0.530)",
     "planning-fresh": "Ours on `tiny-sim-depth`, the shipped adapter (`planning-tower`) one epoch, cosine from 3e-4, on 100 worlds no run had trained on (50 offices, 25 indoor, 10 forest, 15 others; session 15; not shipped: pooled validation 0.480 against 0.530)",
     "planning-all": "Ours on `tiny-sim-depth`, the shipped adapter (`planning-tower`) one epoch, cosine from 3e-4, on all 219 planning worlds (246,375 pairs; session 16; not shipped: pooled validation 0.488 against 0.530)",
+    "planning-all-3m": "Ours on `tiny-sim-depth`, `planning-all-2` a third pass over the 219 worlds with mirror augmentation (`--mirror-augment 0.5`; a fresh cosine from 1.5e-4, boxed to 85 minutes; session 18)",
     "planning-all-2": "Ours on `tiny-sim-depth`, `planning-all` one more pass over the 219 worlds (the cosine from half its 3e-4 down to 1e-5), epoch 2 (best on `val-large`, 0.548; session 17; not shipped: pooled validation 0.493 against 0.530)",
     "planning-refine": "Ours, the agent's planning adapter in sessions 10-13 (`planning-balanced-long-2`) with every plan that meets an obstacle of its depth image re-optimised on that image's cost map, fear stop only where that map also sees a collision ahead (session 12, beyond the paper; `refine:vlm:CKPT`, what the agent drives)",
     "planning-balanced-long-2": "Ours on `tiny-sim-depth`, the same 104 worlds, one more epoch from `planning-balanced-long` at 1e-4 (the agent's planning adapter in sessions 10-13)",
@@ -79,13 +80,13 @@ EXTRA_ROWS = ("vlm-2x", "vlm-sim")
 
 # The learning-the-loss table: learned rows, their reference (the optimum of the loss they were
 # trained on) and the bounds. LOSS_REFERENCE is the row targets are measured against.
-LOSS_ROWS = ("planning-tower-refine", "planning-tower-mirror-refine", "planning-tower", "planning-tower-mirror", "planning-office", "planning-fresh", "planning-all-2", "planning-all", "planning-refine", "planning-balanced-long-2", "planning-lora-all", "planning-lora-all-2", "planning-wide", "planning-balanced", "planning-balanced-long", "planning-extra", "planning-extra-last", "planning-more", "planning-depth-distill-36", "planning-depth-distill-24-last", "planning-depth-distill-16", "planning-depth-distill", "planning-depth-distill-w4", "planning-depth-hard",
+LOSS_ROWS = ("planning-tower-refine", "planning-tower-mirror-refine", "planning-tower", "planning-tower-mirror", "planning-office", "planning-fresh", "planning-all-3m", "planning-all-2", "planning-all", "planning-refine", "planning-balanced-long-2", "planning-lora-all", "planning-lora-all-2", "planning-wide", "planning-balanced", "planning-balanced-long", "planning-extra", "planning-extra-last", "planning-more", "planning-depth-distill-36", "planning-depth-distill-24-last", "planning-depth-distill-16", "planning-depth-distill", "planning-depth-distill-w4", "planning-depth-hard",
              "planning-depth-cosine", "planning-sim-labelfree", "planning-sim", "iplanner-recipe", "vlm-sim", "lossopt-g0.5", "lossopt",
              "oracle", "straight", "refine-straight")
 LOSS_REFERENCE = "lossopt-g0.5"
 LOSS_LEARNED = "planning-tower"  # the shipped planning adapter (session 14)
 LOSS_REFINED = "planning-tower-refine"  # the same with run-time refinement on its depth image (session 12's)
-LOSS_VARIANTS = ("planning-tower-mirror", "planning-office", "planning-fresh", "planning-all-2", "planning-all", "planning-balanced-long-2", "planning-extra", "planning-lora-all", "planning-lora-all-2", "planning-wide", "planning-balanced", "planning-balanced-long", "planning-extra-last", "planning-more", "planning-depth-distill-36", "planning-depth-distill-24-last", "planning-depth-distill-16", "planning-depth-distill", "planning-depth-distill-w4", "planning-depth-hard",
+LOSS_VARIANTS = ("planning-tower-mirror", "planning-office", "planning-fresh", "planning-all-3m", "planning-all-2", "planning-all", "planning-balanced-long-2", "planning-extra", "planning-lora-all", "planning-lora-all-2", "planning-wide", "planning-balanced", "planning-balanced-long", "planning-extra-last", "planning-more", "planning-depth-distill-36", "planning-depth-distill-24-last", "planning-depth-distill-16", "planning-depth-distill", "planning-depth-distill-w4", "planning-depth-hard",
                  "planning-sim-labelfree", "planning-depth-cosine", "planning-sim")
 LOSS_BASELINE = "iplanner-recipe"
 
