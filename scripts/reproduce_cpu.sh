@@ -280,7 +280,8 @@ check_planning_all_2() { check_planning_last planning-all-2 "$RUNS/eval/loss_gap
 # Session 18: a third pass, now with mirror augmentation (--mirror-augment 0.5: half the samples shown flipped
 # left-right with the goal mirrored, the plan mirrored back before the loss; twice the views a pass shows), from
 # planning-all-2's last weights (a fresh AdamW; the cosine from half its 3e-4; seed 0 keeps the goals, the split and the
-# targets cache, so the data order is the first pass's), boxed to 85 minutes
+# targets cache, so the data order is the first pass's), boxed to 85 minutes. (Until session 18 a planner ignored
+# --max-minutes, so this run went through the whole pass: 15,399 steps in 106 minutes beside 2-4 other jobs.)
 train_planning_all_3m() {
   local out="$RUNS/train/planning-all-3m"
   [ -f "$out/optimum_targets.npz" ] || { mkdir -p "$out" && cp "$RUNS/train/planning-all-2/optimum_targets.npz" "$out/"; }

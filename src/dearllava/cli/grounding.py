@@ -66,7 +66,8 @@ def add_train_arguments(group) -> None:
                        help="grounding: weight of the training-only pointer probe loss (image tokens inside the "
                             "target box), 0 = answer tokens only (default: 1 for the tiny backbones, else 0)")
     group.add_argument("--max-minutes", type=float, default=None,
-                       help="grounding: wall-clock limit of training; the running epoch ends, is validated and saved")
+                       help="wall-clock limit of training (every planner); the running epoch ends at the first step "
+                            "past it, is validated and saved")
     group.add_argument("--init-from", type=Path, default=None,
                        help="start a new run from this checkpoint's weights (fresh optimizer, schedule and epochs; "
                             "planners: the same model flags as the run that saved it; grounding: its adapter "
@@ -113,6 +114,26 @@ NOT_FOR_GROUNDING: dict[str, object] = {
     "head_goal_skip": None, "pool_queries": None, "head_hypotheses": None, "dtype": None, "quantization": None,
     "gradient_checkpointing": None, "vision_lora_targets": None,  # grounding's own tower LoRA: --vision-lora
 }
+
+
+#: ``dearllava train`` options of the grounding group that only ``--planner grounding`` honours, with their neutral
+#: (default) values: given with a trajectory planner they are a ConfigError (``--max-minutes`` and ``--init-from``
+#: apply to every planner).
+GROUNDING_ONLY: dict[str, object] = {
+    "val_data": None, "no_train_projector": False, "no_train_output_head": False, "vision_lora": None,
+    "position_code": None, "coord_sigma": None, "vision_lr_scale": None, "curriculum_epochs": None,
+    "lr_patience": None, "pointer_weight": None, "eval_limit": None, "prompt_order": None,
+}
+
+
+def check_planner_train_options(args: argparse.Namespace) -> None:
+    """Raise :class:`ConfigError` (one line) for a grounding-only ``train`` option given with a trajectory planner."""
+    from dearllava.errors import ConfigError
+
+    given = [k for k, neutral in GROUNDING_ONLY.items() if getattr(args, k, neutral) != neutral]
+    if given:
+        flags = ", ".join("--" + k.replace("_", "-") for k in given)
+        raise ConfigError(f"{flags}: only used by --planner grounding, not by --planner {args.planner}")
 
 
 def check_grounding_train_options(args: argparse.Namespace) -> None:

@@ -272,6 +272,9 @@ def run(args: argparse.Namespace) -> int:
         return run_train(args)
     from accelerate.utils import set_seed
 
+    from dearllava.cli.grounding import check_planner_train_options
+
+    check_planner_train_options(args)
     from dearllava.cli.options import source_default
     from dearllava.data.dataset import DatasetConfig, PlannerDataset
 
@@ -325,6 +328,7 @@ def run(args: argparse.Namespace) -> int:
         candidate_choice=args.candidate_choice,
         candidate_spread=args.candidate_spread,
         mirror_probability=args.mirror_augment,
+        max_seconds=None if args.max_minutes is None else 60.0 * args.max_minutes,
     )
     loss_cfg = _loss_config(args)
     if args.optimum_weight > 0:
