@@ -367,10 +367,11 @@ class WorldBuilder:
                    height: float = 1.75, skin=None) -> Entity:
         """A person (``pose`` standing / sitting / lying). With ``motion`` the person walks (dynamic).
 
-        ``color`` (a name or RGB) is the shirt's, the colour a query names ("person in blue"); the head and
-        bare forearms are drawn in ``skin`` (a name or RGB; default one of :data:`~dearllava.sim.primitives.SKIN_TONES`
-        and the legs in one of :data:`~dearllava.sim.primitives.TROUSER_COLOURS`, both picked by the person's
-        entity id, so a world looks the same every time it is built)."""
+        ``color`` (a name or RGB) is the shirt's, the colour a query names ("person in blue"). The head and
+        bare forearms are in ``skin`` (a name or RGB; default one of :data:`~dearllava.sim.primitives.SKIN_TONES`),
+        the legs in one of :data:`~dearllava.sim.primitives.TROUSER_COLOURS`; the defaults are picked by the
+        person's entity id, so a world looks the same every time it is built. These colours are the mesh's face
+        colours, drawn only by ``Renderer(mesh_colours=True)``."""
         attrs = {"pose": pose, **(attributes or {})}
         eid = len(self.entities) + 1  # the id add_mesh gives it
         tone = prim.SKIN_TONES[eid % len(prim.SKIN_TONES)] if skin is None else color_rgb(skin)
