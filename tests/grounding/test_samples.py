@@ -98,7 +98,7 @@ def test_relation_weight_draws_more_queries_that_name_a_place(tmp_path):
 
 
 def test_mesh_colours_render_the_same_samples_with_people_in_skin_and_clothes(tmp_path):
-    world, injured = first_aid_world()
+    world, _ = first_aid_world()
     rgb = {}
     for flag in (False, True):
         cfg = GroundingCollectConfig(views_per_world=3, width=160, height=90, mesh_colours=flag)
