@@ -260,12 +260,12 @@ train_planning_all() {
       --vision-lora-targets q,k,v,out,fc1,fc2
 }
 # Session 17: the one-world fit check, scored every 500 steps, falls below 1.5x the optimum after about 3,000 steps
-# (35 passes over one world), so a second pass over all 219 worlds (the cosine resumes at half its 3e-4), boxed to
-# 85 minutes (the epoch in progress then ends, is validated and saved: session 17 had no time for a whole one)
+# (35 passes over one world), so a second pass over all 219 worlds (the cosine resumes at half its 3e-4); the whole
+# pass ran, in 72 minutes (its 85-minute box was ignored, see train_planning_all_3m, and not reached)
 train_planning_all_2() {
   copy_run planning-all planning-all-2
   WORLDS="$ALL_219" EPOCHS=2 train_planning_sim planning-all-2 1 "$TINY_SIM_DEPTH" --lr-schedule cosine --lr 3e-4 \
-      --min-lr 1e-5 --select-suite val-large --keep-epochs --vision-lora-targets q,k,v,out,fc1,fc2 --max-minutes 85
+      --min-lr 1e-5 --select-suite val-large --keep-epochs --vision-lora-targets q,k,v,out,fc1,fc2
 }
 check_planning_last() {  # label mirrored-gap.json: a run's last weights (best/ may stay an earlier epoch): val-check,
   # paper, Hunter SE paper, the loss gap plain and mirrored; the refined paper run and the agent suites only where pooled
@@ -280,13 +280,14 @@ check_planning_all_2() { check_planning_last planning-all-2 "$RUNS/eval/loss_gap
 # Session 18: a third pass, now with mirror augmentation (--mirror-augment 0.5: half the samples shown flipped
 # left-right with the goal mirrored, the plan mirrored back before the loss; twice the views a pass shows), from
 # planning-all-2's last weights (a fresh AdamW; the cosine from half its 3e-4; seed 0 keeps the goals, the split and the
-# targets cache, so the data order is the first pass's), boxed to 85 minutes. (Until session 18 a planner ignored
-# --max-minutes, so this run went through the whole pass: 15,399 steps in 106 minutes beside 2-4 other jobs.)
+# targets cache, so the data order is the first pass's), one whole pass (15,399 steps, 106 minutes beside 2-4 other
+# jobs). It and planning-all-2 were launched with --max-minutes 85, which a planner ignored until session 18; the box
+# is left out here so that a rerun trains what the figures were measured on.
 train_planning_all_3m() {
   local out="$RUNS/train/planning-all-3m"
   [ -f "$out/optimum_targets.npz" ] || { mkdir -p "$out" && cp "$RUNS/train/planning-all-2/optimum_targets.npz" "$out/"; }
   WORLDS="$ALL_219" fine_tune_planning planning-all-3m "$RUNS/train/planning-all-2/last" 1 1.5e-4 --keep-epochs \
-      --vision-lora-targets q,k,v,out,fc1,fc2 --mirror-augment 0.5 --max-minutes 85
+      --vision-lora-targets q,k,v,out,fc1,fc2 --mirror-augment 0.5
 }
 check_planning_all_3m() { check_planning_last planning-all-3m "$RUNS/eval/loss_gap_s18/all3m_mirror.json"; }
 check_planning_all() {  # val-check, then paper, Hunter SE paper and the loss gap; the refined paper run and the agent

@@ -31,3 +31,16 @@ def test_grounding_only_options_are_a_one_line_error(env_dir, tmp_path, extra):
     lines = run.err.strip().splitlines()
     assert len(lines) == 1 and "only used by --planner grounding, not by --planner iplanner" in lines[0], run.err
     assert not (tmp_path / "g" / "last").exists()
+
+
+def test_every_grounding_group_option_is_refused_or_honoured_by_the_planners():
+    import argparse
+
+    from dearllava.cli.grounding import GROUNDING_ONLY, add_train_arguments
+
+    parser = argparse.ArgumentParser()
+    add_train_arguments(parser)
+    defaults = {a.dest: a.default for a in parser._actions if a.dest != "help"}
+    assert set(defaults) - set(GROUNDING_ONLY) == {"max_minutes", "init_from"}  # what every planner honours
+    assert set(GROUNDING_ONLY) <= set(defaults)
+    assert all(defaults[k] == v for k, v in GROUNDING_ONLY.items())  # neutral = the flag left out
