@@ -290,6 +290,15 @@ train_planning_all_3m() {
       --vision-lora-targets q,k,v,out,fc1,fc2 --mirror-augment 0.5
 }
 check_planning_all_3m() { check_planning_last planning-all-3m "$RUNS/eval/loss_gap_s18/all3m_mirror.json"; }
+# Session 19: a fourth pass, the third's recipe again (mirror 0.5, a fresh AdamW and cosine from 1.5e-4 to 1e-5, one
+# whole pass, seed 0 so the data order is the same) from planning-all-3m's last weights: what one more pass buys
+train_planning_all_4m() {
+  local out="$RUNS/train/planning-all-4m"
+  [ -f "$out/optimum_targets.npz" ] || { mkdir -p "$out" && cp "$RUNS/train/planning-all-3m/optimum_targets.npz" "$out/"; }
+  WORLDS="$ALL_219" fine_tune_planning planning-all-4m "$RUNS/train/planning-all-3m/last" 1 1.5e-4 --keep-epochs \
+      --vision-lora-targets q,k,v,out,fc1,fc2 --mirror-augment 0.5
+}
+check_planning_all_4m() { check_planning_last planning-all-4m "$RUNS/eval/loss_gap_s19/all4m_mirror.json"; }
 check_planning_all() {  # val-check, then paper, Hunter SE paper and the loss gap; the refined paper run and the agent
   # suites only where pooled validation beats the shipped 0.530 (session 16: 0.488, so they were not run)
   local vc="$RUNS/eval/val-check/planning-all"

@@ -7,9 +7,12 @@ reads (``vision_feature_layer``), in the processor's own crop layout; with ``--a
 adapter's vision LoRA is on, as when the adapter grounds.
 
     OMP_NUM_THREADS=1 python scripts/tower_probe.py --backbone tiny-sim-depth \\
-        [--adapter src/dearllava/assets/checkpoints/grounding] [--mesh-colours] --out docs/results/grounding/tower_probe.json
+        [--adapter src/dearllava/assets/checkpoints/grounding] [--mesh-colours] [--size 640 360 --grid 4 4] \\
+        --out docs/results/grounding/tower_probe.json
 
-About 2 minutes on one thread (rendering most of it).
+``--size`` renders larger views and ``--grid`` splits them on more tiles (the tower's tile and patch stay the
+backbone's), so a person covers more tokens: the "more pixels per person" lever. About 2 minutes on one thread
+at 320 x 180 (rendering most of it); about four times that at 640 x 360.
 """
 
 from __future__ import annotations
@@ -26,22 +29,27 @@ TRAIN_WORLDS = ("office:1", "office:2", "office:3", "office:4", "campus:1", "ind
 HELD_OUT_WORLDS = ("office:970", "office:971", "campus:970", "indoor:970")
 
 
-def token_features(model, processor, worlds, views_per_world: int, seed: int, mesh_colours: bool = False):
-    """Features ``[tokens, d]`` and class labels ``[tokens]`` (-100 on canvas padding) of rendered views."""
+def token_features(model, processor, worlds, views_per_world: int, seed: int, mesh_colours: bool = False,
+                   image_hw: tuple[int, int] = (180, 320)):
+    """Features ``[tokens, d]``, class labels ``[tokens]`` (-100 on canvas padding) and whether each token
+    is a grid tile's (not the global view's) ``[tokens]``, of views rendered at ``image_hw`` (H, W)."""
     from dearllava.models.vlm.vision_pretrain import _features, _tower, token_centres, token_labels
     from dearllava.sim.semantic_views import SemanticViewSet
 
-    views = SemanticViewSet(list(worlds), views_per_world, (180, 320), seed, mesh_colours=mesh_colours)
-    xs, ys = token_centres(model.config, (180, 320))
+    views = SemanticViewSet(list(worlds), views_per_world, image_hw, seed, mesh_colours=mesh_colours)
+    xs, ys = token_centres(model.config, image_hw)
+    tile = torch.zeros(xs.shape, dtype=torch.bool)
+    tile[1:] = True  # crop 0 is the global view
     tower = _tower(model)
-    feats, labels = [], []
+    feats, labels, tiles = [], [], []
     for v in views:
         pv = processor.image_processor(images=[v.rgb], return_tensors="pt")["pixel_values"]
         with torch.no_grad():
             f = _features(model, tower, pv)
         feats.append(f.reshape(-1, f.shape[-1]))
         labels.append(torch.from_numpy(token_labels(v.class_map, xs, ys)).reshape(-1))
-    return torch.cat(feats), torch.cat(labels)
+        tiles.append(tile.reshape(-1))
+    return torch.cat(feats), torch.cat(labels), torch.cat(tiles)
 
 
 def main(argv=None) -> int:
@@ -58,8 +66,13 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=1500, help="probe optimizer steps (1500)")
     ap.add_argument("--mesh-colours", action="store_true",
                     help="render people with skin, shirt and trousers (the meshes' own face colours)")
+    ap.add_argument("--size", type=int, nargs=2, default=(320, 180), metavar=("W", "H"),
+                    help="render size in pixels (320 180, the grounding samples')")
+    ap.add_argument("--grid", type=int, nargs=2, default=None, metavar=("ROWS", "COLS"),
+                    help="Any-Resolution grid of tiles (default: the backbone's, 2 x 2 for the tiny ones)")
     ap.add_argument("--out", type=Path, default=None, help="write the figures as JSON here")
     args = ap.parse_args(argv)
+    image_hw = (args.size[1], args.size[0])
 
     torch.manual_seed(0)
     bb = grounding_backbone(args.backbone, "cpu")
@@ -68,11 +81,16 @@ def main(argv=None) -> int:
 
         load_grounding_checkpoint(bb, args.adapter)
         bb.use("grounding", vision_adapters=True)
+    if args.grid is not None:
+        from dearllava.models.vlm.planner import set_anyres_grid
+
+        set_anyres_grid(bb.model, bb.processor, *args.grid)
     bb.model.eval()
     t0 = time.perf_counter()
-    x_train, y_train = token_features(bb.model, bb.processor, TRAIN_WORLDS, args.views, 0, args.mesh_colours)
-    x_test, y_test = token_features(bb.model, bb.processor, HELD_OUT_WORLDS, args.held_out_views, 1,
-                                    args.mesh_colours)
+    x_train, y_train, _ = token_features(bb.model, bb.processor, TRAIN_WORLDS, args.views, 0, args.mesh_colours,
+                                         image_hw)
+    x_test, y_test, tile_test = token_features(bb.model, bb.processor, HELD_OUT_WORLDS, args.held_out_views, 1,
+                                               args.mesh_colours, image_hw)
     n = len(SEMANTIC_CLASSES)
     keep = y_train != IGNORE
     x, y = x_train[keep], y_train[keep]
@@ -90,7 +108,7 @@ def main(argv=None) -> int:
     keep = y_test != IGNORE
     with torch.no_grad():
         pred = probe((x_test[keep] - mu) / sd).argmax(1)
-    truth = y_test[keep]
+    truth, tile_test = y_test[keep], tile_test[keep]
     rows = {}
     for c in range(n):
         m = truth == c
@@ -108,19 +126,24 @@ def main(argv=None) -> int:
     person = torch.tensor([c.startswith("person") for c in SEMANTIC_CLASSES])
     is_person = person[truth]
     person_recall = round(float(person[pred[is_person]].float().mean()), 3) if bool(is_person.any()) else None
-    print(f"person tokens (any pose) read as some person: {person_recall}")
+    on_tiles = is_person & tile_test
+    tile_recall = round(float(person[pred[on_tiles]].float().mean()), 3) if bool(on_tiles.any()) else None
+    print(f"person tokens (any pose) read as some person: {person_recall} (grid tiles' tokens only: {tile_recall})")
     for name, row in rows.items():
         if name.startswith("person"):
             m = truth == SEMANTIC_CLASSES.index(name)
             row["read_as_some_person"] = round(float(person[pred[m]].float().mean()), 3)
             print(f"  {name}: read as some person {row['read_as_some_person']:.2f}")
     result = {"backbone": args.backbone, "adapter": args.adapter, "mesh_colours": args.mesh_colours,
+              "size_wh": list(args.size), "grid": list(args.grid) if args.grid else None,
+              "pinpoints": bb.model.config.image_grid_pinpoints,
               "train_worlds": list(TRAIN_WORLDS),
               "held_out_worlds": list(HELD_OUT_WORLDS), "views_per_train_world": args.views,
               "views_per_held_out_world": args.held_out_views,
               "token_accuracy": round(float((pred == truth).float().mean()), 4),
               "mean_recall": round(sum(r["recall"] for r in rows.values()) / len(rows), 4),
-              "person_any_pose_recall": person_recall, "classes": rows, "seconds": round(time.perf_counter() - t0, 1)}
+              "person_any_pose_recall": person_recall, "person_any_pose_recall_tiles": tile_recall,
+              "person_tokens": int(is_person.sum()), "classes": rows, "seconds": round(time.perf_counter() - t0, 1)}
     print(f"held-out token accuracy {result['token_accuracy']:.3f}, mean recall over classes {result['mean_recall']:.3f}")
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -197,3 +197,26 @@ def test_weighted_pretraining_reports_the_mean_recall_per_class(tmp_path, tiny_b
     # the mean recall counts every class once, so it sits below the accuracy that floor and wall carry
     assert last["class_mean_recall"] > first["class_mean_recall"]
     assert last["class_mean_recall"] < last["class_accuracy"]
+
+
+def test_pretraining_on_a_finer_grid_trains_every_tile_and_keeps_the_backbones_grid(tmp_path, tiny_backbone_dir):
+    """``--grid 3 3`` at 480 x 270: each view is split on nine tiles plus the global view (the backbone's own
+    2 x 2 makes five crops); the tower still learns, and the saved processor keeps the backbone's pinpoints."""
+    import json
+
+    from dearllava.errors import ConfigError
+    from dearllava.models.vlm.vision_pretrain import VisionPretrainConfig
+    from dearllava.train.vision_pretrain import pretrain_tiny_backbone
+
+    cfg = VisionPretrainConfig(max_seconds=120, max_steps=20, batch_size=8, log_every=0, val_fraction=0.25)
+    rec = pretrain_tiny_backbone(["office:1"], tmp_path / "bb", backbone=str(tiny_backbone_dir), views_per_world=8,
+                                 image_hw=(270, 480), config=cfg, progress=False, grid=(3, 3))
+    assert rec["grid"] == [3, 3] and rec["crops_per_view"] == 10
+    first, last = rec["result"]["history"][0], rec["result"]["final"]
+    assert last["val_loss"] < first["val_loss"]
+    saved = json.loads((tmp_path / "bb" / "processor_config.json").read_text())["image_processor"]
+    original = json.loads((tiny_backbone_dir / "processor_config.json").read_text())["image_processor"]
+    assert saved["image_grid_pinpoints"] == original["image_grid_pinpoints"] != [[336, 336]]
+    with pytest.raises(ConfigError, match="grid"):
+        pretrain_tiny_backbone(["office:1"], tmp_path / "bad", backbone=str(tiny_backbone_dir), views_per_world=2,
+                               config=cfg, progress=False, grid=(0, 2))

@@ -70,6 +70,9 @@ def register(subparsers) -> None:
     add_option(pre, pretrain_tiny_backbone, "views_per_world", "--views", "labelled views per world")
     add_option(pre, pretrain_tiny_backbone, "image_hw", "--size", "render size in pixels",
                to_flag=lambda hw: (hw[1], hw[0]), metavar=("W", "H"))
+    add_option(pre, pretrain_tiny_backbone, "grid", "--grid",
+               "Any-Res grid the views are split on (default: the backbone's; 4 4 with --size 640 360 puts a "
+               "person on four times the tokens)", type=int, nargs=2, metavar=("ROWS", "COLS"))
     add_option(pre, VisionPretrainConfig, "max_seconds", "--minutes", "training wall-clock budget in minutes",
                to_flag=lambda seconds: seconds / 60.0)
     add_option(pre, VisionPretrainConfig, "max_steps", "--max-steps", "optional step cap")
@@ -180,7 +183,7 @@ def run_pretrain_tiny(args: argparse.Namespace) -> int:
                                  image_hw=(args.size[1], args.size[0]), seed=args.seed, config=cfg,
                                  depth_data=args.depth_data, depth_every=args.depth_every,
                                  depth_grid=tuple(args.depth_grid), max_depth=args.max_depth,
-                                 mesh_colours=args.mesh_colours)
+                                 mesh_colours=args.mesh_colours, grid=args.grid)
     first, last = rec["result"]["history"][0], rec["result"]["final"]
     views = f"{len(args.worlds) * args.views} views" + (f" + {rec['depth']['images']} depth images" if "depth" in rec else "")
     accs = ", ".join(f"{k[:-len('_accuracy')]} {first[k]:.3f} -> {last[k]:.3f}" for k in last if k.endswith("_accuracy"))

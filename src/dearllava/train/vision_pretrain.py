@@ -17,14 +17,15 @@ def pretrain_tiny_backbone(worlds: list[str], out_dir, backbone: str = "tiny", v
                            config: VisionPretrainConfig = VisionPretrainConfig(), progress: bool = True,
                            depth_data: list | None = None, depth_every: int = 1,
                            depth_grid: tuple[int, int] | None = (1, 1), max_depth: float = 10.0,
-                           mesh_colours: bool = False) -> dict:
+                           mesh_colours: bool = False, grid: tuple[int, int] | None = None) -> dict:
     """Render labelled views of built-in ``worlds`` (``views_per_world`` each, ``image_hw`` = (H, W)),
     pretrain ``backbone``'s vision tower on them, and ``save_pretrained`` model + processor into
     ``out_dir`` (with ``vision_pretrain.json``). With ``depth_data`` (iPlanner folders) the tower
     also learns the depth images' geometric labels (every ``depth_every``-th training image), laid
     out on the depth planner's ``depth_grid`` with its ``max_depth``. ``mesh_colours``: the views draw
-    people with skin, shirt and trousers (:class:`~dearllava.sim.camera.Renderer`). Returns the JSON record
-    (worlds, views, config, accuracies)."""
+    people with skin, shirt and trousers (:class:`~dearllava.sim.camera.Renderer`). ``grid``: the Any-Res grid
+    (rows, cols) the views are split on, e.g. the grounding adapter's for larger renders (None: the
+    backbone's). Returns the JSON record (worlds, views, config, accuracies)."""
     from dearllava.data.depth_views import DepthViewSet  # these import torch: here, so the CLI's
     from dearllava.models.vlm.vision_pretrain import pretrain_backbone_on_views  # options stay light
     from dearllava.sim.semantic_views import SemanticViewSet
@@ -33,7 +34,10 @@ def pretrain_tiny_backbone(worlds: list[str], out_dir, backbone: str = "tiny", v
         raise ConfigError("pretrain_tiny_backbone: no worlds given")
     if views_per_world < 1:
         raise ConfigError(f"pretrain_tiny_backbone: views per world must be >= 1, got {views_per_world}")
+    if grid is not None and (len(grid) != 2 or not all(1 <= int(v) <= 8 for v in grid)):
+        raise ConfigError(f"pretrain_tiny_backbone: grid must be (rows, cols) with 1..8 tiles each, got {grid!r}")
     views = SemanticViewSet(list(worlds), views_per_world, tuple(image_hw), seed, mesh_colours=mesh_colours)
     depth = None if not depth_data else DepthViewSet(list(depth_data), every=depth_every, max_depth=max_depth)
     return pretrain_backbone_on_views(views, out_dir, backbone=backbone, seed=seed, config=config, progress=progress,
-                                      depth_views=depth, depth_grid=depth_grid, max_depth=max_depth)
+                                      depth_views=depth, depth_grid=depth_grid, max_depth=max_depth,
+                                      grid=None if grid is None else (int(grid[0]), int(grid[1])))

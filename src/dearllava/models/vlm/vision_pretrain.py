@@ -282,7 +282,7 @@ def depth_token_task(model, processor, views, grid: tuple[int, int] | None, max_
 def pretrain_backbone_on_views(views, out_dir, backbone: str = "tiny", seed: int = 0,
                                config: VisionPretrainConfig = VisionPretrainConfig(), progress: bool = True,
                                depth_views=None, depth_grid: tuple[int, int] | None = (1, 1),
-                               max_depth: float = 10.0) -> dict:
+                               max_depth: float = 10.0, grid: tuple[int, int] | None = None) -> dict:
     """Pretrain ``backbone``'s vision tower on labelled ``views`` and ``save_pretrained`` model +
     processor into ``out_dir`` (with ``vision_pretrain.json``).
 
@@ -293,24 +293,27 @@ def pretrain_backbone_on_views(views, out_dir, backbone: str = "tiny", seed: int
     ``depth_views`` (optional, see :func:`depth_token_task`): depth images with per-pixel geometric
     labels, trained jointly with the RGB views so the one frozen tower serves both the grounding
     adapter (RGB) and the depth planner; ``depth_grid`` / ``max_depth`` are the planner's
-    (``--grid``, ``--max-depth``). Returns the JSON record (base, the views' description, seed,
-    config, vocabularies, accuracies).
+    (``--grid``, ``--max-depth``). ``grid``: the Any-Res grid the RGB views are split on (the grounding
+    adapter's ``--grid``; None = the backbone's pinpoints, which the saved processor keeps either way).
+    Returns the JSON record (base, the views' description, seed, config, vocabularies, accuracies).
     """
     from tqdm.auto import tqdm
 
     from dearllava.models.vlm.backbone import build_backbone, resolve_backbone
+    from dearllava.models.vlm.planner import anyres_grid, grid_pinpoints
 
     torch.manual_seed(seed)
     model, processor = build_backbone(backbone)
     h, w = views.image_hw
-    xs, ys = token_centres(model.config, (h, w))
     pixels, cls, col = [], [], []
     bar = tqdm(total=len(views), desc="labelled views", unit="view", disable=not progress)
-    for v in views:
-        pixels.append(processor.image_processor(images=[v.rgb], return_tensors="pt")["pixel_values"][0])
-        cls.append(token_labels(v.class_map, xs, ys))
-        col.append(token_labels(v.colour_map, xs, ys))
-        bar.update(1)
+    with anyres_grid(model, processor, None if grid is None else grid_pinpoints(model, processor, *grid)):
+        xs, ys = token_centres(model.config, (h, w))
+        for v in views:
+            pixels.append(processor.image_processor(images=[v.rgb], return_tensors="pt")["pixel_values"][0])
+            cls.append(token_labels(v.class_map, xs, ys))
+            col.append(token_labels(v.colour_map, xs, ys))
+            bar.update(1)
     bar.close()
     pv = torch.stack(pixels)
     if pv.shape[1] != xs.shape[0]:
@@ -326,7 +329,9 @@ def pretrain_backbone_on_views(views, out_dir, backbone: str = "tiny", seed: int
     model.eval()
     model.save_pretrained(out)
     processor.save_pretrained(out)
-    record = {"base": backbone, **views.describe(), "seed": seed, "config": asdict(config), "classes": list(classes),
+    record = {"base": backbone, **views.describe(), "grid": None if grid is None else list(grid),
+              "crops_per_view": int(pv.shape[1]), "seed": seed,
+              "config": asdict(config), "classes": list(classes),
               "colours": list(colours), "result": result.to_dict()}
     if depth_views is not None:
         record["depth"] = {**depth_views.describe(), "grid": None if depth_grid is None else list(depth_grid),
