@@ -459,6 +459,19 @@ grounding_flat_control() {
   [ -d "$out/best" ] || train_grounding_more "$out" 40 --data "$RUNS/grounding_data2/train" \
       --val-data "$RUNS/grounding_data2/val" --lr 3e-4 --init-from "$SHIPPED_GROUNDING" --backbone tiny-sim-depth
 }
+# Session 19: grounding_skin on the tower pretrained on such renders (tiny-sim-depth-bal-skin, session 18: people read
+# as some person in 0.62 of their tokens against the shipped tower's 0.55): does a tower that sees people help the adapter?
+grounding_skin_tower() {
+  local out="$RUNS/train/grounding-skin-tower" data="$RUNS/grounding_data2_skin" init="$RUNS/init/grounding-on-bal-skin"
+  local tower="$RUNS/backbones/tiny-sim-depth-bal-skin"
+  # the shipped adapter's weights, its config naming the new tower (the tower's shapes are the same; a checkpoint
+  # refuses to load onto a backbone other than the one it names)
+  [ -d "$init" ] || { mkdir -p "$init" && cp "$SHIPPED_GROUNDING"/* "$init/" && python3 -c "import json, sys
+p = sys.argv[1] + '/config.json'; c = json.load(open(p)); c['backbone'] = sys.argv[2]
+open(p, 'w').write(json.dumps(c, indent=2))" "$init" "$tower"; }
+  [ -d "$out/best" ] || train_grounding_more "$out" 40 --data "$data/train" --val-data "$data/val" --lr 3e-4 \
+      --init-from "$init" --backbone "$tower"
+}
 
 grounding_more_2() {  # session 6, measured after the pair shipped (not shipped): a copy of grounding-more resumed
   # for 22 more minutes (the plateau schedule cut the rate to 1.5e-4 in its second epoch)
