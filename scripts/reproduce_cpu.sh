@@ -283,21 +283,17 @@ check_planning_all_2() { check_planning_last planning-all-2 "$RUNS/eval/loss_gap
 # targets cache, so the data order is the first pass's), one whole pass (15,399 steps, 106 minutes beside 2-4 other
 # jobs). It and planning-all-2 were launched with --max-minutes 85, which a planner ignored until session 18; the box
 # is left out here so that a rerun trains what the figures were measured on.
-train_planning_all_3m() {
-  local out="$RUNS/train/planning-all-3m"
-  [ -f "$out/optimum_targets.npz" ] || { mkdir -p "$out" && cp "$RUNS/train/planning-all-2/optimum_targets.npz" "$out/"; }
-  WORLDS="$ALL_219" fine_tune_planning planning-all-3m "$RUNS/train/planning-all-2/last" 1 1.5e-4 --keep-epochs \
+mirrored_pass() {  # label from: one more pass of the 219 worlds from FROM's last weights (its targets cache), mirror 0.5
+  local out="$RUNS/train/$1"
+  [ -f "$out/optimum_targets.npz" ] || { mkdir -p "$out" && cp "$RUNS/train/$2/optimum_targets.npz" "$out/"; }
+  WORLDS="$ALL_219" fine_tune_planning "$1" "$RUNS/train/$2/last" 1 1.5e-4 --keep-epochs \
       --vision-lora-targets q,k,v,out,fc1,fc2 --mirror-augment 0.5
 }
+train_planning_all_3m() { mirrored_pass planning-all-3m planning-all-2; }
 check_planning_all_3m() { check_planning_last planning-all-3m "$RUNS/eval/loss_gap_s18/all3m_mirror.json"; }
 # Session 19: a fourth pass, the third's recipe again (mirror 0.5, a fresh AdamW and cosine from 1.5e-4 to 1e-5, one
 # whole pass, seed 0 so the data order is the same) from planning-all-3m's last weights: what one more pass buys
-train_planning_all_4m() {
-  local out="$RUNS/train/planning-all-4m"
-  [ -f "$out/optimum_targets.npz" ] || { mkdir -p "$out" && cp "$RUNS/train/planning-all-3m/optimum_targets.npz" "$out/"; }
-  WORLDS="$ALL_219" fine_tune_planning planning-all-4m "$RUNS/train/planning-all-3m/last" 1 1.5e-4 --keep-epochs \
-      --vision-lora-targets q,k,v,out,fc1,fc2 --mirror-augment 0.5
-}
+train_planning_all_4m() { mirrored_pass planning-all-4m planning-all-3m; }
 check_planning_all_4m() { check_planning_last planning-all-4m "$RUNS/eval/loss_gap_s19/all4m_mirror.json"; }
 check_planning_all() {  # val-check, then paper, Hunter SE paper and the loss gap; the refined paper run and the agent
   # suites only where pooled validation beats the shipped 0.530 (session 16: 0.488, so they were not run)
@@ -459,14 +455,44 @@ grounding_flat_control() {
   [ -d "$out/best" ] || train_grounding_more "$out" 40 --data "$RUNS/grounding_data2/train" \
       --val-data "$RUNS/grounding_data2/val" --lr 3e-4 --init-from "$SHIPPED_GROUNDING" --backbone tiny-sim-depth
 }
+# Session 19: more pixels per person, and more worlds, as the tower probe sees them (docs/grounding.md, "Measured
+# (session 19)"): towers pretrained 1,885 steps class-weighted like session 17's tiny-sim-depth-bal, at 640 x 360 on a
+# 4 x 4 grid (flat, and with skin) and at 320 x 180 on 98 worlds, each probed at its own renders
+tower_probes_s19() {
+  local depth w="" o=docs/results/grounding bb="$RUNS/backbones" p="${PYTHON:-.venv/bin/python} scripts/tower_probe.py"
+  depth=$(WORLDS= data_dirs | tr " " "\n" | sort)  # the 13 training worlds' depth images, in the order the towers saw
+  for s in $(seq 101 128); do w="$w office:$s campus:$s"; done
+  for s in $(seq 101 121); do w="$w indoor:$s"; done
+  for s in $(seq 101 107); do w="$w warehouse:$s forest:$s maze:$s"; done
+  local pre=("$DL" model pretrain-tiny --backbone "$TINY_SIM_DEPTH" --max-steps 1885 --class-weighting sqrt_inverse)
+  [ -f $o/tower_probe_s19_320_2x2.json ] || $p --out $o/tower_probe_s19_320_2x2.json
+  [ -f $o/tower_probe_s19_640_4x4.json ] || $p --size 640 360 --grid 4 4 --out $o/tower_probe_s19_640_4x4.json
+  [ -f $o/tower_probe_s19_640_4x4_skin.json ] || $p --size 640 360 --grid 4 4 --mesh-colours \
+      --out $o/tower_probe_s19_640_4x4_skin.json
+  [ -d "$bb/tiny-sim-depth-bal-640" ] || "${pre[@]}" --out "$bb/tiny-sim-depth-bal-640" --minutes 60 --size 640 360 \
+      --grid 4 4 --depth-data $depth
+  [ -f $o/tower_probe_s19_bal640_640_4x4.json ] || $p --backbone "$bb/tiny-sim-depth-bal-640" --size 640 360 --grid 4 4 \
+      --out $o/tower_probe_s19_bal640_640_4x4.json
+  [ -d "$bb/tiny-sim-depth-bal-skin-640" ] || "${pre[@]}" --out "$bb/tiny-sim-depth-bal-skin-640" --minutes 60 \
+      --size 640 360 --grid 4 4 --mesh-colours --depth-data $depth
+  [ -f $o/tower_probe_s19_balskin640_640_4x4_skin.json ] || $p --backbone "$bb/tiny-sim-depth-bal-skin-640" --size 640 360 \
+      --grid 4 4 --mesh-colours --out $o/tower_probe_s19_balskin640_640_4x4_skin.json
+  [ -d "$bb/tiny-sim-depth-bal-div" ] || "${pre[@]}" --out "$bb/tiny-sim-depth-bal-div" --minutes 40 --views 29 \
+      --worlds $w --depth-data $depth
+  [ -f $o/tower_probe_s19_baldiv_320_2x2.json ] || $p --backbone "$bb/tiny-sim-depth-bal-div" \
+      --out $o/tower_probe_s19_baldiv_320_2x2.json
+}
 # Session 19: grounding_skin on the tower pretrained on such renders (tiny-sim-depth-bal-skin, session 18: people read
 # as some person in 0.62 of their tokens against the shipped tower's 0.55): does a tower that sees people help the adapter?
 grounding_skin_tower() {
   local out="$RUNS/train/grounding-skin-tower" data="$RUNS/grounding_data2_skin" init="$RUNS/init/grounding-on-bal-skin"
   local tower="$RUNS/backbones/tiny-sim-depth-bal-skin"
+  # the tower as session 18 pretrained it (the same as --mesh-colours, docs/grounding.md "Measured (session 18)")
+  [ -d "$tower" ] || "$DL" model pretrain-tiny --backbone "$TINY_SIM_DEPTH" --out "$tower" --minutes 40 --max-steps 1885 \
+      --class-weighting sqrt_inverse --mesh-colours --depth-data $(WORLDS= data_dirs | tr " " "\n" | sort)
   # the shipped adapter's weights, its config naming the new tower (the tower's shapes are the same; a checkpoint
   # refuses to load onto a backbone other than the one it names)
-  [ -d "$init" ] || { mkdir -p "$init" && cp "$SHIPPED_GROUNDING"/* "$init/" && python3 -c "import json, sys
+  [ -d "$init" ] || { mkdir -p "$init" && cp "$SHIPPED_GROUNDING"/* "$init/" && .venv/bin/python -c "import json, sys
 p = sys.argv[1] + '/config.json'; c = json.load(open(p)); c['backbone'] = sys.argv[2]
 open(p, 'w').write(json.dumps(c, indent=2))" "$init" "$tower"; }
   [ -d "$out/best" ] || train_grounding_more "$out" 40 --data "$data/train" --val-data "$data/val" --lr 3e-4 \
