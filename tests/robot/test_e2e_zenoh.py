@@ -123,7 +123,11 @@ def test_agent_drives_the_simulated_hunter_to_the_goal_through_zenoh(tmp_path, t
         bumper = "short of the target" in final["message"]
         reach = cfg.runtime.success_radius + (0.41 + cfg.runtime.stop_distance_m if bumper else 0.0)
         assert math.hypot(pose.x - goal[0], pose.y - goal[1]) <= reach + 0.1, final
-        assert bridge.state.driven_m > 1.0 and bridge.state.commands > 20  # it drove there on /cmd_vel
+        # it drove there on /cmd_vel: the bridge stops the base on a command older than cmd_timeout_s, so each
+        # command moved it at most max_speed x cmd_timeout_s (how many came depends on the agent's tick, slower on a
+        # loaded machine; a drive of 1.4 m once took 18)
+        assert bridge.state.driven_m > 1.0
+        assert bridge.state.commands >= bridge.state.driven_m / (cfg.robot.max_speed * bridge.bridge.cmd_timeout_s)
         # the goal is the person the query names (the grounding found the right one)
         assert np.hypot(*(goal - target_position(WORLD, TARGET))) < 1.5
         # every command carried rmw_zenoh's attachment: increasing sequence numbers, the publisher's gid
