@@ -34,10 +34,10 @@ def pretrain_tiny_backbone(worlds: list[str], out_dir, backbone: str = "tiny", v
         raise ConfigError("pretrain_tiny_backbone: no worlds given")
     if views_per_world < 1:
         raise ConfigError(f"pretrain_tiny_backbone: views per world must be >= 1, got {views_per_world}")
-    if grid is not None and (len(grid) != 2 or not all(1 <= int(v) <= 8 for v in grid)):
+    if grid is not None and (len(grid) != 2 or not all(isinstance(v, int) and 1 <= v <= 8 for v in grid)):
         raise ConfigError(f"pretrain_tiny_backbone: grid must be (rows, cols) with 1..8 tiles each, got {grid!r}")
     views = SemanticViewSet(list(worlds), views_per_world, tuple(image_hw), seed, mesh_colours=mesh_colours)
     depth = None if not depth_data else DepthViewSet(list(depth_data), every=depth_every, max_depth=max_depth)
     return pretrain_backbone_on_views(views, out_dir, backbone=backbone, seed=seed, config=config, progress=progress,
                                       depth_views=depth, depth_grid=depth_grid, max_depth=max_depth,
-                                      grid=None if grid is None else (int(grid[0]), int(grid[1])))
+                                      grid=None if grid is None else tuple(grid))
