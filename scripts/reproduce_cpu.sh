@@ -295,6 +295,9 @@ check_planning_all_3m() { check_planning_last planning-all-3m "$RUNS/eval/loss_g
 # whole pass, seed 0 so the data order is the same) from planning-all-3m's last weights: what one more pass buys
 train_planning_all_4m() { mirrored_pass planning-all-4m planning-all-3m; }
 check_planning_all_4m() { check_planning_last planning-all-4m "$RUNS/eval/loss_gap_s19/all4m_mirror.json"; }
+# Session 20: a fifth pass, the same recipe again from planning-all-4m's last weights
+train_planning_all_5m() { mirrored_pass planning-all-5m planning-all-4m; }
+check_planning_all_5m() { check_planning_last planning-all-5m "$RUNS/eval/loss_gap_s20/all5m_mirror.json"; }
 check_planning_all() {  # val-check, then paper, Hunter SE paper and the loss gap; the refined paper run and the agent
   # suites only where pooled validation beats the shipped 0.530 (session 16: 0.488, so they were not run)
   local vc="$RUNS/eval/val-check/planning-all"
@@ -454,6 +457,14 @@ grounding_flat_control() {
   local out="$RUNS/train/grounding-flat-control"
   [ -d "$out/best" ] || train_grounding_more "$out" 40 --data "$RUNS/grounding_data2/train" \
       --val-data "$RUNS/grounding_data2/val" --lr 3e-4 --init-from "$SHIPPED_GROUNDING" --backbone tiny-sim-depth
+}
+# Session 20: the control's 40 minutes again with each training view mirrored at rate 0.5 ("left" / "right"
+# swapped in the query) and moved up to 8 px sideways, the looks the agent's test-time views take
+grounding_augment() {
+  local out="$RUNS/train/grounding-augment"
+  [ -d "$out/best" ] || train_grounding_more "$out" 40 --data "$RUNS/grounding_data2/train" \
+      --val-data "$RUNS/grounding_data2/val" --lr 3e-4 --init-from "$SHIPPED_GROUNDING" --backbone tiny-sim-depth \
+      --mirror-augment 0.5 --shift-augment 8
 }
 # Session 19: more pixels per person, and more worlds, as the tower probe sees them (docs/grounding.md, "Measured
 # (session 19)"): towers pretrained 1,885 steps class-weighted like session 17's tiny-sim-depth-bal, at 640 x 360 on a

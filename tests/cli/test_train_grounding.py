@@ -134,6 +134,18 @@ def test_every_train_option_is_honoured_or_refused_by_grounding():
     assert all(defaults[k] == v for k, v in NOT_FOR_GROUNDING.items() if k in defaults)
 
 
+def test_mirror_and_shift_augmentation_are_trained_with_and_saved_and_bad_values_exit_2(samples, tmp_path):
+    out = tmp_path / "aug"
+    run = train(samples, out, "--epochs", "1", "--mirror-augment", "0.5", "--shift-augment", "4").check()
+    assert "mirror_probability=0.5" in run.out and "max_shift_px=4" in run.out
+    saved = json.loads((out / "best" / "config.json").read_text())["train"]
+    assert saved["mirror_probability"] == 0.5 and saved["max_shift_px"] == 4
+    for extra in (["--mirror-augment", "1.5"], ["--shift-augment", "-1"]):
+        bad = train(samples, tmp_path / "bad", "--epochs", "1", *extra)
+        assert bad.rc == 2 and len(bad.err.strip().splitlines()) == 1 and "Traceback" not in bad.err, bad.err
+    assert not (tmp_path / "bad" / "metrics.csv").exists()
+
+
 def test_best_loads_with_the_grounding_loader_and_answers(samples, tmp_path):
     from dearllava.models.grounding.adapter import GroundingAdapter
     from dearllava.models.grounding.inference import Grounder

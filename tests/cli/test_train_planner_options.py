@@ -24,7 +24,7 @@ def test_max_minutes_boxes_a_planner_run(env_dir, tmp_path):
 
 
 @pytest.mark.parametrize("extra", [["--coord-sigma", "2"], ["--pointer-weight", "1"], ["--no-train-projector"],
-                                   ["--val-data", "x"]])
+                                   ["--val-data", "x"], ["--shift-augment", "4"]])
 def test_grounding_only_options_are_a_one_line_error(env_dir, tmp_path, extra):
     run = _train(env_dir, tmp_path / "g", "--epochs", "1", *extra)
     assert run.rc != 0

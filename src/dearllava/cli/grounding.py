@@ -65,6 +65,10 @@ def add_train_arguments(group) -> None:
     group.add_argument("--pointer-weight", type=float, default=None,
                        help="grounding: weight of the training-only pointer probe loss (image tokens inside the "
                             "target box), 0 = answer tokens only (default: 1 for the tiny backbones, else 0)")
+    group.add_argument("--shift-augment", type=int, default=None, metavar="PX",
+                       help="grounding: training views are also moved a random -PX..PX pixels sideways, the box "
+                            "with them (beyond the paper; default 0: off). With --mirror-augment P, a share P is "
+                            "mirrored, 'left' and 'right' swapped in the query")
     group.add_argument("--max-minutes", type=float, default=None,
                        help="wall-clock limit of training (every planner); the running epoch ends at the first step "
                             "past it, is validated and saved")
@@ -97,7 +101,7 @@ GROUNDING_TRAIN_OPTIONS = frozenset({
     "no_progress", "backbone", "lora_r", "lora_alpha", "lora_dropout", "lora_targets",
     "val_data", "no_train_projector", "no_train_output_head", "vision_lora", "position_code", "coord_sigma",
     "vision_lr_scale", "curriculum_epochs", "lr_patience", "pointer_weight", "max_minutes", "init_from", "eval_limit",
-    "grid", "keep_epochs", "prompt_order",
+    "grid", "keep_epochs", "prompt_order", "mirror_augment", "shift_augment",
 })
 
 #: ``dearllava train`` options that ``--planner grounding`` cannot honour, with their neutral (default)
@@ -108,7 +112,7 @@ NOT_FOR_GROUNDING: dict[str, object] = {
     "val_fraction": None, "goal_source": None, "freespace_fraction": None, "goal_min_distance": None,
     "goal_max_distance": None, "loss_alpha": None, "loss_beta": None, "loss_gamma": None, "fear_weight": None,
     "optimum_weight": 0.0, "hard_fraction": 0.0, "hard_weight": 1.0, "candidate_choice": "cross_entropy",
-    "candidate_spread": 0.05, "mirror_augment": 0.0, "select_suite": None, "select_every": 1,
+    "candidate_spread": 0.05, "select_suite": None, "select_every": 1,
     "select_episodes": None, "select_image_scale": None, "goal_channels": None, "num_keypoints": None,
     "pooling": None, "goal_encoding": None, "prompt": None, "head_keypoints": None,
     "head_goal_skip": None, "pool_queries": None, "head_hypotheses": None, "dtype": None, "quantization": None,
@@ -122,7 +126,7 @@ NOT_FOR_GROUNDING: dict[str, object] = {
 GROUNDING_ONLY: dict[str, object] = {
     "val_data": None, "no_train_projector": False, "no_train_output_head": False, "vision_lora": None,
     "position_code": None, "coord_sigma": None, "vision_lr_scale": None, "curriculum_epochs": None,
-    "lr_patience": None, "pointer_weight": None, "eval_limit": None, "prompt_order": None,
+    "lr_patience": None, "pointer_weight": None, "eval_limit": None, "prompt_order": None, "shift_augment": None,
 }
 
 
@@ -164,6 +168,8 @@ def grounding_train_config(args: argparse.Namespace):
                                  coord_sigma=opts["coord_sigma"], vision_lr_scale=opts["vision_lr_scale"],
                                  curriculum_epochs=opts["curriculum_epochs"], lr_patience=lr_patience,
                                  min_lr=args.min_lr, pointer_weight=opts["pointer_weight"],
+                                 mirror_probability=args.mirror_augment,
+                                 max_shift_px=getattr(args, "shift_augment", None) or 0,
                                  lr_schedule=None if args.lr_schedule == "plateau" else args.lr_schedule,
                                  max_seconds=None if args.max_minutes is None else 60.0 * args.max_minutes)
     trainer = {"max_steps_per_epoch": args.max_steps, "max_val_steps": args.max_val_steps,

@@ -106,7 +106,8 @@ def register(subparsers) -> None:
                "with --head-hypotheses: weight of every candidate's own loss beside the cheapest's")
     add_option(lo, TrainConfig, "mirror_probability", "--mirror-augment",
                "beyond the paper: probability that a training sample is shown flipped left-right with its goal "
-               "mirrored, its plan mirrored back before the loss (0: off)", metavar="P")
+               "mirrored, its plan mirrored back before the loss (grounding: its box mirrored, 'left' and "
+               "'right' swapped in its query) (0: off)", metavar="P")
     d = p.add_argument_group("data")
     d.add_argument("--image-size", nargs=2, type=int, metavar=("H", "W"), default=None,
                    help="resize images to H W (default: the stored size)")

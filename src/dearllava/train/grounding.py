@@ -82,6 +82,11 @@ class GroundingTrainConfig:
         pointer_weight: weight of the auxiliary pointer-probe loss (0 = answer tokens only, the
             paper's recipe). pointer_pos_weight: BCE weight of in-box tokens (5).
             pointer_layer: language-model layer the probe reads (None = the middle one).
+        mirror_probability: share of training samples shown mirrored left-right, with "left" / "right"
+            swapped in the query and the box mirrored (0 = off, the paper's recipe; beyond the paper,
+            :mod:`dearllava.train.grounding_augment`). Validation is never augmented.
+        max_shift_px: training samples are also moved a random ``-N..N`` pixels sideways, the box with them
+            (0 = off; a shift that would cut a quarter of the box is not made).
     """
 
     epochs: int = 20
@@ -104,8 +109,14 @@ class GroundingTrainConfig:
     pointer_weight: float = 0.0
     pointer_pos_weight: float = 5.0
     pointer_layer: int | None = None
+    mirror_probability: float = 0.0
+    max_shift_px: int = 0
 
     def __post_init__(self) -> None:
+        if not 0.0 <= self.mirror_probability <= 1.0:
+            raise ConfigError(f"mirror_probability must be in [0, 1], got {self.mirror_probability}")
+        if int(self.max_shift_px) != self.max_shift_px or self.max_shift_px < 0:
+            raise ConfigError(f"max_shift_px must be an integer >= 0, got {self.max_shift_px!r}")
         if self.epochs < 1 or self.batch_size < 1 or not (self.lr > 0) or self.patience < 1:
             raise ConfigError(f"invalid GroundingTrainConfig: {self}")
         if self.coord_sigma < 0 or not (self.vision_lr_scale > 0) or self.curriculum_epochs < 0 or self.pointer_weight < 0:
@@ -380,6 +391,10 @@ def train_grounding(backbone, train_set, val_set=None, config: GroundingTrainCon
         out = Path(tmp.name if tmp is not None else out_dir)
         model = GroundingTrainModel(backbone, config, adapter)
         task = GroundingTask(config, backbone.processor, info, prompt_order)
+        if config.mirror_probability > 0 or config.max_shift_px > 0:
+            from dearllava.train.grounding_augment import AugmentedGroundingDataset
+
+            train_set = AugmentedGroundingDataset(train_set, config.mirror_probability, config.max_shift_px)
         trainer = Trainer(model, train_set, val_set, out, train_cfg, task=task)
         result = trainer.fit()
         model = trainer._unwrapped()
