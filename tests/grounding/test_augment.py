@@ -66,10 +66,9 @@ def test_a_shift_that_would_cut_the_box_is_not_made_and_negatives_stay_not_found
 def test_draws_follow_torchs_seed_and_the_wrapper_reads_as_the_dataset():
     data = [_item((10 + i, 5, 30 + i, 40)) for i in range(4)]
 
-    class Folder(list):
-        items = ["levels live here"]
-
-    ds = AugmentedGroundingDataset(Folder(data), 0.5, 4)
+    folder = type("Folder", (list,), {})(data)
+    folder.items = ["levels live here"]
+    ds = AugmentedGroundingDataset(folder, 0.5, 4)
     torch.manual_seed(7)
     first = [ds[i]["box"] for i in range(4)]
     torch.manual_seed(7)
