@@ -466,12 +466,20 @@ grounding_augment() {
       --val-data "$RUNS/grounding_data2/val" --lr 3e-4 --init-from "$SHIPPED_GROUNDING" --backbone tiny-sim-depth \
       --mirror-augment 0.5 --shift-augment 8
 }
-grounding_augment_2() {  # a copy of grounding-augment resumed for 40 more minutes (its held-out loss still fell at 9e-5)
+grounding_augment_2() {  # a copy of grounding-augment resumed for 40 more minutes (its held-out loss still fell at 9e-5;
+  # session 20 stopped it after two epochs without a lower held-out loss: 1.1384, 1.1389 against 1.1377)
   local out="$RUNS/train/grounding-augment-2"
   [ -d "$out" ] || { mkdir -p "$out" && cp -r "$RUNS/train/grounding-augment/"{last,best,metrics.csv} "$out/"; }
   [ -f "$out/resumed-once" ] || { train_grounding_more "$out" 40 --data "$RUNS/grounding_data2/train" \
       --val-data "$RUNS/grounding_data2/val" --lr 3e-4 --backbone tiny-sim-depth --mirror-augment 0.5 \
       --shift-augment 8 --resume && touch "$out/resumed-once"; }
+}
+realworld_augment() {  # the agent as shipped, with grounding-augment's best epoch as its grounding adapter
+  local ck="$RUNS/checkpoints-augment"
+  [ -d "$ck" ] || { mkdir -p "$ck" && cp -r src/dearllava/assets/checkpoints/planning "$ck/" \
+      && cp -r "$RUNS/train/grounding-augment/best" "$ck/grounding"; }
+  [ -f "$RUNS/eval/realworld-augment/realworld.json" ] || "$DL" navigate --suite realworld --checkpoint "$ck" \
+      --out "$RUNS/eval/realworld-augment"
 }
 grounding_views() {  # label checkpoint: the held-out set with the agent's four views and with six by consensus
   local out="$RUNS/eval/grounding"
@@ -481,6 +489,10 @@ grounding_views() {  # label checkpoint: the held-out set with the agent's four 
       --mirror --view-shift 8 --shift-mirror --fuse consensus --out "$out/$1_views6c_heldout.json"
 }
 grounding_augment_views() { grounding_views augment "$RUNS/train/grounding-augment/best"; }
+realworld_check_augment() {  # realworld-check with the same agent (the shipping rule's second suite)
+  [ -f "$RUNS/eval/realworld-check-augment/realworld-check.json" ] || "$DL" navigate --suite realworld-check \
+      --checkpoint "$RUNS/checkpoints-augment" --out "$RUNS/eval/realworld-check-augment"
+}
 # Session 19: more pixels per person, and more worlds, as the tower probe sees them (docs/grounding.md, "Measured
 # (session 19)"): towers pretrained 1,885 steps class-weighted like session 17's tiny-sim-depth-bal, at 640 x 360 on a
 # 4 x 4 grid (flat, and with skin) and at 320 x 180 on 98 worlds, each probed at its own renders
