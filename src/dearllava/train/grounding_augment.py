@@ -80,7 +80,8 @@ class AugmentedGroundingDataset:
 
 
 def augment_item(item: Mapping, mirror_probability: float, max_shift_px: int) -> dict:
-    """One draw of the augmentation for ``item`` (a new dict; the item itself is not changed)."""
+    """One draw of the augmentation for ``item`` (a new dict; the item itself is not changed). Only ``rgb``,
+    ``query`` and ``box`` change; other keys (``level``, ``sample``) are the original's."""
     out = dict(item)
     rgb, box = np.asarray(item["rgb"]), item["box"]
     if mirror_probability > 0 and float(torch.rand(())) < mirror_probability:
