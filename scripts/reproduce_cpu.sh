@@ -298,6 +298,18 @@ check_planning_all_4m() { check_planning_last planning-all-4m "$RUNS/eval/loss_g
 # Session 20: a fifth pass, the same recipe again from planning-all-4m's last weights
 train_planning_all_5m() { mirrored_pass planning-all-5m planning-all-4m; }
 check_planning_all_5m() { check_planning_last planning-all-5m "$RUNS/eval/loss_gap_s20/all5m_mirror.json"; }
+agent_planning_all_5m() {  # its pooled validation, 0.531, beat the shipped 0.530: the refined paper run and the agent
+  # suites with it and the shipped grounding adapter (ship only if realworld >= 16/35, realworld-check >= 30/70, one higher)
+  local ck="$RUNS/train/planning-all-5m/last" root="$RUNS/checkpoints-5m"
+  [ -d "$root/grounding" ] || { mkdir -p "$root" && cp -r "$ck" "$root/planning" \
+      && cp -r "$SHIPPED_GROUNDING" "$root/grounding"; }
+  for suite in realworld realworld-check; do
+    [ -f "$RUNS/eval/$suite-5m/$suite.json" ] || "$DL" navigate --suite "$suite" --checkpoint "$root" \
+        --out "$RUNS/eval/$suite-5m"
+  done
+  [ -f "$RUNS/eval/paper/planning-all-5m-refine/results.json" ] || "$DL" eval --planner "refine:vlm:$ck" \
+      --scenario paper --batch-episodes 8 --image-scale 0.5 --out "$RUNS/eval/paper/planning-all-5m-refine"
+}
 check_planning_all() {  # val-check, then paper, Hunter SE paper and the loss gap; the refined paper run and the agent
   # suites only where pooled validation beats the shipped 0.530 (session 16: 0.488, so they were not run)
   local vc="$RUNS/eval/val-check/planning-all"
@@ -480,6 +492,16 @@ realworld_augment() {  # the agent as shipped, with grounding-augment's best epo
       && cp -r "$RUNS/train/grounding-augment/best" "$ck/grounding"; }
   [ -f "$RUNS/eval/realworld-augment/realworld.json" ] || "$DL" navigate --suite realworld --checkpoint "$ck" \
       --out "$RUNS/eval/realworld-augment"
+}
+grounding_augment_more() {  # a new view set (14 worlds never used, 9 offices) beside grounding_data2, 40 minutes with
+  # the same augmentation from grounding-augment's best epoch at 3e-4: do more views pay once they are augmented?
+  local more="$RUNS/grounding_data7" out="$RUNS/train/grounding-augment-more"
+  [ -d "$more/train" ] || "$DL" grounding collect --worlds office:34 office:35 office:36 office:37 office:38 office:39 \
+      office:40 office:41 office:42 campus:16 campus:17 indoor:14 indoor:15 warehouse:6 --out "$more" --views 250 \
+      --size 320 180 --seed 29 --paraphrase-split
+  [ -d "$out/best" ] || train_grounding_more "$out" 40 --data "$RUNS/grounding_data2/train" "$more/train" \
+      --val-data "$RUNS/grounding_data2/val" --lr 3e-4 --init-from "$RUNS/train/grounding-augment/best" \
+      --backbone tiny-sim-depth --mirror-augment 0.5 --shift-augment 8
 }
 grounding_views() {  # label checkpoint: the held-out set with the agent's four views and with six by consensus
   local out="$RUNS/eval/grounding"
