@@ -303,6 +303,9 @@ agent_planning_all_5m() {  # its pooled validation, 0.531, beat the shipped 0.53
   local ck="$RUNS/train/planning-all-5m/last" root="$RUNS/checkpoints-5m"
   [ -d "$root/grounding" ] || { mkdir -p "$root" && cp -r "$ck" "$root/planning" \
       && cp -r "$SHIPPED_GROUNDING" "$root/grounding"; }
+  # the run named the tower by its path under $RUNS/backbones, a link to the packaged tiny-sim-depth: name it as the
+  # grounding adapter does, so the agent sees one backbone
+  sed -i 's#"[^"]*/backbones/tiny-sim-depth"#"tiny-sim-depth"#' "$root/planning/config.json"
   for suite in realworld realworld-check; do
     [ -f "$RUNS/eval/$suite-5m/$suite.json" ] || "$DL" navigate --suite "$suite" --checkpoint "$root" \
         --out "$RUNS/eval/$suite-5m"
