@@ -489,13 +489,20 @@ grounding_augment_2() {  # a copy of grounding-augment resumed for 40 more minut
       --val-data "$RUNS/grounding_data2/val" --lr 3e-4 --backbone tiny-sim-depth --mirror-augment 0.5 \
       --shift-augment 8 --resume && touch "$out/resumed-once"; }
 }
-realworld_augment() {  # the agent as shipped, with grounding-augment's best epoch as its grounding adapter
-  local ck="$RUNS/checkpoints-augment"
+realworld_grounding() {  # label checkpoint: the agent as shipped, with that grounding adapter, on realworld
+  local ck="$RUNS/checkpoints-$1"
   [ -d "$ck" ] || { mkdir -p "$ck" && cp -r src/dearllava/assets/checkpoints/planning "$ck/" \
-      && cp -r "$RUNS/train/grounding-augment/best" "$ck/grounding"; }
-  [ -f "$RUNS/eval/realworld-augment/realworld.json" ] || "$DL" navigate --suite realworld --checkpoint "$ck" \
-      --out "$RUNS/eval/realworld-augment"
+      && cp -r "$2" "$ck/grounding"; }
+  [ -f "$RUNS/eval/realworld-$1/realworld.json" ] || "$DL" navigate --suite realworld --checkpoint "$ck" \
+      --out "$RUNS/eval/realworld-$1"
 }
+realworld_augment() { realworld_grounding augment "$RUNS/train/grounding-augment/best"; }
+realworld_augment_more() { realworld_grounding augment-more "$RUNS/train/grounding-augment-more/best"; }
+realworld_check_augment_more() {  # it held realworld at 16/35: realworld-check, the rule's second suite
+  [ -f "$RUNS/eval/realworld-check-augment-more/realworld-check.json" ] || "$DL" navigate --suite realworld-check \
+      --checkpoint "$RUNS/checkpoints-augment-more" --out "$RUNS/eval/realworld-check-augment-more"
+}
+grounding_augment_more_views() { grounding_views augment-more "$RUNS/train/grounding-augment-more/best"; }
 grounding_augment_more() {  # a new view set (14 worlds never used, 9 offices) beside grounding_data2, 40 minutes with
   # the same augmentation from grounding-augment's best epoch at 3e-4: do more views pay once they are augmented?
   local more="$RUNS/grounding_data7" out="$RUNS/train/grounding-augment-more"
@@ -722,7 +729,12 @@ grounding_lm256() {  # session 5: is the language model the cap? The same ground
 }
 
 # Session 13: test-time views of the grounding adapter (no training) and a Hunter SE that may back up.
-SHIPPED_GROUNDING=src/dearllava/assets/checkpoints/grounding
+# The grounding adapter shipped from session 8 to 19 (grounding-more-5's best epoch), which every step up to session 20
+# starts from or compares with; session 20 shipped grounding-augment-more in its place. Taken from the last commit that
+# shipped it when no run folder holds it.
+SHIPPED_GROUNDING="${SHIPPED_GROUNDING:-$RUNS/grounding-s8}"
+[ -f "$SHIPPED_GROUNDING/adapter_model.safetensors" ] || { mkdir -p "$SHIPPED_GROUNDING" \
+    && git archive 7e65066 src/dearllava/assets/checkpoints/grounding | tar -x --strip-components=5 -C "$SHIPPED_GROUNDING"; }
 test_time_grounding() {  # the shipped adapter on the held-out set and the place set: one view, the view + its
   # mirror (boxes averaged where they agree), both and the view shifted 8 px left and right (the agent's default
   # since session 13), and a zoomed second look
@@ -801,7 +813,7 @@ reverse_hunter() {  # the Hunter SE allowed to back up (--reverse-speed 0.3): th
 
 # The shipped pair (src/dearllava/assets/checkpoints): the runs whose best/ the `checkpoints` step copies
 PLANNING_RUN="${PLANNING_RUN:-planning-tower}"  # session 14 (10: planning-balanced-long-2, 8: planning-extra, 7: planning-more, 6: planning-depth-distill-36)
-GROUNDING_RUN="${GROUNDING_RUN:-grounding-more-5}"   # session 8 (7: grounding-more-3, 6: grounding-more)
+GROUNDING_RUN="${GROUNDING_RUN:-grounding-augment-more}"   # session 20 (8: grounding-more-5, 7: grounding-more-3, 6: grounding-more)
 PREVIOUS_PLANNING_RUN="${PREVIOUS_PLANNING_RUN:-planning-balanced-long-2}"  # the adapter it replaced (its val-large score is recorded)
 checkpoints() {  # the agent's checkpoint root (what src/dearllava/assets/checkpoints holds):
   # planning = $PLANNING_RUN's best epoch on the 96-episode val-large suite (the trainer's selection.json, plus
