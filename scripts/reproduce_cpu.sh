@@ -729,12 +729,7 @@ grounding_lm256() {  # session 5: is the language model the cap? The same ground
 }
 
 # Session 13: test-time views of the grounding adapter (no training) and a Hunter SE that may back up.
-# The grounding adapter shipped from session 8 to 19 (grounding-more-5's best epoch), which every step up to session 20
-# starts from or compares with; session 20 shipped grounding-augment-more in its place. Taken from the last commit that
-# shipped it when no run folder holds it.
-SHIPPED_GROUNDING="${SHIPPED_GROUNDING:-$RUNS/grounding-s8}"
-[ -f "$SHIPPED_GROUNDING/adapter_model.safetensors" ] || { mkdir -p "$SHIPPED_GROUNDING" \
-    && git archive 7e65066 src/dearllava/assets/checkpoints/grounding | tar -x --strip-components=5 -C "$SHIPPED_GROUNDING"; }
+SHIPPED_GROUNDING=src/dearllava/assets/checkpoints/grounding
 test_time_grounding() {  # the shipped adapter on the held-out set and the place set: one view, the view + its
   # mirror (boxes averaged where they agree), both and the view shifted 8 px left and right (the agent's default
   # since session 13), and a zoomed second look
@@ -813,7 +808,7 @@ reverse_hunter() {  # the Hunter SE allowed to back up (--reverse-speed 0.3): th
 
 # The shipped pair (src/dearllava/assets/checkpoints): the runs whose best/ the `checkpoints` step copies
 PLANNING_RUN="${PLANNING_RUN:-planning-tower}"  # session 14 (10: planning-balanced-long-2, 8: planning-extra, 7: planning-more, 6: planning-depth-distill-36)
-GROUNDING_RUN="${GROUNDING_RUN:-grounding-augment-more}"   # session 20 (8: grounding-more-5, 7: grounding-more-3, 6: grounding-more)
+GROUNDING_RUN="${GROUNDING_RUN:-grounding-more-5}"   # session 8 (7: grounding-more-3, 6: grounding-more)
 PREVIOUS_PLANNING_RUN="${PREVIOUS_PLANNING_RUN:-planning-balanced-long-2}"  # the adapter it replaced (its val-large score is recorded)
 checkpoints() {  # the agent's checkpoint root (what src/dearllava/assets/checkpoints holds):
   # planning = $PLANNING_RUN's best epoch on the 96-episode val-large suite (the trainer's selection.json, plus
