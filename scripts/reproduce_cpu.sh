@@ -489,18 +489,19 @@ grounding_augment_2() {  # a copy of grounding-augment resumed for 40 more minut
       --val-data "$RUNS/grounding_data2/val" --lr 3e-4 --backbone tiny-sim-depth --mirror-augment 0.5 \
       --shift-augment 8 --resume && touch "$out/resumed-once"; }
 }
-realworld_grounding() {  # label checkpoint: the agent as shipped, with that grounding adapter, on realworld
-  local ck="$RUNS/checkpoints-$1"
+agent_grounding() {  # label checkpoint suite...: the agent as shipped, with that grounding adapter, on each suite
+  local label=$1 ck="$RUNS/checkpoints-$1" grounding=$2 suite; shift 2
   [ -d "$ck" ] || { mkdir -p "$ck" && cp -r src/dearllava/assets/checkpoints/planning "$ck/" \
-      && cp -r "$2" "$ck/grounding"; }
-  [ -f "$RUNS/eval/realworld-$1/realworld.json" ] || "$DL" navigate --suite realworld --checkpoint "$ck" \
-      --out "$RUNS/eval/realworld-$1"
+      && cp -r "$grounding" "$ck/grounding"; }
+  for suite in "$@"; do
+    [ -f "$RUNS/eval/$suite-$label/$suite.json" ] || "$DL" navigate --suite "$suite" --checkpoint "$ck" \
+        --out "$RUNS/eval/$suite-$label"
+  done
 }
-realworld_augment() { realworld_grounding augment "$RUNS/train/grounding-augment/best"; }
-realworld_augment_more() { realworld_grounding augment-more "$RUNS/train/grounding-augment-more/best"; }
+realworld_augment() { agent_grounding augment "$RUNS/train/grounding-augment/best" realworld; }  # 14/35: no check run
+realworld_augment_more() { agent_grounding augment-more "$RUNS/train/grounding-augment-more/best" realworld; }
 realworld_check_augment_more() {  # it held realworld at 16/35: realworld-check, the rule's second suite
-  [ -f "$RUNS/eval/realworld-check-augment-more/realworld-check.json" ] || "$DL" navigate --suite realworld-check \
-      --checkpoint "$RUNS/checkpoints-augment-more" --out "$RUNS/eval/realworld-check-augment-more"
+  agent_grounding augment-more "$RUNS/train/grounding-augment-more/best" realworld-check
 }
 grounding_augment_more_views() { grounding_views augment-more "$RUNS/train/grounding-augment-more/best"; }
 grounding_augment_more() {  # a new view set (14 worlds never used, 9 offices) beside grounding_data2, 40 minutes with
@@ -521,10 +522,6 @@ grounding_views() {  # label checkpoint: the held-out set with the agent's four 
       --mirror --view-shift 8 --shift-mirror --fuse consensus --out "$out/$1_views6c_heldout.json"
 }
 grounding_augment_views() { grounding_views augment "$RUNS/train/grounding-augment/best"; }
-realworld_check_augment() {  # realworld-check with the same agent (the shipping rule's second suite)
-  [ -f "$RUNS/eval/realworld-check-augment/realworld-check.json" ] || "$DL" navigate --suite realworld-check \
-      --checkpoint "$RUNS/checkpoints-augment" --out "$RUNS/eval/realworld-check-augment"
-}
 # Session 19: more pixels per person, and more worlds, as the tower probe sees them (docs/grounding.md, "Measured
 # (session 19)"): towers pretrained 1,885 steps class-weighted like session 17's tiny-sim-depth-bal, at 640 x 360 on a
 # 4 x 4 grid (flat, and with skin) and at 320 x 180 on 98 worlds, each probed at its own renders

@@ -113,10 +113,9 @@ class GroundingTrainConfig:
     max_shift_px: int = 0
 
     def __post_init__(self) -> None:
-        if not 0.0 <= self.mirror_probability <= 1.0:
-            raise ConfigError(f"mirror_probability must be in [0, 1], got {self.mirror_probability}")
-        if int(self.max_shift_px) != self.max_shift_px or self.max_shift_px < 0:
-            raise ConfigError(f"max_shift_px must be an integer >= 0, got {self.max_shift_px!r}")
+        from dearllava.train.grounding_augment import check_augmentation
+
+        check_augmentation(self.mirror_probability, self.max_shift_px)
         if self.epochs < 1 or self.batch_size < 1 or not (self.lr > 0) or self.patience < 1:
             raise ConfigError(f"invalid GroundingTrainConfig: {self}")
         if self.coord_sigma < 0 or not (self.vision_lr_scale > 0) or self.curriculum_epochs < 0 or self.pointer_weight < 0:

@@ -35,6 +35,14 @@ from dearllava.models.grounding.mirror import mirror_box, mirror_query, mirror_v
 MAX_CUT_FRACTION = 0.25
 
 
+def check_augmentation(mirror_probability: float, max_shift_px: int) -> None:
+    """Raise :class:`ConfigError` unless ``mirror_probability`` is in [0, 1] and ``max_shift_px`` an integer >= 0."""
+    if not 0.0 <= mirror_probability <= 1.0:
+        raise ConfigError(f"mirror_probability must be in [0, 1], got {mirror_probability}")
+    if int(max_shift_px) != max_shift_px or max_shift_px < 0:
+        raise ConfigError(f"max_shift_px must be an integer >= 0, got {max_shift_px!r}")
+
+
 def shifted_box(box: Sequence[float], k: int, width: int) -> list[float] | None:
     """``box`` (normalised) in the view moved ``k`` px right, clipped to the image; None where the move would
     cut more than :data:`MAX_CUT_FRACTION` of its width. A box touching the edge the content moves away from
@@ -59,10 +67,7 @@ class AugmentedGroundingDataset:
     """
 
     def __init__(self, dataset, mirror_probability: float = 0.0, max_shift_px: int = 0):
-        if not 0.0 <= mirror_probability <= 1.0:
-            raise ConfigError(f"mirror_probability must be in [0, 1], got {mirror_probability}")
-        if int(max_shift_px) != max_shift_px or max_shift_px < 0:
-            raise ConfigError(f"max_shift_px must be an integer >= 0, got {max_shift_px!r}")
+        check_augmentation(mirror_probability, max_shift_px)
         self.dataset = dataset
         self.mirror_probability = float(mirror_probability)
         self.max_shift_px = int(max_shift_px)
@@ -90,7 +95,7 @@ def augment_item(item: Mapping, mirror_probability: float, max_shift_px: int) ->
             box = mirror_box(Box(*box)).as_list()
     if max_shift_px > 0:
         k = int(torch.randint(-max_shift_px, max_shift_px + 1, ()))
-        moved = box if box is None or k == 0 else shifted_box(box, k, rgb.shape[1])
+        moved = None if box is None else shifted_box(box, k, rgb.shape[1])
         if k != 0 and (box is None or moved is not None):
             rgb, box = shift_view(rgb, k), moved
     out["rgb"], out["box"] = rgb, None if box is None else list(box)
