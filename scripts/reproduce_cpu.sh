@@ -514,6 +514,22 @@ grounding_augment_more() {  # a new view set (14 worlds never used, 9 offices) b
       --val-data "$RUNS/grounding_data2/val" --lr 3e-4 --init-from "$RUNS/train/grounding-augment/best" \
       --backbone tiny-sim-depth --mirror-augment 0.5 --shift-augment 8
 }
+# Session 21: one more augmented view set (16 worlds never used, 12 offices), 40 minutes from grounding-augment-more's
+# best on the three sets at 3e-4: does a third set still pay?
+grounding_augment_more2() {
+  local more="$RUNS/grounding_data8" out="$RUNS/train/grounding-augment-more2"
+  [ -d "$more/train" ] || "$DL" grounding collect --worlds office:43 office:44 office:45 office:46 office:47 office:48 \
+      office:49 office:50 office:51 office:52 office:53 office:54 campus:18 campus:19 indoor:16 indoor:17 --out "$more" \
+      --views 250 --size 320 180 --seed 31 --paraphrase-split
+  [ -d "$out/best" ] || train_grounding_more "$out" 40 --data "$RUNS/grounding_data2/train" "$RUNS/grounding_data7/train" \
+      "$more/train" --val-data "$RUNS/grounding_data2/val" --lr 3e-4 \
+      --init-from "$RUNS/train/grounding-augment-more/best" --backbone tiny-sim-depth --mirror-augment 0.5 --shift-augment 8
+}
+grounding_augment_more2_views() { grounding_views augment-more2 "$RUNS/train/grounding-augment-more2/best"; }
+realworld_augment_more2() { agent_grounding augment-more2 "$RUNS/train/grounding-augment-more2/best" realworld; }
+realworld_check_augment_more2() {
+  agent_grounding augment-more2 "$RUNS/train/grounding-augment-more2/best" realworld-check
+}
 grounding_views() {  # label checkpoint: the held-out set with the agent's four views and with six by consensus
   local out="$RUNS/eval/grounding"
   [ -f "$out/$1_views4_heldout.json" ] || "$DL" grounding eval --checkpoint "$2" --data "$RUNS/grounding_data2/val" \

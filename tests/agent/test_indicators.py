@@ -146,13 +146,13 @@ def test_nearest_entity_uses_the_footprint():
 
 
 def test_navigate_prints_what_it_reached_not_success(tmp_path, capsys):
-    """The shipped adapters (session 8) on realworld trial 12: the goal is the desk, not the person at it.
-    The network's own plans (``--no-refine``) stop at the desk; refined ones touch it on the way (a
-    collision, another line)."""
+    """The shipped adapters (grounding from session 20) on realworld trial 3 (office:1001, two people at
+    desks): the goal is the desk, not the person at it, and the robot stops there, so R holds and I does not.
+    ``--no-refine`` drives the network's own plans, the run this test pinned since session 8."""
     from dearllava.cli.main import main
 
-    start = "8.24374430250003,7.348104269172904,-2.429545862175698"
-    rc = main(["navigate", "--world", "office:1009", "--query", "person sitting at the desk", f"--start={start}",
+    start = "7.7227800434671305,1.000046091812172,-3.008054113560806"
+    rc = main(["navigate", "--world", "office:1001", "--query", "person sitting at the desk", f"--start={start}",
                "--no-refine", "--out", str(tmp_path)])
     out = capsys.readouterr().out
     line = next(s for s in out.splitlines() if s.startswith("'person sitting at the desk'"))

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import csv
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -226,9 +227,13 @@ def test_the_prompt_order_is_saved_used_by_the_loaders_and_kept_or_replaced_by_i
     g.ground(_rgb(3), "red box")
     prompt = seen[0]
     assert prompt.index("red box") < prompt.index("<image>") < prompt.lower().rindex("assistant")
-    shipped = DEFAULT_CHECKPOINT_ROOT / GROUNDING_DIR  # written before the option: LLaVA's order
-    assert "prompt_order" not in json.loads((shipped / "config.json").read_text())["adapter"]
-    assert load_grounder(shipped).prompt_order == "image_first"
+    # a checkpoint written before the option (the shipped adapter's config without the key) reads as LLaVA's order
+    older = tmp_path / "older"
+    shutil.copytree(DEFAULT_CHECKPOINT_ROOT / GROUNDING_DIR, older)
+    config = json.loads((older / "config.json").read_text())
+    config["adapter"].pop("prompt_order", None)
+    (older / "config.json").write_text(json.dumps(config))
+    assert load_grounder(older).prompt_order == "image_first"
     # --init-from keeps the checkpoint's order, or takes a new one; a resume cannot switch it
     for extra, want in (((), "query_first"), (("--prompt-order", "image_first"), "image_first")):
         run = tmp_path / f"init{len(extra)}"

@@ -63,8 +63,9 @@ def test_bad_agreement_is_a_clear_error(bad):
 
 
 def test_shipped_adapter_with_the_mirror_averages_its_two_answers():
-    """The demo trial's first view (campus:1000, the injured person) and the shipped grounding adapter: with
-    the mirror on, the box is the mean of the view's box and the mirrored view's box mirrored back."""
+    """A first-aid trial's first view (campus:1002, the injured person; the realworld suite's third) and the
+    shipped grounding adapter: with the mirror on, the box is the mean of the view's box and the mirrored
+    view's box mirrored back. The view is one where the two answers differ, so the mean is not either one."""
     from dearllava.agent.checkpoints import resolve_checkpoints
     from dearllava.eval.evalworld import open_world
     from dearllava.geometry.camera import IPLANNER_SIM_CAMERA
@@ -73,8 +74,8 @@ def test_shipped_adapter_with_the_mirror_averages_its_two_answers():
     from dearllava.sim.camera import Renderer
     from dearllava.sim.robot import RobotState
 
-    world = open_world("campus:1000")
-    start = RobotState(33.5366, 24.0710, -2.7272)  # the realworld suite's first first-aid trial (the demo's)
+    world = open_world("campus:1002")
+    start = RobotState(15.2964, 13.9763, -1.0801)  # the realworld suite's third first-aid trial
     rgb = Renderer(world, IPLANNER_SIM_CAMERA.resized(320, 180)).render(start.matrix(), 0.0).rgb
     query = "injured person"
     _, grounding_dir = resolve_checkpoints(None)
@@ -88,7 +89,7 @@ def test_shipped_adapter_with_the_mirror_averages_its_two_answers():
     g.mirror = MirrorConfig()
     both = g.ground(rgb, query)
     assert np.allclose(both.box.as_list(), 0.5 * (np.array(one.box.as_list()) + np.array(back.as_list())))
-    assert both.box != one.box
+    assert both.box != one.box and both.box != back
 
 
 def test_shifted_views_map_back_and_every_agreeing_box_is_averaged():
