@@ -201,7 +201,7 @@ check_planning_tower() {  # session 14: planning-tower's best/ (by val-large) on
       --out "$RUNS/eval/paper/planning-tower-refine"
   local root="$RUNS/checkpoints-tower"  # the agent with it and the shipped grounding adapter
   [ -d "$root/grounding" ] || { mkdir -p "$root" && cp -r "$RUNS/train/planning-tower/best" "$root/planning" \
-      && cp -r "$SHIPPED_GROUNDING" "$root/grounding"; }
+      && cp -r "$SESSION8_GROUNDING" "$root/grounding"; }
   for suite in realworld realworld-check; do
     [ -f "$RUNS/eval/$suite-tower/$suite.json" ] || "$DL" navigate --suite "$suite" --checkpoint "$root" \
         --out "$RUNS/eval/$suite-tower"
@@ -225,7 +225,7 @@ check_planning_s15() {  # label: a session-15 run's best/ (by val-large) on val-
   [ -f "$RUNS/eval/loss_gap/$label.json" ] || LEARNED_ONLY=1 bash scripts/evaluate_planning.sh "$label"
   [ -f "$RUNS/eval/paper/$label-refine/results.json" ] || "$DL" eval --planner "refine:vlm:$r" \
       --scenario paper --batch-episodes 8 --image-scale 0.5 --out "$RUNS/eval/paper/$label-refine"
-  [ -d "$root/grounding" ] || { mkdir -p "$root" && cp -r "$r" "$root/planning" && cp -r "$SHIPPED_GROUNDING" "$root/grounding"; }
+  [ -d "$root/grounding" ] || { mkdir -p "$root" && cp -r "$r" "$root/planning" && cp -r "$SESSION8_GROUNDING" "$root/grounding"; }
   for suite in realworld realworld-check; do
     [ -f "$RUNS/eval/$suite-$label/$suite.json" ] || "$DL" navigate --suite "$suite" --checkpoint "$root" \
         --out "$RUNS/eval/$suite-$label"
@@ -302,7 +302,7 @@ agent_planning_all_5m() {  # its pooled validation, 0.531, beat the shipped 0.53
   # suites with it and the shipped grounding adapter (ship only if realworld >= 16/35, realworld-check >= 30/70, one higher)
   local ck="$RUNS/train/planning-all-5m/last" root="$RUNS/checkpoints-5m"
   [ -d "$root/grounding" ] || { mkdir -p "$root" && cp -r "$ck" "$root/planning" \
-      && cp -r "$SHIPPED_GROUNDING" "$root/grounding"; }
+      && cp -r "$SESSION8_GROUNDING" "$root/grounding"; }
   # the run named the tower by its path under $RUNS/backbones, a link to the packaged tiny-sim-depth: name it as the
   # grounding adapter does, so the agent sees one backbone
   sed -i 's#"[^"]*/backbones/tiny-sim-depth"#"tiny-sim-depth"#' "$root/planning/config.json"
@@ -466,19 +466,19 @@ grounding_skin() {
   [ -d "$data/train" ] || "$DL" grounding collect --worlds $worlds --val-worlds office:900 campus:900 indoor:900 \
       --out "$data" --views 250 --size 320 180 --seed 11 --paraphrase-split --mesh-colours
   [ -d "$out/best" ] || train_grounding_more "$out" 40 --data "$data/train" --val-data "$data/val" --lr 3e-4 \
-      --init-from "$SHIPPED_GROUNDING" --backbone tiny-sim-depth  # the name the shipped adapter was saved with
+      --init-from "$SESSION8_GROUNDING" --backbone tiny-sim-depth  # the name the shipped adapter was saved with
 }
 grounding_flat_control() {
   local out="$RUNS/train/grounding-flat-control"
   [ -d "$out/best" ] || train_grounding_more "$out" 40 --data "$RUNS/grounding_data2/train" \
-      --val-data "$RUNS/grounding_data2/val" --lr 3e-4 --init-from "$SHIPPED_GROUNDING" --backbone tiny-sim-depth
+      --val-data "$RUNS/grounding_data2/val" --lr 3e-4 --init-from "$SESSION8_GROUNDING" --backbone tiny-sim-depth
 }
 # Session 20: the control's 40 minutes again with each training view mirrored at rate 0.5 ("left" / "right"
 # swapped in the query) and moved up to 8 px sideways, the looks the agent's test-time views take
 grounding_augment() {
   local out="$RUNS/train/grounding-augment"
   [ -d "$out/best" ] || train_grounding_more "$out" 40 --data "$RUNS/grounding_data2/train" \
-      --val-data "$RUNS/grounding_data2/val" --lr 3e-4 --init-from "$SHIPPED_GROUNDING" --backbone tiny-sim-depth \
+      --val-data "$RUNS/grounding_data2/val" --lr 3e-4 --init-from "$SESSION8_GROUNDING" --backbone tiny-sim-depth \
       --mirror-augment 0.5 --shift-augment 8
 }
 grounding_augment_2() {  # a copy of grounding-augment resumed for 40 more minutes (its held-out loss still fell at 9e-5;
@@ -575,7 +575,7 @@ grounding_skin_tower() {
       --class-weighting sqrt_inverse --mesh-colours --depth-data $(WORLDS= data_dirs | tr " " "\n" | sort)
   # the shipped adapter's weights, its config naming the new tower (the tower's shapes are the same; a checkpoint
   # refuses to load onto a backbone other than the one it names)
-  [ -d "$init" ] || { mkdir -p "$init" && cp "$SHIPPED_GROUNDING"/* "$init/" && .venv/bin/python -c "import json, sys
+  [ -d "$init" ] || { mkdir -p "$init" && cp "$SESSION8_GROUNDING"/* "$init/" && .venv/bin/python -c "import json, sys
 p = sys.argv[1] + '/config.json'; c = json.load(open(p)); c['backbone'] = sys.argv[2]
 open(p, 'w').write(json.dumps(c, indent=2))" "$init" "$tower"; }
   [ -d "$out/best" ] || train_grounding_more "$out" 40 --data "$data/train" --val-data "$data/val" --lr 3e-4 \
@@ -742,19 +742,25 @@ grounding_lm256() {  # session 5: is the language model the cap? The same ground
 }
 
 # Session 13: test-time views of the grounding adapter (no training) and a Hunter SE that may back up.
-SHIPPED_GROUNDING=src/dearllava/assets/checkpoints/grounding
+# The grounding adapter shipped from session 8 to 19 (grounding-more-5/best), which the steps below and those above that
+# name it start from or pair with. Since session 20 the package holds another, so it is taken from the commit that
+# shipped it.
+SESSION8_GROUNDING="$RUNS/grounding-s8"
+[ -f "$SESSION8_GROUNDING/adapter_model.safetensors" ] || { mkdir -p "$SESSION8_GROUNDING" && git archive 4dcab3d \
+    src/dearllava/assets/checkpoints/grounding | tar -x --strip-components=5 -C "$SESSION8_GROUNDING"; } \
+    || echo "warning: no git history here, so no session-8 grounding adapter in $SESSION8_GROUNDING" >&2
 test_time_grounding() {  # the shipped adapter on the held-out set and the place set: one view, the view + its
   # mirror (boxes averaged where they agree), both and the view shifted 8 px left and right (the agent's default
   # since session 13), and a zoomed second look
   local gd="docs/results/grounding"
   for set in "grounding_data2/val:heldout" "grounding_places/val:places_val"; do
     local data="$RUNS/${set%%:*}" name="${set##*:}"
-    [ -f "$RUNS/eval/grounding/shipped_${name}.json" ] || "$DL" grounding eval --checkpoint "$SHIPPED_GROUNDING" \
+    [ -f "$RUNS/eval/grounding/shipped_${name}.json" ] || "$DL" grounding eval --checkpoint "$SESSION8_GROUNDING" \
         --data "$data" --out "$RUNS/eval/grounding/shipped_${name}.json"
     for view in "mirror:--mirror" "zoom:--zoom" "views4:--mirror --view-shift 8"; do
       # shellcheck disable=SC2086  # the flags are words
       [ -f "$RUNS/eval/grounding/shipped_${view%%:*}_${name}.json" ] || "$DL" grounding eval \
-          --checkpoint "$SHIPPED_GROUNDING" --data "$data" ${view#*:} --out "$RUNS/eval/grounding/shipped_${view%%:*}_${name}.json"
+          --checkpoint "$SESSION8_GROUNDING" --data "$data" ${view#*:} --out "$RUNS/eval/grounding/shipped_${view%%:*}_${name}.json"
     done
   done
   mkdir -p "$gd" && cp "$RUNS"/eval/grounding/shipped_*.json "$gd/"
@@ -792,11 +798,11 @@ views_session14() {  # session 14: the view and its mirror each shifted 8 px (si
   # (the box most views agree with), on the held-out and place sets, four views by consensus on the place set, and
   # both in the agent on both agent suites (the offline choice of the rule: docs/grounding.md)
   local out="$RUNS/eval/grounding"
-  [ -f "$out/shipped_views6c_heldout.json" ] || "$DL" grounding eval --checkpoint "$SHIPPED_GROUNDING" \
+  [ -f "$out/shipped_views6c_heldout.json" ] || "$DL" grounding eval --checkpoint "$SESSION8_GROUNDING" \
       --data "$RUNS/grounding_data2/val" --mirror --view-shift 8 --shift-mirror --fuse consensus --out "$out/shipped_views6c_heldout.json"
-  [ -f "$out/shipped_views6c_places_val.json" ] || "$DL" grounding eval --checkpoint "$SHIPPED_GROUNDING" \
+  [ -f "$out/shipped_views6c_places_val.json" ] || "$DL" grounding eval --checkpoint "$SESSION8_GROUNDING" \
       --data "$RUNS/grounding_places/val" --mirror --view-shift 8 --shift-mirror --fuse consensus --out "$out/shipped_views6c_places_val.json"
-  [ -f "$out/shipped_views4c_places_val.json" ] || "$DL" grounding eval --checkpoint "$SHIPPED_GROUNDING" \
+  [ -f "$out/shipped_views4c_places_val.json" ] || "$DL" grounding eval --checkpoint "$SESSION8_GROUNDING" \
       --data "$RUNS/grounding_places/val" --mirror --view-shift 8 --fuse consensus --out "$out/shipped_views4c_places_val.json"
   for suite in realworld realworld-check; do
     [ -f "$RUNS/eval/$suite-views6c/$suite.json" ] || "$DL" navigate --suite "$suite" --shift-mirror --fuse consensus \
@@ -821,7 +827,7 @@ reverse_hunter() {  # the Hunter SE allowed to back up (--reverse-speed 0.3): th
 
 # The shipped pair (src/dearllava/assets/checkpoints): the runs whose best/ the `checkpoints` step copies
 PLANNING_RUN="${PLANNING_RUN:-planning-tower}"  # session 14 (10: planning-balanced-long-2, 8: planning-extra, 7: planning-more, 6: planning-depth-distill-36)
-GROUNDING_RUN="${GROUNDING_RUN:-grounding-more-5}"   # session 8 (7: grounding-more-3, 6: grounding-more)
+GROUNDING_RUN="${GROUNDING_RUN:-grounding-augment-more}"   # session 20 (8: grounding-more-5, 7: grounding-more-3, 6: grounding-more)
 PREVIOUS_PLANNING_RUN="${PREVIOUS_PLANNING_RUN:-planning-balanced-long-2}"  # the adapter it replaced (its val-large score is recorded)
 checkpoints() {  # the agent's checkpoint root (what src/dearllava/assets/checkpoints holds):
   # planning = $PLANNING_RUN's best epoch on the 96-episode val-large suite (the trainer's selection.json, plus
