@@ -530,6 +530,28 @@ realworld_augment_more2() { agent_grounding augment-more2 "$RUNS/train/grounding
 realworld_check_augment_more2() {
   agent_grounding augment-more2 "$RUNS/train/grounding-augment-more2/best" realworld-check
 }
+# Session 21, beside it: two more view sets (16 worlds each, 12 offices) and 60 minutes from grounding-augment-more's best
+# on all five sets (41,000 samples): the lever at a larger dose
+grounding_more_sets() {
+  [ -d "$RUNS/grounding_data9/train" ] || "$DL" grounding collect --worlds $(for i in $(seq 55 66); do printf 'office:%s ' \
+      "$i"; done) campus:20 campus:21 indoor:18 indoor:19 --out "$RUNS/grounding_data9" --views 250 --size 320 180 \
+      --seed 37 --paraphrase-split
+  [ -d "$RUNS/grounding_data10/train" ] || "$DL" grounding collect --worlds $(for i in $(seq 67 78); do \
+      printf 'office:%s ' "$i"; done) campus:22 campus:23 indoor:20 indoor:21 --out "$RUNS/grounding_data10" --views 250 \
+      --size 320 180 --seed 41 --paraphrase-split
+}
+grounding_augment_five() {
+  local out="$RUNS/train/grounding-augment-five" set sets=()
+  for set in 2 7 8 9 10; do sets+=("$RUNS/grounding_data$set/train"); done
+  [ -d "$out/best" ] || train_grounding_more "$out" 60 --data "${sets[@]}" --val-data "$RUNS/grounding_data2/val" \
+      --lr 3e-4 --init-from "$RUNS/train/grounding-augment-more/best" --backbone tiny-sim-depth --mirror-augment 0.5 \
+      --shift-augment 8
+}
+realworld_augment_five() { agent_grounding augment-five "$RUNS/train/grounding-augment-five/best" realworld; }
+realworld_check_augment_five() {
+  agent_grounding augment-five "$RUNS/train/grounding-augment-five/best" realworld-check
+}
+grounding_augment_five_views() { grounding_views augment-five "$RUNS/train/grounding-augment-five/best"; }
 grounding_views() {  # label checkpoint: the held-out set with the agent's four views and with six by consensus
   local out="$RUNS/eval/grounding"
   [ -f "$out/$1_views4_heldout.json" ] || "$DL" grounding eval --checkpoint "$2" --data "$RUNS/grounding_data2/val" \

@@ -45,6 +45,36 @@ def test_true_boxes_are_rerendered_and_scored_per_rule(sample_dir):
     assert "| true | depth_mode |" in md and "| predicted | centre_window |" in md
 
 
+class FixedBoxGrounder:
+    """Answers one box for every view: correct exactly where the true box overlaps it at IoU >= 0.5."""
+
+    def __init__(self, box):
+        self.box = box
+
+    def ground(self, rgb, query):
+        return parse_answer("[" + ", ".join(f"{v:.2f}" for v in self.box) + "]")
+
+
+def test_correct_boxes_are_the_predicted_ones_at_iou_half(sample_dir):
+    from dearllava.data.grounding import read_samples
+    from dearllava.models.grounding.answer import Box, iou
+
+    positives = [s for s in read_samples(sample_dir) if s.box is not None and s.entity_id is not None]
+    answer = parse_answer("[" + ", ".join(f"{v:.2f}" for v in positives[0].box) + "]").box
+    want = [i for i, s in enumerate(positives) if iou(answer, Box(*s.box)) >= 0.5]
+    assert 1 <= len(want) < len(positives)  # the first sample's box, and not every other sample's
+    records = []
+    rep = goal_error_eval([sample_dir], {"depth_mode": ProjectionConfig()}, grounder=FixedBoxGrounder(answer.as_list()),
+                          records=records)
+    c, p = rep["correct"]["depth_mode"], rep["predicted"]["depth_mode"]
+    assert c["samples"] == len(want) and p["samples"] == len(positives)
+    assert [i for i, r in enumerate(records) if r["iou"] >= 0.5] == want
+    errs = [records[i]["correct:depth_mode"] for i in want if isinstance(records[i]["correct:depth_mode"], float)]
+    assert c["goals"] == len(errs) and c["median_m"] == pytest.approx(float(np.median(errs)))
+    assert all(records[i]["correct:depth_mode"] == records[i]["predicted:depth_mode"] for i in want)
+    assert "| correct | depth_mode | " + str(len(want)) + " |" in goal_error_markdown(rep)
+
+
 def test_cli_goal_error_true_boxes_only(sample_dir, tmp_path, capsys):
     from dearllava.cli.main import main
 

@@ -11,7 +11,9 @@ Boxes:
 
 * ``true``: the sample's ground-truth box, so the projection rule alone is measured;
 * ``predicted``: the grounding adapter's answer for the sample's image and query (when a checkpoint
-  is given); an answer of "not found" counts as not found for every rule.
+  is given); an answer of "not found" counts as not found for every rule;
+* ``correct``: the predicted boxes that are correct (IoU >= :data:`CORRECT_IOU` with the true box), the
+  samples issue 11's goal-error target is stated on, so the rule's error on a right box.
 
 Per rule and box source the report gives the number of samples, of goals, of "not found" results
 (by reason), the median and 90th percentile goal error over the goals, and the share of *all*
@@ -32,6 +34,9 @@ from dearllava.models.grounding.answer import Box
 from dearllava.models.grounding.projection import ProjectionConfig, project_box
 
 log = logging.getLogger(__name__)
+
+#: IoU with the true box from which a predicted box counts as correct (acc@IoU>=0.5's threshold).
+CORRECT_IOU = 0.5
 
 #: The rules compared by default: the default configuration of each named rule.
 DEFAULT_RULES: dict[str, ProjectionConfig] = {
@@ -140,16 +145,19 @@ def goal_error_eval(data_dirs, rules: dict[str, ProjectionConfig] | None = None,
             depth, as the agent's episodes render).
         records: if a list, one dict per sample is appended (errors per rule and source).
 
-    Returns ``{"true": {rule: summary}, "predicted": {...} (with a grounder), "per_world": {world:
-    {source: {rule: summary}}}, "per_class": {entity class: ...}, "samples": N, "box_mismatch": M}``; ``box_mismatch`` counts re-renders whose instance box is not
-    the stored box (they are still evaluated, against the stored box).
+    Returns ``{"true": {rule: summary}, "predicted": {...}, "correct": {...} (these two with a grounder;
+    ``correct`` counts only the samples whose predicted box is correct), "per_world": {world: {source:
+    {rule: summary}}}, "per_class": {entity class: ...}, "samples": N, "box_mismatch": M}``;
+    ``box_mismatch`` counts re-renders whose instance box is not the stored box (they are still
+    evaluated, against the stored box).
     """
     from dearllava.data.grounding import load_rgb, read_samples
+    from dearllava.models.grounding.answer import iou
     from dearllava.models.grounding.pipeline import eval_indices
     from dearllava.sim.grounding_samples import mask_box
 
     rules = dict(rules or DEFAULT_RULES)
-    sources = ["true"] + (["predicted"] if grounder is not None else [])
+    sources = ["true"] + (["predicted", "correct"] if grounder is not None else [])
     stats = {s: {r: RuleStats() for r in rules} for s in sources}
     per_world: dict = {}
     per_class: dict = {}
@@ -174,9 +182,13 @@ def goal_error_eval(data_dirs, rules: dict[str, ProjectionConfig] | None = None,
                 ans = grounder.ground(load_rgb(folder / s.image), s.query)
                 boxes["predicted"] = ans.box if ans.found else None
                 rec["predicted_box"] = ans.box.as_list() if ans.found else None
+                rec["iou"] = iou(ans.box, tb) if ans.found else 0.0
+                boxes["correct"] = boxes["predicted"] if rec["iou"] >= CORRECT_IOU else None
             pw = per_world.setdefault(s.world, {src: {r: RuleStats() for r in rules} for src in sources})
             pc = per_class.setdefault(entity.cls, {src: {r: RuleStats() for r in rules} for src in sources})
             for src in sources:
+                if src == "correct" and boxes[src] is None:
+                    continue  # only the correct boxes are this source's samples
                 for name, cfg in rules.items():
                     box = boxes[src]
                     if box is None:
@@ -211,7 +223,7 @@ def goal_error_markdown(report: dict) -> str:
     def fmt(v):
         return "-" if v is None else f"{v:.2f}"
 
-    for src in ("true", "predicted"):
+    for src in ("true", "predicted", "correct"):
         for rule, s in (report.get(src) or {}).items():
             nf = sum(s["not_found"].values())
             lines.append(f"| {src} | {rule} | {s['samples']} | {s['goals']} | {nf} | {fmt(s['median_m'])} | "
