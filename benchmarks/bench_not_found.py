@@ -65,7 +65,7 @@ def separability(scores: np.ndarray, negative: np.ndarray, recalls=(0.5, 0.8, 0.
         flagged = float((pos >= t).mean())
         tp, fp = float((neg >= t).sum()), flagged * len(pos)
         rows.append({"recall": r, "threshold": t, "positives_flagged": flagged, "precision": tp / max(tp + fp, 1e-9)})
-    return {"samples": int(len(scores)), "negatives": int(len(neg)), "auroc": auroc, "at_recall": rows}
+    return {"samples": len(scores), "negatives": len(neg), "auroc": auroc, "at_recall": rows}
 
 
 def main(argv=None) -> int:

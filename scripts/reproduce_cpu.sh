@@ -552,6 +552,10 @@ realworld_check_augment_five() {
   agent_grounding augment-five "$RUNS/train/grounding-augment-five/best" realworld-check
 }
 grounding_augment_five_views() { grounding_views augment-five "$RUNS/train/grounding-augment-five/best"; }
+goal_error_s21() {  # the shipped adapter's goal error on the held-out positives, all boxes and the correct ones
+  local out="$RUNS/eval/grounding/shipped_s20_goal_error_heldout.json"
+  [ -f "$out" ] || "$DL" grounding goal-error --data "$RUNS/grounding_data2/val" --rules depth_mode --out "$out"
+}
 grounding_views() {  # label checkpoint: the held-out set with the agent's four views and with six by consensus
   local out="$RUNS/eval/grounding"
   [ -f "$out/$1_views4_heldout.json" ] || "$DL" grounding eval --checkpoint "$2" --data "$RUNS/grounding_data2/val" \

@@ -10,7 +10,7 @@ import pytest
 from dearllava.agent.agent import Agent, AgentConfig, GroundedPlanner, RegroundConfig
 from dearllava.agent.indicators import true_box
 from dearllava.errors import ConfigError
-from dearllava.eval.episode import EpisodeConfig, PlannerState, run_episode
+from dearllava.eval.episode import EpisodeConfig, run_episode
 from dearllava.eval.evalworld import EvalWorld
 from dearllava.eval.planners import StraightPlanner
 from dearllava.geometry.camera import IPLANNER_SIM_CAMERA
@@ -19,7 +19,7 @@ from dearllava.models.grounding.adapter import add_grounding_adapter
 from dearllava.models.grounding.answer import Box, format_answer, parse_answer
 from dearllava.models.grounding.projection import ProjectedGoal, project_box
 from dearllava.sim.camera import Renderer
-from dearllava.sim.robot import HunterSEConfig, PointRobotConfig, RobotState
+from dearllava.sim.robot import PointRobotConfig, RobotState
 from dearllava.sim.world import WorldBuilder
 
 MOUNT = camera_mount(EpisodeConfig().camera_height, EpisodeConfig().camera_tilt)
@@ -275,7 +275,7 @@ def test_config_validation_and_agent_shorthand():
 def test_cli_reground_options(argv, expected):
     import argparse
 
-    from dearllava.cli.navigate import reground_config, register
+    from dearllava.cli.navigate import register, reground_config
 
     parser = argparse.ArgumentParser()
     register(parser.add_subparsers(dest="cmd"))

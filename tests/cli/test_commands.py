@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 
 from cli_helpers import SCENARIO, cli
+
 from dearllava.models.grounding.mirror import AGENT_FUSE, AGENT_SHIFT_MIRROR
 
 

@@ -86,9 +86,7 @@ def test_light_config_modules_stay_importable_without_torch():
 
 
 def test_lazy_packages_still_export_their_names():
-    import dearllava.costmap as costmap
-    import dearllava.geometry as geometry
-    import dearllava.losses as losses
+    from dearllava import costmap, geometry, losses
     from dearllava.data.dataset import DatasetConfig
     from dearllava.data.processor import ProcessorConfig
     from dearllava.losses.imperative import ImperativeLossConfig

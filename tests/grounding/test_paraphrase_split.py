@@ -137,7 +137,7 @@ def test_collect_relation_weight_records_and_favours_queries_that_name_a_place(s
                                                                                     "next to the"))
         if "relation" in s.extra:
             assert s.extra["relation"].split()[-1] in s.extra["canonical"]
-    share = lambda ss: sum("relation" in s.extra for s in ss) / len(ss)  # noqa: E731
+    share = lambda ss: sum("relation" in s.extra for s in ss) / len(ss)
     assert share(weighted) > share(plain) + 0.1
     assert main(["grounding", "collect", "--worlds", "office:1", "--views", "2", "--relation-weight", "0",
                  "--out", str(tmp_path / "bad")]) != 0

@@ -7,7 +7,11 @@ import pytest
 import torch
 
 from dearllava.errors import CheckpointError
-from dearllava.models.grounding.adapter import GROUNDING_ADAPTER, GroundingAdapterConfig, add_grounding_adapter
+from dearllava.models.grounding.adapter import (
+    GROUNDING_ADAPTER,
+    GroundingAdapterConfig,
+    add_grounding_adapter,
+)
 from dearllava.models.grounding.position import POSITION_FILE, position_code, token_positions
 
 

@@ -8,14 +8,13 @@ import json
 
 import pytest
 import torch
+from test_trainer import GoalScaler, small_sets
 
 from dearllava.losses import ImperativeLossConfig
 from dearllava.losses.optimum import LossOptConfig, optimise_keypoints
 from dearllava.train.config import TrainConfig
 from dearllava.train.optimum_targets import TARGET_KEY, WithOptimumTargets, optimum_targets
 from dearllava.train.trainer import Trainer
-
-from test_trainer import GoalScaler, small_sets
 
 FAST = LossOptConfig(iterations=10, lateral_offsets=(1.0,))
 

@@ -45,7 +45,12 @@ from dearllava.errors import ConfigError, GroundingError, TargetNotFoundError, U
 from dearllava.models.grounding.adapter import GROUNDING_ADAPTER
 from dearllava.models.grounding.answer import GroundingAnswer
 from dearllava.models.grounding.inference import GenerationConfig, Grounder
-from dearllava.models.grounding.mirror import AGENT_FUSE, AGENT_SHIFT_MIRROR, AGENT_VIEW_SHIFT_PX, MirrorConfig
+from dearllava.models.grounding.mirror import (
+    AGENT_FUSE,
+    AGENT_SHIFT_MIRROR,
+    AGENT_VIEW_SHIFT_PX,
+    MirrorConfig,
+)
 from dearllava.models.grounding.projection import (
     ProjectedGoal,
     ProjectionConfig,

@@ -98,7 +98,12 @@ def follower_from_args(args):
 def register(subparsers) -> None:
     # Defaults of --reground-near and --projection (light modules: no torch).
     from dearllava.agent.reground import RegroundConfig
-    from dearllava.models.grounding.mirror import AGENT_FUSE, AGENT_SHIFT_MIRROR, AGENT_VIEW_SHIFT_PX, FUSE_RULES
+    from dearllava.models.grounding.mirror import (
+        AGENT_FUSE,
+        AGENT_SHIFT_MIRROR,
+        AGENT_VIEW_SHIFT_PX,
+        FUSE_RULES,
+    )
     from dearllava.models.grounding.projection import PROJECTION_RULES, ProjectionConfig
 
     p = subparsers.add_parser(COMMAND, help=HELP, description=__doc__.split("\n\n")[1])

@@ -49,7 +49,7 @@ class LossTerms:
     height: torch.Tensor
     fear_labels: torch.Tensor
 
-    def mean(self) -> "LossTerms":
+    def mean(self) -> LossTerms:
         """The batch means of per-sample terms (what ``reduction="mean"`` gives; ``fear_labels`` kept)."""
         return LossTerms(*(t if f.name == "fear_labels" else t.mean() for f, t in
                            ((f, getattr(self, f.name)) for f in fields(self))))

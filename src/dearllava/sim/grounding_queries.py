@@ -87,7 +87,7 @@ class EntityFacts:
     walking: bool = False
 
     @classmethod
-    def from_entity(cls, entity) -> "EntityFacts":
+    def from_entity(cls, entity) -> EntityFacts:
         a = dict(getattr(entity, "attributes", {}) or {})
         injured = bool(a.get("injured", False)) or str(a.get("state", "")).lower() == "injured"
         color = a.get("color")
@@ -436,7 +436,7 @@ class ParaphraseSplit:
     heldout: tuple[str, ...] = field(default=())
 
     @classmethod
-    def draw(cls, seed: int = 0, fraction: float = 0.34) -> "ParaphraseSplit":
+    def draw(cls, seed: int = 0, fraction: float = 0.34) -> ParaphraseSplit:
         if not 0 < fraction < 1:
             raise ValueError(f"the held-out fraction must be in (0, 1), got {fraction}")
         rng = np.random.default_rng(seed)
@@ -456,7 +456,7 @@ class ParaphraseSplit:
         return {"seed": self.seed, "fraction": self.fraction, "heldout": list(self.heldout)}
 
     @classmethod
-    def from_dict(cls, d: dict) -> "ParaphraseSplit":
+    def from_dict(cls, d: dict) -> ParaphraseSplit:
         return cls(int(d.get("seed", 0)), float(d.get("fraction", 0.34)), tuple(d.get("heldout", ())))
 
 
