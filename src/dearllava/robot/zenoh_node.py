@@ -60,6 +60,9 @@ class ZenohSessionConfig:
         if self.mode == "peer":
             c.insert_json5("listen/endpoints", json.dumps(list(self.listen)))
         c.insert_json5("scouting/multicast/enabled", json.dumps(bool(self.multicast_scouting)))
+        # timestamped samples, as rmw_zenoh's session configuration has them: a transient-local topic's
+        # publication cache (zenoh-ext's advanced publisher) refuses to start without them
+        c.insert_json5("timestamping/enabled", json.dumps(True))
         return c
 
 
