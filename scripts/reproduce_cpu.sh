@@ -552,6 +552,19 @@ realworld_check_augment_five() {
   agent_grounding augment-five "$RUNS/train/grounding-augment-five/best" realworld-check
 }
 grounding_augment_five_views() { grounding_views augment-five "$RUNS/train/grounding-augment-five/best"; }
+# Session 21, after them: a sixth view set (16 more worlds, 12 offices) and 40 minutes from GROUNDING_SIX_INIT's best
+# (default grounding-augment-more2) on the sets it saw plus the new one
+grounding_augment_six() {
+  local more="$RUNS/grounding_data11" out="$RUNS/train/grounding-augment-six" set sets=()
+  [ -d "$more/train" ] || "$DL" grounding collect --worlds $(for i in $(seq 79 90); do printf 'office:%s ' "$i"; done) \
+      campus:24 campus:25 indoor:22 indoor:23 --out "$more" --views 250 --size 320 180 --seed 43 --paraphrase-split
+  for set in ${GROUNDING_SIX_SETS:-2 7 8 11}; do sets+=("$RUNS/grounding_data$set/train"); done
+  [ -d "$out/best" ] || train_grounding_more "$out" 40 --data "${sets[@]}" --val-data "$RUNS/grounding_data2/val" \
+      --lr 3e-4 --init-from "$RUNS/train/${GROUNDING_SIX_INIT:-grounding-augment-more2}/best" --backbone tiny-sim-depth \
+      --mirror-augment 0.5 --shift-augment 8
+}
+realworld_augment_six() { agent_grounding augment-six "$RUNS/train/grounding-augment-six/best" realworld; }
+realworld_check_augment_six() { agent_grounding augment-six "$RUNS/train/grounding-augment-six/best" realworld-check; }
 goal_error_s21() {  # the shipped adapter's goal error on the held-out positives, all boxes and the correct ones
   local out="$RUNS/eval/grounding/shipped_s20_goal_error_heldout.json"
   [ -f "$out" ] || "$DL" grounding goal-error --data "$RUNS/grounding_data2/val" --rules depth_mode --out "$out"
@@ -853,7 +866,7 @@ reverse_hunter() {  # the Hunter SE allowed to back up (--reverse-speed 0.3): th
 
 # The shipped pair (src/dearllava/assets/checkpoints): the runs whose best/ the `checkpoints` step copies
 PLANNING_RUN="${PLANNING_RUN:-planning-tower}"  # session 14 (10: planning-balanced-long-2, 8: planning-extra, 7: planning-more, 6: planning-depth-distill-36)
-GROUNDING_RUN="${GROUNDING_RUN:-grounding-augment-more}"   # session 20 (8: grounding-more-5, 7: grounding-more-3, 6: grounding-more)
+GROUNDING_RUN="${GROUNDING_RUN:-grounding-augment-more2}"   # session 21 (20: grounding-augment-more, 8: grounding-more-5, 7: grounding-more-3, 6: grounding-more)
 PREVIOUS_PLANNING_RUN="${PREVIOUS_PLANNING_RUN:-planning-balanced-long-2}"  # the adapter it replaced (its val-large score is recorded)
 checkpoints() {  # the agent's checkpoint root (what src/dearllava/assets/checkpoints holds):
   # planning = $PLANNING_RUN's best epoch on the 96-episode val-large suite (the trainer's selection.json, plus
