@@ -565,9 +565,14 @@ grounding_augment_six() {
 }
 realworld_augment_six() { agent_grounding augment-six "$RUNS/train/grounding-augment-six/best" realworld; }
 realworld_check_augment_six() { agent_grounding augment-six "$RUNS/train/grounding-augment-six/best" realworld-check; }
-goal_error_s21() {  # the shipped adapter's goal error on the held-out positives, all boxes and the correct ones
-  local out="$RUNS/eval/grounding/shipped_s20_goal_error_heldout.json"
-  [ -f "$out" ] || "$DL" grounding goal-error --data "$RUNS/grounding_data2/val" --rules depth_mode --out "$out"
+goal_error_heldout() {  # label checkpoint: its goal error on the held-out positives, all boxes and the correct ones
+  local out="$RUNS/eval/grounding/$1_goal_error_heldout.json"
+  [ -f "$out" ] || "$DL" grounding goal-error --checkpoint "$2" --data "$RUNS/grounding_data2/val" --rules depth_mode \
+      --out "$out"
+}
+goal_error_s21() {  # the session-20 and session-21 adapters
+  goal_error_heldout augment-more "$RUNS/train/grounding-augment-more/best"
+  goal_error_heldout augment-more2 "$RUNS/train/grounding-augment-more2/best"
 }
 grounding_views() {  # label checkpoint: the held-out set with the agent's four views and with six by consensus
   local out="$RUNS/eval/grounding"
