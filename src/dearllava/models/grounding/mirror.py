@@ -78,10 +78,12 @@ NO_MIRROR = MirrorConfig(enabled=False)
 
 #: The agent's view shift (pixels of its 320 x 180 view; ``AgentConfig.mirror``: the mirror and these shifts).
 AGENT_VIEW_SHIFT_PX = 8
-#: How the agent fuses its views' boxes (``AgentConfig.mirror``; :data:`FUSE_RULES`).
-AGENT_FUSE = "first"
-#: Whether the agent shifts its mirrored view too (``AgentConfig.mirror``).
-AGENT_SHIFT_MIRROR = False
+#: How the agent fuses its views' boxes (``AgentConfig.mirror``; :data:`FUSE_RULES`). Since session 21 the box
+#: most views agree with: with the session-21 adapter and six views it drove ``realworld`` 17/35 (the same as four
+#: views, "first") and ``realworld-check`` 33/70 against 31 (docs/grounding.md, "Measured (session 21)").
+AGENT_FUSE = "consensus"
+#: Whether the agent shifts its mirrored view too (``AgentConfig.mirror``): six views in all, since session 21.
+AGENT_SHIFT_MIRROR = True
 
 
 def mirror_query(query: str) -> str:
