@@ -565,14 +565,17 @@ grounding_augment_six() {
 }
 realworld_augment_six() { agent_grounding augment-six "$RUNS/train/grounding-augment-six/best" realworld; }
 realworld_check_augment_six() { agent_grounding augment-six "$RUNS/train/grounding-augment-six/best" realworld-check; }
-realworld_views6c_more2() {  # session 21: the shipped adapter with six views by consensus, the agent's default since
-  local ck="$RUNS/checkpoints-augment-more2" suite
-  [ -d "$ck" ] || agent_grounding augment-more2 "$RUNS/train/grounding-augment-more2/best"
+agent_grounding_views6c() {  # label short: grounding-LABEL's best/ with six views by consensus on both agent suites
+  local ck="$RUNS/checkpoints-$1" suite
+  [ -d "$ck" ] || agent_grounding "$1" "$RUNS/train/grounding-$1/best"
   for suite in realworld realworld-check; do
-    [ -f "$RUNS/eval/$suite-views6c-more2/$suite.json" ] || "$DL" navigate --suite "$suite" --checkpoint "$ck" \
-        --shift-mirror --fuse consensus --out "$RUNS/eval/$suite-views6c-more2"
+    [ -f "$RUNS/eval/$suite-views6c-$2/$suite.json" ] || "$DL" navigate --suite "$suite" --checkpoint "$ck" \
+        --shift-mirror --fuse consensus --out "$RUNS/eval/$suite-views6c-$2"
   done
 }
+# session 21: the shipped adapter with six views by consensus (the agent's default since), then the candidate so
+realworld_views6c_more2() { agent_grounding_views6c augment-more2 more2; }
+realworld_views6c_six() { agent_grounding_views6c augment-six six; }
 goal_error_heldout() {  # label checkpoint: its goal error on the held-out positives, all boxes and the correct ones
   local out="$RUNS/eval/grounding/$1_goal_error_heldout.json"
   [ -f "$out" ] || "$DL" grounding goal-error --checkpoint "$2" --data "$RUNS/grounding_data2/val" --rules depth_mode \
