@@ -146,7 +146,7 @@ def test_nearest_entity_uses_the_footprint():
 
 
 def test_navigate_prints_what_it_reached_not_success(tmp_path, capsys):
-    """The shipped adapters (grounding from session 20) on realworld trial 3 (office:1001, two people at
+    """The shipped adapters (grounding from session 21) on realworld trial 3 (office:1001, two people at
     desks): the goal is the desk, not the person at it, and the robot stops there, so R holds and I does
     not. ``--no-refine`` drives the network's own plans (the session-8 adapter made such a run on trial 12)."""
     from dearllava.cli.main import main
