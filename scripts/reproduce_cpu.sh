@@ -531,7 +531,7 @@ realworld_check_augment_more2() {
   agent_grounding augment-more2 "$RUNS/train/grounding-augment-more2/best" realworld-check
 }
 # Session 21, beside it: two more view sets (16 worlds each, 12 offices) and 60 minutes from grounding-augment-more's best
-# on all five sets (41,000 samples): the lever at a larger dose
+# on all five sets (44,465 samples): the lever at a larger dose
 grounding_more_sets() {
   [ -d "$RUNS/grounding_data9/train" ] || "$DL" grounding collect --worlds $(for i in $(seq 55 66); do printf 'office:%s ' \
       "$i"; done) campus:20 campus:21 indoor:18 indoor:19 --out "$RUNS/grounding_data9" --views 250 --size 320 180 \
@@ -552,19 +552,20 @@ realworld_check_augment_five() {
   agent_grounding augment-five "$RUNS/train/grounding-augment-five/best" realworld-check
 }
 grounding_augment_five_views() { grounding_views augment-five "$RUNS/train/grounding-augment-five/best"; }
-# Session 21, after them: a sixth view set (16 more worlds, 12 offices) and 40 minutes from GROUNDING_SIX_INIT's best
-# (default grounding-augment-more2) on the sets it saw plus the new one
+# Session 21, after them: a fourth augmented view set (grounding_data11: 16 more worlds, 12 offices) and 40 minutes from
+# grounding-augment-more2's best on the three sets it saw plus the new one (a candidate: realworld 18/35, check 31/70)
 grounding_augment_six() {
   local more="$RUNS/grounding_data11" out="$RUNS/train/grounding-augment-six" set sets=()
   [ -d "$more/train" ] || "$DL" grounding collect --worlds $(for i in $(seq 79 90); do printf 'office:%s ' "$i"; done) \
       campus:24 campus:25 indoor:22 indoor:23 --out "$more" --views 250 --size 320 180 --seed 43 --paraphrase-split
-  for set in ${GROUNDING_SIX_SETS:-2 7 8 11}; do sets+=("$RUNS/grounding_data$set/train"); done
+  for set in 2 7 8 11; do sets+=("$RUNS/grounding_data$set/train"); done
   [ -d "$out/best" ] || train_grounding_more "$out" 40 --data "${sets[@]}" --val-data "$RUNS/grounding_data2/val" \
-      --lr 3e-4 --init-from "$RUNS/train/${GROUNDING_SIX_INIT:-grounding-augment-more2}/best" --backbone tiny-sim-depth \
+      --lr 3e-4 --init-from "$RUNS/train/grounding-augment-more2/best" --backbone tiny-sim-depth \
       --mirror-augment 0.5 --shift-augment 8
 }
 realworld_augment_six() { agent_grounding augment-six "$RUNS/train/grounding-augment-six/best" realworld; }
 realworld_check_augment_six() { agent_grounding augment-six "$RUNS/train/grounding-augment-six/best" realworld-check; }
+grounding_augment_six_views() { grounding_views augment-six "$RUNS/train/grounding-augment-six/best"; }
 agent_grounding_views6c() {  # label short: grounding-LABEL's best/ with six views by consensus on both agent suites
   local ck="$RUNS/checkpoints-$1" suite
   [ -d "$ck" ] || agent_grounding "$1" "$RUNS/train/grounding-$1/best"
@@ -581,9 +582,10 @@ goal_error_heldout() {  # label checkpoint: its goal error on the held-out posit
   [ -f "$out" ] || "$DL" grounding goal-error --checkpoint "$2" --data "$RUNS/grounding_data2/val" --rules depth_mode \
       --out "$out"
 }
-goal_error_s21() {  # the session-20 and session-21 adapters
+goal_error_s21() {  # the session-20 and session-21 adapters and the session-21 candidate
   goal_error_heldout augment-more "$RUNS/train/grounding-augment-more/best"
   goal_error_heldout augment-more2 "$RUNS/train/grounding-augment-more2/best"
+  goal_error_heldout augment-six "$RUNS/train/grounding-augment-six/best"
 }
 grounding_views() {  # label checkpoint: the held-out set with the agent's four views and with six by consensus
   local out="$RUNS/eval/grounding"

@@ -231,7 +231,7 @@ def test_the_prompt_order_is_saved_used_by_the_loaders_and_kept_or_replaced_by_i
     older = tmp_path / "older"
     shutil.copytree(DEFAULT_CHECKPOINT_ROOT / GROUNDING_DIR, older)
     config = json.loads((older / "config.json").read_text())
-    config["adapter"].pop("prompt_order", None)
+    del config["adapter"]["prompt_order"]  # the shipped adapter has it (session 20 on)
     (older / "config.json").write_text(json.dumps(config))
     assert load_grounder(older).prompt_order == "image_first"
     # --init-from keeps the checkpoint's order, or takes a new one; a resume cannot switch it

@@ -19,8 +19,9 @@ HELP = "ground a query and drive there with the shipped checkpoints"
 # injured person lying next to a bench among sitting, standing and walking bystanders; the start looks
 # towards entity 26, about 3.4 m away. With the shipped adapters (both on the `tiny-sim-depth` backbone:
 # planning from session 14, grounding from session 21) the agent grounds the injured person, projects the
-# box to a goal and drives there collision-free (I, R, S all true; so did the session-8 and session-7 pairs). Until session 7 the demo was trial 27
-# (campus:1007), where the session-8 pair grounds her but the drive touches her (a collision).
+# box to a goal and drives there collision-free (I, R, S all true; so did the session-8 and session-7 pairs).
+# Until session 7 the demo was trial 27 (campus:1007), where the session-8 pair grounds her but the drive
+# touches her (a collision).
 # Grounding and planning are far from the paper's accuracy at tiny scale: most delivery trials fail
 # (docs/RESULTS.md, docs/grounding.md).
 DEMO_WORLD = "campus:1000"
