@@ -298,6 +298,17 @@ check_planning_all_4m() { check_planning_last planning-all-4m "$RUNS/eval/loss_g
 # Session 20: a fifth pass, the same recipe again from planning-all-4m's last weights
 train_planning_all_5m() { mirrored_pass planning-all-5m planning-all-4m; }
 check_planning_all_5m() { check_planning_last planning-all-5m "$RUNS/eval/loss_gap_s20/all5m_mirror.json"; }
+# Session 22: five passes over the 219 worlds had flattened (the validation loss rose in the fifth), and new worlds had
+# paid where passes flattened (sessions 7-10, 15): 100 worlds no run has trained on, the loss gap's family and the paper
+# suite's two (office 96-135, indoor 58-87, forest 31-60), one pass from planning-all-5m's last weights, the mirrored
+# passes' recipe (a fresh AdamW, cosine from 1.5e-4 to 1e-5, mirror 0.5)
+NEW_WORLDS="$(for i in $(seq 96 135); do printf 'office:%s ' "$i"; done)$(for i in $(seq 58 87); do printf 'indoor:%s ' "$i"; done)$(for i in $(seq 31 60); do printf 'forest:%s ' "$i"; done)"
+collect_new() { WORLDS="$NEW_WORLDS" collect; }
+train_planning_new() {
+  WORLDS="$NEW_WORLDS" fine_tune_planning planning-new "$RUNS/train/planning-all-5m/last" 1 1.5e-4 --keep-epochs \
+      --vision-lora-targets q,k,v,out,fc1,fc2 --mirror-augment 0.5
+}
+check_planning_new() { check_planning_last planning-new "$RUNS/eval/loss_gap_s22/new_mirror.json"; }
 agent_planning_all_5m() {  # its pooled validation, 0.531, beat the shipped 0.530: the refined paper run and the agent
   # suites with it and the shipped grounding adapter (ship only if realworld >= 16/35, realworld-check >= 30/70, one higher)
   local ck="$RUNS/train/planning-all-5m/last" root="$RUNS/checkpoints-5m"
@@ -566,6 +577,20 @@ grounding_augment_six() {
 realworld_augment_six() { agent_grounding augment-six "$RUNS/train/grounding-augment-six/best" realworld; }
 realworld_check_augment_six() { agent_grounding augment-six "$RUNS/train/grounding-augment-six/best" realworld-check; }
 grounding_augment_six_views() { grounding_views augment-six "$RUNS/train/grounding-augment-six/best"; }
+# Session 22: the chain goes on from the candidate, one set at a time: grounding_data9 (collected in session 21 for the
+# five-set run, which started from another adapter) beside the four sets grounding-augment-six saw, 40 minutes from its
+# best at 3e-4
+grounding_augment_seven() {
+  local out="$RUNS/train/grounding-augment-seven" set sets=()
+  grounding_more_sets
+  for set in 2 7 8 11 9; do sets+=("$RUNS/grounding_data$set/train"); done
+  [ -d "$out/best" ] || train_grounding_more "$out" 40 --data "${sets[@]}" --val-data "$RUNS/grounding_data2/val" \
+      --lr 3e-4 --init-from "$RUNS/train/grounding-augment-six/best" --backbone tiny-sim-depth \
+      --mirror-augment 0.5 --shift-augment 8
+}
+realworld_augment_seven() {  # the agent as shipped (six views by consensus) with it, on both suites
+  agent_grounding augment-seven "$RUNS/train/grounding-augment-seven/best" realworld realworld-check
+}
 agent_grounding_views6c() {  # label short: grounding-LABEL's best/ with six views by consensus on both agent suites
   local ck="$RUNS/checkpoints-$1" suite
   [ -d "$ck" ] || agent_grounding "$1" "$RUNS/train/grounding-$1/best"
