@@ -577,6 +577,28 @@ grounding_augment_six() {
 realworld_augment_six() { agent_grounding augment-six "$RUNS/train/grounding-augment-six/best" realworld; }
 realworld_check_augment_six() { agent_grounding augment-six "$RUNS/train/grounding-augment-six/best" realworld-check; }
 grounding_augment_six_views() { grounding_views augment-six "$RUNS/train/grounding-augment-six/best"; }
+# Session 22: "not found" by the views' vote (MirrorConfig.not_found_votes, navigate/grounding eval --not-found-votes K).
+# One evaluation that grounds every view gives every vote count (scripts/not_found_votes.py re-fuses its views); the
+# count is chosen on a selection set of three worlds no other set uses (office/campus/indoor:901), then measured on the
+# held-out set once
+grounding_select_set() {
+  [ -d "$RUNS/grounding_select/val" ] || "$DL" grounding collect --worlds maze:1 --val-worlds office:901 campus:901 \
+      indoor:901 --out "$RUNS/grounding_select" --views 100 --size 320 180 --seed 53 --paraphrase-split
+}
+not_found_votes_eval() {  # label checkpoint folder: six views by consensus, every view grounded, then every count
+  local out="$RUNS/eval/grounding/votes_$1"
+  [ -f "$out.jsonl" ] || "$DL" grounding eval --checkpoint "$2" --data "$3" --mirror --view-shift 8 --shift-mirror \
+      --fuse consensus --not-found-votes 6 --predictions "$out.jsonl" --out "$out.json"
+  [ -f "${out}_table.json" ] || "$(dirname "$DL")/python" scripts/not_found_votes.py "$out.jsonl" --fuse consensus \
+      --out "${out}_table.json"
+}
+not_found_votes_select() {  # the shipped adapter on the selection set
+  grounding_select_set
+  not_found_votes_eval more2_select "$RUNS/train/grounding-augment-more2/best" "$RUNS/grounding_select/val"
+}
+not_found_votes_heldout() {
+  not_found_votes_eval more2_heldout "$RUNS/train/grounding-augment-more2/best" "$RUNS/grounding_data2/val"
+}
 # Session 22: the chain goes on from the candidate, one set at a time: grounding_data9 (collected in session 21 for the
 # five-set run, which started from another adapter) beside the four sets grounding-augment-six saw, 40 minutes from its
 # best at 3e-4

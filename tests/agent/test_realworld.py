@@ -86,9 +86,9 @@ def test_run_realworld_writes_the_table(tmp_path):
     assert row["I"] is True  # the demo's trial grounds the injured person with the shipped adapters
     assert data["refine"]["trigger"] == "obstacle"  # the agent's default: plans refined on the depth image
     # the default since session 21: six views (the view and its mirror, each also shifted 8 px either way), the box
-    # most of them agree with
+    # most of them agree with; the first view alone decides "not found"
     assert data["mirror"] == {"enabled": True, "min_agreement": 0.2, "shift_px": 8, "fuse": "consensus",
-                              "shift_mirror": True}
+                              "shift_mirror": True, "not_found_votes": 0}
     assert data["goal_clearance"] is True  # the default: the goal moved clear of what the depth image shows
     assert data["mirror_plans"] is None  # the default: one plan per depth image
     assert data["follower"]["reverse_speed"] == 0.0  # the Hunter SE never backs up unless told to

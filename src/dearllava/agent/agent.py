@@ -47,6 +47,7 @@ from dearllava.models.grounding.answer import GroundingAnswer
 from dearllava.models.grounding.inference import GenerationConfig, Grounder
 from dearllava.models.grounding.mirror import (
     AGENT_FUSE,
+    AGENT_NOT_FOUND_VOTES,
     AGENT_SHIFT_MIRROR,
     AGENT_VIEW_SHIFT_PX,
     MirrorConfig,
@@ -116,7 +117,8 @@ class AgentConfig:
     projection: ProjectionConfig = field(default_factory=ProjectionConfig)
     generation: GenerationConfig = field(default_factory=GenerationConfig)
     mirror: MirrorConfig = field(default_factory=lambda: MirrorConfig(shift_px=AGENT_VIEW_SHIFT_PX, fuse=AGENT_FUSE,
-                                                                      shift_mirror=AGENT_SHIFT_MIRROR))
+                                                                      shift_mirror=AGENT_SHIFT_MIRROR,
+                                                                      not_found_votes=AGENT_NOT_FOUND_VOTES))
     zoom: ZoomConfig = NO_ZOOM
     reground: RegroundConfig = field(default_factory=RegroundConfig)
     refine: RefineConfig | None = field(default_factory=RefineConfig)

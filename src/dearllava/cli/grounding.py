@@ -267,6 +267,9 @@ def register(subparsers) -> None:
     e.add_argument("--fuse", choices=FUSE_RULES, default="first",
                    help="how the views' boxes are fused: first (the first view's box, averaged with those that "
                         "agree) or consensus (the box most views agree with; docs/grounding.md, session 14)")
+    e.add_argument("--not-found-votes", type=int, default=0, metavar="K",
+                   help="with further views: ground every view and answer 'not found' where at least K of them "
+                        "found nothing (default 0: the first view alone decides; docs/grounding.md, session 22)")
     e.add_argument("--zoom", action="store_true",
                    help="a second look at small boxes in an enlarged crop around them (measured worse; docs/grounding.md)")
     e.set_defaults(func=_eval)
@@ -320,7 +323,7 @@ def _eval(args) -> int:
     from dearllava.models.grounding.zoom import ZoomConfig
 
     test_time = {"mirror": MirrorConfig(enabled=args.mirror, shift_px=args.view_shift, fuse=args.fuse,
-                                           shift_mirror=args.shift_mirror),
+                                           shift_mirror=args.shift_mirror, not_found_votes=args.not_found_votes),
                  **({"zoom": ZoomConfig()} if args.zoom else {})}
     metrics, records = evaluate_checkpoint(args.checkpoint, args.data, args.limit,
                                            generation=GenerationConfig(num_beams=args.num_beams), **test_time)

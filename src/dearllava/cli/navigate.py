@@ -100,6 +100,7 @@ def register(subparsers) -> None:
     from dearllava.agent.reground import RegroundConfig
     from dearllava.models.grounding.mirror import (
         AGENT_FUSE,
+        AGENT_NOT_FOUND_VOTES,
         AGENT_SHIFT_MIRROR,
         AGENT_VIEW_SHIFT_PX,
         FUSE_RULES,
@@ -162,6 +163,9 @@ def register(subparsers) -> None:
     p.add_argument("--fuse", choices=FUSE_RULES, default=AGENT_FUSE,
                    help="how the views' boxes are fused: first (the first view's box, averaged with those that "
                         "agree) or consensus (the box most views agree with); default %(default)s, the agent's")
+    p.add_argument("--not-found-votes", type=int, default=AGENT_NOT_FOUND_VOTES, metavar="K",
+                   help="ground every view and answer 'not found' where at least K of them found nothing (0: the "
+                        "first view alone decides); default %(default)s, the agent's (docs/grounding.md, session 22)")
     add_reverse_speed(p)
     p.add_argument("--out", type=Path, required=True, help="trace folder")
     p.set_defaults(func=run)
@@ -192,7 +196,7 @@ def run(args) -> int:
         mirror_plans = mirror_config(args.mirror_plans)
     follower = follower_from_args(args)
     mirror = replace(NO_MIRROR if args.no_mirror else MirrorConfig(), shift_px=args.view_shift, fuse=args.fuse,
-                     shift_mirror=args.shift_mirror)
+                     shift_mirror=args.shift_mirror, not_found_votes=args.not_found_votes)
     if args.suite:
         from dearllava.agent.agent import Agent, AgentConfig
         from dearllava.agent.realworld import run_realworld

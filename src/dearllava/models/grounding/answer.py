@@ -114,6 +114,8 @@ class GroundingAnswer:
         reason: empty for ``found``/``not_found``; a short explanation for ``malformed``.
         window: the crop of the view whose enlarged second look gave ``box`` (``models.grounding.zoom``;
             ``box`` is in the whole view's coordinates all the same); None: the whole view.
+        views: where test-time views were grounded (``models.grounding.mirror``), each view's own box in the
+            view's coordinates, the view itself first, None where that view found nothing; empty otherwise.
     """
 
     status: Status
@@ -121,6 +123,7 @@ class GroundingAnswer:
     raw: str
     reason: str = ""
     window: Box | None = None
+    views: tuple[Box | None, ...] = ()
 
     @property
     def found(self) -> bool:

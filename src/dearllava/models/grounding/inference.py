@@ -13,7 +13,7 @@ from dearllava.models.grounding.answer import GroundingAnswer, parse_answer
 from dearllava.models.grounding.mirror import (
     NO_MIRROR,
     MirrorConfig,
-    fuse_views,
+    fuse_answers,
     mirror_box,
     mirror_query,
     mirror_view,
@@ -102,26 +102,26 @@ class Grounder:
     def ground_batch(self, rgbs, queries) -> list[GroundingAnswer]:
         queries = [clean_query(q) for q in queries]
         answers = self._generate(rgbs, queries)
-        found = [i for i, a in enumerate(answers) if a.found] if self.mirror.extra_views else []
-        if found:
+        further = [i for i, a in enumerate(answers) if self.mirror.grounds_further(a)]
+        if further:
             looks = []  # (sample, view, query, mirrored, shift in px)
-            for i in found:
+            for i in further:
                 for mirrored, k in self.mirror.looks():
                     view = mirror_view(rgbs[i]) if mirrored else np.asarray(rgbs[i])
                     looks.append((i, shift_view(view, k) if k else view,
                                   mirror_query(queries[i]) if mirrored else queries[i], mirrored, k))
-            boxes: dict[int, list] = {i: [] for i in found}
+            boxes: dict[int, list] = {i: [] for i in further}  # each further view's box, None: nothing found
             # one view per generation: a batch would pad prompts of different lengths (left, right)
             second = [self._generate([view], [q])[0] for _, view, q, _, _ in looks]
             for (i, _, _, mirrored, k), a in zip(looks, second):
+                b = None
                 if a.found:
                     b = unshift_box(a.box, k, np.asarray(rgbs[i]).shape[1]) if k else a.box
                     if b is not None and mirrored:
                         b = mirror_box(b)
-                    if b is not None:
-                        boxes[i].append(b)
-            for i in found:
-                answers[i] = fuse_views(answers[i], boxes[i], self.mirror, "further views")
+                boxes[i].append(b)
+            for i in further:
+                answers[i] = fuse_answers(answers[i], boxes[i], self.mirror)
         looks = [(i, w) for i, a in enumerate(answers) if a.found and (w := zoom_window(a.box, self.zoom)) is not None]
         if looks:
             second = self._generate([crop_view(np.asarray(rgbs[i]), w) for i, w in looks], [queries[i] for i, _ in looks])

@@ -8,14 +8,17 @@ view shifted ``shift_px`` left and right (:attr:`MirrorConfig.shift_px`) gives t
 that agrees with the first (IoU >= ``min_agreement``) is averaged with it; one that does not is left out
 (that view may have found another object). With ``fuse="consensus"`` the first view's box has no
 precedence: the box that the most views agree with is the one averaged (the first view only breaks
-ties), so one view that boxed the wrong object is outvoted. The first view alone decides "found" /
-"not found". Measured on the held-out renders and the agent suites (docs/grounding.md, sessions 13-14).
+ties), so one view that boxed the wrong object is outvoted. By default the first view alone decides
+"found" / "not found" (the further views are grounded only where it found something); with
+``not_found_votes=k`` every view is grounded and the answer is "not found" where at least k of them found
+nothing (session 22). Measured on the held-out renders and the agent suites (docs/grounding.md, sessions
+13-14, 21-22).
 """
 
 from __future__ import annotations
 
 import re
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
@@ -39,6 +42,11 @@ class MirrorConfig:
             ``"consensus"`` (the box most views agree with, averaged with those; see the module doc).
         shift_mirror: shift the mirrored view too (with ``enabled`` and ``shift_px``: six views, the
             view and its mirror each at 0 and +-``shift_px``).
+        not_found_votes: 0 (the default): the first view alone decides "not found", and the further views
+            are grounded only where it found something. k >= 1: every view is grounded, the answer is
+            "not found" where at least k views found nothing (a box shifted out of the view counts as
+            nothing), and otherwise the boxes found are fused by ``fuse``, the first one found in the
+            first view's place. At most the number of views.
     """
 
     enabled: bool = True
@@ -46,6 +54,7 @@ class MirrorConfig:
     shift_px: int = 0
     fuse: str = "first"
     shift_mirror: bool = False
+    not_found_votes: int = 0
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.min_agreement <= 1.0:
@@ -54,11 +63,19 @@ class MirrorConfig:
             raise ConfigError(f"mirror shift_px must be an integer >= 0, got {self.shift_px!r}")
         if self.fuse not in FUSE_RULES:
             raise ConfigError(f"mirror fuse must be one of {', '.join(FUSE_RULES)}, got {self.fuse!r}")
+        views = 1 + len(self.looks())
+        if int(self.not_found_votes) != self.not_found_votes or not 0 <= self.not_found_votes <= views:
+            raise ConfigError(f"mirror not_found_votes must be an integer from 0 to the number of views ({views}), "
+                              f"got {self.not_found_votes!r}")
 
     @property
     def extra_views(self) -> bool:
         """Whether any view beside the first is grounded."""
         return self.enabled or self.shift_px > 0
+
+    def grounds_further(self, first: GroundingAnswer) -> bool:
+        """Whether the further views are grounded after the first view answered ``first``."""
+        return self.extra_views and (first.found or self.not_found_votes > 0)
 
     def looks(self) -> list[tuple[bool, int]]:
         """The further views, each ``(mirrored, shift in px)``, in the order they are grounded."""
@@ -84,6 +101,8 @@ AGENT_VIEW_SHIFT_PX = 8
 AGENT_FUSE = "consensus"
 #: Whether the agent shifts its mirrored view too (``AgentConfig.mirror``): six views in all, since session 21.
 AGENT_SHIFT_MIRROR = True
+#: The agent's ``MirrorConfig.not_found_votes``: 0, the first view alone decides "not found".
+AGENT_NOT_FOUND_VOTES = 0
 
 
 def mirror_query(query: str) -> str:
@@ -126,6 +145,24 @@ def fuse_views(first: GroundingAnswer, boxes: list[Box], config: MirrorConfig, n
         return first
     mean = Box(*np.mean([b.as_list() for b in agree], axis=0).tolist())
     return GroundingAnswer("found", mean, f"{first.raw} | {note}" if note else first.raw)
+
+
+def fuse_answers(first: GroundingAnswer, further: list[Box | None], config: MirrorConfig,
+                 note: str = "further views") -> GroundingAnswer:
+    """The answer of every view: ``first`` (the view's own) and ``further`` (each further view's box in the
+    view's coordinates, None where it found nothing), by ``config.not_found_votes`` (see
+    :class:`MirrorConfig`) and then :func:`fuse_views`; the result records every view's box (``views``)."""
+    views = (first.box if first.found else None, *further)
+    found = [b for b in views if b is not None]
+    if not config.not_found_votes:
+        out = fuse_views(first, found[1:] if first.found else [], config, note)
+    elif len(views) - len(found) >= config.not_found_votes:
+        out = first if not first.found else GroundingAnswer(
+            "not_found", None, f"{first.raw} | not found in {len(views) - len(found)} of {len(views)} views")
+    else:
+        lead = first if first.found else GroundingAnswer("found", found[0], f"{first.raw} | found by {note}")
+        out = fuse_views(lead, found[1:], config, note)
+    return replace(out, views=views)
 
 
 def shift_view(rgb: np.ndarray, k: int) -> np.ndarray:

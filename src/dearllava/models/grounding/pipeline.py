@@ -48,6 +48,8 @@ def evaluate_grounder(grounder: Grounder, dataset, limit: int | None = None) -> 
         records.append({"index": i, "query": item["query"], "level": levels[-1], "target": item["box"],
                         "world": worlds[-1], "phrasing": phrasing[-1], "place": places[-1],
                         "status": ans.status, "box": ans.box.as_list() if ans.box else None, "raw": ans.raw})
+        if ans.views:  # every test-time view's own box (scripts/not_found_votes.py re-fuses them)
+            records[-1]["views"] = [b.as_list() if b is not None else None for b in ans.views]
     return grounding_metrics(answers, targets, levels, phrasings=phrasing, worlds=worlds,
                              places=places if any(places) else None), records  # folders that record places
 
