@@ -599,6 +599,14 @@ not_found_votes_select() {  # the shipped adapter on the selection set
 not_found_votes_heldout() {
   not_found_votes_eval more2_heldout "$RUNS/train/grounding-augment-more2/best" "$RUNS/grounding_data2/val"
 }
+realworld_not_found_votes() {  # the count chosen on the selection set (6: "not found" only where every view finds
+  # nothing) in the agent as shipped, on both suites (its default only if neither is lower and one is higher)
+  local suite
+  for suite in realworld realworld-check; do
+    [ -f "$RUNS/eval/$suite-votes6/$suite.json" ] || "$DL" navigate --suite "$suite" --not-found-votes 6 \
+        --out "$RUNS/eval/$suite-votes6"
+  done
+}
 # Session 22: the chain goes on from the candidate, one set at a time: grounding_data9 (collected in session 21 for the
 # five-set run, which started from another adapter) beside the four sets grounding-augment-six saw, 40 minutes from its
 # best at 3e-4
