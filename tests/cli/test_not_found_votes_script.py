@@ -37,5 +37,5 @@ def test_the_script_refuses_one_evaluation_for_every_vote_count(grounding_sample
             assert rows[str(k)][key] == pytest.approx(runs[k][key]), (k, key)
     bare = tmp_path / "bare.jsonl"  # an evaluation without further views records none
     bare.write_text(json.dumps({k: v for k, v in records[0].items() if k != "views"}) + "\n")
-    lacking = subprocess.run([sys.executable, str(script), str(bare)], capture_output=True, text=True)
+    lacking = subprocess.run([sys.executable, str(script), str(bare)], capture_output=True, text=True, check=False)
     assert lacking.returncode != 0 and "no 'views'" in lacking.stderr

@@ -8,7 +8,7 @@ from dearllava.errors import ConfigError
 from dearllava.models.grounding.answer import Box, GroundingAnswer
 from dearllava.models.grounding.mirror import NO_MIRROR, MirrorConfig, fuse_answers, fuse_views
 
-SIX = dict(shift_px=8, shift_mirror=True, fuse="consensus")
+SIX = {"shift_px": 8, "shift_mirror": True, "fuse": "consensus"}
 PERSON = [Box(0.60, 0.20, 0.70, 0.60), Box(0.62, 0.20, 0.72, 0.60), Box(0.61, 0.22, 0.71, 0.62)]
 LOST = GroundingAnswer("not_found", None, "not found")
 

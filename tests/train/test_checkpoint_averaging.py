@@ -83,3 +83,33 @@ def test_other_models_and_bad_input_are_refused(tmp_path, capsys):
         average_checkpoints([a], tmp_path / "avg")
     assert main(["model", "average", str(a), str(tmp_path / "missing"), "--out", str(tmp_path / "avg")]) != 0
     assert "no checkpoint there" in capsys.readouterr().err
+
+
+def test_grounding_adapters_of_one_chain_average_though_their_training_records_differ(tmp_path):
+    """Two grounding adapters fine-tuned one from the other record other data, starts and histories in
+    config.json; those keys may differ, the model's may not. The mean loads and grounds."""
+    from dearllava.models.grounding.pipeline import load_grounder
+
+    shipped = DEFAULT_CHECKPOINT_ROOT / "grounding"
+    a, b = tmp_path / "a", tmp_path / "b"
+    shutil.copytree(shipped, a)
+    shutil.copytree(shipped, b)
+    cfg = json.loads((b / "config.json").read_text())
+    cfg.update(init_from=str(a), epoch=cfg["epoch"] + 1, train_data=["elsewhere/train"],
+               history={"train_loss": [9.0]})
+    (b / "config.json").write_text(json.dumps(cfg))
+    same = average_checkpoints([a, b], tmp_path / "same")  # the same weights: the mean grounds as the adapter
+    rgb = np.full((180, 320, 3), 90, np.uint8)
+    rgb[60:140, 150:180] = (200, 40, 40)
+    assert load_grounder(same).ground(rgb, "red box").raw == load_grounder(a).ground(rgb, "red box").raw
+    assert json.loads((same / "config.json").read_text()) == json.loads((a / "config.json").read_text())
+    lora = load_file(str(b / "adapter_model.safetensors"))
+    save_file({k: v + 0.01 for k, v in lora.items()}, str(b / "adapter_model.safetensors"))
+    mean = load_file(str(average_checkpoints([a, b], tmp_path / "avg") / "adapter_model.safetensors"))
+    first = load_file(str(a / "adapter_model.safetensors"))
+    assert all(torch.allclose(mean[k], first[k] + 0.005, atol=1e-6) for k in mean)
+
+    cfg["adapter"]["r"] = 8  # another model
+    (b / "config.json").write_text(json.dumps(cfg))
+    with pytest.raises(CheckpointError, match="config.json differs"):
+        average_checkpoints([a, b], tmp_path / "avg2")

@@ -9,7 +9,9 @@ Integer tensors are counters, such as BatchNorm's ``num_batches_tracked``, and c
 folder.
 
 The first folder's other files are copied: the model config, data and loss configs, and the adapter
-config. Three files are left out: ``trainer_state.pt``, because an average cannot be resumed;
+config. The ``config.json`` files must agree except in the keys that record how a checkpoint was trained
+(:data:`PROVENANCE_KEYS`: a grounding adapter's training data, start, options and history), so that the
+adapters of a chain of fine-tunes from one another can be averaged too; the first folder's are kept. Three files are left out: ``trainer_state.pt``, because an average cannot be resumed;
 ``selection.json``, because it describes one epoch's score; and the ``metrics.json`` of one epoch. An
 ``averaged.json`` records which folders were averaged. torch's ``swa_utils.AveragedModel`` averages a
 live module during training; what is needed here is the same mean over folders that are already
@@ -28,6 +30,13 @@ from dearllava.train.checkpoint import TRAINER_STATE_FILE, atomic_write_dir, fin
 #: Files of a checkpoint folder that describe one epoch or one training state; not copied to an average.
 NOT_AVERAGED = (TRAINER_STATE_FILE, "selection.json", "metrics.json")
 AVERAGED_FILE = "averaged.json"
+#: ``config.json`` keys that say how a checkpoint was trained, not what model it is: they may differ.
+PROVENANCE_KEYS = ("train_data", "val_data", "init_from", "train", "epoch", "history")
+
+
+def _model_config(folder: Path) -> dict:
+    config = json.loads((folder / "config.json").read_text())
+    return {k: v for k, v in config.items() if k not in PROVENANCE_KEYS}
 
 
 def _weight_files(folder: Path) -> list[Path]:
@@ -62,12 +71,12 @@ def average_checkpoints(checkpoints, out) -> Path:
     files = _weight_files(first)
     if not files:
         raise CheckpointError(f"{first}: no .safetensors weights to average")
-    config = json.loads((first / "config.json").read_text())
+    config = _model_config(first)
     for f in folders[1:]:
         if _weight_files(f) != files:
             raise CheckpointError(f"{f}: other weight files than {first} ({[str(p) for p in _weight_files(f)]} "
                                   f"vs {[str(p) for p in files]}): not the same model")
-        if json.loads((f / "config.json").read_text()) != config:
+        if _model_config(f) != config:
             raise CheckpointError(f"{f}: its config.json differs from {first}'s: not the same model")
 
     averaged: dict[Path, dict] = {}
