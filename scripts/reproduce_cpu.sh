@@ -599,6 +599,20 @@ not_found_votes_select() {  # the shipped adapter on the selection set
 not_found_votes_heldout() {
   not_found_votes_eval more2_heldout "$RUNS/train/grounding-augment-more2/best" "$RUNS/grounding_data2/val"
 }
+# Session 22: the chain's adapters are fine-tunes one from another (more2 -> six -> seven), each a noisy step: their
+# uniform weight mean ("model soup", dearllava model average), scored on the held-out set with one view
+grounding_soup() {  # label checkpoint...
+  local label=$1 out="$RUNS/train/grounding-soup-$1"; shift
+  [ -d "$out" ] || "$DL" model average "$@" --out "$out"
+  [ -f "$RUNS/eval/grounding/soup_$label.json" ] || "$DL" grounding eval --checkpoint "$out" \
+      --data "$RUNS/grounding_data2/val" --out "$RUNS/eval/grounding/soup_$label.json"
+}
+grounding_soups() {
+  local t="$RUNS/train"
+  grounding_soup more2-six "$t/grounding-augment-more2/best" "$t/grounding-augment-six/best"
+  grounding_soup more2-six-seven "$t/grounding-augment-more2/best" "$t/grounding-augment-six/best" \
+      "$t/grounding-augment-seven/best"
+}
 realworld_not_found_votes() {  # the count chosen on the selection set (6: "not found" only where every view finds
   # nothing) in the agent as shipped, on both suites (its default only if neither is lower and one is higher)
   local suite
