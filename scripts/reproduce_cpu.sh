@@ -613,6 +613,30 @@ grounding_soups() {
   grounding_soup more2-six-seven "$t/grounding-augment-more2/best" "$t/grounding-augment-six/best" \
       "$t/grounding-augment-seven/best"
 }
+# Then the soup is chosen on the selection set (one view; the highest acc@IoU>=0.5), beside the chain's two best
+# adapters, from means over more of the adapters that descend from session 8's (all on tiny-sim-depth, one config; session
+# 8's own config.json predates two keys, so it is left out)
+soup_select_eval() {  # label checkpoint
+  [ -f "$RUNS/eval/grounding/select_$1.json" ] || "$DL" grounding eval --checkpoint "$2" \
+      --data "$RUNS/grounding_select/val" --out "$RUNS/eval/grounding/select_$1.json"
+}
+grounding_soup_select() {
+  local t="$RUNS/train" a=() label
+  grounding_select_set
+  for label in augment augment-more augment-more2 augment-five augment-six augment-seven augment-2 flat-control skin; do
+    a+=("$t/grounding-$label/best")
+  done
+  # a[0..8]: augment, more, more2, five, six, seven, augment-2, flat-control, skin
+  [ -d "$t/grounding-soup-more-more2-six-seven" ] || "$DL" model average "${a[1]}" "${a[2]}" "${a[4]}" "${a[5]}" \
+      --out "$t/grounding-soup-more-more2-six-seven"
+  [ -d "$t/grounding-soup-chain6" ] || "$DL" model average "${a[@]:0:6}" --out "$t/grounding-soup-chain6"
+  [ -d "$t/grounding-soup-all9" ] || "$DL" model average "${a[@]}" --out "$t/grounding-soup-all9"
+  soup_select_eval more2 "${a[2]}"
+  soup_select_eval six "${a[4]}"
+  for label in more2-six more2-six-seven more-more2-six-seven chain6 all9; do
+    soup_select_eval "soup-$label" "$t/grounding-soup-$label"
+  done
+}
 realworld_not_found_votes() {  # the count chosen on the selection set (6: "not found" only where every view finds
   # nothing) in the agent as shipped, on both suites (its default only if neither is lower and one is higher)
   local suite
