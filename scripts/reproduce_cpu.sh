@@ -298,6 +298,26 @@ check_planning_all_4m() { check_planning_last planning-all-4m "$RUNS/eval/loss_g
 # Session 20: a fifth pass, the same recipe again from planning-all-4m's last weights
 train_planning_all_5m() { mirrored_pass planning-all-5m planning-all-4m; }
 check_planning_all_5m() { check_planning_last planning-all-5m "$RUNS/eval/loss_gap_s20/all5m_mirror.json"; }
+# Session 22: the passes are fine-tunes one from another, each ending at a low rate; their uniform weight mean
+# (dearllava model average), chosen by the loss gap on the selection frames (data_select, worlds 971, as agree_m was),
+# then measured on the unseen frames and the validation suites
+planning_soup() {  # label checkpoint...
+  local label=$1 out="$RUNS/train/planning-soup-$1"; shift
+  [ -d "$out" ] || "$DL" model average "$@" --out "$out"
+}
+planning_soups_select() {
+  local t="$RUNS/train" lg="$RUNS/eval/loss_gap_s22" label
+  planning_soup 4m-5m "$t/planning-all-4m/last" "$t/planning-all-5m/last"
+  planning_soup 3m-5m "$t/planning-all-3m/last" "$t/planning-all-4m/last" "$t/planning-all-5m/last"
+  planning_soup 2-5m "$t/planning-all-2/last" "$t/planning-all-3m/last" "$t/planning-all-4m/last" "$t/planning-all-5m/last"
+  mkdir -p "$lg"
+  [ -f "$lg/select_5m.json" ] || "$DL" loss-gap --planner "vlm:$t/planning-all-5m/last" --data "$RUNS"/data_select/* \
+      --out "$lg/select_5m.json"
+  for label in 4m-5m 3m-5m 2-5m; do
+    [ -f "$lg/select_soup-$label.json" ] || "$DL" loss-gap --planner "vlm:$t/planning-soup-$label" \
+        --data "$RUNS"/data_select/* --out "$lg/select_soup-$label.json"
+  done
+}
 # Session 22: five passes over the 219 worlds had flattened (the validation loss rose in the fifth), and new worlds had
 # paid where passes flattened (sessions 7-10, 15): 100 worlds no run has trained on, the loss gap's family and the paper
 # suite's two (office 96-135, indoor 58-87, forest 31-60), one pass from planning-all-5m's last weights, the mirrored
