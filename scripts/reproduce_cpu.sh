@@ -657,6 +657,16 @@ grounding_soup_select() {
     soup_select_eval "soup-$label" "$t/grounding-soup-$label"
   done
 }
+# the chosen soup (more2 + six + seven: 0.517 on the selection set, against 0.475 for six alone): the agent as shipped
+# with it on both suites (it ships only if neither is lower than the shipped pair's 17/35 and 33/70, and one higher),
+# and the held-out set with the agent's six views
+SOUP="$RUNS/train/grounding-soup-more2-six-seven"
+realworld_soup() { agent_grounding soup "$SOUP" realworld realworld-check; }
+soup_views6c() {
+  [ -f "$RUNS/eval/grounding/soup_views6c_heldout.json" ] || "$DL" grounding eval --checkpoint "$SOUP" \
+      --data "$RUNS/grounding_data2/val" --mirror --view-shift 8 --shift-mirror --fuse consensus \
+      --out "$RUNS/eval/grounding/soup_views6c_heldout.json"
+}
 realworld_not_found_votes() {  # the count chosen on the selection set (6: "not found" only where every view finds
   # nothing) in the agent as shipped, on both suites (its default only if neither is lower and one is higher)
   local suite
