@@ -667,6 +667,15 @@ soup_views6c() {
       --data "$RUNS/grounding_data2/val" --mirror --view-shift 8 --shift-mirror --fuse consensus \
       --out "$RUNS/eval/grounding/soup_views6c_heldout.json"
 }
+# the soup drove realworld 19/35 but realworld-check 32/70 (one below), so it is a candidate, not shipped; then the
+# chain goes on from it: 40 minutes on the five sets seven saw, from the soup's weights (same options)
+grounding_soup_ft() {
+  local out="$RUNS/train/grounding-soup-ft" set sets=()
+  for set in 2 7 8 11 9; do sets+=("$RUNS/grounding_data$set/train"); done
+  [ -d "$out/best" ] || train_grounding_more "$out" 40 --data "${sets[@]}" --val-data "$RUNS/grounding_data2/val" \
+      --lr 3e-4 --init-from "$SOUP" --backbone tiny-sim-depth --mirror-augment 0.5 --shift-augment 8
+}
+realworld_soup_ft() { agent_grounding soup-ft "$RUNS/train/grounding-soup-ft/best" realworld realworld-check; }
 realworld_not_found_votes() {  # the count chosen on the selection set (6: "not found" only where every view finds
   # nothing) in the agent as shipped, on both suites (its default only if neither is lower and one is higher)
   local suite
