@@ -329,6 +329,19 @@ train_planning_new() {
       --vision-lora-targets q,k,v,out,fc1,fc2 --mirror-augment 0.5
 }
 check_planning_new() { check_planning_last planning-new "$RUNS/eval/loss_gap_s22/new_mirror.json"; }
+agent_planning_new() {  # session 21's rule: pooled validation above 0.530, then refined paper (SPL >= 0.814, collisions
+  # <= 2.4%, one better by a margin), the agent suites as a check (not below 17/35 and 33/70) with the shipped grounding
+  local ck="$RUNS/train/planning-new/last" root="$RUNS/checkpoints-new"
+  [ -f "$RUNS/eval/paper/planning-new-refine/results.json" ] || "$DL" eval --planner "refine:vlm:$ck" \
+      --scenario paper --batch-episodes 8 --image-scale 0.5 --out "$RUNS/eval/paper/planning-new-refine"
+  [ -d "$root/grounding" ] || { mkdir -p "$root" && cp -r "$ck" "$root/planning" \
+      && cp -r src/dearllava/assets/checkpoints/grounding "$root/grounding"; }
+  sed -i 's#"[^"]*/backbones/tiny-sim-depth"#"tiny-sim-depth"#' "$root/planning/config.json"  # as agent_planning_all_5m
+  for suite in realworld realworld-check; do
+    [ -f "$RUNS/eval/$suite-new/$suite.json" ] || "$DL" navigate --suite "$suite" --checkpoint "$root" \
+        --out "$RUNS/eval/$suite-new"
+  done
+}
 agent_planning_all_5m() {  # its pooled validation, 0.531, beat the shipped 0.530: the refined paper run and the agent
   # suites with it and the shipped grounding adapter (ship only if realworld >= 16/35, realworld-check >= 30/70, one higher)
   local ck="$RUNS/train/planning-all-5m/last" root="$RUNS/checkpoints-5m"
