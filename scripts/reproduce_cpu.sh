@@ -689,6 +689,31 @@ grounding_soup_ft() {
       --lr 3e-4 --init-from "$SOUP" --backbone tiny-sim-depth --mirror-augment 0.5 --shift-augment 8
 }
 realworld_soup_ft() { agent_grounding soup-ft "$RUNS/train/grounding-soup-ft/best" realworld realworld-check; }
+# Session 23: the fine-tune from the soup fell back (0.541 one view against the soup's 0.575): is the mean of a soup and
+# its fine-tunes ("children") above both, as weight means of one chain were? The mean with the one child there is, and
+# two more children, each 40 minutes from the soup with the same recipe and another seed (data order, augmentation)
+SOUP_FT="$RUNS/train/grounding-soup-ft/best"
+soup_child() {  # seed: a child of the soup with that seed (grounding_soup_ft's recipe)
+  local out="$RUNS/train/grounding-soup-child$1" set sets=()
+  for set in 2 7 8 11 9; do sets+=("$RUNS/grounding_data$set/train"); done
+  [ -d "$out/best" ] || train_grounding_more "$out" 40 --data "${sets[@]}" --val-data "$RUNS/grounding_data2/val" \
+      --lr 3e-4 --init-from "$SOUP" --backbone tiny-sim-depth --mirror-augment 0.5 --shift-augment 8 --seed "$1"
+}
+soup_child1() { soup_child 1; }
+soup_child2() { soup_child 2; }
+soup_family_select() {  # the means of the soup with its children, on the selection set (one view), beside the soup's 0.517
+  local t="$RUNS/train" kids=("$SOUP_FT") seed
+  for seed in 1 2; do [ -d "$t/grounding-soup-child$seed/best" ] && kids+=("$t/grounding-soup-child$seed/best"); done
+  [ -d "$t/grounding-soup-wise" ] || "$DL" model average "$SOUP" "$SOUP_FT" --out "$t/grounding-soup-wise"
+  soup_select_eval soup-ft "$SOUP_FT"
+  soup_select_eval soup-wise "$t/grounding-soup-wise"
+  if [ ${#kids[@]} -eq 3 ]; then
+    [ -d "$t/grounding-soup-kids" ] || "$DL" model average "${kids[@]}" --out "$t/grounding-soup-kids"
+    [ -d "$t/grounding-soup-family" ] || "$DL" model average "$SOUP" "${kids[@]}" --out "$t/grounding-soup-family"
+    soup_select_eval soup-kids "$t/grounding-soup-kids"
+    soup_select_eval soup-family "$t/grounding-soup-family"
+  fi
+}
 realworld_not_found_votes() {  # the count chosen on the selection set (6: "not found" only where every view finds
   # nothing) in the agent as shipped, on both suites (its default only if neither is lower and one is higher)
   local suite

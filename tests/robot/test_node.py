@@ -145,3 +145,24 @@ def test_build_agent_mirrors_the_plans_only_when_the_config_asks():
     assert isinstance(build_agent(AgentSection(mirror_plans="", refine=None)).planner, MirroredPlanner)
     with pytest.raises(ConfigError, match="unknown option 'agree'"):
         AgentSection(mirror_plans="agree=1")
+
+
+def test_build_agent_grounds_the_views_robot_yaml_names():
+    from dearllava.agent.agent import AgentConfig
+    from dearllava.errors import ConfigError
+    from dearllava.robot.config import RobotRunConfig
+    from dearllava.robot.node import build_agent
+
+    default = build_agent(RobotRunConfig().agent).config.mirror
+    assert default == AgentConfig().mirror and len(default.looks()) == 5  # the agent's six views
+    cfg = RobotRunConfig.from_yaml_text("agent:\n  grounding_views:\n    not_found_votes: 6\n    fuse: first\n")
+    mirror = build_agent(cfg.agent).config.mirror
+    assert (mirror.not_found_votes, mirror.fuse, mirror.shift_px, mirror.shift_mirror) == (6, "first", 8, True)
+    alone = RobotRunConfig.from_yaml_text("agent:\n  grounding_views: {mirror: false, shift_px: 0}\n")
+    assert alone.agent.grounding_views.mirror_config().looks() == []  # the camera's view alone, as in the paper
+    for bad, match in [("not_found_votes: 7", "number of views"), ("shift_px: eight", "shift_px must be an integer"),
+                       ("mirror: 'yes'", "mirror must be true or false"), ("fuse: vote", "fuse must be one of"),
+                       ("zoom: 2", "unknown key 'agent.grounding_views.zoom'")]:
+        with pytest.raises(ConfigError, match=match) as err:
+            RobotRunConfig.from_yaml_text(f"agent:\n  grounding_views:\n    {bad}\n")
+        assert "agent.grounding_views" in str(err.value)

@@ -19,6 +19,13 @@ import numpy as np
 from dearllava.control.follower import PurePursuitConfig
 from dearllava.control.vehicle import HunterSEConfig, PointRobotConfig
 from dearllava.errors import ConfigError, echo
+from dearllava.models.grounding.mirror import (
+    AGENT_FUSE,
+    AGENT_NOT_FOUND_VOTES,
+    AGENT_SHIFT_MIRROR,
+    AGENT_VIEW_SHIFT_PX,
+    MirrorConfig,
+)
 from dearllava.robot.rmw_zenoh import Qos
 from dearllava.robot.runtime import RuntimeConfig
 from dearllava.robot.zenoh_node import ZenohSessionConfig
@@ -180,6 +187,51 @@ class RobotLimits:
 
 
 @dataclass
+class GroundingViewsSection:
+    """The views the grounding adds to the camera's and how their boxes are fused (beyond the paper; the
+    fields of :class:`~dearllava.models.grounding.mirror.MirrorConfig`). The defaults are the agent's own
+    (``AgentConfig.mirror``): the view and its mirror image, each also shifted 8 px left and right, six views
+    fused by consensus, the camera's view alone deciding "not found".
+
+    Attributes:
+        mirror: also ground the mirrored view (left and right swapped in the query) (``MirrorConfig.enabled``).
+        shift_px: also ground the view shifted this many pixels of the 320 x 180 grounding view left and
+            right (0: no shifts).
+        shift_mirror: shift the mirrored view too (six views in all).
+        fuse: ``consensus`` (the box most views agree with) or ``first`` (the camera's view leads).
+        not_found_votes: 0: the camera's view alone decides "not found"; k >= 1: every view is grounded and
+            the answer is "not found" where at least k of them found nothing (at most the number of views).
+        min_agreement: the IoU a further box needs with the leading one to be averaged in.
+    """
+
+    mirror: bool = True
+    shift_px: int = AGENT_VIEW_SHIFT_PX
+    shift_mirror: bool = AGENT_SHIFT_MIRROR
+    fuse: str = AGENT_FUSE
+    not_found_votes: int = AGENT_NOT_FOUND_VOTES
+    min_agreement: float = MirrorConfig.min_agreement
+
+    def __post_init__(self) -> None:
+        for key in ("mirror", "shift_mirror"):
+            if not isinstance(getattr(self, key), bool):
+                raise ConfigError(f"{key} must be true or false, got {echo(getattr(self, key))}")
+        for key in ("shift_px", "not_found_votes"):
+            value = getattr(self, key)
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise ConfigError(f"{key} must be an integer, got {echo(value)}")
+        if isinstance(self.min_agreement, bool) or not isinstance(self.min_agreement, (int, float)):
+            raise ConfigError(f"min_agreement must be a number, got {echo(self.min_agreement)}")
+        if not isinstance(self.fuse, str):
+            raise ConfigError(f"fuse must be a string, got {echo(self.fuse)}")
+        self.mirror_config()  # the rules on values (ranges, fuse names, votes against views) are MirrorConfig's
+
+    def mirror_config(self) -> MirrorConfig:
+        """The agent's :class:`~dearllava.models.grounding.mirror.MirrorConfig` of these keys."""
+        return MirrorConfig(enabled=self.mirror, min_agreement=float(self.min_agreement), shift_px=self.shift_px,
+                            fuse=self.fuse, shift_mirror=self.shift_mirror, not_found_votes=self.not_found_votes)
+
+
+@dataclass
 class AgentSection:
     """The models.
 
@@ -198,6 +250,8 @@ class AgentSection:
         mirror_plans: also plan on each depth image's mirror image and average the plans that agree
             (``AgentConfig.mirror_plans``): ``KEY=VALUE,...`` options (``""``: the defaults, ``agree_m=M``), or
             None (the default: one plan per image).
+        grounding_views: the grounding's test-time views and their fusion (:class:`GroundingViewsSection`;
+            the agent's defaults).
     """
 
     checkpoint: str | None = None
@@ -207,6 +261,7 @@ class AgentSection:
     refine: str | None = ""
     goal_clearance: bool = True
     mirror_plans: str | None = None
+    grounding_views: GroundingViewsSection = field(default_factory=GroundingViewsSection)
 
     def __post_init__(self) -> None:
         if not isinstance(self.goal_clearance, bool):
@@ -295,7 +350,7 @@ def _plain(obj):
 
 
 _NESTED = {Qos, TopicConfig, TopicsConfig, FramesConfig, RosConfig, RobotLimits, RuntimeConfig, AgentSection,
-           ZenohSection, PurePursuitConfig}
+           GroundingViewsSection, ZenohSection, PurePursuitConfig}
 
 
 def _build(cls, data, path: str):
@@ -418,5 +473,12 @@ agent:
   refine: ""                       # plan refinement on the depth image's cost map: "" (defaults), "KEY=VALUE,..." or null (off)
   goal_clearance: true             # goal moved back until the footprint there touches nothing the depth image shows
   mirror_plans: null               # also plan on the mirrored depth image: null (off), "" (defaults) or "agree_m=M"
+  grounding_views:                 # the grounding's test-time views (beyond the paper), their boxes fused
+    mirror: true                   # also ground the mirrored view (left and right swapped in the query)
+    shift_px: 8                    # px of the 320x180 view: also the views shifted left and right (0: none)
+    shift_mirror: true             # shift the mirrored view too (six views in all)
+    fuse: consensus                # consensus (the box most views agree with) or first (the camera's view leads)
+    not_found_votes: 0             # 0: the camera's view decides "not found"; k: where k views find nothing
+    min_agreement: 0.2             # IoU a box needs with the leading box to be averaged in
   torch_threads: null
 """

@@ -44,7 +44,8 @@ def build_agent(section, verbose: bool = False):
 
     config = AgentConfig(refine=None if section.refine is None else refine_config(str(section.refine)),
                          goal_clearance=section.goal_clearance,
-                         mirror_plans=None if section.mirror_plans is None else mirror_config(str(section.mirror_plans)))
+                         mirror_plans=None if section.mirror_plans is None else mirror_config(str(section.mirror_plans)),
+                         mirror=section.grounding_views.mirror_config())
     agent = Agent.from_checkpoints(planning_dir, grounding_dir, section.device, config)
     if section.planner == "straight":
         from dearllava.eval.planners import StraightPlanner
