@@ -329,6 +329,16 @@ train_planning_new() {
       --vision-lora-targets q,k,v,out,fc1,fc2 --mirror-augment 0.5
 }
 check_planning_new() { check_planning_last planning-new "$RUNS/eval/loss_gap_s22/new_mirror.json"; }
+# Session 23: the new worlds moved pooled validation from 0.531 to 0.568 where a sixth pass over the old ones would not;
+# so 100 more worlds no run has trained on (the same families and shares: office 136-175, indoor 88-117, forest 61-90),
+# one pass from planning-new's last weights with its recipe
+NEW_WORLDS2="$(for i in $(seq 136 175); do printf 'office:%s ' "$i"; done)$(for i in $(seq 88 117); do printf 'indoor:%s ' "$i"; done)$(for i in $(seq 61 90); do printf 'forest:%s ' "$i"; done)"
+collect_new2() { WORLDS="$NEW_WORLDS2" collect; }
+train_planning_new2() {
+  WORLDS="$NEW_WORLDS2" fine_tune_planning planning-new2 "$RUNS/train/planning-new/last" 1 1.5e-4 --keep-epochs \
+      --vision-lora-targets q,k,v,out,fc1,fc2 --mirror-augment 0.5
+}
+check_planning_new2() { mkdir -p "$RUNS/eval/loss_gap_s23" && check_planning_last planning-new2 "$RUNS/eval/loss_gap_s23/new2_mirror.json"; }
 agent_planning_new() {  # session 21's rule: pooled validation above 0.530, then refined paper (SPL >= 0.814, collisions
   # <= 2.4%, one better by a margin), the agent suites as a check (not below 17/35 and 33/70) with the shipped grounding
   local ck="$RUNS/train/planning-new/last" root="$RUNS/checkpoints-new"

@@ -1,3 +1,5 @@
+import dataclasses
+
 import pytest
 
 from dearllava.eval.suites import SUITES
@@ -8,6 +10,7 @@ from dearllava.eval.suites_realworld import (
     summary_table,
     table_markdown,
 )
+from dearllava.models.grounding.projection import ProjectionConfig
 
 
 def test_registered():
@@ -91,6 +94,7 @@ def test_run_realworld_writes_the_table(tmp_path):
                               "shift_mirror": True, "not_found_votes": 0}
     assert data["goal_clearance"] is True  # the default: the goal moved clear of what the depth image shows
     assert data["mirror_plans"] is None  # the default: one plan per depth image
+    assert data["projection"] == dataclasses.asdict(ProjectionConfig())  # the box -> goal rule the trials used
     assert data["follower"]["reverse_speed"] == 0.0  # the Hunter SE never backs up unless told to
     assert "| First-Aid Response | 1 |" in (tmp_path / "realworld.md").read_text()
 

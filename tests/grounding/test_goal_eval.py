@@ -85,3 +85,10 @@ def test_cli_goal_error_true_boxes_only(sample_dir, tmp_path, capsys):
     assert rep["samples"] == 3 and set(rep["true"]) == {"depth_mode", "centre_window"} and "predicted" not in rep
     assert "| true | depth_mode | 3 |" in capsys.readouterr().out
     assert main(["grounding", "goal-error", "--data", str(sample_dir), "--true-boxes-only", "--rules", "median"]) == 2
+    spec = "depth_mode[mode_line_share=0.25,mode_fallback=widest]"
+    assert main(["grounding", "goal-error", "--data", str(sample_dir), "--true-boxes-only", "--limit", "3",
+                 "--rules", "depth_mode", spec, "--out", str(out)]) == 0
+    rep = json.loads(out.read_text())
+    assert set(rep["true"]) == {"depth_mode", spec} and rep["true"][spec]["samples"] == 3
+    for bad in ("depth_mode[share=1]", "depth_mode[mode_fallback=farthest]", "depth_mode[mode_line_share=2"):
+        assert main(["grounding", "goal-error", "--data", str(sample_dir), "--true-boxes-only", "--rules", bad]) == 2

@@ -199,3 +199,53 @@ def test_stand_off_moves_the_goal_towards_the_robot_and_keeps_the_point_on_the_t
     assert stand_off(g, (1.0, -1.0), 0.0) is g
     with pytest.raises(ConfigError):
         stand_off(g, (1.0, -1.0), -0.1)
+
+
+def _person_behind_a_desk():
+    """A person sitting 4.3 m ahead, facing the camera, behind a desk at 2.9 m (its top a band across the
+    person's box, one side panel down the box's side) and before a wall at 6 m: the desk's two parts
+    reach every column and two thirds of the rows of the person's box."""
+    from dearllava.sim.world import WorldBuilder
+
+    b = WorldBuilder("desk", bounds=((-1, -4), (7, 4)))
+    b.add_wall((6.0, -4.0), (6.0, 4.0))
+    person = b.add_person((4.3, 0.0), yaw=np.pi, pose="sitting", color="orange")
+    top = b.add_box("desk", (2.9, 0.0), (0.7, 1.6, 0.08), z0=0.70, color="white")
+    panel = b.add_box("desk", (2.9, 0.12), (0.6, 0.08, 0.70), color="white")
+    return b.build(), person, (top.id, panel.id)
+
+
+def test_a_desk_panel_does_not_span_the_box_when_lines_must_hold_a_share():
+    from dearllava.agent.indicators import true_box
+
+    world, person, desk_ids = _person_behind_a_desk()
+    frame, T, T_bc = _render(world)
+    box = true_box(frame.instance, person.id)
+    x1, y1, x2, y2 = (round(c) for c in box.to_pixels(SIM_CAM.width, SIM_CAM.height))
+    desk = np.isin(frame.instance[y1:y2, x1:x2], desk_ids)
+    assert desk.any(axis=0).all() and desk.any(axis=1).mean() > 0.6  # one pixel per line: it "spans" the box
+    target = person.position_at(0.0)
+    earlier = project_box(box, frame.depth, SIM_CAM, T, T_bc)  # mode_line_share 0: the desk's face
+    assert earlier.depth_m == pytest.approx(2.6, abs=0.05) and np.linalg.norm(earlier.goal_world[:2] - target[:2]) > 1.3
+    shared = ProjectionConfig(mode_line_share=0.25, mode_fallback="widest")
+    got = project_box(box, frame.depth, SIM_CAM, T, T_bc, shared)
+    person_depths = frame.depth[frame.instance == person.id]
+    assert person_depths.min() <= got.depth_m <= person_depths.max()
+    assert np.linalg.norm(got.goal_world[:2] - target[:2]) < 0.35
+    # the line share alone: no mode reaches the cover, and the nearest one (the desk) is taken as before
+    alone = project_box(box, frame.depth, SIM_CAM, T, T_bc, ProjectionConfig(mode_line_share=0.25))
+    assert alone.depth_m == pytest.approx(earlier.depth_m)
+
+
+def test_projection_specs_parse_into_configs():
+    from dearllava.eval.planners import projection_config
+
+    assert projection_config("depth_mode") == ProjectionConfig()
+    assert projection_config("centre_window").rule == "centre_window"
+    got = projection_config(" depth_mode[mode_line_share=0.25, mode_fallback=widest, min_mode_cover=0.4] ")
+    assert (got.mode_line_share, got.mode_fallback, got.min_mode_cover) == (0.25, "widest", 0.4)
+    for bad, match in [("median", "unknown projection rule"), ("depth_mode[cover=1]", "unknown option 'cover'"),
+                       ("depth_mode[mode_line_share=0.2", "expected RULE"), ("depth_mode[mode_line_share]", "KEY=VALUE"),
+                       ("depth_mode[mode_fallback=far]", "mode_fallback"), ("depth_mode[mode_line_share=1.5]", "depth-mode")]:
+        with pytest.raises(ConfigError, match=match):
+            projection_config(bad)

@@ -62,7 +62,9 @@ def run_realworld(agent, out_dir, trials: list[RealWorldTrial] | None = None, tr
             write_trace(res, env, out / f"trial_{i:02d}", ind, targets, tr.start)
     summary = summary_table(rows)
     refine = getattr(getattr(agent, "config", None), "refine", None)
+    projection = getattr(getattr(agent, "config", None), "projection", None)
     record = {"summary": summary, "refine": None if refine is None else dataclasses.asdict(refine),
+              "projection": None if projection is None else dataclasses.asdict(projection),
               "mirror": dataclasses.asdict(getattr(getattr(agent, "config", None), "mirror", NO_MIRROR)),
               "goal_clearance": bool(getattr(getattr(agent, "config", None), "goal_clearance", False)),
               "mirror_plans": None if (mp := getattr(getattr(agent, "config", None), "mirror_plans", None)) is None

@@ -279,7 +279,9 @@ def register(subparsers) -> None:
     g.add_argument("--checkpoint", type=Path, default=None,
                    help="grounding checkpoint for the predicted boxes (default: the shipped adapter)")
     g.add_argument("--true-boxes-only", action="store_true", help="skip the adapter: true boxes only")
-    g.add_argument("--rules", nargs="+", default=None, help="projection rules to compare (default: all)")
+    g.add_argument("--rules", nargs="+", default=None,
+                   help="projection rules to compare, each RULE or RULE[KEY=VALUE,...] with KEY a field of "
+                        "ProjectionConfig, e.g. 'depth_mode[mode_line_share=0.25]' (default: every rule's defaults)")
     g.add_argument("--limit", type=int, default=None, help="N evenly spaced positives per folder (default: all)")
     g.add_argument("--depth-noise", action="store_true",
                    help="stereo-like noise on the re-rendered depth (default: clean, as in the agent's episodes)")
@@ -340,14 +342,12 @@ def _eval(args) -> int:
 
 
 def _goal_error(args) -> int:
-    from dearllava.errors import ConfigError
     from dearllava.eval.goal_error import goal_error_eval, goal_error_markdown
-    from dearllava.models.grounding.projection import PROJECTION_RULES, ProjectionConfig
+    from dearllava.eval.planners import projection_config
+    from dearllava.models.grounding.projection import PROJECTION_RULES
 
     names = args.rules or list(PROJECTION_RULES)
-    bad = [r for r in names if r not in PROJECTION_RULES]
-    if bad:
-        raise ConfigError(f"unknown projection rule(s) {bad} (have {', '.join(PROJECTION_RULES)})")
+    rules = {r: projection_config(r) for r in names}  # a bad rule or option fails before any model loads
     grounder = None
     if not args.true_boxes_only:
         from dearllava.agent.checkpoints import DEFAULT_CHECKPOINT_ROOT, GROUNDING_DIR
@@ -360,8 +360,7 @@ def _goal_error(args) -> int:
 
         noise = StereoNoise()
     records = [] if args.records else None
-    report = goal_error_eval(args.data, {r: ProjectionConfig(rule=r) for r in names}, grounder, args.limit,
-                             noise, records=records)
+    report = goal_error_eval(args.data, rules, grounder, args.limit, noise, records=records)
     print(f"{report['samples']} positives ({report['box_mismatch']} re-renders differ from the stored box); "
           f"goal error to the true entity, metres:")
     print(goal_error_markdown(report))

@@ -131,9 +131,10 @@ def register(subparsers) -> None:
                         "re-grounding's own uncertainty (box half-width, depth spread) (default: on, off with "
                         "--reground-every alone, the older rule)")
     p.add_argument("--no-reground", action="store_true", help="ground only at the start")
-    p.add_argument("--projection", choices=PROJECTION_RULES, default=ProjectionConfig().rule,
-                   help="box -> goal projection rule (default %(default)s: nearest dominant depth mode of the box; "
-                        "centre_window: median depth at the box centre)")
+    p.add_argument("--projection", default=ProjectionConfig().rule,
+                   help=f"box -> goal projection: RULE or RULE[KEY=VALUE,...] with RULE one of "
+                        f"{', '.join(PROJECTION_RULES)} and KEY a field of ProjectionConfig (default %(default)s: "
+                        "nearest dominant depth mode of the box; centre_window: median depth at the box centre)")
     p.add_argument("--seed", type=int, default=0, help="seed of the start sampling")
     p.add_argument("--device", default="cpu")
     p.add_argument("--image-scale", type=float, default=0.5,
@@ -176,13 +177,14 @@ def run(args) -> int:
 
     from dearllava.agent.checkpoints import resolve_checkpoints
     from dearllava.errors import ConfigError
+    from dearllava.eval.planners import projection_config
     from dearllava.models.grounding.mirror import NO_MIRROR, MirrorConfig
-    from dearllava.models.grounding.projection import ProjectionConfig
     from dearllava.models.grounding.prompt import clean_query
     from dearllava.safeio import prepare_output_dir
 
     if args.query is not None:
         clean_query(args.query)  # an empty query is an error before anything is loaded
+    projection = projection_config(args.projection)  # a bad rule fails before anything is loaded
     prepare_output_dir(args.out)  # a file in the way fails now, not after the episode was driven
     refine = None
     if not args.no_refine:
@@ -205,7 +207,7 @@ def run(args) -> int:
         planning_dir, grounding_dir = resolve_checkpoints(args.checkpoint)
         agent = Agent.from_checkpoints(planning_dir, grounding_dir, args.device,
                                        AgentConfig(reground=reground_config(args),
-                                                   projection=ProjectionConfig(rule=args.projection),
+                                                   projection=projection,
                                                    refine=refine, mirror=mirror, mirror_plans=mirror_plans,
                                                    goal_clearance=not args.no_goal_clearance))
         summary = run_realworld(agent, args.out, traces=args.traces, image_scale=args.image_scale, suite=args.suite,
@@ -219,7 +221,7 @@ def run(args) -> int:
     run_ = navigate_once(args.world, args.query, args.out, start=args.start, checkpoint=args.checkpoint,
                          robot=args.robot, reground=reground_config(args), seed=args.seed,
                          device=args.device, image_scale=args.image_scale, progress=True,
-                         projection=ProjectionConfig(rule=args.projection), refine=refine,
+                         projection=projection, refine=refine,
                          follower=follower, mirror=mirror, goal_clearance=not args.no_goal_clearance,
                          mirror_plans=mirror_plans)
     print_run(run_, args.world)

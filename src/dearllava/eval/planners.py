@@ -390,6 +390,27 @@ def mirror_config(text: str):
     return MirrorPlanConfig(**values)
 
 
+def projection_config(text: str):
+    """:class:`~dearllava.models.grounding.projection.ProjectionConfig` from ``RULE`` or ``RULE[KEY=VALUE,...]``,
+    a KEY being a field of ``ProjectionConfig`` (``depth_mode[mode_line_share=0.25,mode_fallback=widest]``)."""
+    from dearllava.models.grounding.projection import PROJECTION_RULES, ProjectionConfig
+
+    rule, bracket, rest = text.strip().partition("[")
+    rule = rule.strip()
+    if rule not in PROJECTION_RULES:
+        raise ConfigError(f"unknown projection rule {echo(rule)} (have {', '.join(PROJECTION_RULES)})")
+    values = {}
+    if bracket:
+        if not rest.endswith("]"):
+            raise ConfigError(f"projection {echo(text)}: expected RULE[KEY=VALUE,...]")
+        defaults = {f.name: f.default for f in dataclasses.fields(ProjectionConfig) if f.name != "rule"}
+        for key, value in option_items(rest[:-1], "projection"):
+            if key not in defaults:
+                raise ConfigError(f"projection: unknown option {echo(key)}; known: {', '.join(defaults)}")
+            values[key] = _parse_option(key, value, defaults[key])
+    return ProjectionConfig(rule=rule, **values)
+
+
 def refine_config(text: str):
     """:class:`~dearllava.refine.RefineConfig` from ``"KEY=VALUE,..."`` (the loss defaults to the
     shipped adapter's training loss, gamma 0.5; pass another checkpoint's weights as options): a KEY is a field of

@@ -48,6 +48,9 @@ from dearllava.models.grounding.answer import Box
 PROJECTION_RULES: tuple[str, ...] = ("depth_mode", "centre_window")
 ProjectionRule = Literal["depth_mode", "centre_window"]
 
+#: What :func:`box_depth_mode` takes when no mode spans the box (:attr:`ProjectionConfig.mode_fallback`).
+MODE_FALLBACKS: tuple[str, ...] = ("nearest", "widest")
+
 #: Log-depth histogram bins per mode width (a mode is a sliding window of this many bins).
 _BINS_PER_MODE = 5
 
@@ -82,6 +85,13 @@ class ProjectionConfig:
             passing mode. Default 0.6.
         min_mode_box_px: depth mode: boxes with fewer pixels than this use the centre window
             (too few pixels for modes). Default 12.
+        mode_line_share: depth mode: a column (row) of the box counts towards a mode's cover only where
+            the mode holds at least this share of that column's (row's) pixels, so that a desk's thin
+            leg down one side does not "span" the box's rows (0: one pixel suffices, the earlier rule).
+            Default 0.
+        mode_fallback: depth mode: the mode taken when no candidate reaches ``min_mode_cover``:
+            ``"nearest"`` (the nearest candidate) or ``"widest"`` (the candidate of the largest cover,
+            the nearest among equals). Default ``"nearest"``.
     """
 
     rule: ProjectionRule = "depth_mode"
@@ -95,6 +105,8 @@ class ProjectionConfig:
     min_mode_ratio: float = 0.3
     min_mode_cover: float = 0.6
     min_mode_box_px: int = 12
+    mode_line_share: float = 0.0
+    mode_fallback: str = "nearest"
 
     def __post_init__(self) -> None:
         if self.rule not in PROJECTION_RULES:
@@ -104,8 +116,10 @@ class ProjectionConfig:
         if not (0 < self.box_shrink <= 1) or not (0 < self.mode_width_rel <= 2) \
                 or not (0 < self.min_mode_share <= 1) or not (0 <= self.min_mode_ratio <= 1) \
                 or not (0 <= self.min_mode_cover <= 1) \
-                or self.min_mode_box_px < 1:
+                or self.min_mode_box_px < 1 or not (0 <= self.mode_line_share <= 1):
             raise ConfigError(f"invalid ProjectionConfig depth-mode options: {self}")
+        if self.mode_fallback not in MODE_FALLBACKS:
+            raise ConfigError(f"unknown mode_fallback {self.mode_fallback!r} (have {', '.join(MODE_FALLBACKS)})")
 
 
 @dataclass(frozen=True)
@@ -265,7 +279,7 @@ def box_depth_mode(depth: np.ndarray, box_px, config: ProjectionConfig = Project
     at least ``min_mode_share`` of the box's pixels (valid or not) and ``min_mode_ratio`` times the
     largest window's count. From the nearest on, each candidate's pixels are re-centred once on their
     median depth (a window of one mode width about it); the first whose pixels reach
-    ``min_mode_cover`` of the box's columns and of its rows is the mode (none: the nearest candidate).
+    ``min_mode_cover`` of the box's columns and of its rows is the mode (none: ``mode_fallback``).
 
     Raises :class:`TargetNotFoundError`: ``"no_valid_depth"`` (fewer than ``min_valid_px`` valid
     pixels) or ``"no_depth_mode"`` (no window holds ``min_mode_share`` of the box).
@@ -300,23 +314,34 @@ def box_depth_mode(depth: np.ndarray, box_px, config: ProjectionConfig = Project
             f"({win.max() / total:.0%}), need {config.min_mode_share:.0%}", reason="no_depth_mode")
     need = max(config.min_mode_share * total, config.min_mode_ratio * win.max())
     bh, bw = patch.shape
-    chosen = None
+    chosen, chosen_cover = None, -1.0
     for j in _mode_peaks(win, need):  # nearest first
         sel = (idx >= j) & (idx < j + _BINS_PER_MODE)
         zc = float(np.median(z[sel]))
         sel = np.abs(z - zc) <= 0.5 * width  # re-centred on the mode's median depth
-        cover = min(np.unique(cols[sel]).size / bw, np.unique(rows[sel]).size / bh)
-        if chosen is None:
-            chosen = sel  # the nearest dominant mode, if none spans the box
+        cover = _mode_cover(rows[sel], cols[sel], bh, bw, config.mode_line_share)
         if cover >= config.min_mode_cover:
             chosen = sel
             break
+        if chosen is None or (config.mode_fallback == "widest" and cover > chosen_cover):
+            chosen, chosen_cover = sel, cover  # the fallback, if no mode spans the box
     sel = chosen
     n = int(sel.sum())
     u = float(cols[sel].mean()) + c0
     v = float(rows[sel].mean()) + r0
     lo, hi = np.percentile(d[sel], [10.0, 90.0])
     return DepthMode(u, v, float(np.median(d[sel])), n, n / total, n_valid, total, float(lo), float(hi))
+
+
+def _mode_cover(rows: np.ndarray, cols: np.ndarray, bh: int, bw: int, line_share: float) -> float:
+    """How far a mode's pixels (``rows``, ``cols`` in a ``bh`` x ``bw`` box) span the box: the smaller of
+    the shares of the box's columns and of its rows that hold at least ``line_share`` of their pixels in the
+    mode (and at least one)."""
+    per_col = np.bincount(cols, minlength=bw)
+    per_row = np.bincount(rows, minlength=bh)
+    cols_in = np.count_nonzero(per_col >= max(line_share * bh, 1))
+    rows_in = np.count_nonzero(per_row >= max(line_share * bw, 1))
+    return min(cols_in / bw, rows_in / bh)
 
 
 def _mode_peaks(win: np.ndarray, need: float) -> list[int]:
