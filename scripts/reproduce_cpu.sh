@@ -724,6 +724,26 @@ soup_family_select() {  # the means of the soup with its children, on the select
     soup_select_eval soup-family "$t/grounding-soup-family"
   fi
 }
+# The lever that paid was the mean of the chain's steps, not a step from the mean: so the chain goes on from seven, one
+# set at a time (grounding_data10, the one set of session 21 that six and seven did not see), and the mean takes the
+# last steps
+grounding_augment_eight() {
+  local out="$RUNS/train/grounding-augment-eight" set sets=()
+  grounding_more_sets
+  for set in 2 7 8 11 9 10; do sets+=("$RUNS/grounding_data$set/train"); done
+  [ -d "$out/best" ] || train_grounding_more "$out" 40 --data "${sets[@]}" --val-data "$RUNS/grounding_data2/val" \
+      --lr 3e-4 --init-from "$RUNS/train/grounding-augment-seven/best" --backbone tiny-sim-depth \
+      --mirror-augment 0.5 --shift-augment 8
+}
+grounding_soup_eight_select() {  # the chain's last three and four steps averaged, and eight alone, on the selection set
+  local t="$RUNS/train" a=()
+  for label in more2 six seven eight; do a+=("$t/grounding-augment-$label/best"); done
+  [ -d "$t/grounding-soup-six-seven-eight" ] || "$DL" model average "${a[@]:1}" --out "$t/grounding-soup-six-seven-eight"
+  [ -d "$t/grounding-soup-more2-to-eight" ] || "$DL" model average "${a[@]}" --out "$t/grounding-soup-more2-to-eight"
+  soup_select_eval eight "${a[3]}"
+  soup_select_eval soup-six-seven-eight "$t/grounding-soup-six-seven-eight"
+  soup_select_eval soup-more2-to-eight "$t/grounding-soup-more2-to-eight"
+}
 realworld_not_found_votes() {  # the count chosen on the selection set (6: "not found" only where every view finds
   # nothing) in the agent as shipped, on both suites (its default only if neither is lower and one is higher)
   local suite

@@ -166,3 +166,17 @@ def test_build_agent_grounds_the_views_robot_yaml_names():
         with pytest.raises(ConfigError, match=match) as err:
             RobotRunConfig.from_yaml_text(f"agent:\n  grounding_views:\n    {bad}\n")
         assert "agent.grounding_views" in str(err.value)
+
+
+
+def test_build_agent_projects_the_box_by_the_rule_robot_yaml_names():
+    from dearllava.errors import ConfigError
+    from dearllava.models.grounding.projection import ProjectionConfig
+    from dearllava.robot.config import RobotRunConfig
+    from dearllava.robot.node import build_agent
+
+    assert build_agent(RobotRunConfig().agent).config.projection == ProjectionConfig()
+    cfg = RobotRunConfig.from_yaml_text('agent:\n  projection: "depth_mode[mode_fallback=widest]"\n')
+    assert build_agent(cfg.agent).config.projection == ProjectionConfig(mode_fallback="widest")
+    with pytest.raises(ConfigError, match="agent: unknown projection rule 'median'"):
+        RobotRunConfig.from_yaml_text("agent:\n  projection: median\n")

@@ -252,6 +252,9 @@ class AgentSection:
             None (the default: one plan per image).
         grounding_views: the grounding's test-time views and their fusion (:class:`GroundingViewsSection`;
             the agent's defaults).
+        projection: the box -> goal projection (``AgentConfig.projection``): ``RULE`` or ``RULE[KEY=VALUE,...]``
+            with a KEY a field of :class:`~dearllava.models.grounding.projection.ProjectionConfig` (default
+            ``depth_mode``, its defaults).
     """
 
     checkpoint: str | None = None
@@ -262,6 +265,7 @@ class AgentSection:
     goal_clearance: bool = True
     mirror_plans: str | None = None
     grounding_views: GroundingViewsSection = field(default_factory=GroundingViewsSection)
+    projection: str = "depth_mode"
 
     def __post_init__(self) -> None:
         if not isinstance(self.goal_clearance, bool):
@@ -276,6 +280,9 @@ class AgentSection:
             from dearllava.eval.planners import mirror_config
 
             mirror_config(str(self.mirror_plans))
+        from dearllava.eval.planners import projection_config
+
+        projection_config(str(self.projection))
 
 
 @dataclass
@@ -480,5 +487,6 @@ agent:
     fuse: consensus                # consensus (the box most views agree with) or first (the camera's view leads)
     not_found_votes: 0             # 0: the camera's view decides "not found"; k: where k views find nothing
     min_agreement: 0.2             # IoU a box needs with the leading box to be averaged in
+  projection: depth_mode           # box -> 3D goal: depth_mode or centre_window, or "depth_mode[KEY=VALUE,...]"
   torch_threads: null
 """

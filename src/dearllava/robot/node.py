@@ -40,12 +40,13 @@ def build_agent(section, verbose: bool = False):
     if section.torch_threads:
         torch.set_num_threads(int(section.torch_threads))
     planning_dir, grounding_dir = resolve_checkpoints(section.checkpoint)
-    from dearllava.eval.planners import mirror_config, refine_config
+    from dearllava.eval.planners import mirror_config, projection_config, refine_config
 
     config = AgentConfig(refine=None if section.refine is None else refine_config(str(section.refine)),
                          goal_clearance=section.goal_clearance,
                          mirror_plans=None if section.mirror_plans is None else mirror_config(str(section.mirror_plans)),
-                         mirror=section.grounding_views.mirror_config())
+                         mirror=section.grounding_views.mirror_config(),
+                         projection=projection_config(str(section.projection)))
     agent = Agent.from_checkpoints(planning_dir, grounding_dir, section.device, config)
     if section.planner == "straight":
         from dearllava.eval.planners import StraightPlanner
