@@ -339,6 +339,18 @@ train_planning_new2() {
       --vision-lora-targets q,k,v,out,fc1,fc2 --mirror-augment 0.5
 }
 check_planning_new2() { mkdir -p "$RUNS/eval/loss_gap_s23" && check_planning_last planning-new2 "$RUNS/eval/loss_gap_s23/new2_mirror.json"; }
+agent_planning_new2() {  # the same rule as agent_planning_new (pooled validation above the shipped 0.530 first)
+  local ck="$RUNS/train/planning-new2/last" root="$RUNS/checkpoints-new2"
+  [ -f "$RUNS/eval/paper/planning-new2-refine/results.json" ] || "$DL" eval --planner "refine:vlm:$ck" \
+      --scenario paper --batch-episodes 8 --image-scale 0.5 --out "$RUNS/eval/paper/planning-new2-refine"
+  [ -d "$root/grounding" ] || { mkdir -p "$root" && cp -r "$ck" "$root/planning" \
+      && cp -r src/dearllava/assets/checkpoints/grounding "$root/grounding"; }
+  sed -i 's#"[^"]*/backbones/tiny-sim-depth"#"tiny-sim-depth"#' "$root/planning/config.json"  # as agent_planning_all_5m
+  for suite in realworld realworld-check; do
+    [ -f "$RUNS/eval/$suite-new2/$suite.json" ] || "$DL" navigate --suite "$suite" --checkpoint "$root" \
+        --out "$RUNS/eval/$suite-new2"
+  done
+}
 agent_planning_new() {  # session 21's rule: pooled validation above 0.530, then refined paper (SPL >= 0.814, collisions
   # <= 2.4%, one better by a margin), the agent suites as a check (not below 17/35 and 33/70) with the shipped grounding
   local ck="$RUNS/train/planning-new/last" root="$RUNS/checkpoints-new"
@@ -743,6 +755,23 @@ grounding_soup_eight_select() {  # the chain's last three and four steps average
   soup_select_eval eight "${a[3]}"
   soup_select_eval soup-six-seven-eight "$t/grounding-soup-six-seven-eight"
   soup_select_eval soup-more2-to-eight "$t/grounding-soup-more2-to-eight"
+}
+# Session 23: the projection options (mode_line_share, mode_fallback): the variant best on the selection set's goal
+# error (true, predicted and correct boxes) in the agent as shipped, on both suites (its default only if neither is lower
+# than 17/35 and 33/70 and one is higher)
+PROJECTION_CANDIDATE="depth_mode[mode_line_share=0.05,mode_fallback=widest]"
+projection_select() {
+  local rules=(depth_mode "depth_mode[mode_fallback=widest]" "$PROJECTION_CANDIDATE"
+      "depth_mode[mode_line_share=0.1,mode_fallback=widest]" "depth_mode[mode_line_share=0.1,min_mode_cover=0.5,mode_fallback=widest]")
+  [ -f "$RUNS/eval/grounding/s23_projection_pred_select.json" ] || "$DL" grounding goal-error \
+      --data "$RUNS/grounding_select/val" --rules "${rules[@]}" --out "$RUNS/eval/grounding/s23_projection_pred_select.json"
+}
+realworld_projection() {
+  local suite
+  for suite in realworld realworld-check; do
+    [ -f "$RUNS/eval/$suite-projection/$suite.json" ] || "$DL" navigate --suite "$suite" \
+        --projection "$PROJECTION_CANDIDATE" --out "$RUNS/eval/$suite-projection"
+  done
 }
 realworld_not_found_votes() {  # the count chosen on the selection set (6: "not found" only where every view finds
   # nothing) in the agent as shipped, on both suites (its default only if neither is lower and one is higher)
