@@ -773,6 +773,15 @@ realworld_projection() {
         --projection "$PROJECTION_CANDIDATE" --out "$RUNS/eval/$suite-projection"
   done
 }
+# it tied realworld (17/35) and raised realworld-check to 34/70, so it became the default; then the session-22 soup
+# with it (the soup had driven 19/35 and 32/70 with the earlier rule), against the new default's 17/35 and 34/70
+realworld_soup_projection() {
+  local suite
+  for suite in realworld realworld-check; do
+    [ -f "$RUNS/eval/$suite-soup-projection/$suite.json" ] || "$DL" navigate --suite "$suite" \
+        --checkpoint "$RUNS/checkpoints-soup" --projection "$PROJECTION_CANDIDATE" --out "$RUNS/eval/$suite-soup-projection"
+  done
+}
 realworld_not_found_votes() {  # the count chosen on the selection set (6: "not found" only where every view finds
   # nothing) in the agent as shipped, on both suites (its default only if neither is lower and one is higher)
   local suite

@@ -5,7 +5,12 @@ from dearllava.errors import GroundingError
 from dearllava.geometry.camera import PinholeCamera
 from dearllava.geometry.frames import camera_mount, invert_transform, se2_to_matrix, transform_points
 from dearllava.models.grounding.answer import Box
-from dearllava.models.grounding.projection import ProjectionConfig, project_box, window_median_depth
+from dearllava.models.grounding.projection import (
+    EARLIER_DEPTH_MODE,
+    ProjectionConfig,
+    project_box,
+    window_median_depth,
+)
 
 CAM = PinholeCamera(64, 48, 50.0, 50.0, 31.5, 23.5)
 
@@ -225,7 +230,7 @@ def test_a_desk_panel_does_not_span_the_box_when_lines_must_hold_a_share():
     desk = np.isin(frame.instance[y1:y2, x1:x2], desk_ids)
     assert desk.any(axis=0).all() and desk.any(axis=1).mean() > 0.6  # one pixel per line: it "spans" the box
     target = person.position_at(0.0)
-    earlier = project_box(box, frame.depth, SIM_CAM, T, T_bc)  # mode_line_share 0: the desk's face
+    earlier = project_box(box, frame.depth, SIM_CAM, T, T_bc, EARLIER_DEPTH_MODE)  # one pixel a line: the desk
     assert earlier.depth_m == pytest.approx(2.6, abs=0.05) and np.linalg.norm(earlier.goal_world[:2] - target[:2]) > 1.3
     shared = ProjectionConfig(mode_line_share=0.25, mode_fallback="widest")
     got = project_box(box, frame.depth, SIM_CAM, T, T_bc, shared)
@@ -233,8 +238,11 @@ def test_a_desk_panel_does_not_span_the_box_when_lines_must_hold_a_share():
     assert person_depths.min() <= got.depth_m <= person_depths.max()
     assert np.linalg.norm(got.goal_world[:2] - target[:2]) < 0.35
     # the line share alone: no mode reaches the cover, and the nearest one (the desk) is taken as before
-    alone = project_box(box, frame.depth, SIM_CAM, T, T_bc, ProjectionConfig(mode_line_share=0.25))
+    alone = project_box(box, frame.depth, SIM_CAM, T, T_bc, ProjectionConfig(mode_line_share=0.25, mode_fallback="nearest"))
     assert alone.depth_m == pytest.approx(earlier.depth_m)
+    # the default's share (0.05, chosen on the selection set) still lets a desk top four rows deep span the box
+    default = project_box(box, frame.depth, SIM_CAM, T, T_bc)
+    assert default.depth_m == pytest.approx(earlier.depth_m)
 
 
 def test_projection_specs_parse_into_configs():

@@ -87,11 +87,15 @@ class ProjectionConfig:
             (too few pixels for modes). Default 12.
         mode_line_share: depth mode: a column (row) of the box counts towards a mode's cover only where
             the mode holds at least this share of that column's (row's) pixels, so that a desk's thin
-            leg down one side does not "span" the box's rows (0: one pixel suffices, the earlier rule).
-            Default 0.
+            leg down one side does not "span" the box's rows (0: one pixel suffices, the rule of sessions
+            2-22). Default 0.05.
         mode_fallback: depth mode: the mode taken when no candidate reaches ``min_mode_cover``:
-            ``"nearest"`` (the nearest candidate) or ``"widest"`` (the candidate of the largest cover,
-            the nearest among equals). Default ``"nearest"``.
+            ``"nearest"`` (the nearest candidate, sessions 2-22) or ``"widest"`` (the candidate of the
+            largest cover, the nearest among equals). Default ``"widest"``.
+
+    The defaults of the last two were chosen in session 23 on the selection set's goal error and kept
+    by the agent suites (``realworld`` 17/35 as before, ``realworld-check`` 34/70 against 33;
+    docs/grounding.md, "From the box to a goal"); :data:`EARLIER_DEPTH_MODE` is the earlier rule.
     """
 
     rule: ProjectionRule = "depth_mode"
@@ -105,8 +109,8 @@ class ProjectionConfig:
     min_mode_ratio: float = 0.3
     min_mode_cover: float = 0.6
     min_mode_box_px: int = 12
-    mode_line_share: float = 0.0
-    mode_fallback: str = "nearest"
+    mode_line_share: float = 0.05
+    mode_fallback: str = "widest"
 
     def __post_init__(self) -> None:
         if self.rule not in PROJECTION_RULES:
@@ -120,6 +124,10 @@ class ProjectionConfig:
             raise ConfigError(f"invalid ProjectionConfig depth-mode options: {self}")
         if self.mode_fallback not in MODE_FALLBACKS:
             raise ConfigError(f"unknown mode_fallback {self.mode_fallback!r} (have {', '.join(MODE_FALLBACKS)})")
+
+
+#: The depth-mode rule of sessions 2-22 (one pixel per line spans the box; the nearest mode when none does).
+EARLIER_DEPTH_MODE = ProjectionConfig(mode_line_share=0.0, mode_fallback="nearest")
 
 
 @dataclass(frozen=True)
