@@ -339,6 +339,15 @@ train_planning_new2() {
       --vision-lora-targets q,k,v,out,fc1,fc2 --mirror-augment 0.5
 }
 check_planning_new2() { mkdir -p "$RUNS/eval/loss_gap_s23" && check_planning_last planning-new2 "$RUNS/eval/loss_gap_s23/new2_mirror.json"; }
+planning_soup_5m_new() {  # session 23: the mean of planning-new and the weights it started from, on the selection frames
+  local lg="$RUNS/eval/loss_gap_s23" label
+  planning_soup 5m-new "$RUNS/train/planning-all-5m/last" "$RUNS/train/planning-new/last"
+  mkdir -p "$lg"
+  [ -f "$lg/select_planning-new.json" ] || "$DL" loss-gap --planner "vlm:$RUNS/train/planning-new/last" \
+      --data "$RUNS"/data_select/* --out "$lg/select_planning-new.json"
+  [ -f "$lg/select_planning-soup-5m-new.json" ] || "$DL" loss-gap --planner "vlm:$RUNS/train/planning-soup-5m-new" \
+      --data "$RUNS"/data_select/* --out "$lg/select_planning-soup-5m-new.json"
+}
 agent_planning_new2() {  # the same rule as agent_planning_new (pooled validation above the shipped 0.530 first)
   local ck="$RUNS/train/planning-new2/last" root="$RUNS/checkpoints-new2"
   [ -f "$RUNS/eval/paper/planning-new2-refine/results.json" ] || "$DL" eval --planner "refine:vlm:$ck" \
@@ -781,6 +790,12 @@ realworld_soup_projection() {
     [ -f "$RUNS/eval/$suite-soup-projection/$suite.json" ] || "$DL" navigate --suite "$suite" \
         --checkpoint "$RUNS/checkpoints-soup" --projection "$PROJECTION_CANDIDATE" --out "$RUNS/eval/$suite-soup-projection"
   done
+}
+# (32/70: not shipped). The new default's goal error on the held-out set, beside the earlier rule, with the shipped adapter
+goal_error_s23() {
+  local out="$RUNS/eval/grounding/s23_goal_error_heldout.json"
+  [ -f "$out" ] || "$DL" grounding goal-error --data "$RUNS/grounding_data2/val" --rules depth_mode \
+      "depth_mode[mode_line_share=0,mode_fallback=nearest]" --out "$out"
 }
 realworld_not_found_votes() {  # the count chosen on the selection set (6: "not found" only where every view finds
   # nothing) in the agent as shipped, on both suites (its default only if neither is lower and one is higher)

@@ -12,7 +12,8 @@ Two rules, chosen by :attr:`ProjectionConfig.rule`:
   that is mostly sky holds no target) and ``min_mode_ratio`` times the pixels of the box's largest
   mode, preferring the nearest such mode whose pixels reach ``min_mode_cover`` of the box's columns
   and rows (the box is drawn around its target, so the target spans it; a bench or a crate in front
-  only covers a band of it). It back-projects the **pixel centroid of that mode's pixels** (not the
+  only covers a band of it), a column or row counting where the mode holds ``mode_line_share`` of its
+  pixels; when none does, the mode that covers most (``mode_fallback``). It back-projects the **pixel centroid of that mode's pixels** (not the
   box centre) at the median depth of those pixels. Boxes of fewer than ``min_mode_box_px`` pixels
   (too few for modes) fall back to the centre window below.
 * ``"centre_window"`` — the earlier rule: the median valid depth in a small window around the box
