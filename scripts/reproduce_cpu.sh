@@ -348,6 +348,22 @@ planning_soup_5m_new() {  # session 23: the mean of planning-new and the weights
   [ -f "$lg/select_planning-soup-5m-new.json" ] || "$DL" loss-gap --planner "vlm:$RUNS/train/planning-soup-5m-new" \
       --data "$RUNS"/data_select/* --out "$lg/select_planning-soup-5m-new.json"
 }
+# and 100 more (office 176-215, indoor 118-147, forest 91-120), one pass from planning-new2's last weights
+NEW_WORLDS3="$(for i in $(seq 176 215); do printf 'office:%s ' "$i"; done)$(for i in $(seq 118 147); do printf 'indoor:%s ' "$i"; done)$(for i in $(seq 91 120); do printf 'forest:%s ' "$i"; done)"
+collect_new3() { WORLDS="$NEW_WORLDS3" collect; }
+train_planning_new3() {
+  WORLDS="$NEW_WORLDS3" fine_tune_planning planning-new3 "$RUNS/train/planning-new2/last" 1 1.5e-4 --keep-epochs \
+      --vision-lora-targets q,k,v,out,fc1,fc2 --mirror-augment 0.5
+}
+check_planning_new3() { mkdir -p "$RUNS/eval/loss_gap_s23" && check_planning_last planning-new3 "$RUNS/eval/loss_gap_s23/new3_mirror.json"; }
+planning_soup_new_new2() {  # the mean of planning-new2 and the weights it started from, on the selection frames
+  local lg="$RUNS/eval/loss_gap_s23"
+  planning_soup new-new2 "$RUNS/train/planning-new/last" "$RUNS/train/planning-new2/last"
+  [ -f "$lg/select_planning-new2.json" ] || "$DL" loss-gap --planner "vlm:$RUNS/train/planning-new2/last" \
+      --data "$RUNS"/data_select/* --out "$lg/select_planning-new2.json"
+  [ -f "$lg/select_planning-soup-new-new2.json" ] || "$DL" loss-gap --planner "vlm:$RUNS/train/planning-soup-new-new2" \
+      --data "$RUNS"/data_select/* --out "$lg/select_planning-soup-new-new2.json"
+}
 agent_planning_new2() {  # the same rule as agent_planning_new (pooled validation above the shipped 0.530 first)
   local ck="$RUNS/train/planning-new2/last" root="$RUNS/checkpoints-new2"
   [ -f "$RUNS/eval/paper/planning-new2-refine/results.json" ] || "$DL" eval --planner "refine:vlm:$ck" \
@@ -732,6 +748,18 @@ soup_child() {  # seed: a child of the soup with that seed (grounding_soup_ft's 
 }
 soup_child1() { soup_child 1; }
 soup_child2() { soup_child 2; }
+# the mean with the one child there was (soup-wise, 0.507 on the selection set) fell below the soup's 0.517, so the
+# children were not trained at 3e-4; one child at a third of the rate instead (does a smaller step keep the basin?)
+soup_child_low() {
+  local out="$RUNS/train/grounding-soup-child-low" set sets=()
+  for set in 2 7 8 11 9; do sets+=("$RUNS/grounding_data$set/train"); done
+  [ -d "$out/best" ] || train_grounding_more "$out" 40 --data "${sets[@]}" --val-data "$RUNS/grounding_data2/val" \
+      --lr 1e-4 --init-from "$SOUP" --backbone tiny-sim-depth --mirror-augment 0.5 --shift-augment 8 --seed 1
+  soup_select_eval soup-child-low "$out/best"
+  [ -d "$RUNS/train/grounding-soup-wise-low" ] || "$DL" model average "$SOUP" "$out/best" \
+      --out "$RUNS/train/grounding-soup-wise-low"
+  soup_select_eval soup-wise-low "$RUNS/train/grounding-soup-wise-low"
+}
 soup_family_select() {  # the means of the soup with its children, on the selection set (one view), beside the soup's 0.517
   local t="$RUNS/train" kids=("$SOUP_FT") seed
   for seed in 1 2; do [ -d "$t/grounding-soup-child$seed/best" ] && kids+=("$t/grounding-soup-child$seed/best"); done
