@@ -348,8 +348,9 @@ planning_soup_5m_new() {  # session 23: the mean of planning-new and the weights
   [ -f "$lg/select_planning-soup-5m-new.json" ] || "$DL" loss-gap --planner "vlm:$RUNS/train/planning-soup-5m-new" \
       --data "$RUNS"/data_select/* --out "$lg/select_planning-soup-5m-new.json"
 }
-# and 100 more (office 176-215, indoor 118-147, forest 91-120), one pass from planning-new2's last weights
-NEW_WORLDS3="$(for i in $(seq 176 215); do printf 'office:%s ' "$i"; done)$(for i in $(seq 118 147); do printf 'indoor:%s ' "$i"; done)$(for i in $(seq 91 120); do printf 'forest:%s ' "$i"; done)"
+# and 50 more (office 176-195, indoor 118-132, forest 91-105: half the dose, what the session's time left allowed), one
+# pass from planning-new2's last weights
+NEW_WORLDS3="$(for i in $(seq 176 195); do printf 'office:%s ' "$i"; done)$(for i in $(seq 118 132); do printf 'indoor:%s ' "$i"; done)$(for i in $(seq 91 105); do printf 'forest:%s ' "$i"; done)"
 collect_new3() { WORLDS="$NEW_WORLDS3" collect; }
 train_planning_new3() {
   WORLDS="$NEW_WORLDS3" fine_tune_planning planning-new3 "$RUNS/train/planning-new2/last" 1 1.5e-4 --keep-epochs \
