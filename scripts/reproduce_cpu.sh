@@ -365,31 +365,23 @@ planning_soup_new_new2() {  # the mean of planning-new2 and the weights it start
   [ -f "$lg/select_planning-soup-new-new2.json" ] || "$DL" loss-gap --planner "vlm:$RUNS/train/planning-soup-new-new2" \
       --data "$RUNS"/data_select/* --out "$lg/select_planning-soup-new-new2.json"
 }
-agent_planning_new2() {  # the same rule as agent_planning_new (pooled validation above the shipped 0.530 first)
-  local ck="$RUNS/train/planning-new2/last" root="$RUNS/checkpoints-new2"
-  [ -f "$RUNS/eval/paper/planning-new2-refine/results.json" ] || "$DL" eval --planner "refine:vlm:$ck" \
-      --scenario paper --batch-episodes 8 --image-scale 0.5 --out "$RUNS/eval/paper/planning-new2-refine"
+agent_planning_candidate() {  # short: planning-SHORT's last weights by session 21's rule (pooled validation above
+  # 0.530, then refined paper: SPL >= 0.814, collisions <= 2.4%, one better by a margin), the agent suites as a check
+  # (not below the shipped pair) with the shipped grounding
+  local ck="$RUNS/train/planning-$1/last" root="$RUNS/checkpoints-$1" suite
+  [ -f "$RUNS/eval/paper/planning-$1-refine/results.json" ] || "$DL" eval --planner "refine:vlm:$ck" \
+      --scenario paper --batch-episodes 8 --image-scale 0.5 --out "$RUNS/eval/paper/planning-$1-refine"
   [ -d "$root/grounding" ] || { mkdir -p "$root" && cp -r "$ck" "$root/planning" \
       && cp -r src/dearllava/assets/checkpoints/grounding "$root/grounding"; }
   sed -i 's#"[^"]*/backbones/tiny-sim-depth"#"tiny-sim-depth"#' "$root/planning/config.json"  # as agent_planning_all_5m
   for suite in realworld realworld-check; do
-    [ -f "$RUNS/eval/$suite-new2/$suite.json" ] || "$DL" navigate --suite "$suite" --checkpoint "$root" \
-        --out "$RUNS/eval/$suite-new2"
+    [ -f "$RUNS/eval/$suite-$1/$suite.json" ] || "$DL" navigate --suite "$suite" --checkpoint "$root" \
+        --out "$RUNS/eval/$suite-$1"
   done
 }
-agent_planning_new() {  # session 21's rule: pooled validation above 0.530, then refined paper (SPL >= 0.814, collisions
-  # <= 2.4%, one better by a margin), the agent suites as a check (not below 17/35 and 33/70) with the shipped grounding
-  local ck="$RUNS/train/planning-new/last" root="$RUNS/checkpoints-new"
-  [ -f "$RUNS/eval/paper/planning-new-refine/results.json" ] || "$DL" eval --planner "refine:vlm:$ck" \
-      --scenario paper --batch-episodes 8 --image-scale 0.5 --out "$RUNS/eval/paper/planning-new-refine"
-  [ -d "$root/grounding" ] || { mkdir -p "$root" && cp -r "$ck" "$root/planning" \
-      && cp -r src/dearllava/assets/checkpoints/grounding "$root/grounding"; }
-  sed -i 's#"[^"]*/backbones/tiny-sim-depth"#"tiny-sim-depth"#' "$root/planning/config.json"  # as agent_planning_all_5m
-  for suite in realworld realworld-check; do
-    [ -f "$RUNS/eval/$suite-new/$suite.json" ] || "$DL" navigate --suite "$suite" --checkpoint "$root" \
-        --out "$RUNS/eval/$suite-new"
-  done
-}
+agent_planning_new() { agent_planning_candidate new; }
+agent_planning_new2() { agent_planning_candidate new2; }
+agent_planning_new3() { agent_planning_candidate new3; }
 agent_planning_all_5m() {  # its pooled validation, 0.531, beat the shipped 0.530: the refined paper run and the agent
   # suites with it and the shipped grounding adapter (ship only if realworld >= 16/35, realworld-check >= 30/70, one higher)
   local ck="$RUNS/train/planning-all-5m/last" root="$RUNS/checkpoints-5m"
