@@ -357,6 +357,15 @@ train_planning_new3() {
       --vision-lora-targets q,k,v,out,fc1,fc2 --mirror-augment 0.5
 }
 check_planning_new3() { mkdir -p "$RUNS/eval/loss_gap_s23" && check_planning_last planning-new3 "$RUNS/eval/loss_gap_s23/new3_mirror.json"; }
+# Session 24: 100 more (office 196-235, indoor 133-162, forest 106-135: new2's families and shares), one pass from
+# planning-new3's last weights with the same recipe
+NEW_WORLDS4="$(for i in $(seq 196 235); do printf 'office:%s ' "$i"; done)$(for i in $(seq 133 162); do printf 'indoor:%s ' "$i"; done)$(for i in $(seq 106 135); do printf 'forest:%s ' "$i"; done)"
+collect_new4() { WORLDS="$NEW_WORLDS4" collect; }
+train_planning_new4() {
+  WORLDS="$NEW_WORLDS4" fine_tune_planning planning-new4 "$RUNS/train/planning-new3/last" 1 1.5e-4 --keep-epochs \
+      --vision-lora-targets q,k,v,out,fc1,fc2 --mirror-augment 0.5
+}
+check_planning_new4() { mkdir -p "$RUNS/eval/loss_gap_s24" && check_planning_last planning-new4 "$RUNS/eval/loss_gap_s24/new4_mirror.json"; }
 planning_soup_new_new2() {  # the mean of planning-new2 and the weights it started from, on the selection frames
   local lg="$RUNS/eval/loss_gap_s23"
   planning_soup new-new2 "$RUNS/train/planning-new/last" "$RUNS/train/planning-new2/last"
@@ -382,6 +391,7 @@ agent_planning_candidate() {  # short: planning-SHORT's last weights by session 
 agent_planning_new() { agent_planning_candidate new; }
 agent_planning_new2() { agent_planning_candidate new2; }
 agent_planning_new3() { agent_planning_candidate new3; }
+agent_planning_new4() { agent_planning_candidate new4; }
 agent_planning_all_5m() {  # its pooled validation, 0.531, beat the shipped 0.530: the refined paper run and the agent
   # suites with it and the shipped grounding adapter (ship only if realworld >= 16/35, realworld-check >= 30/70, one higher)
   local ck="$RUNS/train/planning-all-5m/last" root="$RUNS/checkpoints-5m"
@@ -742,7 +752,8 @@ soup_child() {  # seed: a child of the soup with that seed (grounding_soup_ft's 
 soup_child1() { soup_child 1; }
 soup_child2() { soup_child 2; }
 # the mean with the one child there was (soup-wise, 0.507 on the selection set) fell below the soup's 0.517, so the
-# children were not trained at 3e-4; one child at a third of the rate instead (does a smaller step keep the basin?)
+# children were not trained at 3e-4; one child at a third of the rate instead (does a smaller step keep the basin?);
+# its run was cut off with session 23's machine and not measured
 soup_child_low() {
   local out="$RUNS/train/grounding-soup-child-low" set sets=()
   for set in 2 7 8 11 9; do sets+=("$RUNS/grounding_data$set/train"); done
