@@ -163,10 +163,10 @@ def _cycles(g: dict[str, set[str]]) -> list[set[str]]:
     stack: list[str] = []
     found = []
     counter = 0
-    for root in g:
+    for root, succ in g.items():
         if root in index:
             continue
-        work = [(root, iter(sorted(g[root])))]
+        work = [(root, iter(sorted(succ)))]
         index[root] = low[root] = counter
         counter += 1
         stack.append(root)

@@ -169,7 +169,7 @@ def test_near_target_trigger_waits_until_the_goal_is_in_view(agent):
 
 
 def test_closed_loop_regrounds_near_the_target_and_follows_the_kept_goal(agent):
-    world, person, _ = corridor_world()
+    world, _, _ = corridor_world()
     env = EvalWorld(world)
     agent.grounder = RedPixelsGrounder()
     res = agent.run(env, (0.0, 0.0, 0.0), "person in red", PointRobotConfig(), EpisodeConfig())

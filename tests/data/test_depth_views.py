@@ -38,7 +38,7 @@ def test_view_set_reads_only_the_training_split(iplanner_env_factory):
 
     env_dir = iplanner_env_factory("env0", num_frames=10)
     views = DepthViewSet([env_dir], val_fraction=0.2, seed=0)
-    train, val = load_or_make_split(read_env_folder(env_dir), 0.2, 0, persist=False)
+    train, _ = load_or_make_split(read_env_folder(env_dir), 0.2, 0, persist=False)
     assert len(views) == len(train) == 8 and views.image_hw == (144, 256)
     assert views.label_classes == {"surface": 3, "depth_bin": 9}
     got = list(views)

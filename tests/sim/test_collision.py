@@ -13,7 +13,7 @@ RES = 0.05
 def box_grid(x0, x1, y0, y1, size=(10.0, 10.0)):
     """10 x 10 m grid at 5 cm with one occupied box [x0, x1] x [y0, y1] (metres, cell-aligned)."""
     occ = np.zeros((int(size[0] / RES), int(size[1] / RES)), dtype=bool)
-    occ[int(round(x0 / RES)) : int(round(x1 / RES)), int(round(y0 / RES)) : int(round(y1 / RES))] = True
+    occ[round(x0 / RES) : round(x1 / RES), round(y0 / RES) : round(y1 / RES)] = True
     return OccupancyGrid(occ, np.zeros(2), RES)
 
 

@@ -447,9 +447,9 @@ class GroundedPlanner:
         if self._ground_remaining_m is None:
             self._ground_remaining_m = remaining_m  # the first grounding was made from here
         crossed = [d for d in r.near_m if remaining_m < d < self._ground_remaining_m]
-        if crossed and remaining_m >= r.min_remaining_m:
-            if goal_world is None or pose is None or camera is None or self.goal_in_view(goal_world, pose, camera):
-                return f"near<{min(crossed):g}"
+        if crossed and remaining_m >= r.min_remaining_m and (
+                goal_world is None or pose is None or camera is None or self.goal_in_view(goal_world, pose, camera)):
+            return f"near<{min(crossed):g}"
         if r.every_m is not None and self._since_ground_m >= r.every_m:
             return "every"
         return None

@@ -152,7 +152,7 @@ class GroundingDataset:
         return rgb
 
     def __getitem__(self, i: int) -> dict:
-        folder, s = self.items[i]
+        _, s = self.items[i]
         return {"rgb": self.image(i), "query": s.query, "box": s.box, "level": s.level, "sample": s}
 
 

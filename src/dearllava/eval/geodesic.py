@@ -106,7 +106,7 @@ class GeodesicField:
     def nearest_reachable(self, xy, radius: float) -> np.ndarray | None:
         """Centre (world, m) of the reachable cell closest to ``xy`` within ``radius`` metres, or None."""
         p = np.asarray(xy, dtype=np.float64)[:2]
-        r = int(math.ceil(radius / self.resolution)) + 1
+        r = math.ceil(radius / self.resolution) + 1
         c = np.floor((p - self.origin) / self.resolution).astype(int)
         nx, ny = self.distance.shape
         i0, i1 = max(c[0] - r, 0), min(c[0] + r + 1, nx)

@@ -14,6 +14,7 @@
 from __future__ import annotations
 
 import math
+from typing import ClassVar
 
 import gymnasium as gym
 import numpy as np
@@ -41,7 +42,7 @@ class NavigationEnv(gym.Env):
         control_dt: duration (s) of one velocity action.
     """
 
-    metadata = {"render_modes": []}
+    metadata: ClassVar[dict] = {"render_modes": []}
 
     def __init__(self, env, episodes=None, robot=None, action_mode: str = "trajectory", num_keypoints: int = 5,
                  camera=None, rgb: bool = True, config: EpisodeConfig | None = None, control_dt: float = 0.2,

@@ -134,9 +134,7 @@ class QuerySpec:
             return False
         if self.relation is not None and facts.relation != self.relation:
             return False
-        if self.walking is not None and facts.walking != self.walking:
-            return False
-        return True
+        return not (self.walking is not None and facts.walking != self.walking)
 
 
 def _strip_article(text: str) -> str:

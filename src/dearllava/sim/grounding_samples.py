@@ -165,8 +165,10 @@ class ViewSampler:
     """Samples robot poses that see a given entity clearly (renders to check). ``mesh_colours``: the
     renderer made here draws the meshes' own face colours (:class:`~dearllava.sim.camera.Renderer`)."""
 
-    def __init__(self, world, camera: PinholeCamera, sampling: ViewSampling = ViewSampling(),
-                 rule: VisibilityRule = VisibilityRule(), renderer=None, mesh_colours: bool = False):
+    def __init__(self, world, camera: PinholeCamera, sampling: ViewSampling | None = None,
+                 rule: VisibilityRule | None = None, renderer=None, mesh_colours: bool = False):
+        sampling = ViewSampling() if sampling is None else sampling
+        rule = VisibilityRule() if rule is None else rule
         from dearllava.sim.camera import Renderer
         from dearllava.sim.freespace import navigable_mask
 
@@ -429,13 +431,14 @@ def collect_world_samples(world, writer, rng: np.random.Generator, config: Groun
 
 
 def collect_grounding_samples(worlds: list[str], out_dir, seed: int = 0,
-                              config: GroundingCollectConfig = GroundingCollectConfig(),
+                              config: GroundingCollectConfig | None = None,
                               split: ParaphraseSplit | None = None, role: str = "train") -> dict:
     """Render samples from built-in worlds (``"office:3"``, ...) into one sample folder ``out_dir``.
 
     ``split`` / ``role``: see :func:`collect_world_samples`. Returns the folder's meta dict (counts per
     world, config, seed, role, and the paraphrase split's held-out units when there is one).
     """
+    config = GroundingCollectConfig() if config is None else config
     from dearllava.data.grounding import GroundingSampleWriter
     from dearllava.sim.generators import build_world
 

@@ -14,7 +14,7 @@ from dearllava.models.vlm.vision_pretrain_config import VisionPretrainConfig
 
 def pretrain_tiny_backbone(worlds: list[str], out_dir, backbone: str = "tiny", views_per_world: int = 200,
                            image_hw: tuple[int, int] = (180, 320), seed: int = 0,
-                           config: VisionPretrainConfig = VisionPretrainConfig(), progress: bool = True,
+                           config: VisionPretrainConfig | None = None, progress: bool = True,
                            depth_data: list | None = None, depth_every: int = 1,
                            depth_grid: tuple[int, int] | None = (1, 1), max_depth: float = 10.0,
                            mesh_colours: bool = False, grid: tuple[int, int] | None = None) -> dict:
@@ -26,6 +26,7 @@ def pretrain_tiny_backbone(worlds: list[str], out_dir, backbone: str = "tiny", v
     people with skin, shirt and trousers (:class:`~dearllava.sim.camera.Renderer`). ``grid``: the Any-Res grid
     (rows, cols) the views are split on, e.g. the grounding adapter's for larger renders (None: the
     backbone's). Returns the JSON record (worlds, views, config, accuracies)."""
+    config = VisionPretrainConfig() if config is None else config
     from dearllava.data.depth_views import DepthViewSet  # these import torch: here, so the CLI's
     from dearllava.models.vlm.vision_pretrain import pretrain_backbone_on_views  # options stay light
     from dearllava.sim.semantic_views import SemanticViewSet

@@ -101,7 +101,7 @@ def _saved_nontrivial_planner(directory, make_batch):
 def test_save_load_round_trip_through_registry(tmp_path, make_batch):
     from dearllava.models.registry import load_planner, load_planner_module
 
-    p, batch, ref = _saved_nontrivial_planner(tmp_path / "ckpt", make_batch)
+    _, batch, ref = _saved_nontrivial_planner(tmp_path / "ckpt", make_batch)
     files = sorted(
         str(f.relative_to(tmp_path / "ckpt")) for f in (tmp_path / "ckpt").rglob("*") if f.is_file()
     )
@@ -269,7 +269,7 @@ def test_vision_lora_adapts_the_tower_for_planning_only(tmp_path, make_batch):
     from dearllava.errors import ConfigError
     from dearllava.models.registry import load_planner_module
 
-    p, batch, ref = _saved_nontrivial_planner(tmp_path / "ckpt", make_batch)
+    _, batch, ref = _saved_nontrivial_planner(tmp_path / "ckpt", make_batch)
     tower = _planner(goal_encoding="embedding", vision_lora_targets=("q", "k", "v", "out", "fc1", "fc2"))
     names = tower.load_weights(tmp_path / "ckpt")
     assert names and all("vision_tower" in n for n in names)  # layer 0 of the 2-layer tower feeds the features

@@ -157,10 +157,11 @@ def adapter_pinpoints(backbone, grid: tuple[int, int] | None) -> list[list[int]]
     return grid_pinpoints(backbone.model, backbone.processor, *grid)
 
 
-def add_grounding_adapter(backbone, config: GroundingAdapterConfig = GroundingAdapterConfig(),
+def add_grounding_adapter(backbone, config: GroundingAdapterConfig | None = None,
                           name: str = GROUNDING_ADAPTER) -> None:
     """Add a fresh ``name`` LoRA to ``backbone`` (a VLMBackbone) and activate it (vision LoRA on
     while it is active, if configured). The model keeps its train/eval mode (``VLMBackbone.add_lora``)."""
+    config = GroundingAdapterConfig() if config is None else config
     backbone.add_lora(name, peft_config=config.lora_config(backbone.model))
     if config.position_code:
         from dearllava.models.grounding.position import PositionCodeConfig, attach_position_code

@@ -40,7 +40,7 @@ class GenerationConfig:
 
 
 @torch.no_grad()
-def generate_answers(model, processor, rgbs, queries, config: GenerationConfig = GenerationConfig(),
+def generate_answers(model, processor, rgbs, queries, config: GenerationConfig | None = None,
                      prompt_order: str = DEFAULT_PROMPT_ORDER) -> list[str]:
     """Raw generated texts (special tokens removed) for a batch.
 
@@ -48,6 +48,7 @@ def generate_answers(model, processor, rgbs, queries, config: GenerationConfig =
     is used. ``rgbs`` are uint8 ``[H, W, 3]`` images, ``queries`` the user's words, ``prompt_order``
     the one the adapter was trained with (``GroundingAdapterConfig.prompt_order``).
     """
+    config = GenerationConfig() if config is None else config
     enc = encode_prompts(processor, rgbs, queries, prompt_order)
     device = next(model.parameters()).device
     enc = {k: v.to(device) for k, v in enc.items()}
@@ -78,9 +79,10 @@ class Grounder:
     measured worse; after the mirror when both are on).
     """
 
-    def __init__(self, backbone, adapter: str = GROUNDING_ADAPTER, generation: GenerationConfig = GenerationConfig(),
+    def __init__(self, backbone, adapter: str = GROUNDING_ADAPTER, generation: GenerationConfig | None = None,
                  grid: tuple[int, int] | None = None, prompt_order: str = DEFAULT_PROMPT_ORDER,
                  zoom: ZoomConfig = NO_ZOOM, mirror: MirrorConfig = NO_MIRROR):
+        generation = GenerationConfig() if generation is None else generation
         from dearllava.models.grounding.adapter import adapter_pinpoints
 
         self.backbone = backbone

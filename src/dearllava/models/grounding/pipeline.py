@@ -28,7 +28,7 @@ def eval_indices(n: int, limit: int | None) -> list[int]:
         return list(range(n))
     if limit < 1:
         raise ConfigError(f"the evaluation limit must be >= 1, got {limit}")
-    return sorted({int(round(v)) for v in np.linspace(0, n - 1, limit)})
+    return sorted({round(v) for v in np.linspace(0, n - 1, limit)})
 
 
 def evaluate_grounder(grounder: Grounder, dataset, limit: int | None = None) -> tuple[GroundingMetrics, list[dict]]:
@@ -55,18 +55,20 @@ def evaluate_grounder(grounder: Grounder, dataset, limit: int | None = None) -> 
 
 
 def evaluate_checkpoint(ckpt_dir, data_dirs, limit: int | None = None, device: str = "cpu",
-                        generation: GenerationConfig = GenerationConfig(), **test_time) -> tuple[GroundingMetrics, list[dict]]:
+                        generation: GenerationConfig | None = None, **test_time) -> tuple[GroundingMetrics, list[dict]]:
     """Load a grounding checkpoint on its backbone and evaluate it on sample folders (``test_time``:
     the :class:`Grounder`'s ``mirror`` / ``zoom``)."""
+    generation = GenerationConfig() if generation is None else generation
     from dearllava.data.grounding import GroundingDataset
 
     return evaluate_grounder(load_grounder(ckpt_dir, device, generation, **test_time), GroundingDataset(data_dirs), limit)
 
 
-def load_grounder(ckpt_dir, device: str = "cpu", generation: GenerationConfig = GenerationConfig(),
+def load_grounder(ckpt_dir, device: str = "cpu", generation: GenerationConfig | None = None,
                   **test_time) -> Grounder:
     """A :class:`Grounder` for a saved grounding checkpoint, on the backbone its config names (``test_time``:
     its ``mirror`` / ``zoom``, off unless given)."""
+    generation = GenerationConfig() if generation is None else generation
     adapter = GroundingAdapter.from_pretrained(ckpt_dir, device=device)
     return Grounder(adapter.backbone, adapter.name, generation, adapter.config.grid, adapter.config.prompt_order,
                     **test_time)

@@ -110,7 +110,8 @@ def crop_token_positions(image_size_hw, model_config) -> tuple[torch.Tensor, tor
 class GroundingPositionCode(nn.Module):
     """Learned projection of the fixed image-wide position code, added to image tokens."""
 
-    def __init__(self, hidden_size: int, config: PositionCodeConfig = PositionCodeConfig()):
+    def __init__(self, hidden_size: int, config: PositionCodeConfig | None = None):
+        config = PositionCodeConfig() if config is None else config
         super().__init__()
         if config.n_freqs < 1:
             raise ConfigError(f"PositionCodeConfig.n_freqs must be >= 1, got {config.n_freqs}")
@@ -142,9 +143,10 @@ def _inner(model):
     return inner
 
 
-def attach_position_code(backbone, adapter: str, config: PositionCodeConfig = PositionCodeConfig()) -> GroundingPositionCode:
+def attach_position_code(backbone, adapter: str, config: PositionCodeConfig | None = None) -> GroundingPositionCode:
     """Add a fresh position code owned by ``adapter`` to the VLMBackbone's model (active only while
     ``adapter`` is peft's active adapter). Returns the module."""
+    config = PositionCodeConfig() if config is None else config
     inner = _inner(backbone.model)
     holder = getattr(inner, ATTR, None)
     if holder is None:

@@ -233,7 +233,7 @@ def window_median_depth(
     h, w = depth.shape
     if not (np.isfinite(u) and np.isfinite(v)):
         raise GroundingError(f"box centroid is not finite: ({u}, {v})")
-    cu, cv = int(round(u)), int(round(v))
+    cu, cv = round(u), round(v)
     r = config.window_half_px
     c0, c1, r0, r1 = cu - r, cu + r + 1, cv - r, cv + r + 1
     if clip_box_px is not None:

@@ -142,16 +142,17 @@ def per_class_hits(pred: torch.Tensor, target: torch.Tensor, n: int) -> torch.Te
 
 
 def pretrain_vision_tower(model, pixel_values: torch.Tensor, class_labels: torch.Tensor, colour_labels: torch.Tensor,
-                          n_classes: int, n_colours: int, config: VisionPretrainConfig = VisionPretrainConfig(),
+                          n_classes: int, n_colours: int, config: VisionPretrainConfig | None = None,
                           progress: bool = True) -> VisionPretrainResult:
     """Train ``model``'s vision tower in place on per-token class and colour labels (one RGB task of
     :func:`pretrain_vision_tower_tasks`)."""
+    config = VisionPretrainConfig() if config is None else config
     task = TokenTask("rgb", pixel_values, {"class": class_labels, "colour": colour_labels},
                      {"class": n_classes, "colour": n_colours})
     return pretrain_vision_tower_tasks(model, [task], config, progress)
 
 
-def pretrain_vision_tower_tasks(model, tasks: list[TokenTask], config: VisionPretrainConfig = VisionPretrainConfig(),
+def pretrain_vision_tower_tasks(model, tasks: list[TokenTask], config: VisionPretrainConfig | None = None,
                                 progress: bool = True) -> VisionPretrainResult:
     """Train ``model``'s vision tower in place on several labelled view sets at once.
 
@@ -160,6 +161,7 @@ def pretrain_vision_tower_tasks(model, tasks: list[TokenTask], config: VisionPre
     depth, through the same frozen tower). Each task holds out ``val_fraction`` of its views; the
     history logs ``val_loss`` (sum over tasks) and every label's held-out accuracy.
     """
+    config = VisionPretrainConfig() if config is None else config
     from tqdm.auto import tqdm
 
     if not tasks:
@@ -169,7 +171,7 @@ def pretrain_vision_tower_tasks(model, tasks: list[TokenTask], config: VisionPre
     splits = []
     for task in tasks:
         perm = torch.randperm(len(task.pixel_values), generator=gen)
-        n_val = max(1, int(round(len(perm) * config.val_fraction)))
+        n_val = max(1, round(len(perm) * config.val_fraction))
         splits.append((perm[n_val:], perm[:n_val]))
     width = tower.config.hidden_size
     probes = nn.ModuleDict({f"{t.name}__{k}": nn.Linear(width, n) for t in tasks for k, n in t.classes.items()})
@@ -270,8 +272,8 @@ def depth_token_task(model, processor, views, grid: tuple[int, int] | None, max_
     for v in views:
         pv, _ = splitter(depth_to_image(torch.as_tensor(v.depth, dtype=torch.float32)[None, None], max_depth))
         pixels.append(pv[0])
-        for k in labels:
-            labels[k].append(token_labels(v.label_maps[k], xs, ys))
+        for k, per_view in labels.items():
+            per_view.append(token_labels(v.label_maps[k], xs, ys))
     pv = torch.stack(pixels)
     if pv.shape[1] != xs.shape[0]:
         raise ConfigError(f"the depth split made {pv.shape[1]} crops, the token layout expects {xs.shape[0]}")
@@ -280,7 +282,7 @@ def depth_token_task(model, processor, views, grid: tuple[int, int] | None, max_
 
 
 def pretrain_backbone_on_views(views, out_dir, backbone: str = "tiny", seed: int = 0,
-                               config: VisionPretrainConfig = VisionPretrainConfig(), progress: bool = True,
+                               config: VisionPretrainConfig | None = None, progress: bool = True,
                                depth_views=None, depth_grid: tuple[int, int] | None = (1, 1),
                                max_depth: float = 10.0, grid: tuple[int, int] | None = None) -> dict:
     """Pretrain ``backbone``'s vision tower on labelled ``views`` and ``save_pretrained`` model +
@@ -297,6 +299,7 @@ def pretrain_backbone_on_views(views, out_dir, backbone: str = "tiny", seed: int
     adapter's ``--grid``; None = the backbone's pinpoints, which the saved processor keeps either way).
     Returns the JSON record (base, the views' description, seed, config, vocabularies, accuracies).
     """
+    config = VisionPretrainConfig() if config is None else config
     from tqdm.auto import tqdm
 
     from dearllava.models.vlm.backbone import build_backbone, resolve_backbone
