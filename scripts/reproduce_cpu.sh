@@ -324,20 +324,18 @@ planning_soups_select() {
 # passes' recipe (a fresh AdamW, cosine from 1.5e-4 to 1e-5, mirror 0.5)
 NEW_WORLDS="$(for i in $(seq 96 135); do printf 'office:%s ' "$i"; done)$(for i in $(seq 58 87); do printf 'indoor:%s ' "$i"; done)$(for i in $(seq 31 60); do printf 'forest:%s ' "$i"; done)"
 collect_new() { WORLDS="$NEW_WORLDS" collect; }
-train_planning_new() {
-  WORLDS="$NEW_WORLDS" fine_tune_planning planning-new "$RUNS/train/planning-all-5m/last" 1 1.5e-4 --keep-epochs \
+new_worlds_pass() {  # label worlds from: one pass on WORLDS from planning-FROM's last weights, the mirrored passes' recipe
+  WORLDS="$2" fine_tune_planning "$1" "$RUNS/train/planning-$3/last" 1 1.5e-4 --keep-epochs \
       --vision-lora-targets q,k,v,out,fc1,fc2 --mirror-augment 0.5
 }
+train_planning_new() { new_worlds_pass planning-new "$NEW_WORLDS" all-5m; }
 check_planning_new() { check_planning_last planning-new "$RUNS/eval/loss_gap_s22/new_mirror.json"; }
 # Session 23: the new worlds moved pooled validation from 0.531 to 0.568 where a sixth pass over the old ones would not;
 # so 100 more worlds no run has trained on (the same families and shares: office 136-175, indoor 88-117, forest 61-90),
 # one pass from planning-new's last weights with its recipe
 NEW_WORLDS2="$(for i in $(seq 136 175); do printf 'office:%s ' "$i"; done)$(for i in $(seq 88 117); do printf 'indoor:%s ' "$i"; done)$(for i in $(seq 61 90); do printf 'forest:%s ' "$i"; done)"
 collect_new2() { WORLDS="$NEW_WORLDS2" collect; }
-train_planning_new2() {
-  WORLDS="$NEW_WORLDS2" fine_tune_planning planning-new2 "$RUNS/train/planning-new/last" 1 1.5e-4 --keep-epochs \
-      --vision-lora-targets q,k,v,out,fc1,fc2 --mirror-augment 0.5
-}
+train_planning_new2() { new_worlds_pass planning-new2 "$NEW_WORLDS2" new; }
 check_planning_new2() { mkdir -p "$RUNS/eval/loss_gap_s23" && check_planning_last planning-new2 "$RUNS/eval/loss_gap_s23/new2_mirror.json"; }
 planning_soup_5m_new() {  # session 23: the mean of planning-new and the weights it started from, on the selection frames
   local lg="$RUNS/eval/loss_gap_s23" label
@@ -352,19 +350,13 @@ planning_soup_5m_new() {  # session 23: the mean of planning-new and the weights
 # pass from planning-new2's last weights
 NEW_WORLDS3="$(for i in $(seq 176 195); do printf 'office:%s ' "$i"; done)$(for i in $(seq 118 132); do printf 'indoor:%s ' "$i"; done)$(for i in $(seq 91 105); do printf 'forest:%s ' "$i"; done)"
 collect_new3() { WORLDS="$NEW_WORLDS3" collect; }
-train_planning_new3() {
-  WORLDS="$NEW_WORLDS3" fine_tune_planning planning-new3 "$RUNS/train/planning-new2/last" 1 1.5e-4 --keep-epochs \
-      --vision-lora-targets q,k,v,out,fc1,fc2 --mirror-augment 0.5
-}
+train_planning_new3() { new_worlds_pass planning-new3 "$NEW_WORLDS3" new2; }
 check_planning_new3() { mkdir -p "$RUNS/eval/loss_gap_s23" && check_planning_last planning-new3 "$RUNS/eval/loss_gap_s23/new3_mirror.json"; }
 # Session 24: 100 more (office 196-235, indoor 133-162, forest 106-135: new2's families and shares), one pass from
 # planning-new3's last weights with the same recipe
 NEW_WORLDS4="$(for i in $(seq 196 235); do printf 'office:%s ' "$i"; done)$(for i in $(seq 133 162); do printf 'indoor:%s ' "$i"; done)$(for i in $(seq 106 135); do printf 'forest:%s ' "$i"; done)"
 collect_new4() { WORLDS="$NEW_WORLDS4" collect; }
-train_planning_new4() {
-  WORLDS="$NEW_WORLDS4" fine_tune_planning planning-new4 "$RUNS/train/planning-new3/last" 1 1.5e-4 --keep-epochs \
-      --vision-lora-targets q,k,v,out,fc1,fc2 --mirror-augment 0.5
-}
+train_planning_new4() { new_worlds_pass planning-new4 "$NEW_WORLDS4" new3; }
 check_planning_new4() { mkdir -p "$RUNS/eval/loss_gap_s24" && check_planning_last planning-new4 "$RUNS/eval/loss_gap_s24/new4_mirror.json"; }
 planning_soup_new_new2() {  # the mean of planning-new2 and the weights it started from, on the selection frames
   local lg="$RUNS/eval/loss_gap_s23"
