@@ -358,6 +358,11 @@ NEW_WORLDS4="$(for i in $(seq 196 235); do printf 'office:%s ' "$i"; done)$(for 
 collect_new4() { WORLDS="$NEW_WORLDS4" collect; }
 train_planning_new4() { new_worlds_pass planning-new4 "$NEW_WORLDS4" new3; }
 check_planning_new4() { mkdir -p "$RUNS/eval/loss_gap_s24" && check_planning_last planning-new4 "$RUNS/eval/loss_gap_s24/new4_mirror.json"; }
+# and 50 more (office 236-255, indoor 163-177, forest 136-150), one pass from planning-new4's last weights
+NEW_WORLDS5="$(for i in $(seq 236 255); do printf 'office:%s ' "$i"; done)$(for i in $(seq 163 177); do printf 'indoor:%s ' "$i"; done)$(for i in $(seq 136 150); do printf 'forest:%s ' "$i"; done)"
+collect_new5() { WORLDS="$NEW_WORLDS5" collect; }
+train_planning_new5() { new_worlds_pass planning-new5 "$NEW_WORLDS5" new4; }
+check_planning_new5() { mkdir -p "$RUNS/eval/loss_gap_s24" && check_planning_last planning-new5 "$RUNS/eval/loss_gap_s24/new5_mirror.json"; }
 planning_soup_new_new2() {  # the mean of planning-new2 and the weights it started from, on the selection frames
   local lg="$RUNS/eval/loss_gap_s23"
   planning_soup new-new2 "$RUNS/train/planning-new/last" "$RUNS/train/planning-new2/last"
@@ -384,6 +389,7 @@ agent_planning_new() { agent_planning_candidate new; }
 agent_planning_new2() { agent_planning_candidate new2; }
 agent_planning_new3() { agent_planning_candidate new3; }
 agent_planning_new4() { agent_planning_candidate new4; }
+agent_planning_new5() { agent_planning_candidate new5; }
 agent_planning_all_5m() {  # its pooled validation, 0.531, beat the shipped 0.530: the refined paper run and the agent
   # suites with it and the shipped grounding adapter (ship only if realworld >= 16/35, realworld-check >= 30/70, one higher)
   local ck="$RUNS/train/planning-all-5m/last" root="$RUNS/checkpoints-5m"
