@@ -361,6 +361,42 @@ check_planning_new4() { mkdir -p "$RUNS/eval/loss_gap_s24" && check_planning_las
 # and 50 more (office 236-255, indoor 163-177, forest 136-150), one pass from planning-new4's last weights
 NEW_WORLDS5="$(for i in $(seq 236 255); do printf 'office:%s ' "$i"; done)$(for i in $(seq 163 177); do printf 'indoor:%s ' "$i"; done)$(for i in $(seq 136 150); do printf 'forest:%s ' "$i"; done)"
 collect_new5() { WORLDS="$NEW_WORLDS5" collect; }
+# Session 24 re-collected the loss gap's frames on a bare machine: forest:970's frames came out other than the archived
+# ones (office and indoor identical), so the shipped adapter and planning-new2 were measured again on them
+planning_soup_new234() {  # session 24: the mean of the last three new-world passes on the selection frames, beside
+  # each pass alone (the frames collected again on this machine)
+  local t="$RUNS/train" lg="$RUNS/eval/loss_gap_s24" w label
+  for w in indoor:971 forest:971 office:971; do
+    [ -f "$RUNS/data_select/${w/:/_}/odom_ground_truth.txt" ] || "$DL" collect --world "$w" --frames 100 \
+        --image-scale 0.5 --out "$RUNS/data_select/${w/:/_}"
+  done
+  local n2="$t/planning-new2/last"
+  if grep -q '"tiny-sim-depth"' "$n2/config.json"; then  # a copy of the candidate folder, which names the packaged
+    # tower; the passes after it name it by its path under $RUNS/backbones (the same tower): name it so
+    n2="$t/planning-new2-tower-path"
+    [ -d "$n2" ] || { cp -r "$t/planning-new2/last" "$n2" && sed -i "s#\"tiny-sim-depth\"#\"$TINY_SIM_DEPTH\"#g" "$n2/config.json"; }
+  fi
+  planning_soup new234 "$n2" "$t/planning-new3/last" "$t/planning-new4/last"
+  mkdir -p "$lg"
+  for label in new2 new3 new4; do
+    [ -f "$lg/select_planning-$label.json" ] || "$DL" loss-gap --planner "vlm:$t/planning-$label/last" \
+        --data "$RUNS"/data_select/* --out "$lg/select_planning-$label.json"
+  done
+  [ -f "$lg/select_planning-soup-new234.json" ] || "$DL" loss-gap --planner "vlm:$t/planning-soup-new234" \
+      --data "$RUNS"/data_select/* --out "$lg/select_planning-soup-new234.json"
+}
+loss_gap_frames24() {
+  local lg="$RUNS/eval/loss_gap" s24="$RUNS/eval/loss_gap_s24"
+  mkdir -p "$s24"
+  [ -f "$lg/planning-tower-frames24.json" ] || "$DL" loss-gap --planner "vlm:$SHIPPED_PLANNING" \
+      --data "$RUNS"/data_unseen/* --out "$lg/planning-tower-frames24.json"
+  [ -f "$lg/planning-new2-frames24.json" ] || "$DL" loss-gap --planner "vlm:$RUNS/train/planning-new2/last" \
+      --data "$RUNS"/data_unseen/* --out "$lg/planning-new2-frames24.json"
+  [ -f "$s24/tower_mirror_frames24.json" ] || "$DL" loss-gap --planner "mirror:vlm:$SHIPPED_PLANNING" \
+      --data "$RUNS"/data_unseen/* --out "$s24/tower_mirror_frames24.json"
+  [ -f "$s24/new2_mirror_frames24.json" ] || "$DL" loss-gap --planner "mirror:vlm:$RUNS/train/planning-new2/last" \
+      --data "$RUNS"/data_unseen/* --out "$s24/new2_mirror_frames24.json"
+}
 train_planning_new5() { new_worlds_pass planning-new5 "$NEW_WORLDS5" new4; }
 check_planning_new5() { mkdir -p "$RUNS/eval/loss_gap_s24" && check_planning_last planning-new5 "$RUNS/eval/loss_gap_s24/new5_mirror.json"; }
 planning_soup_new_new2() {  # the mean of planning-new2 and the weights it started from, on the selection frames
