@@ -363,8 +363,8 @@ NEW_WORLDS5="$(for i in $(seq 236 255); do printf 'office:%s ' "$i"; done)$(for 
 collect_new5() { WORLDS="$NEW_WORLDS5" collect; }
 # Session 24 re-collected the loss gap's frames on a bare machine: forest:970's frames came out other than the archived
 # ones (office and indoor identical), so the shipped adapter and planning-new2 were measured again on them
-planning_soup_new234() {  # session 24: the mean of the last three new-world passes on the selection frames, beside
-  # each pass alone (the frames collected again on this machine)
+planning_soup_new234() {  # session 24: the mean of new2, new3 and new4 on the selection frames, beside each
+  # pass alone (new5 too where it has run; the frames collected again on this machine)
   local t="$RUNS/train" lg="$RUNS/eval/loss_gap_s24" w label
   for w in indoor:971 forest:971 office:971; do
     [ -f "$RUNS/data_select/${w/:/_}/odom_ground_truth.txt" ] || "$DL" collect --world "$w" --frames 100 \
@@ -378,7 +378,8 @@ planning_soup_new234() {  # session 24: the mean of the last three new-world pas
   fi
   planning_soup new234 "$n2" "$t/planning-new3/last" "$t/planning-new4/last"
   mkdir -p "$lg"
-  for label in new2 new3 new4; do
+  for label in new2 new3 new4 new5; do
+    [ -d "$t/planning-$label/last" ] || continue
     [ -f "$lg/select_planning-$label.json" ] || "$DL" loss-gap --planner "vlm:$t/planning-$label/last" \
         --data "$RUNS"/data_select/* --out "$lg/select_planning-$label.json"
   done
@@ -399,6 +400,22 @@ loss_gap_frames24() {
 }
 train_planning_new5() { new_worlds_pass planning-new5 "$NEW_WORLDS5" new4; }
 check_planning_new5() { mkdir -p "$RUNS/eval/loss_gap_s24" && check_planning_last planning-new5 "$RUNS/eval/loss_gap_s24/new5_mirror.json"; }
+hunter_refine_new5() {  # session 24: the shipped adapter's refined plans on the Hunter SE, as planning-tower's were
+  [ -f "$RUNS/eval/paper_hunter/planning-new5-refine/results.json" ] || "$DL" eval --planner \
+      "refine:vlm:$RUNS/train/planning-new5/last" --scenario paper --robot hunter --batch-episodes 8 --image-scale 0.5 \
+      --out "$RUNS/eval/paper_hunter/planning-new5-refine"
+}
+ship_planning_new5() {  # session 24: planning-new5 passed the session-21 rule (pooled validation 0.579; refined paper
+  # 0.838 with 0.6% collisions; the agent suites tied): its best/ (= last/, one epoch) becomes the shipped adapter, the
+  # tower named as the grounding adapter names it, and its agent runs become the shipped realworld runs (session 24 then
+  # wrote the previous adapter's and the rule's figures into its selection.json by hand)
+  local dst=src/dearllava/assets/checkpoints/planning suite
+  rm -rf "$dst" && cp -r "$RUNS/train/planning-new5/best" "$dst"
+  sed -i 's#"[^"]*/backbones/tiny-sim-depth"#"tiny-sim-depth"#g' "$dst/config.json"
+  for suite in realworld realworld-check; do
+    mkdir -p "$RUNS/eval/$suite" && cp "$RUNS/eval/$suite-new5/$suite".* "$RUNS/eval/$suite/"  # (other runs sit beside)
+  done
+}
 planning_soup_new_new2() {  # the mean of planning-new2 and the weights it started from, on the selection frames
   local lg="$RUNS/eval/loss_gap_s23"
   planning_soup new-new2 "$RUNS/train/planning-new/last" "$RUNS/train/planning-new2/last"

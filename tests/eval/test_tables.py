@@ -73,3 +73,18 @@ def test_training_runs_table_lists_planner_runs_and_skips_grounding_runs(tmp_pat
     text = write_results(tmp_path, tmp_path / "RESULTS.md")
     assert "| planning-x | 2 | 200 | 0.3 | 10.0 | 1.500 | 1.200 | 20% |" in text
     assert "grounding-x" not in text
+
+
+def test_figures_of_runs_without_plots_keep_the_ones_copied_before(tmp_path):
+    """Regenerating from archived runs (no PNGs) links the plots an earlier call copied; new PNGs replace them."""
+    runs, doc = tmp_path / "runs", tmp_path / "docs"
+    _results(runs / "eval/paper/oracle", [1.0, 1.0, 1.0, 1.0])
+    _results(runs / "eval/paper/straight", [0.3, 0.3, 0.3, 0.3])
+    (runs / "eval/paper/straight/bev_indoor-1000.png").write_bytes(b"new")
+    kept = doc / "results/oracle/bev_forest-1000.png"
+    kept.parent.mkdir(parents=True)
+    kept.write_bytes(b"old")
+    md = write_results(runs, doc / "RESULTS.md", figures=doc / "results")
+    assert "![oracle bev_forest-1000](results/oracle/bev_forest-1000.png)" in md
+    assert "![straight bev_indoor-1000](results/straight/bev_indoor-1000.png)" in md
+    assert (doc / "results/straight/bev_indoor-1000.png").read_bytes() == b"new" and kept.read_bytes() == b"old"

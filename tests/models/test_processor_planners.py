@@ -122,16 +122,15 @@ def test_shipped_vlm_plan_equals_the_module_on_the_formula_batch(shipped_vlm):
     with torch.no_grad():
         out = vlm(ref_batch(depth, goal, (180, 320), 10.0))
     assert_same_plan(plan, out)
-    # A recorded output of the shipped planning adapter (session 14: `planning-tower`, the session-10 adapter
-    # with LoRA inside the vision tower, 2 epochs, chosen on the val-large suite; the processor's code unchanged
-    # since the first recording, and the session-10 adapter's recorded output was checked unchanged before this
-    # one was recorded): the trajectory head's keypoints and fear. A change here means the preprocessing or the
-    # checkpoint changed. The tolerance is for other CPUs' float summation order only.
-    before = np.array([[[0.7379999757, -0.1598543972, 0.0400000028], [1.5769376755, -0.3588216305, 0.0800000057],
-                        [2.4663465023, -0.5687826872, 0.1200000048], [3.2737996578, -0.7614127994, 0.1600000113],
-                        [3.9999887943, -0.9999614358, 0.2000000030]]], np.float32)
+    # A recorded output of the shipped planning adapter (session 24: `planning-new5`, the fifth pass on new worlds;
+    # the processor's code unchanged since the first recording: the session-14 adapter's recorded output was checked
+    # unchanged before this one was recorded): the trajectory head's keypoints and fear. A change here means the
+    # preprocessing or the checkpoint changed. The tolerance is for other CPUs' float summation order only.
+    before = np.array([[[0.6358166933, -0.1104493365, 0.0400000028], [1.4083234072, -0.2329142541, 0.0800000057],
+                        [2.3086166382, -0.4727817178, 0.1200000048], [3.1713471413, -0.7951301932, 0.1600000113],
+                        [4.0000238419, -1.0000271797, 0.2000000030]]], np.float32)
     np.testing.assert_allclose(plan.keypoints, before, atol=2e-5)
-    np.testing.assert_allclose(plan.fear, [0.0491325371], atol=2e-5)
+    np.testing.assert_allclose(plan.fear, [0.3396200836], atol=2e-5)
 
 
 def test_shipped_vlm_resizes_a_clean_batch_of_another_size_as_before(shipped_vlm):

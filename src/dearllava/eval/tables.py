@@ -49,9 +49,11 @@ ROW_NAMES = {
     "planning-balanced": "Ours on `tiny-sim-depth`, 104 training worlds (20 more office and campus), 1 epoch from `planning-wide` at 1e-4 (session 9; not shipped: validation below `planning-extra`)",
     "planning-balanced-long": "Ours on `tiny-sim-depth`, the same 104 worlds, 3 epochs from `planning-extra`, best epoch (3, the last) on `val-large` (session 10; not shipped: `realworld` SR 11/35 against 12)",
     "planning-balanced-long-e2": "Ours on `tiny-sim-depth`, the same run's epoch 2 (measured after, not selected)",
-    "planning-tower": "Ours on `tiny-sim-depth`, the shipped adapter given its own LoRA inside the vision tower (q,k,v,out,fc1,fc2 of the feature layer; they start at zero), 2 epochs on the 104 worlds at 3e-4, best epoch (2) on `val-large` (session 14, beyond the paper; the agent's planning adapter since session 14)",
-    "planning-tower-refine": "Ours, the agent's planning adapter since session 14 (`planning-tower`) with its plans refined on the depth image as in session 12 (`refine:vlm:CKPT`, what the agent drives)",
-    "planning-tower-mirror": "Ours, the agent's planning adapter since session 14 (`planning-tower`) asked on each depth image and on its mirror image (goal mirrored), the two plans averaged where every keypoint pair is within 1.0 m (session 15, beyond the paper; `mirror:vlm:CKPT`, an option)",
+    "planning-new5": "Ours on `tiny-sim-depth`, five passes on 400 worlds no earlier run had trained on, one each from the last (100, 100, 50, 100, 50 worlds; mirror 0.5, a fresh cosine from 1.5e-4; sessions 22-24, `planning-new` to `planning-new5`; the agent's planning adapter since session 24)",
+    "planning-new5-refine": "Ours, the agent's planning adapter since session 24 (`planning-new5`) with its plans refined on the depth image as in session 12 (`refine:vlm:CKPT`, what the agent drives)",
+    "planning-tower": "Ours on `tiny-sim-depth`, the shipped adapter given its own LoRA inside the vision tower (q,k,v,out,fc1,fc2 of the feature layer; they start at zero), 2 epochs on the 104 worlds at 3e-4, best epoch (2) on `val-large` (session 14, beyond the paper; the agent's planning adapter in sessions 14-23)",
+    "planning-tower-refine": "Ours, the agent's planning adapter in sessions 14-23 (`planning-tower`) with its plans refined on the depth image as in session 12 (`refine:vlm:CKPT`, what the agent drives)",
+    "planning-tower-mirror": "Ours, the agent's planning adapter in sessions 14-23 (`planning-tower`) asked on each depth image and on its mirror image (goal mirrored), the two plans averaged where every keypoint pair is within 1.0 m (session 15, beyond the paper; `mirror:vlm:CKPT`, an option)",
     "planning-tower-mirror-refine": "Ours, the same mirrored plans refined on the depth image as the agent refines (`refine:mirror:vlm:CKPT`, session 15; not the agent's default)",
     "planning-office": "Ours on `tiny-sim-depth`, the shipped adapter (`planning-tower`) on 119 worlds (15 more offices), the first epoch of a 2-epoch cosine from 3e-4 (stopped for time) (session 15; not shipped: pooled validation 0.493 against 0.530)",
     "planning-fresh": "Ours on `tiny-sim-depth`, the shipped adapter (`planning-tower`) one epoch, cosine from 3e-4, on 100 worlds no run had trained on (50 offices, 25 indoor, 10 forest, 15 others; session 15; not shipped: pooled validation 0.480 against 0.530)",
@@ -82,13 +84,13 @@ EXTRA_ROWS = ("vlm-2x", "vlm-sim")
 
 # The learning-the-loss table: learned rows, their reference (the optimum of the loss they were
 # trained on) and the bounds. LOSS_REFERENCE is the row targets are measured against.
-LOSS_ROWS = ("planning-tower-refine", "planning-tower-mirror-refine", "planning-tower", "planning-tower-mirror", "planning-office", "planning-fresh", "planning-all-5m", "planning-all-4m", "planning-all-3m", "planning-all-2", "planning-all", "planning-refine", "planning-balanced-long-2", "planning-lora-all", "planning-lora-all-2", "planning-wide", "planning-balanced", "planning-balanced-long", "planning-extra", "planning-extra-last", "planning-more", "planning-depth-distill-36", "planning-depth-distill-24-last", "planning-depth-distill-16", "planning-depth-distill", "planning-depth-distill-w4", "planning-depth-hard",
+LOSS_ROWS = ("planning-new5-refine", "planning-new5", "planning-tower-refine", "planning-tower-mirror-refine", "planning-tower", "planning-tower-mirror", "planning-office", "planning-fresh", "planning-all-5m", "planning-all-4m", "planning-all-3m", "planning-all-2", "planning-all", "planning-refine", "planning-balanced-long-2", "planning-lora-all", "planning-lora-all-2", "planning-wide", "planning-balanced", "planning-balanced-long", "planning-extra", "planning-extra-last", "planning-more", "planning-depth-distill-36", "planning-depth-distill-24-last", "planning-depth-distill-16", "planning-depth-distill", "planning-depth-distill-w4", "planning-depth-hard",
              "planning-depth-cosine", "planning-sim-labelfree", "planning-sim", "iplanner-recipe", "vlm-sim", "lossopt-g0.5", "lossopt",
              "oracle", "straight", "refine-straight")
 LOSS_REFERENCE = "lossopt-g0.5"
-LOSS_LEARNED = "planning-tower"  # the shipped planning adapter (session 14)
-LOSS_REFINED = "planning-tower-refine"  # the same with run-time refinement on its depth image (session 12's)
-LOSS_VARIANTS = ("planning-tower-mirror", "planning-office", "planning-fresh", "planning-all-5m", "planning-all-4m", "planning-all-3m", "planning-all-2", "planning-all", "planning-balanced-long-2", "planning-extra", "planning-lora-all", "planning-lora-all-2", "planning-wide", "planning-balanced", "planning-balanced-long", "planning-extra-last", "planning-more", "planning-depth-distill-36", "planning-depth-distill-24-last", "planning-depth-distill-16", "planning-depth-distill", "planning-depth-distill-w4", "planning-depth-hard",
+LOSS_LEARNED = "planning-new5"  # the shipped planning adapter (session 24)
+LOSS_REFINED = "planning-new5-refine"  # the same with run-time refinement on its depth image (session 12's)
+LOSS_VARIANTS = ("planning-tower", "planning-tower-mirror", "planning-office", "planning-fresh", "planning-all-5m", "planning-all-4m", "planning-all-3m", "planning-all-2", "planning-all", "planning-balanced-long-2", "planning-extra", "planning-lora-all", "planning-lora-all-2", "planning-wide", "planning-balanced", "planning-balanced-long", "planning-extra-last", "planning-more", "planning-depth-distill-36", "planning-depth-distill-24-last", "planning-depth-distill-16", "planning-depth-distill", "planning-depth-distill-w4", "planning-depth-hard",
                  "planning-sim-labelfree", "planning-depth-cosine", "planning-sim")
 LOSS_BASELINE = "iplanner-recipe"
 
@@ -329,16 +331,24 @@ def targets_section(runs: dict[str, PaperRun], realworld: dict | None) -> str:
 
 
 def copy_figures(runs: Path, figures: Path, doc_dir: Path) -> list[str]:
-    """Copy the bird's-eye PNGs of every paper-suite run into ``figures``; return Markdown image links."""
+    """Copy the bird's-eye PNGs of every paper-suite run into ``figures``; return Markdown image links.
+
+    A run whose folder has no PNGs (the archives in ``docs/results/runs`` keep none) keeps the ones an earlier
+    call copied to ``figures/<label>``: regenerating the tables from archived runs does not drop their plots."""
     links = []
     for label in ROW_NAMES:
         src = runs / "eval" / "paper" / label
+        copied = []
         for png in sorted(src.glob("bev_*.png")):
             dst = figures / label / png.name
             dst.parent.mkdir(parents=True, exist_ok=True)
             shutil.copyfile(png, dst)
+            copied.append(dst)
+        if not copied:
+            copied = sorted((figures / label).glob("bev_*.png"))
+        for dst in copied:
             rel = dst.relative_to(doc_dir) if dst.is_relative_to(doc_dir) else dst
-            links.append(f"![{label} {png.stem}]({rel.as_posix()})")
+            links.append(f"![{label} {dst.stem}]({rel.as_posix()})")
     return links
 
 
