@@ -361,8 +361,6 @@ check_planning_new4() { mkdir -p "$RUNS/eval/loss_gap_s24" && check_planning_las
 # and 50 more (office 236-255, indoor 163-177, forest 136-150), one pass from planning-new4's last weights
 NEW_WORLDS5="$(for i in $(seq 236 255); do printf 'office:%s ' "$i"; done)$(for i in $(seq 163 177); do printf 'indoor:%s ' "$i"; done)$(for i in $(seq 136 150); do printf 'forest:%s ' "$i"; done)"
 collect_new5() { WORLDS="$NEW_WORLDS5" collect; }
-# Session 24 re-collected the loss gap's frames on a bare machine: forest:970's frames came out other than the archived
-# ones (office and indoor identical), so the shipped adapter and planning-new2 were measured again on them
 planning_soup_new234() {  # session 24: the mean of new2, new3 and new4 on the selection frames, beside each
   # pass alone (new5 too where it has run; the frames collected again on this machine)
   local t="$RUNS/train" lg="$RUNS/eval/loss_gap_s24" w label
@@ -386,14 +384,17 @@ planning_soup_new234() {  # session 24: the mean of new2, new3 and new4 on the s
   [ -f "$lg/select_planning-soup-new234.json" ] || "$DL" loss-gap --planner "vlm:$t/planning-soup-new234" \
       --data "$RUNS"/data_select/* --out "$lg/select_planning-soup-new234.json"
 }
+# Session 24 re-collected the loss gap's frames on a bare machine: forest:970's frames came out other than the archived
+# ones (office and indoor identical), so the adapter shipped until then and planning-new2 were measured again on them
+TOWER_PLANNING=docs/results/checkpoints/planning-tower  # the shipped planning adapter of sessions 14-23
 loss_gap_frames24() {
   local lg="$RUNS/eval/loss_gap" s24="$RUNS/eval/loss_gap_s24"
   mkdir -p "$s24"
-  [ -f "$lg/planning-tower-frames24.json" ] || "$DL" loss-gap --planner "vlm:$SHIPPED_PLANNING" \
+  [ -f "$lg/planning-tower-frames24.json" ] || "$DL" loss-gap --planner "vlm:$TOWER_PLANNING" \
       --data "$RUNS"/data_unseen/* --out "$lg/planning-tower-frames24.json"
   [ -f "$lg/planning-new2-frames24.json" ] || "$DL" loss-gap --planner "vlm:$RUNS/train/planning-new2/last" \
       --data "$RUNS"/data_unseen/* --out "$lg/planning-new2-frames24.json"
-  [ -f "$s24/tower_mirror_frames24.json" ] || "$DL" loss-gap --planner "mirror:vlm:$SHIPPED_PLANNING" \
+  [ -f "$s24/tower_mirror_frames24.json" ] || "$DL" loss-gap --planner "mirror:vlm:$TOWER_PLANNING" \
       --data "$RUNS"/data_unseen/* --out "$s24/tower_mirror_frames24.json"
   [ -f "$s24/new2_mirror_frames24.json" ] || "$DL" loss-gap --planner "mirror:vlm:$RUNS/train/planning-new2/last" \
       --data "$RUNS"/data_unseen/* --out "$s24/new2_mirror_frames24.json"
@@ -1047,6 +1048,9 @@ grounding_places_2() {  # session 11: does the place-query accuracy keep rising?
 }
 # Session 12: the shipped planning adapter's plans re-optimised at run time on the cost map of their own depth image
 # (`refine[OPTIONS]:SPEC`, dearllava.refine; no training). Variants are chosen on val-large only, then checked once.
+# The planning adapter shipped now (since session 24: planning-new5). Steps of earlier sessions that start from or measure
+# "the shipped adapter" meant the one shipped then: for sessions 14-23 that is $TOWER_PLANNING (PLANNING_INIT= where a
+# step takes it)
 SHIPPED_PLANNING=src/dearllava/assets/checkpoints/planning
 # The sweep's variants are overrides of the settings it started from (every plan re-optimised, the network's fear,
 # 30 iterations, the straight start on, the training maps' radius), not of RefineConfig's present defaults.
