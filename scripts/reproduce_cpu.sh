@@ -412,7 +412,7 @@ ship_planning_new5() {  # session 24: planning-new5 passed the session-21 rule (
   # wrote the previous adapter's and the rule's figures into its selection.json by hand)
   local dst=src/dearllava/assets/checkpoints/planning suite
   rm -rf "$dst" && cp -r "$RUNS/train/planning-new5/best" "$dst"
-  sed -i 's#"[^"]*/backbones/tiny-sim-depth"#"tiny-sim-depth"#g' "$dst/config.json"
+  sed -i 's#"[^"]*/backbones/tiny-sim-depth"#"tiny-sim-depth"#g' "$dst/config.json" "$dst/adapter/adapter_config.json"
   for suite in realworld realworld-check; do
     mkdir -p "$RUNS/eval/$suite" && cp "$RUNS/eval/$suite-new5/$suite".* "$RUNS/eval/$suite/"  # (other runs sit beside)
   done
