@@ -19,7 +19,11 @@ BUDGET=(--epochs 5 --max-steps 150 --batch-size 16 --max-val-steps 20 --num-work
 # Session 7: 13 more training worlds (seeds 3-6 of the same families), collected the same way
 MORE_WORLDS="indoor:4 indoor:5 indoor:6 forest:3 forest:4 office:3 office:4 campus:3 campus:4 warehouse:3 warehouse:4 maze:3 maze:4"
 
-data_dirs() { for w in ${WORLDS:-$TRAIN_WORLDS}; do printf '%s ' "$RUNS/data/${w/:/_}"; done; }
+data_dirs() {  # a world FAMILY:SEED is its folder under $RUNS/data; an entry with a slash is a folder under $RUNS
+  for w in ${WORLDS:-$TRAIN_WORLDS}; do
+    case $w in */*) printf '%s ' "$RUNS/$w" ;; *) printf '%s ' "$RUNS/data/${w/:/_}" ;; esac
+  done
+}
 
 collect() {
   for w in ${WORLDS:-$TRAIN_WORLDS}; do
@@ -417,6 +421,27 @@ ship_planning_new5() {  # session 24: planning-new5 passed the session-21 rule (
     mkdir -p "$RUNS/eval/$suite" && cp "$RUNS/eval/$suite-new5/$suite".* "$RUNS/eval/$suite/"  # (other runs sit beside)
   done
 }
+# Session 25: on-policy frames (the data side of DAgger, beyond the paper). The passes so far trained on frames along
+# collision-free routes; in closed loop the network reaches other states (near an obstacle after a bad plan, facing a
+# wall). So the shipped adapter (planning-new5) drove its own 4-15 m episodes (fear stops off, point robot) in 100 worlds
+# it had trained on (office 176-215, indoor 118-147, forest 91-120: new3's and new4's families and shares), and the
+# frames of its re-planning points (every third, about 0.6 m apart; one drive per episode) became 100 folders of 250
+# frames; one pass over them and the collected folders of 30 of those worlds, from planning-new5's last weights with
+# the passes' recipe
+ONPOLICY_WORLDS="$(for i in $(seq 176 215); do printf 'office:%s ' "$i"; done)$(for i in $(seq 118 147); do printf 'indoor:%s ' "$i"; done)$(for i in $(seq 91 120); do printf 'forest:%s ' "$i"; done)"
+ONPOLICY_REGULAR="$(for i in $(seq 176 187); do printf 'office:%s ' "$i"; done)$(for i in $(seq 118 126); do printf 'indoor:%s ' "$i"; done)$(for i in $(seq 91 99); do printf 'forest:%s ' "$i"; done)"
+collect_onpolicy() {
+  for w in $ONPOLICY_WORLDS; do
+    out="$RUNS/data_onpolicy/${w/:/_}"
+    [ -f "$out/odom_ground_truth.txt" ] || "$DL" collect --world "$w" --frames "$FRAMES" --image-scale "$SCALE" \
+        --planner "vlm:$RUNS/train/planning-new5/last" --out "$out"
+  done
+}
+train_planning_onpolicy() {
+  new_worlds_pass planning-onpolicy "$(for w in $ONPOLICY_WORLDS; do printf 'data_onpolicy/%s ' "${w/:/_}"; done)$ONPOLICY_REGULAR" new5
+}
+check_planning_onpolicy() { mkdir -p "$RUNS/eval/loss_gap_s25" && check_planning_last planning-onpolicy "$RUNS/eval/loss_gap_s25/onpolicy_mirror.json"; }
+agent_planning_onpolicy() { agent_planning_candidate onpolicy; }
 planning_soup_new_new2() {  # the mean of planning-new2 and the weights it started from, on the selection frames
   local lg="$RUNS/eval/loss_gap_s23"
   planning_soup new-new2 "$RUNS/train/planning-new/last" "$RUNS/train/planning-new2/last"

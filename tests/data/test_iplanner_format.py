@@ -242,3 +242,39 @@ def test_odometry_bytes_and_overflowing_quaternion(tmp_path):
     with pytest.raises(DataFormatError, match=r"odom\.txt:1: expected 7 values, found 1") as info:
         read_odometry(p)
     assert len(str(info.value)) < 250  # the 10 KB line is not echoed whole
+
+
+def test_segments_round_trip_and_goals_stay_on_their_drive(tmp_path):
+    """Frames of several drives: segments.txt lists where each later drive starts, and odometry goals
+    never reach into the next drive (they stop at the drive's last frame, as at the folder's end)."""
+    from dearllava.data.dataset import goals_for_folder
+
+    w = EnvFolderWriter(tmp_path / "e", IPLANNER_MAP_NAME, CAM, camera_mount(0.5, 0.0))
+    w.start_segment()  # before any frame: no-op
+    xs = [0.0, 1.0, 2.0, 10.0, 11.0, 20.0]
+    for k, x in enumerate(xs):
+        if k in (3, 5):
+            w.start_segment()
+            w.start_segment()  # twice: one start
+        w.add_frame(np.full((6, 8), 2.0, dtype=np.float32), matrix_to_pose7(se2_to_matrix(x, 0.0, 0.0)))
+    w.finish(None)
+    assert (tmp_path / "e" / "segments.txt").read_text() == "3\n5\n"
+    env = read_env_folder(tmp_path / "e")
+    assert env.segment_starts == (3, 5)
+    g = goals_for_folder(env.odom, [1, 2], env.segment_starts)[:, :, 0]
+    np.testing.assert_allclose(g, [[1, 2], [1, 1], [0, 0], [1, 1], [0, 0], [0, 0]])
+    # without segments the same odometry runs on across the drives (iPlanner's rule)
+    np.testing.assert_allclose(goals_for_folder(env.odom, [1])[2, 0, 0], 8.0)
+    # a rewrite without drives removes the stale file
+    write_small_env(tmp_path / "e", n=4, with_map=False)
+    assert not (tmp_path / "e" / "segments.txt").exists() and read_env_folder(tmp_path / "e").segment_starts == ()
+
+
+@pytest.mark.parametrize("text, message", [("2\n1\n", "ascending"), ("0\n", "within 1..3"), ("4\n", "within 1..3"),
+                                           ("x\n", "expected one frame index")])
+def test_bad_segments_file_names_file_and_line(tmp_path, text, message):
+    write_small_env(tmp_path / "e", n=4)
+    (tmp_path / "e" / "segments.txt").write_text(text)
+    with pytest.raises(DataFormatError, match=message) as err:
+        read_env_folder(tmp_path / "e")
+    assert "segments.txt:" in str(err.value)

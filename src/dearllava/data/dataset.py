@@ -65,11 +65,14 @@ log = logging.getLogger(__name__)
 
 
 
-def goals_for_folder(odom: np.ndarray, aheads: Sequence[int]) -> np.ndarray:
+def goals_for_folder(odom: np.ndarray, aheads: Sequence[int], segment_starts: Sequence[int] = ()) -> np.ndarray:
     """Goals of every (frame, ahead) pair: ``[N, len(aheads), 3]`` metres in frame i's base frame.
 
     ``odom`` is ``[N, 7]`` T_world_base ``[x, y, z, qx, qy, qz, qw]``; the goal of ``(i, ahead)`` is
-    the translation of ``inverse(T_i) @ T_min(i + ahead, N - 1)``.
+    the translation of ``inverse(T_i) @ T_min(i + ahead, end(i))``, where ``end(i)`` is the last frame
+    of i's drive: ``N - 1``, or the frame before the next of ``segment_starts`` (a folder's
+    ``segments.txt``, :class:`~dearllava.data.iplanner_format.EnvFolder`), so a goal never lies on
+    another drive.
     """
     from dearllava.geometry.frames import invert_transform, pose7_to_matrix
 
@@ -77,8 +80,10 @@ def goals_for_folder(odom: np.ndarray, aheads: Sequence[int]) -> np.ndarray:
     T = np.stack([np.asarray(pose7_to_matrix(o), dtype=np.float64) for o in odom])  # [N,4,4]
     T_inv = np.stack([np.asarray(invert_transform(t), dtype=np.float64) for t in T])
     out = np.zeros((n, len(aheads), 3), dtype=np.float64)
+    bounds = np.asarray([*sorted(segment_starts), n], dtype=np.int64)
+    last = bounds[np.searchsorted(bounds, np.arange(n), side="right")] - 1  # last frame of each frame's drive
     for a, ahead in enumerate(aheads):
-        j = np.minimum(np.arange(n) + ahead, n - 1)
+        j = np.minimum(np.arange(n) + ahead, last)
         rel = T_inv @ T[j]
         out[:, a] = rel[:, :3, 3]
     return out
@@ -191,7 +196,7 @@ class PlannerDataset(Dataset):
             train, val = load_or_make_split(env, self.config.val_fraction, self.config.seed, self.config.persist_split)
             self.split_indices.append((train, val))
             frames = {"train": train, "val": val, "all": list(range(env.num_frames))}[split]
-            g = goals_for_folder(env.odom, aheads)  # [N, A, 3]
+            g = goals_for_folder(env.odom, aheads, env.segment_starts)  # [N, A, 3]
             if self.config.goal_source != "odometry":
                 if env.map_name is None:
                     raise DataFormatError(f"{env.path}: goal_source {self.config.goal_source!r} needs the folder's cost map")

@@ -13,11 +13,19 @@ Layout of one environment folder (what iPlanner's ``data_generation.py`` writes 
     <env>/maps/data/<name>_ground.txt
     <env>/maps/params/<name>_param.txt
     <env>/maps/cloud/<name>_cloud.txt
+    <env>/segments.txt               optional (ours): one frame index per line, the first frame of each
+                                     drive after the first (see below)
 
 Index convention (as iPlanner): image files are named by an integer; they are sorted
 numerically and the k-th image belongs to the k-th odometry line. iPlanner's trainer always loads
 the map named ``tsdf1`` (:data:`IPLANNER_MAP_NAME`), so that is the name we write by default; the
 reader accepts any single map name found under ``maps/params``.
+
+A folder is one continuous drive unless it has ``segments.txt``: frames written by several separate
+drives (:mod:`dearllava.eval.onpolicy`: one closed-loop episode each) list where each later drive
+starts, so that a later pose of "the recorded path" (the odometry goals of
+:func:`dearllava.data.dataset.goals_for_folder`) never jumps from one drive into the next. iPlanner's
+own reader ignores the file.
 
 Lines are written in iPlanner's bracketed form ``[v0, v1, ...]`` (the original parses them by
 stripping the brackets); the reader also accepts bare comma- or whitespace-separated values.
@@ -61,6 +69,7 @@ INTRINSIC_FILE = "depth_intrinsic.txt"
 EXTRINSIC_FILE = "camera_extrinsic.txt"
 DEPTH_DIR = "depth"
 RGB_DIR = "camera"
+SEGMENTS_FILE = "segments.txt"
 
 _SPLIT_RE = re.compile(r"[,\s]+")
 
@@ -296,6 +305,8 @@ class EnvFolder:
         camera: intrinsics of the depth images (pixels, full PNG size).
         T_base_camera: 4x4 camera mounting (camera optical frame -> base frame).
         map_name: cost-map name under ``maps/`` or None when the folder has no map.
+        segment_starts: first frame of each drive after the first (``segments.txt``), ascending,
+            each in ``1 .. N - 1``; empty for one continuous drive.
     """
 
     path: Path
@@ -305,6 +316,7 @@ class EnvFolder:
     camera: PinholeCamera
     T_base_camera: np.ndarray
     map_name: str | None
+    segment_starts: tuple[int, ...] = ()
     _costmap: CostMap | None = field(default=None, repr=False)
     _rgb_size: tuple[int, int] | None = field(default=None, repr=False)
 
@@ -396,7 +408,27 @@ def read_env_folder(path: str | os.PathLike, require_map: bool = False) -> EnvFo
     map_name = find_map_name(path)
     if require_map and map_name is None:
         raise DataFormatError(f"{path / 'maps' / 'params'}: no cost map (<name>_param.txt) in this folder")
-    return EnvFolder(path, depth_paths, rgb_paths, odom, camera, T_base_camera, map_name)
+    segments = read_segment_starts(path / SEGMENTS_FILE, len(depth_paths)) if (path / SEGMENTS_FILE).is_file() else ()
+    return EnvFolder(path, depth_paths, rgb_paths, odom, camera, T_base_camera, map_name, segments)
+
+
+def read_segment_starts(path: str | os.PathLike, num_frames: int) -> tuple[int, ...]:
+    """Read ``segments.txt``: the first frame of each drive after the first, one integer per line.
+
+    The indices must be strictly ascending and lie in ``1 .. num_frames - 1`` (frame 0 always starts
+    the first drive); anything else is a :class:`DataFormatError` naming the file and line."""
+    path = Path(path)
+    starts: list[int] = []
+    for line_no, text in _data_lines(path):
+        try:
+            value = int(text)
+        except ValueError:
+            raise DataFormatError(f"{path}:{line_no}: expected one frame index, got {text!r}") from None
+        if not 1 <= value < num_frames or (starts and value <= starts[-1]):
+            raise DataFormatError(f"{path}:{line_no}: segment start {value} must be ascending and within "
+                                  f"1..{num_frames - 1} (the folder has {num_frames} frames)")
+        starts.append(value)
+    return tuple(starts)
 
 
 # ---------------------------------------------------------------------------------------------- writer
@@ -430,6 +462,7 @@ class EnvFolderWriter:
         if self.T_base_camera.shape != (4, 4):
             raise ValueError(f"T_base_camera must be 4x4, got {self.T_base_camera.shape}")
         self._odom: list[np.ndarray] = []
+        self._segment_starts: list[int] = []
         self._has_rgb: bool | None = None
         self._finished = False
         for sub in (DEPTH_DIR, RGB_DIR):
@@ -442,6 +475,13 @@ class EnvFolderWriter:
     @property
     def num_frames(self) -> int:
         return len(self._odom)
+
+    def start_segment(self) -> None:
+        """The next frame starts a new drive (written to ``segments.txt``); a no-op before the first
+        frame or right after another call."""
+        n = len(self._odom)
+        if n and (not self._segment_starts or self._segment_starts[-1] != n):
+            self._segment_starts.append(n)
 
     def add_frame(self, depth_m: np.ndarray, odom7, rgb: np.ndarray | None = None) -> int:
         """Append one frame and return its index.
@@ -495,6 +535,12 @@ class EnvFolderWriter:
             f.write(format_values(K4) + "\n")
         with open(self.path / EXTRINSIC_FILE, "w", encoding="utf-8") as f:
             f.write(format_values(matrix_to_extrinsic7(self.T_base_camera)) + "\n")
+        starts = [i for i in self._segment_starts if i < len(self._odom)]
+        if starts:
+            with open(self.path / SEGMENTS_FILE, "w", encoding="utf-8") as f:
+                f.writelines(f"{i}\n" for i in starts)
+        elif (self.path / SEGMENTS_FILE).exists():
+            (self.path / SEGMENTS_FILE).unlink()
         if costmap is not None:
             from dearllava.costmap.io import write_iplanner_maps
 
