@@ -423,12 +423,12 @@ ship_planning_new5() {  # session 24: planning-new5 passed the session-21 rule (
 }
 # Session 25: on-policy frames (the data side of DAgger, beyond the paper). The passes so far trained on frames along
 # collision-free routes; in closed loop the network reaches other states (near an obstacle after a bad plan, facing a
-# wall). So the shipped adapter (planning-new5) drove its own 4-15 m episodes (fear stops off, point robot) in 100 worlds
-# it had trained on (office 176-215, indoor 118-147, forest 91-120: new3's and new4's families and shares), and the
-# frames of its re-planning points (every third, about 0.6 m apart; one drive per episode) became 100 folders of 250
+# wall). So the shipped adapter (planning-new5) drove its own 4-15 m episodes (fear stops off, point robot) in 80 worlds
+# it had trained on (office 176-207, indoor 118-141, forest 91-114: the passes' family shares), and the
+# frames of its re-planning points (every third, about 0.6 m apart; one drive per episode) became 80 folders of 250
 # frames; one pass over them and the collected folders of 30 of those worlds, from planning-new5's last weights with
 # the passes' recipe
-ONPOLICY_WORLDS="$(for i in $(seq 176 215); do printf 'office:%s ' "$i"; done)$(for i in $(seq 118 147); do printf 'indoor:%s ' "$i"; done)$(for i in $(seq 91 120); do printf 'forest:%s ' "$i"; done)"
+ONPOLICY_WORLDS="$(for i in $(seq 176 207); do printf 'office:%s ' "$i"; done)$(for i in $(seq 118 141); do printf 'indoor:%s ' "$i"; done)$(for i in $(seq 91 114); do printf 'forest:%s ' "$i"; done)"
 ONPOLICY_REGULAR="$(for i in $(seq 176 187); do printf 'office:%s ' "$i"; done)$(for i in $(seq 118 126); do printf 'indoor:%s ' "$i"; done)$(for i in $(seq 91 99); do printf 'forest:%s ' "$i"; done)"
 collect_onpolicy() {
   for w in $ONPOLICY_WORLDS; do
@@ -439,6 +439,19 @@ collect_onpolicy() {
 }
 train_planning_onpolicy() {
   new_worlds_pass planning-onpolicy "$(for w in $ONPOLICY_WORLDS; do printf 'data_onpolicy/%s ' "${w/:/_}"; done)$ONPOLICY_REGULAR" new5
+}
+train_planning_onpolicy_control() {  # the control: the same pass from planning-new5 on the collected folders of the 80
+  # worlds alone (no on-policy frames; 90,000 pairs against 123,750)
+  new_worlds_pass planning-onpolicy-control "$(for w in $ONPOLICY_WORLDS; do printf '%s ' "$w"; done)" new5
+}
+check_planning_onpolicy_control() {  # val-check, paper and the loss gap only
+  local label=planning-onpolicy-control ck="$RUNS/train/planning-onpolicy-control/last"
+  [ -f "$RUNS/eval/val-check/$label/results.json" ] || "$DL" eval --planner "vlm:$ck" --scenario val-check \
+      --batch-episodes 8 --image-scale 0.5 --out "$RUNS/eval/val-check/$label"
+  [ -f "$RUNS/eval/paper/$label/results.json" ] || "$DL" eval --planner "vlm:$ck" --scenario paper \
+      --batch-episodes 8 --image-scale 0.5 --out "$RUNS/eval/paper/$label"
+  [ -f "$RUNS/eval/loss_gap/$label.json" ] || "$DL" loss-gap --planner "vlm:$ck" --data "$RUNS"/data_unseen/* \
+      --out "$RUNS/eval/loss_gap/$label.json"
 }
 check_planning_onpolicy() { mkdir -p "$RUNS/eval/loss_gap_s25" && check_planning_last planning-onpolicy "$RUNS/eval/loss_gap_s25/onpolicy_mirror.json"; }
 agent_planning_onpolicy() { agent_planning_candidate onpolicy; }
