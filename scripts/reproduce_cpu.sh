@@ -430,7 +430,14 @@ ship_planning_new5() {  # session 24: planning-new5 passed the session-21 rule (
 # the passes' recipe
 ONPOLICY_WORLDS="$(for i in $(seq 176 207); do printf 'office:%s ' "$i"; done)$(for i in $(seq 118 141); do printf 'indoor:%s ' "$i"; done)$(for i in $(seq 91 114); do printf 'forest:%s ' "$i"; done)"
 ONPOLICY_REGULAR="$(for i in $(seq 176 187); do printf 'office:%s ' "$i"; done)$(for i in $(seq 118 126); do printf 'indoor:%s ' "$i"; done)$(for i in $(seq 91 99); do printf 'forest:%s ' "$i"; done)"
+shipped_as_new5() {  # a machine without session 24's runs: planning-new5's last weights are the shipped adapter's (its
+  # best/ = last/, one epoch; the tower named tiny-sim-depth, the package's, which $TINY_SIM_DEPTH links to). Session 26 ran so
+  [ -d "$RUNS/train/planning-new5/last" ] || { mkdir -p "$RUNS/train/planning-new5" \
+      && cp -r src/dearllava/assets/checkpoints/planning "$RUNS/train/planning-new5/last"; }
+}
+collect_onpolicy_regular() { WORLDS="$ONPOLICY_WORLDS" collect; }  # the 80 worlds' collected folders (new3's and new4's)
 collect_onpolicy() {
+  shipped_as_new5
   for w in $ONPOLICY_WORLDS; do
     out="$RUNS/data_onpolicy/${w/:/_}"
     [ -f "$out/odom_ground_truth.txt" ] || "$DL" collect --world "$w" --frames "$FRAMES" --image-scale "$SCALE" \
@@ -438,23 +445,51 @@ collect_onpolicy() {
   done
 }
 train_planning_onpolicy() {
+  shipped_as_new5
   new_worlds_pass planning-onpolicy "$(for w in $ONPOLICY_WORLDS; do printf 'data_onpolicy/%s ' "${w/:/_}"; done)$ONPOLICY_REGULAR" new5
 }
 train_planning_onpolicy_control() {  # the control: the same pass from planning-new5 on the collected folders of the 80
   # worlds alone (no on-policy frames; 90,000 pairs against 123,750)
+  shipped_as_new5
   new_worlds_pass planning-onpolicy-control "$(for w in $ONPOLICY_WORLDS; do printf '%s ' "$w"; done)" new5
 }
-check_planning_onpolicy_control() {  # val-check, paper and the loss gap only
+check_planning_onpolicy_control() {  # val-check, paper and the loss gap (plain and mirrored) only
   local label=planning-onpolicy-control ck="$RUNS/train/planning-onpolicy-control/last"
+  LEARNED_ONLY=1 REFS_ONLY=1 bash scripts/evaluate_planning.sh  # (both set: it only collects the loss gap's frames)
   [ -f "$RUNS/eval/val-check/$label/results.json" ] || "$DL" eval --planner "vlm:$ck" --scenario val-check \
       --batch-episodes 8 --image-scale 0.5 --out "$RUNS/eval/val-check/$label"
   [ -f "$RUNS/eval/paper/$label/results.json" ] || "$DL" eval --planner "vlm:$ck" --scenario paper \
       --batch-episodes 8 --image-scale 0.5 --out "$RUNS/eval/paper/$label"
   [ -f "$RUNS/eval/loss_gap/$label.json" ] || "$DL" loss-gap --planner "vlm:$ck" --data "$RUNS"/data_unseen/* \
       --out "$RUNS/eval/loss_gap/$label.json"
+  mkdir -p "$RUNS/eval/loss_gap_s26"
+  [ -f "$RUNS/eval/loss_gap_s26/control_mirror.json" ] || "$DL" loss-gap --planner "mirror:vlm:$ck" \
+      --data "$RUNS"/data_unseen/* --out "$RUNS/eval/loss_gap_s26/control_mirror.json"
 }
 check_planning_onpolicy() { mkdir -p "$RUNS/eval/loss_gap_s25" && check_planning_last planning-onpolicy "$RUNS/eval/loss_gap_s25/onpolicy_mirror.json"; }
 agent_planning_onpolicy() { agent_planning_candidate onpolicy; }
+# Session 26: a second round, from planning-onpolicy: its own drives in 40 other worlds of planning-new4's (office 208-223,
+# indoor 142-153, forest 115-126; the same shares), one pass over them and the collected folders of 15 of those worlds
+ONPOLICY2_WORLDS="$(for i in $(seq 208 223); do printf 'office:%s ' "$i"; done)$(for i in $(seq 142 153); do printf 'indoor:%s ' "$i"; done)$(for i in $(seq 115 126); do printf 'forest:%s ' "$i"; done)"
+ONPOLICY2_REGULAR="$(for i in $(seq 208 213); do printf 'office:%s ' "$i"; done)$(for i in $(seq 142 146); do printf 'indoor:%s ' "$i"; done)$(for i in $(seq 115 118); do printf 'forest:%s ' "$i"; done)"
+collect_onpolicy2() {
+  WORLDS="$ONPOLICY2_REGULAR" collect
+  for w in $ONPOLICY2_WORLDS; do
+    out="$RUNS/data_onpolicy2/${w/:/_}"
+    [ -f "$out/odom_ground_truth.txt" ] || "$DL" collect --world "$w" --frames "$FRAMES" --image-scale "$SCALE" \
+        --planner "vlm:$RUNS/train/planning-onpolicy/last" --out "$out"
+  done
+}
+train_planning_onpolicy2() {
+  new_worlds_pass planning-onpolicy2 "$(for w in $ONPOLICY2_WORLDS; do printf 'data_onpolicy2/%s ' "${w/:/_}"; done)$ONPOLICY2_REGULAR" onpolicy
+}
+check_planning_onpolicy2() { check_planning_last planning-onpolicy2 "$RUNS/eval/loss_gap_s26/onpolicy2_mirror.json"; }
+agent_planning_onpolicy2() { agent_planning_candidate onpolicy2; }
+mirror_paper() {  # label checkpoint: the network's plans asked on each depth image and its mirror (session 15's option)
+  [ -f "$RUNS/eval/paper/$1-mirror/results.json" ] || "$DL" eval --planner "mirror:vlm:$2" --scenario paper \
+      --batch-episodes 8 --image-scale 0.5 --out "$RUNS/eval/paper/$1-mirror"
+}
+mirror_paper_new5() { shipped_as_new5 && mirror_paper planning-new5 "$RUNS/train/planning-new5/last"; }
 planning_soup_new_new2() {  # the mean of planning-new2 and the weights it started from, on the selection frames
   local lg="$RUNS/eval/loss_gap_s23"
   planning_soup new-new2 "$RUNS/train/planning-new/last" "$RUNS/train/planning-new2/last"
