@@ -468,6 +468,11 @@ check_planning_onpolicy_control() {  # val-check, paper and the loss gap (plain 
 }
 check_planning_onpolicy() { mkdir -p "$RUNS/eval/loss_gap_s25" && check_planning_last planning-onpolicy "$RUNS/eval/loss_gap_s25/onpolicy_mirror.json"; }
 agent_planning_onpolicy() { agent_planning_candidate onpolicy; }
+hunter_refine_onpolicy() {  # session 26: its refined plans on the Hunter SE, as hunter_refine_new5
+  [ -f "$RUNS/eval/paper_hunter/planning-onpolicy-refine/results.json" ] || "$DL" eval --planner \
+      "refine:vlm:$RUNS/train/planning-onpolicy/last" --scenario paper --robot hunter --batch-episodes 8 --image-scale 0.5 \
+      --out "$RUNS/eval/paper_hunter/planning-onpolicy-refine"
+}
 # Session 26: a second round, from planning-onpolicy: its own drives in 40 other worlds of planning-new4's (office 208-223,
 # indoor 142-153, forest 115-126; the same shares), one pass over them and the collected folders of 15 of those worlds
 ONPOLICY2_WORLDS="$(for i in $(seq 208 223); do printf 'office:%s ' "$i"; done)$(for i in $(seq 142 153); do printf 'indoor:%s ' "$i"; done)$(for i in $(seq 115 126); do printf 'forest:%s ' "$i"; done)"
@@ -490,6 +495,14 @@ mirror_paper() {  # label checkpoint: the network's plans asked on each depth im
       --batch-episodes 8 --image-scale 0.5 --out "$RUNS/eval/paper/$1-mirror"
 }
 mirror_paper_new5() { shipped_as_new5 && mirror_paper planning-new5 "$RUNS/train/planning-new5/last"; }
+mirror_paper_onpolicy() { mirror_paper planning-onpolicy "$RUNS/train/planning-onpolicy/last"; }
+paper_more_onpolicy_control() {  # the control's Hunter SE and refined paper rows, beside the candidate's
+  local label=planning-onpolicy-control ck="$RUNS/train/planning-onpolicy-control/last"
+  [ -f "$RUNS/eval/paper_hunter/$label/results.json" ] || "$DL" eval --planner "vlm:$ck" --scenario paper --robot hunter \
+      --batch-episodes 8 --image-scale 0.5 --out "$RUNS/eval/paper_hunter/$label"
+  [ -f "$RUNS/eval/paper/$label-refine/results.json" ] || "$DL" eval --planner "refine:vlm:$ck" --scenario paper \
+      --batch-episodes 8 --image-scale 0.5 --out "$RUNS/eval/paper/$label-refine"
+}
 planning_soup_new_new2() {  # the mean of planning-new2 and the weights it started from, on the selection frames
   local lg="$RUNS/eval/loss_gap_s23"
   planning_soup new-new2 "$RUNS/train/planning-new/last" "$RUNS/train/planning-new2/last"
