@@ -436,14 +436,16 @@ shipped_as_new5() {  # a machine without session 24's runs: planning-new5's last
       && cp -r src/dearllava/assets/checkpoints/planning "$RUNS/train/planning-new5/last"; }
 }
 collect_onpolicy_regular() { WORLDS="$ONPOLICY_WORLDS" collect; }  # the 80 worlds' collected folders (new3's and new4's)
-collect_onpolicy() {
-  shipped_as_new5
-  for w in $ONPOLICY_WORLDS; do
-    out="$RUNS/data_onpolicy/${w/:/_}"
+onpolicy_folders() {  # folder checkpoint worlds...: each world's on-policy frames of that planner under $RUNS/FOLDER
+  local dir=$1 ck=$2 w out
+  shift 2
+  for w in "$@"; do
+    out="$RUNS/$dir/${w/:/_}"
     [ -f "$out/odom_ground_truth.txt" ] || "$DL" collect --world "$w" --frames "$FRAMES" --image-scale "$SCALE" \
-        --planner "vlm:$RUNS/train/planning-new5/last" --out "$out"
+        --planner "vlm:$ck" --out "$out"
   done
 }
+collect_onpolicy() { shipped_as_new5 && onpolicy_folders data_onpolicy "$RUNS/train/planning-new5/last" $ONPOLICY_WORLDS; }
 train_planning_onpolicy() {
   shipped_as_new5
   new_worlds_pass planning-onpolicy "$(for w in $ONPOLICY_WORLDS; do printf 'data_onpolicy/%s ' "${w/:/_}"; done)$ONPOLICY_REGULAR" new5
@@ -479,11 +481,7 @@ ONPOLICY2_WORLDS="$(for i in $(seq 208 223); do printf 'office:%s ' "$i"; done)$
 ONPOLICY2_REGULAR="$(for i in $(seq 208 213); do printf 'office:%s ' "$i"; done)$(for i in $(seq 142 146); do printf 'indoor:%s ' "$i"; done)$(for i in $(seq 115 118); do printf 'forest:%s ' "$i"; done)"
 collect_onpolicy2() {
   WORLDS="$ONPOLICY2_REGULAR" collect
-  for w in $ONPOLICY2_WORLDS; do
-    out="$RUNS/data_onpolicy2/${w/:/_}"
-    [ -f "$out/odom_ground_truth.txt" ] || "$DL" collect --world "$w" --frames "$FRAMES" --image-scale "$SCALE" \
-        --planner "vlm:$RUNS/train/planning-onpolicy/last" --out "$out"
-  done
+  onpolicy_folders data_onpolicy2 "$RUNS/train/planning-onpolicy/last" $ONPOLICY2_WORLDS
 }
 train_planning_onpolicy2() {
   new_worlds_pass planning-onpolicy2 "$(for w in $ONPOLICY2_WORLDS; do printf 'data_onpolicy2/%s ' "${w/:/_}"; done)$ONPOLICY2_REGULAR" onpolicy
