@@ -494,6 +494,27 @@ mirror_paper() {  # label checkpoint: the network's plans asked on each depth im
 }
 mirror_paper_new5() { shipped_as_new5 && mirror_paper planning-new5 "$RUNS/train/planning-new5/last"; }
 mirror_paper_onpolicy() { mirror_paper planning-onpolicy "$RUNS/train/planning-onpolicy/last"; }
+fear_sweep() {  # label checkpoint thresholds...: the network alone on the validation suites at other fear thresholds
+  local label=$1 ck=$2 f suite
+  shift 2
+  for f in "$@"; do
+    for suite in val-large val-check; do
+      [ -f "$RUNS/eval/$suite-fear/$label-f$f/results.json" ] || "$DL" eval --planner "vlm:$ck" --scenario "$suite" \
+          --fear-threshold "$f" --batch-episodes 8 --image-scale 0.5 --out "$RUNS/eval/$suite-fear/$label-f$f"
+    done
+  done
+}
+fear_onpolicy() {  # session 26: the on-policy network fear-stops half the indoor episodes; its threshold and the
+  # shipped one's chosen on pooled validation among the thresholds both were run at (0.5, 0.7, 0.9), then paper once
+  shipped_as_new5
+  fear_sweep planning-onpolicy "$RUNS/train/planning-onpolicy/last" 0.7 0.9 1.0
+  fear_sweep planning-new5 "$RUNS/train/planning-new5/last" 0.9 0.7
+  local l
+  for l in planning-onpolicy planning-new5; do
+    [ -f "$RUNS/eval/paper/$l-f0.9/results.json" ] || "$DL" eval --planner "vlm:$RUNS/train/$l/last" --scenario paper \
+        --fear-threshold 0.9 --batch-episodes 8 --image-scale 0.5 --out "$RUNS/eval/paper/$l-f0.9"
+  done
+}
 paper_more_onpolicy_control() {  # the control's Hunter SE and refined paper rows, beside the candidate's
   local label=planning-onpolicy-control ck="$RUNS/train/planning-onpolicy-control/last"
   [ -f "$RUNS/eval/paper_hunter/$label/results.json" ] || "$DL" eval --planner "vlm:$ck" --scenario paper --robot hunter \
