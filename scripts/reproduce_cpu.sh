@@ -120,7 +120,8 @@ fine_tune_planning() {  # label init epochs lr [extra args...]: the recipe on $W
   shift 4
   # the shipped adapters' tower is the package's tiny-sim-depth: a machine without the session-4 folder links it
   [ -e "$TINY_SIM_DEPTH" ] || { mkdir -p "$(dirname "$TINY_SIM_DEPTH")" \
-      && ln -s "$PWD/src/dearllava/assets/tiny-sim-depth-llava-next" "$TINY_SIM_DEPTH"; }
+      && ln -sfn "$PWD/src/dearllava/assets/tiny-sim-depth-llava-next" "$TINY_SIM_DEPTH"; }  # -n: two steps at once
+  # must not make a second link inside the tower (session 26 did)
   [ -d "$RUNS/train/$label/last" ] || init=(--init-from "$from")
   EPOCHS=$epochs train_planning_sim "$label" 1 "$TINY_SIM_DEPTH" \
       --lr-schedule cosine --lr "$lr" --min-lr 1e-5 --select-suite val-large "${init[@]}" "$@"
