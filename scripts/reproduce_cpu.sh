@@ -456,18 +456,9 @@ train_planning_onpolicy_control() {  # the control: the same pass from planning-
   shipped_as_new5
   new_worlds_pass planning-onpolicy-control "$(for w in $ONPOLICY_WORLDS; do printf '%s ' "$w"; done)" new5
 }
-check_planning_onpolicy_control() {  # val-check, paper and the loss gap (plain and mirrored) only
-  local label=planning-onpolicy-control ck="$RUNS/train/planning-onpolicy-control/last"
-  LEARNED_ONLY=1 REFS_ONLY=1 bash scripts/evaluate_planning.sh  # (both set: it only collects the loss gap's frames)
-  [ -f "$RUNS/eval/val-check/$label/results.json" ] || "$DL" eval --planner "vlm:$ck" --scenario val-check \
-      --batch-episodes 8 --image-scale 0.5 --out "$RUNS/eval/val-check/$label"
-  [ -f "$RUNS/eval/paper/$label/results.json" ] || "$DL" eval --planner "vlm:$ck" --scenario paper \
-      --batch-episodes 8 --image-scale 0.5 --out "$RUNS/eval/paper/$label"
-  [ -f "$RUNS/eval/loss_gap/$label.json" ] || "$DL" loss-gap --planner "vlm:$ck" --data "$RUNS"/data_unseen/* \
-      --out "$RUNS/eval/loss_gap/$label.json"
-  mkdir -p "$RUNS/eval/loss_gap_s26"
-  [ -f "$RUNS/eval/loss_gap_s26/control_mirror.json" ] || "$DL" loss-gap --planner "mirror:vlm:$ck" \
-      --data "$RUNS"/data_unseen/* --out "$RUNS/eval/loss_gap_s26/control_mirror.json"
+check_planning_onpolicy_control() {  # as the candidate's: val-check, paper, Hunter SE paper, the loss gap plain and
+  # mirrored
+  mkdir -p "$RUNS/eval/loss_gap_s26" && check_planning_last planning-onpolicy-control "$RUNS/eval/loss_gap_s26/control_mirror.json"
 }
 check_planning_onpolicy() { mkdir -p "$RUNS/eval/loss_gap_s25" && check_planning_last planning-onpolicy "$RUNS/eval/loss_gap_s25/onpolicy_mirror.json"; }
 agent_planning_onpolicy() { agent_planning_candidate onpolicy; }
@@ -516,12 +507,10 @@ fear_onpolicy() {  # session 26: the on-policy network fear-stops half the indoo
         --fear-threshold 0.9 --batch-episodes 8 --image-scale 0.5 --out "$RUNS/eval/paper/$l-f0.9"
   done
 }
-paper_more_onpolicy_control() {  # the control's Hunter SE and refined paper rows, beside the candidate's
-  local label=planning-onpolicy-control ck="$RUNS/train/planning-onpolicy-control/last"
-  [ -f "$RUNS/eval/paper_hunter/$label/results.json" ] || "$DL" eval --planner "vlm:$ck" --scenario paper --robot hunter \
-      --batch-episodes 8 --image-scale 0.5 --out "$RUNS/eval/paper_hunter/$label"
-  [ -f "$RUNS/eval/paper/$label-refine/results.json" ] || "$DL" eval --planner "refine:vlm:$ck" --scenario paper \
-      --batch-episodes 8 --image-scale 0.5 --out "$RUNS/eval/paper/$label-refine"
+paper_more_onpolicy_control() {  # the control's refined paper row, beside the candidate's
+  local label=planning-onpolicy-control
+  [ -f "$RUNS/eval/paper/$label-refine/results.json" ] || "$DL" eval --planner "refine:vlm:$RUNS/train/$label/last" \
+      --scenario paper --batch-episodes 8 --image-scale 0.5 --out "$RUNS/eval/paper/$label-refine"
 }
 planning_soup_new_new2() {  # the mean of planning-new2 and the weights it started from, on the selection frames
   local lg="$RUNS/eval/loss_gap_s23"

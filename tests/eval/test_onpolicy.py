@@ -15,6 +15,7 @@ from dearllava.errors import ConfigError
 from dearllava.eval.episode_types import EpisodeConfig
 from dearllava.eval.onpolicy import OnPolicyConfig, collect_on_policy
 from dearllava.eval.planners import make_planner
+from dearllava.geometry.frames import pose7_to_matrix
 
 
 def _config(**kw):
@@ -44,12 +45,10 @@ def test_straight_drives_are_written_one_segment_per_episode(tmp_path):
     bounds = sorted(starts) + [env.num_frames]
     for lo, hi in itertools.pairwise(bounds):
         for i in range(lo, hi):
-            x, y = env.odom[i, :2]
-            qz, qw = env.odom[i, 5], env.odom[i, 6]
-            yaw = 2.0 * np.arctan2(qz, qw)
             g = ds[i * 5 + 4]["goal"].numpy()  # ahead 21: past the drive's end it is the drive's last pose
-            world_xy = np.array([x + np.cos(yaw) * g[0] - np.sin(yaw) * g[1], y + np.sin(yaw) * g[0] + np.cos(yaw) * g[1]])
-            np.testing.assert_allclose(world_xy, env.odom[min(i + 21, hi - 1), :2], atol=1e-4)
+            world_xyz = pose7_to_matrix(env.odom[i]) @ np.array([*g, 1.0])  # base frame of frame i -> world
+            np.testing.assert_allclose(world_xyz[:2], env.odom[min(i + 21, hi - 1), :2], atol=1e-4)
+
 
 def test_same_seed_same_frames_and_a_bad_config_is_refused(tmp_path):
     world = small_world()

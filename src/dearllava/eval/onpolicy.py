@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from dearllava.costmap import CostMapConfig
-from dearllava.data.iplanner_format import EnvFolderWriter
+from dearllava.data.iplanner_format import EnvFolderWriter, map_name_for_world
 from dearllava.errors import ConfigError
 from dearllava.eval.batched import run_batched
 from dearllava.eval.episode_types import EpisodeConfig, ObservationSource
@@ -99,7 +99,7 @@ def collect_on_policy(world, planner, out_dir, config: OnPolicyConfig | None = N
     world_object = open_world(world) if isinstance(world, (str, Path)) else world
     env = EvalWorld(static_world(world_object), spec=str(world) if isinstance(world, (str, Path)) else world.name)
     observations = ObservationSource(env, config.episode)
-    writer = EnvFolderWriter(out_dir, env.world.name.replace(":", "_").replace("/", "_"), observations.camera,
+    writer = EnvFolderWriter(out_dir, map_name_for_world(env.world.name), observations.camera,
                              observations.renderer.T_base_camera)
     reasons: Counter = Counter()
     t0 = time.perf_counter()

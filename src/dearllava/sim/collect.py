@@ -17,7 +17,7 @@ import trimesh
 from tqdm import tqdm
 
 from dearllava.costmap import CostMapConfig
-from dearllava.data.iplanner_format import EnvFolderWriter
+from dearllava.data.iplanner_format import EnvFolderWriter, map_name_for_world
 from dearllava.errors import ConfigError
 from dearllava.geometry.camera import IPLANNER_SIM_CAMERA
 from dearllava.geometry.frames import camera_mount, matrix_to_pose7, se2_to_matrix
@@ -122,8 +122,7 @@ def collect(world: World, out_dir, config: CollectConfig | None = None, progress
     T_bc = camera_mount(config.camera_height_m, config.camera_tilt_rad)
     noise = StereoNoise(seed=config.seed) if config.noise else None
     renderer = Renderer(world, cam, T_bc, noise=noise)
-    name = world.name.replace(":", "_").replace("/", "_")
-    writer = EnvFolderWriter(out_dir, name, cam, T_bc)
+    writer = EnvFolderWriter(out_dir, map_name_for_world(world.name), cam, T_bc)
     poses = route_poses(world, config, rng)
     t0 = time.perf_counter()
     driven, last = 0.0, None
