@@ -480,6 +480,20 @@ train_planning_onpolicy2() {
 }
 check_planning_onpolicy2() { check_planning_last planning-onpolicy2 "$RUNS/eval/loss_gap_s26/onpolicy2_mirror.json"; }
 agent_planning_onpolicy2() { agent_planning_candidate onpolicy2; }
+# Session 27: the uniform weight mean of two siblings, planning-onpolicy and its control (each one pass from new5's last
+# weights, on different frames), judged by the session-26 rule like any next candidate
+train_planning_soup_oc() {
+  local out="$RUNS/train/planning-soup-oc"
+  [ -d "$out/last" ] || { mkdir -p "$out" && "$DL" model average "$RUNS/train/planning-onpolicy/last" \
+      "$RUNS/train/planning-onpolicy-control/last" --out "$out/last"; }
+}
+check_planning_soup_oc() {  # val-large (the passes had it from training) beside check_planning_last's rows
+  local vl="$RUNS/eval/val-large/planning-soup-oc"
+  [ -f "$vl/results.json" ] || "$DL" eval --planner "vlm:$RUNS/train/planning-soup-oc/last" --scenario val-large \
+      --batch-episodes 8 --image-scale 0.5 --out "$vl"
+  mkdir -p "$RUNS/eval/loss_gap_s27" && check_planning_last planning-soup-oc "$RUNS/eval/loss_gap_s27/soup_oc_mirror.json"
+}
+agent_planning_soup_oc() { agent_planning_candidate soup-oc; }
 mirror_paper() {  # label checkpoint: the network's plans asked on each depth image and its mirror (session 15's option)
   [ -f "$RUNS/eval/paper/$1-mirror/results.json" ] || "$DL" eval --planner "mirror:vlm:$2" --scenario paper \
       --batch-episodes 8 --image-scale 0.5 --out "$RUNS/eval/paper/$1-mirror"

@@ -70,6 +70,16 @@ def test_the_check_suite_has_192_episodes_on_worlds_the_selection_suites_do_not_
     assert len({(s.world, tuple(e.to_json()["goal"])) for s in check for e in s.episodes}) == 192
 
 
+def test_the_paper_check_suite_draws_the_paper_protocol_on_eight_other_evaluation_worlds():
+    check, paper = get_suite("paper-check"), get_suite("paper")
+    assert len(check) == 8 and sum(len(s.episodes) for s in check) == 336
+    assert {s.world for s in check} == {f"{f}:{i}" for f in ("indoor", "forest") for i in (1002, 1003, 1004, 1005)}
+    used = {s.world for name in ("val", "val-large", "val-check", "paper") for s in get_suite(name)}
+    assert not used & {s.world for s in check} and all(not s.pedestrians for s in check)
+    assert all(s.meta["sampling"] == {**paper[0].meta["sampling"], "seed": int(s.world.split(":")[1])} for s in check)
+    assert len({(s.world, tuple(e.to_json()["goal"])) for s in check for e in s.episodes}) == 336
+
+
 def test_selector_runs_the_same_episodes_as_eval(val_scenarios, tmp_path):
     """``selector.run`` == ``dearllava eval --scenario val`` for the same planner and options."""
     from dearllava.eval.planners import StraightPlanner

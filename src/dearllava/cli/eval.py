@@ -29,7 +29,7 @@ def register(subparsers) -> None:
                         "re-optimises SPEC's plans on the cost map of their own depth image (beyond the paper; "
                         "what the agent drives; e.g. refine:vlm:CKPT, refine[iterations=30]:vlm:CKPT)")
     src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--scenario", action="append", help="scenario file or suite name (repeatable); suites: paper, realworld, val")
+    src.add_argument("--scenario", action="append", help="scenario file or suite name (repeatable); suites: paper, paper-check, val, val-large, val-check, realworld")
     src.add_argument("--world", help="sample episodes in this world ('<family>:<seed>' or a world folder)")
     p.add_argument("--episodes", type=int, default=10, help="episodes to sample with --world (default 10)")
     p.add_argument("--seed", type=int, default=0, help="episode sampling seed with --world (default 0)")

@@ -9,6 +9,9 @@ seeds < 1000, so no evaluation world is ever seen in training. The ``paper`` sui
 1000 and 1001 of each family and the same number as the episode-sampling seed. Its worlds are
 evaluated without walking people (the paper's test worlds hold static furniture and trees only).
 
+Built-in suite ``paper-check``: the same protocol on 8 other evaluation worlds (indoor and forest
+1002-1005, 336 episodes), a second draw of the test for a candidate chosen with ``paper`` in view.
+
 Built-in suite ``val`` (closed-loop **model selection** during training, ``dearllava train
 --select-suite val``; see :mod:`dearllava.eval.selection`): 4 scenarios, indoor:950, indoor:951,
 forest:950, forest:951, 6 episodes each (24 in total), 4-15 m geodesic like ``paper``, without walking
@@ -108,6 +111,26 @@ def paper_suite() -> list[Scenario]:
 
 
 register_suite("paper", paper_suite)
+
+
+PAPER_CHECK_WORLDS: tuple[tuple[str, int], ...] = tuple(
+    (family, seed) for family in ("indoor", "forest") for seed in (1002, 1003, 1004, 1005))
+
+
+def paper_check_suite() -> list[Scenario]:
+    """The ``paper-check`` suite: the ``paper`` protocol (42 episodes a world, 4-15 m geodesic, no walking
+    people, the world seed as the episode seed) on 8 other evaluation worlds, indoor and forest 1002-1005:
+    336 episodes. A second, independent draw of the test for a candidate that was chosen with ``paper``'s
+    figures in view (docs/vlm-planner.md, session 27); never a selection suite."""
+    lo, hi = PAPER_DISTANCE_RANGE_M
+    return [
+        sampled_scenario(f"{family}:{seed}", PAPER_EPISODES_PER_SCENARIO, seed, lo, hi,
+                         name=f"paper-check-{family}-{seed}", pedestrians=False)
+        for family, seed in PAPER_CHECK_WORLDS
+    ]
+
+
+register_suite("paper-check", paper_check_suite)
 
 
 VAL_WORLDS: tuple[tuple[str, int], ...] = (("indoor", 950), ("indoor", 951), ("forest", 950), ("forest", 951))
