@@ -494,17 +494,20 @@ check_planning_soup_oc() {  # val-large (the passes had it from training) beside
   mkdir -p "$RUNS/eval/loss_gap_s27" && check_planning_last planning-soup-oc "$RUNS/eval/loss_gap_s27/soup_oc_mirror.json"
 }
 agent_planning_soup_oc() { agent_planning_candidate soup-oc; }
-paper_check_onpolicy() {  # session 27: the shipped adapter and planning-onpolicy on paper-check (the rule in
-  # docs/vlm-planner.md, "A second draw of the test"), the network alone and refined as the agent drives
-  shipped_as_new5
+paper_check() {  # label...: planning-LABEL's last weights on paper-check, the network alone and refined as the agent drives
   local l pc="$RUNS/eval/paper-check"
-  for l in planning-new5 planning-onpolicy; do
+  for l in "$@"; do
     [ -f "$pc/$l/results.json" ] || "$DL" eval --planner "vlm:$RUNS/train/$l/last" --scenario paper-check \
         --batch-episodes 8 --image-scale 0.5 --out "$pc/$l"
     [ -f "$pc/$l-refine/results.json" ] || "$DL" eval --planner "refine:vlm:$RUNS/train/$l/last" \
         --scenario paper-check --batch-episodes 8 --image-scale 0.5 --out "$pc/$l-refine"
   done
 }
+paper_check_onpolicy() {  # session 27: the shipped adapter and planning-onpolicy (the rule in docs/vlm-planner.md,
+  # "A second draw of the test")
+  shipped_as_new5 && paper_check planning-new5 planning-onpolicy
+}
+paper_check_soup_oc() { paper_check planning-soup-oc; }  # the second candidate, beside them
 mirror_paper() {  # label checkpoint: the network's plans asked on each depth image and its mirror (session 15's option)
   [ -f "$RUNS/eval/paper/$1-mirror/results.json" ] || "$DL" eval --planner "mirror:vlm:$2" --scenario paper \
       --batch-episodes 8 --image-scale 0.5 --out "$RUNS/eval/paper/$1-mirror"
