@@ -494,6 +494,26 @@ check_planning_soup_oc() {  # val-large (the passes had it from training) beside
   mkdir -p "$RUNS/eval/loss_gap_s27" && check_planning_last planning-soup-oc "$RUNS/eval/loss_gap_s27/soup_oc_mirror.json"
 }
 agent_planning_soup_oc() { agent_planning_candidate soup-oc; }
+# The soup of the two siblings drove as planning-onpolicy and scored the control's loss gap, so a third sibling: one pass
+# from new5's last weights on planning-onpolicy2's frames (its optimum targets: the same data, so the same fingerprint)
+train_planning_sib2() {
+  local out="$RUNS/train/planning-sib2"
+  [ -f "$out/optimum_targets.npz" ] || { mkdir -p "$out" && cp "$RUNS/train/planning-onpolicy2/optimum_targets.npz" "$out/"; }
+  shipped_as_new5
+  new_worlds_pass planning-sib2 "$(for w in $ONPOLICY2_WORLDS; do printf 'data_onpolicy2/%s ' "${w/:/_}"; done)$ONPOLICY2_REGULAR" new5
+}
+train_planning_soup3() {  # the mean of new5's three sibling passes
+  local out="$RUNS/train/planning-soup3" t="$RUNS/train"
+  [ -d "$out/last" ] || { mkdir -p "$out" && "$DL" model average "$t/planning-onpolicy/last" \
+      "$t/planning-onpolicy-control/last" "$t/planning-sib2/last" --out "$out/last"; }
+}
+check_planning_soup3() {
+  local vl="$RUNS/eval/val-large/planning-soup3"
+  [ -f "$vl/results.json" ] || "$DL" eval --planner "vlm:$RUNS/train/planning-soup3/last" --scenario val-large \
+      --batch-episodes 8 --image-scale 0.5 --out "$vl"
+  check_planning_last planning-soup3 "$RUNS/eval/loss_gap_s27/soup3_mirror.json"
+}
+agent_planning_soup3() { agent_planning_candidate soup3; }
 paper_check() {  # label...: planning-LABEL's last weights on paper-check, the network alone and refined as the agent drives
   local l pc="$RUNS/eval/paper-check"
   for l in "$@"; do
