@@ -8,6 +8,7 @@ from dearllava.errors import DataFormatError
 from dearllava.eval.tables import (
     LOSS_LEARNED,
     PAPER_SCENARIOS,
+    ROW_NAMES,
     load_paper_runs,
     ratio_to_iplanner,
     write_results,
@@ -88,3 +89,13 @@ def test_figures_of_runs_without_plots_keep_the_ones_copied_before(tmp_path):
     assert "![oracle bev_forest-1000](results/oracle/bev_forest-1000.png)" in md
     assert "![straight bev_indoor-1000](results/straight/bev_indoor-1000.png)" in md
     assert (doc / "results/straight/bev_indoor-1000.png").read_bytes() == b"new" and kept.read_bytes() == b"old"
+
+
+def test_paper_check_runs_get_their_own_table_and_stay_out_of_the_paper_tables(tmp_path):
+    _results(tmp_path / f"eval/paper/{LOSS_LEARNED}", [0.7, 0.6, 0.8, 0.8])
+    _results(tmp_path / "eval/paper-check/planning-onpolicy", [0.6, 0.6, 0.7, 0.7], episodes=84)
+    text = write_results(tmp_path, tmp_path / "RESULTS.md")
+    table = text.split("## A second draw of the test")[1].split("\n## ")[0]
+    assert "| Ours on `tiny-sim-depth`, `planning-new5` one pass over its own closed-loop drives" in table
+    assert "| 336 | 0.6500 | 100.0% | 0.0% | 0.0% | 0.0% |" in table and ROW_NAMES[LOSS_LEARNED] not in table
+    assert "0.6500" not in text.split("## A second draw of the test")[0]  # not a `paper` row

@@ -59,6 +59,8 @@ ROW_NAMES = {
     "planning-onpolicy2": "Ours on `tiny-sim-depth`, a second on-policy round: `planning-onpolicy` one pass over its own drives in 40 other worlds and the collected frames of 15 of them (the passes' recipe; session 26)",
     "planning-onpolicy2-refine": "Ours, `planning-onpolicy2` with its plans refined on the depth image as the agent refines (`refine:vlm:CKPT`; session 26)",
     "planning-onpolicy-refine": "Ours, `planning-onpolicy` with its plans refined on the depth image as the agent refines (`refine:vlm:CKPT`; session 26)",
+    "planning-soup-oc": "Ours on `tiny-sim-depth`, the uniform weight mean of `planning-onpolicy` and its control, two sibling passes from `planning-new5` on different frames (`dearllava model average`; session 27)",
+    "planning-soup-oc-refine": "Ours, `planning-soup-oc` with its plans refined on the depth image as the agent refines (`refine:vlm:CKPT`; session 27)",
     "planning-new5-mirror": "Ours, the agent's planning adapter since session 24 (`planning-new5`) asked on each depth image and on its mirror image, the two plans averaged where they agree (`mirror:vlm:CKPT`, session 15's option; sessions 25-26)",
     "planning-new5-refine": "Ours, the agent's planning adapter since session 24 (`planning-new5`) with its plans refined on the depth image as in session 12 (`refine:vlm:CKPT`, what the agent drives)",
     "planning-tower": "Ours on `tiny-sim-depth`, the shipped adapter given its own LoRA inside the vision tower (q,k,v,out,fc1,fc2 of the feature layer; they start at zero), 2 epochs on the 104 worlds at 3e-4, best epoch (2) on `val-large` (session 14, beyond the paper; the agent's planning adapter in sessions 14-23)",
@@ -94,13 +96,13 @@ EXTRA_ROWS = ("vlm-2x", "vlm-sim")
 
 # The learning-the-loss table: learned rows, their reference (the optimum of the loss they were
 # trained on) and the bounds. LOSS_REFERENCE is the row targets are measured against.
-LOSS_ROWS = ("planning-onpolicy2-refine", "planning-onpolicy2", "planning-onpolicy-refine", "planning-onpolicy-control-refine", "planning-onpolicy", "planning-onpolicy-f0.9", "planning-onpolicy-mirror", "planning-onpolicy-control", "planning-new5-refine", "planning-new5", "planning-new5-f0.9", "planning-new5-mirror", "planning-tower-refine", "planning-tower-mirror-refine", "planning-tower", "planning-tower-mirror", "planning-office", "planning-fresh", "planning-all-5m", "planning-all-4m", "planning-all-3m", "planning-all-2", "planning-all", "planning-refine", "planning-balanced-long-2", "planning-lora-all", "planning-lora-all-2", "planning-wide", "planning-balanced", "planning-balanced-long", "planning-extra", "planning-extra-last", "planning-more", "planning-depth-distill-36", "planning-depth-distill-24-last", "planning-depth-distill-16", "planning-depth-distill", "planning-depth-distill-w4", "planning-depth-hard",
+LOSS_ROWS = ("planning-soup-oc-refine", "planning-soup-oc", "planning-onpolicy2-refine", "planning-onpolicy2", "planning-onpolicy-refine", "planning-onpolicy-control-refine", "planning-onpolicy", "planning-onpolicy-f0.9", "planning-onpolicy-mirror", "planning-onpolicy-control", "planning-new5-refine", "planning-new5", "planning-new5-f0.9", "planning-new5-mirror", "planning-tower-refine", "planning-tower-mirror-refine", "planning-tower", "planning-tower-mirror", "planning-office", "planning-fresh", "planning-all-5m", "planning-all-4m", "planning-all-3m", "planning-all-2", "planning-all", "planning-refine", "planning-balanced-long-2", "planning-lora-all", "planning-lora-all-2", "planning-wide", "planning-balanced", "planning-balanced-long", "planning-extra", "planning-extra-last", "planning-more", "planning-depth-distill-36", "planning-depth-distill-24-last", "planning-depth-distill-16", "planning-depth-distill", "planning-depth-distill-w4", "planning-depth-hard",
              "planning-depth-cosine", "planning-sim-labelfree", "planning-sim", "iplanner-recipe", "vlm-sim", "lossopt-g0.5", "lossopt",
              "oracle", "straight", "refine-straight")
 LOSS_REFERENCE = "lossopt-g0.5"
 LOSS_LEARNED = "planning-new5"  # the shipped planning adapter (session 24)
 LOSS_REFINED = "planning-new5-refine"  # the same with run-time refinement on its depth image (session 12's)
-LOSS_VARIANTS = ("planning-onpolicy2", "planning-onpolicy", "planning-onpolicy-control", "planning-tower", "planning-tower-mirror", "planning-office", "planning-fresh", "planning-all-5m", "planning-all-4m", "planning-all-3m", "planning-all-2", "planning-all", "planning-balanced-long-2", "planning-extra", "planning-lora-all", "planning-lora-all-2", "planning-wide", "planning-balanced", "planning-balanced-long", "planning-extra-last", "planning-more", "planning-depth-distill-36", "planning-depth-distill-24-last", "planning-depth-distill-16", "planning-depth-distill", "planning-depth-distill-w4", "planning-depth-hard",
+LOSS_VARIANTS = ("planning-soup-oc", "planning-onpolicy2", "planning-onpolicy", "planning-onpolicy-control", "planning-tower", "planning-tower-mirror", "planning-office", "planning-fresh", "planning-all-5m", "planning-all-4m", "planning-all-3m", "planning-all-2", "planning-all", "planning-balanced-long-2", "planning-extra", "planning-lora-all", "planning-lora-all-2", "planning-wide", "planning-balanced", "planning-balanced-long", "planning-extra-last", "planning-more", "planning-depth-distill-36", "planning-depth-distill-24-last", "planning-depth-distill-16", "planning-depth-distill", "planning-depth-distill-w4", "planning-depth-hard",
                  "planning-sim-labelfree", "planning-depth-cosine", "planning-sim")
 LOSS_BASELINE = "iplanner-recipe"
 
@@ -219,6 +221,19 @@ def loss_section(paper: dict[str, PaperRun], gaps: dict[str, dict], robot: dict[
         out += ["The same episodes on the Hunter SE (Ackermann, 0.45 rad steering limit; `--robot hunter`):", "",
                 "\n".join(r_lines), ""]
     return "\n".join(out)
+
+
+def paper_check_section(runs: dict[str, PaperRun]) -> str:
+    """The ``paper-check`` rows (the ``paper`` protocol on 8 other evaluation worlds), in ``LOSS_ROWS`` order."""
+    lines = ["| model | episodes | SPL | success | collisions | fear stops | timeouts |", "|---|---:|---:|---:|---:|---:|---:|"]
+    for label in LOSS_ROWS:
+        run = runs.get(label)
+        if run is not None:
+            s = run.summary
+            lines.append(f"| {ROW_NAMES[label]} | {s['episodes']} | {s['spl']:.4f} | {100 * s['success_rate']:.1f}% | "
+                         f"{100 * s['collision_rate']:.1f}% | {100 * s['fear_stop_rate']:.1f}% | "
+                         f"{100 * s['timeout_rate']:.1f}% |")
+    return "\n".join(lines)
 
 
 def load_paper_runs(runs: Path, suite: str = "paper") -> dict[str, PaperRun]:
@@ -382,6 +397,10 @@ def write_results(runs: Path, out_md: Path, figures: Path | None = None, command
         parts += [Path(notes).read_text(encoding="utf-8").strip(), ""]
     parts += ["## The planner learns its loss", "",
               loss_section(paper, load_loss_gaps(runs), load_paper_runs(runs, "paper_hunter")), ""]
+    check = load_paper_runs(runs, "paper-check")
+    if check:
+        parts += ["## A second draw of the test (`paper-check`: the `paper` protocol on 8 other evaluation worlds, "
+                  "indoor and forest 1002-1005, 336 episodes; point robot)", "", paper_check_section(check), ""]
     missing = [label for label in ("iplanner", "vlm", "vlm-mean", "vlm-rgb", *EXTRA_ROWS) if label not in paper]
     learned_rows = [x for x in LOSS_ROWS if x not in (*EXTRA_ROWS, "oracle", "straight")]
     parts += ["## SPL on the `paper` suite (168 episodes: 2 indoor + 2 forest scenarios, 42 goals each)", "",
