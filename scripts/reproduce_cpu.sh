@@ -431,10 +431,13 @@ ship_planning_new5() {  # session 24: planning-new5 passed the session-21 rule (
 # the passes' recipe
 ONPOLICY_WORLDS="$(for i in $(seq 176 207); do printf 'office:%s ' "$i"; done)$(for i in $(seq 118 141); do printf 'indoor:%s ' "$i"; done)$(for i in $(seq 91 114); do printf 'forest:%s ' "$i"; done)"
 ONPOLICY_REGULAR="$(for i in $(seq 176 187); do printf 'office:%s ' "$i"; done)$(for i in $(seq 118 126); do printf 'indoor:%s ' "$i"; done)$(for i in $(seq 91 99); do printf 'forest:%s ' "$i"; done)"
-shipped_as_new5() {  # a machine without session 24's runs: planning-new5's last weights are the shipped adapter's (its
-  # best/ = last/, one epoch; the tower named tiny-sim-depth, the package's, which $TINY_SIM_DEPTH links to). Session 26 ran so
-  [ -d "$RUNS/train/planning-new5/last" ] || { mkdir -p "$RUNS/train/planning-new5" \
-      && cp -r src/dearllava/assets/checkpoints/planning "$RUNS/train/planning-new5/last"; }
+shipped_as_new5() {  # a machine without session 24's runs: planning-new5's last weights are the adapter shipped in
+  # sessions 24-26 (its best/ = last/, one epoch; the tower named tiny-sim-depth, the package's, which $TINY_SIM_DEPTH
+  # links to). Session 26 ran so. Since session 27 the package holds another, so it is taken from the commit that named
+  # its tower so (dbad9a6)
+  local dst="$RUNS/train/planning-new5/last"
+  [ -d "$dst" ] || { mkdir -p "$dst" && git archive dbad9a6 src/dearllava/assets/checkpoints/planning \
+      | tar -x --strip-components=5 -C "$dst"; }
 }
 collect_onpolicy_regular() { WORLDS="$ONPOLICY_WORLDS" collect; }  # the 80 worlds' collected folders (new3's and new4's)
 onpolicy_folders() {  # folder checkpoint worlds...: each world's on-policy frames of that planner under $RUNS/FOLDER
@@ -494,6 +497,22 @@ check_planning_soup_oc() {  # val-large (the passes had it from training) beside
   mkdir -p "$RUNS/eval/loss_gap_s27" && check_planning_last planning-soup-oc "$RUNS/eval/loss_gap_s27/soup_oc_mirror.json"
 }
 agent_planning_soup_oc() { agent_planning_candidate soup-oc; }
+ship_planning_soup_oc() {  # session 27: planning-soup-oc passed the session-26 rule (pooled validation 0.610, paper 0.660
+  # with 8.9% collisions, refined paper 0.810 with 1.2%, the agent suites tied) and had the higher network SPL on
+  # paper-check of the two candidates: it becomes the shipped adapter (no selection.json: no run chose it), the tower named
+  # as the grounding adapter names it, the averaged runs named relative to the repository, its agent runs the shipped ones
+  local dst=src/dearllava/assets/checkpoints/planning suite
+  rm -rf "$dst" && cp -r "$RUNS/train/planning-soup-oc/last" "$dst"
+  sed -i 's#"[^"]*/backbones/tiny-sim-depth"#"tiny-sim-depth"#g' "$dst/config.json" "$dst/adapter/adapter_config.json"
+  sed -i "s#\"[^\"]*/\(runs/cpu/train/[^\"]*\)\"#\"\\1\"#g" "$dst/averaged.json"
+  for suite in realworld realworld-check; do
+    mkdir -p "$RUNS/eval/$suite" && cp "$RUNS/eval/$suite-soup-oc/$suite".* "$RUNS/eval/$suite/"
+  done
+}
+shipped_as_soup_oc() {  # a machine without session 27's runs: the shipped adapter is planning-soup-oc's mean
+  [ -d "$RUNS/train/planning-soup-oc/last" ] || { mkdir -p "$RUNS/train/planning-soup-oc" \
+      && cp -r src/dearllava/assets/checkpoints/planning "$RUNS/train/planning-soup-oc/last"; }
+}
 # The soup of the two siblings drove as planning-onpolicy and scored the control's loss gap, so a third sibling: one pass
 # from new5's last weights on planning-onpolicy2's frames (its optimum targets: the same data, so the same fingerprint)
 train_planning_sib2() {

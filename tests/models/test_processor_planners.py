@@ -122,15 +122,15 @@ def test_shipped_vlm_plan_equals_the_module_on_the_formula_batch(shipped_vlm):
     with torch.no_grad():
         out = vlm(ref_batch(depth, goal, (180, 320), 10.0))
     assert_same_plan(plan, out)
-    # A recorded output of the shipped planning adapter (session 24: `planning-new5`, the fifth pass on new worlds;
-    # the processor's code unchanged since the first recording: the session-14 adapter's recorded output was checked
-    # unchanged before this one was recorded): the trajectory head's keypoints and fear. A change here means the
-    # preprocessing or the checkpoint changed. The tolerance is for other CPUs' float summation order only.
-    before = np.array([[[0.6358166933, -0.1104493365, 0.0400000028], [1.4083234072, -0.2329142541, 0.0800000057],
-                        [2.3086166382, -0.4727817178, 0.1200000048], [3.1713471413, -0.7951301932, 0.1600000113],
-                        [4.0000238419, -1.0000271797, 0.2000000030]]], np.float32)
+    # A recorded output of the shipped planning adapter (session 27: `planning-soup-oc`, the mean of two passes from
+    # `planning-new5`; the processor's code unchanged since the first recording: the session-24 adapter's recorded
+    # output was checked unchanged before this one was recorded): the trajectory head's keypoints and fear. A change
+    # here means the preprocessing or the checkpoint changed. The tolerance is for other CPUs' float summation order only.
+    before = np.array([[[0.5753432512, -0.1900911182, 0.0400000028], [1.3451926708, -0.3150532842, 0.0800000057],
+                        [2.2788496017, -0.5685327053, 0.1200000048], [3.1430964470, -0.8116539717, 0.1600000113],
+                        [3.9999978542, -1.0000057220, 0.2000000030]]], np.float32)
     np.testing.assert_allclose(plan.keypoints, before, atol=2e-5)
-    np.testing.assert_allclose(plan.fear, [0.3396200836], atol=2e-5)
+    np.testing.assert_allclose(plan.fear, [0.4328671694], atol=2e-5)
 
 
 def test_shipped_vlm_resizes_a_clean_batch_of_another_size_as_before(shipped_vlm):

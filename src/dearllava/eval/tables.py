@@ -49,20 +49,20 @@ ROW_NAMES = {
     "planning-balanced": "Ours on `tiny-sim-depth`, 104 training worlds (20 more office and campus), 1 epoch from `planning-wide` at 1e-4 (session 9; not shipped: validation below `planning-extra`)",
     "planning-balanced-long": "Ours on `tiny-sim-depth`, the same 104 worlds, 3 epochs from `planning-extra`, best epoch (3, the last) on `val-large` (session 10; not shipped: `realworld` SR 11/35 against 12)",
     "planning-balanced-long-e2": "Ours on `tiny-sim-depth`, the same run's epoch 2 (measured after, not selected)",
-    "planning-new5": "Ours on `tiny-sim-depth`, five passes on 400 worlds no earlier run had trained on, one each from the last (100, 100, 50, 100, 50 worlds; mirror 0.5, a fresh cosine from 1.5e-4; sessions 22-24, `planning-new` to `planning-new5`; the agent's planning adapter since session 24)",
+    "planning-new5": "Ours on `tiny-sim-depth`, five passes on 400 worlds no earlier run had trained on, one each from the last (100, 100, 50, 100, 50 worlds; mirror 0.5, a fresh cosine from 1.5e-4; sessions 22-24, `planning-new` to `planning-new5`; the agent's planning adapter in sessions 24-26)",
     "planning-onpolicy": "Ours on `tiny-sim-depth`, `planning-new5` one pass over its own closed-loop drives (on-policy frames: 80 worlds it trained on, 250 frames each, fear stops off) and the collected frames of 30 of those worlds (the passes' recipe; sessions 25-26, `dearllava collect --planner`)",
     "planning-onpolicy-control": "Ours on `tiny-sim-depth`, the control of `planning-onpolicy`: `planning-new5` one pass over the collected frames of the same 80 worlds, no on-policy frames (the passes' recipe; session 26)",
     "planning-onpolicy-control-refine": "Ours, `planning-onpolicy-control` with its plans refined on the depth image as the agent refines (`refine:vlm:CKPT`; session 26)",
     "planning-onpolicy-mirror": "Ours, `planning-onpolicy` asked on each depth image and on its mirror image, the two plans averaged where they agree (`mirror:vlm:CKPT`; session 26)",
     "planning-onpolicy-f0.9": "Ours, `planning-onpolicy` with the fear stop at a collision probability of 0.9 (the paper's 0.5), the threshold chosen on the validation suites (session 26)",
-    "planning-new5-f0.9": "Ours, the agent's planning adapter since session 24 (`planning-new5`) with the fear stop at 0.9, chosen on the validation suites as for `planning-onpolicy` (session 26)",
+    "planning-new5-f0.9": "Ours, the agent's planning adapter in sessions 24-26 (`planning-new5`) with the fear stop at 0.9, chosen on the validation suites as for `planning-onpolicy` (session 26)",
     "planning-onpolicy2": "Ours on `tiny-sim-depth`, a second on-policy round: `planning-onpolicy` one pass over its own drives in 40 other worlds and the collected frames of 15 of them (the passes' recipe; session 26)",
     "planning-onpolicy2-refine": "Ours, `planning-onpolicy2` with its plans refined on the depth image as the agent refines (`refine:vlm:CKPT`; session 26)",
     "planning-onpolicy-refine": "Ours, `planning-onpolicy` with its plans refined on the depth image as the agent refines (`refine:vlm:CKPT`; session 26)",
-    "planning-soup-oc": "Ours on `tiny-sim-depth`, the uniform weight mean of `planning-onpolicy` and its control, two sibling passes from `planning-new5` on different frames (`dearllava model average`; session 27)",
+    "planning-soup-oc": "Ours on `tiny-sim-depth`, the uniform weight mean of `planning-onpolicy` and its control, two sibling passes from `planning-new5` on different frames (`dearllava model average`; the agent's planning adapter since session 27)",
     "planning-soup-oc-refine": "Ours, `planning-soup-oc` with its plans refined on the depth image as the agent refines (`refine:vlm:CKPT`; session 27)",
-    "planning-new5-mirror": "Ours, the agent's planning adapter since session 24 (`planning-new5`) asked on each depth image and on its mirror image, the two plans averaged where they agree (`mirror:vlm:CKPT`, session 15's option; sessions 25-26)",
-    "planning-new5-refine": "Ours, the agent's planning adapter since session 24 (`planning-new5`) with its plans refined on the depth image as in session 12 (`refine:vlm:CKPT`, what the agent drives)",
+    "planning-new5-mirror": "Ours, the agent's planning adapter in sessions 24-26 (`planning-new5`) asked on each depth image and on its mirror image, the two plans averaged where they agree (`mirror:vlm:CKPT`, session 15's option; sessions 25-26)",
+    "planning-new5-refine": "Ours, the agent's planning adapter in sessions 24-26 (`planning-new5`) with its plans refined on the depth image as in session 12 (`refine:vlm:CKPT`, what the agent drives)",
     "planning-tower": "Ours on `tiny-sim-depth`, the shipped adapter given its own LoRA inside the vision tower (q,k,v,out,fc1,fc2 of the feature layer; they start at zero), 2 epochs on the 104 worlds at 3e-4, best epoch (2) on `val-large` (session 14, beyond the paper; the agent's planning adapter in sessions 14-23)",
     "planning-tower-refine": "Ours, the agent's planning adapter in sessions 14-23 (`planning-tower`) with its plans refined on the depth image as in session 12 (`refine:vlm:CKPT`, what the agent drives)",
     "planning-tower-mirror": "Ours, the agent's planning adapter in sessions 14-23 (`planning-tower`) asked on each depth image and on its mirror image (goal mirrored), the two plans averaged where every keypoint pair is within 1.0 m (session 15, beyond the paper; `mirror:vlm:CKPT`, an option)",
@@ -100,9 +100,9 @@ LOSS_ROWS = ("planning-soup-oc-refine", "planning-soup-oc", "planning-onpolicy2-
              "planning-depth-cosine", "planning-sim-labelfree", "planning-sim", "iplanner-recipe", "vlm-sim", "lossopt-g0.5", "lossopt",
              "oracle", "straight", "refine-straight")
 LOSS_REFERENCE = "lossopt-g0.5"
-LOSS_LEARNED = "planning-new5"  # the shipped planning adapter (session 24)
-LOSS_REFINED = "planning-new5-refine"  # the same with run-time refinement on its depth image (session 12's)
-LOSS_VARIANTS = ("planning-soup-oc", "planning-onpolicy2", "planning-onpolicy", "planning-onpolicy-control", "planning-tower", "planning-tower-mirror", "planning-office", "planning-fresh", "planning-all-5m", "planning-all-4m", "planning-all-3m", "planning-all-2", "planning-all", "planning-balanced-long-2", "planning-extra", "planning-lora-all", "planning-lora-all-2", "planning-wide", "planning-balanced", "planning-balanced-long", "planning-extra-last", "planning-more", "planning-depth-distill-36", "planning-depth-distill-24-last", "planning-depth-distill-16", "planning-depth-distill", "planning-depth-distill-w4", "planning-depth-hard",
+LOSS_LEARNED = "planning-soup-oc"  # the shipped planning adapter (session 27)
+LOSS_REFINED = "planning-soup-oc-refine"  # the same with run-time refinement on its depth image (session 12's)
+LOSS_VARIANTS = ("planning-new5", "planning-onpolicy2", "planning-onpolicy", "planning-onpolicy-control", "planning-tower", "planning-tower-mirror", "planning-office", "planning-fresh", "planning-all-5m", "planning-all-4m", "planning-all-3m", "planning-all-2", "planning-all", "planning-balanced-long-2", "planning-extra", "planning-lora-all", "planning-lora-all-2", "planning-wide", "planning-balanced", "planning-balanced-long", "planning-extra-last", "planning-more", "planning-depth-distill-36", "planning-depth-distill-24-last", "planning-depth-distill-16", "planning-depth-distill", "planning-depth-distill-w4", "planning-depth-hard",
                  "planning-sim-labelfree", "planning-depth-cosine", "planning-sim")
 LOSS_BASELINE = "iplanner-recipe"
 
