@@ -547,13 +547,20 @@ paper_check_onpolicy() {  # session 27: the shipped adapter and planning-onpolic
   shipped_as_new5 && paper_check planning-new5 planning-onpolicy
 }
 paper_check_soup_oc() { paper_check planning-soup-oc; }  # the second candidate, beside them
+fear_soup_oc() {  # the shipped soup's fear threshold chosen on pooled validation among 0.5, 0.7 and 0.9 as in session 26,
+  # then paper once at it (the rule: fear_onpolicy's, written before any of these runs)
+  shipped_as_soup_oc
+  fear_thresholds planning-soup-oc "$RUNS/train/planning-soup-oc/last" 0.7 0.9
+}
 mirror_paper() {  # label checkpoint: the network's plans asked on each depth image and its mirror (session 15's option)
   [ -f "$RUNS/eval/paper/$1-mirror/results.json" ] || "$DL" eval --planner "mirror:vlm:$2" --scenario paper \
       --batch-episodes 8 --image-scale 0.5 --out "$RUNS/eval/paper/$1-mirror"
 }
 mirror_paper_new5() { shipped_as_new5 && mirror_paper planning-new5 "$RUNS/train/planning-new5/last"; }
 mirror_paper_onpolicy() { mirror_paper planning-onpolicy "$RUNS/train/planning-onpolicy/last"; }
-fear_sweep() {  # label checkpoint thresholds...: the network alone on the validation suites at other fear thresholds
+fear_thresholds() {  # label checkpoint thresholds...: the network alone on the validation suites at other fear thresholds
+  # (named fear_sweep until session 27, when the session-6 step of that name, defined further down, was found to
+  # replace it: a rerun of fear_onpolicy ran the session-6 sweep)
   local label=$1 ck=$2 f suite
   shift 2
   for f in "$@"; do
@@ -566,8 +573,8 @@ fear_sweep() {  # label checkpoint thresholds...: the network alone on the valid
 fear_onpolicy() {  # session 26: the on-policy network fear-stops half the indoor episodes; its threshold and the
   # shipped one's chosen on pooled validation among the thresholds both were run at (0.5, 0.7, 0.9), then paper once
   shipped_as_new5
-  fear_sweep planning-onpolicy "$RUNS/train/planning-onpolicy/last" 0.7 0.9 1.0
-  fear_sweep planning-new5 "$RUNS/train/planning-new5/last" 0.9 0.7
+  fear_thresholds planning-onpolicy "$RUNS/train/planning-onpolicy/last" 0.7 0.9 1.0
+  fear_thresholds planning-new5 "$RUNS/train/planning-new5/last" 0.9 0.7
   local l
   for l in planning-onpolicy planning-new5; do
     [ -f "$RUNS/eval/paper/$l-f0.9/results.json" ] || "$DL" eval --planner "vlm:$RUNS/train/$l/last" --scenario paper \
