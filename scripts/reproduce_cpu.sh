@@ -533,6 +533,22 @@ check_planning_soup3() {
   check_planning_last planning-soup3 "$RUNS/eval/loss_gap_s27/soup3_mirror.json"
 }
 agent_planning_soup3() { agent_planning_candidate soup3; }
+# A fourth sibling, sib2's control (as the control is planning-onpolicy's): one pass from new5 on the collected folders of
+# the 40 worlds of the second round, and the mean of the four siblings
+collect_sib3() { WORLDS="$ONPOLICY2_WORLDS" collect; }
+train_planning_sib3() { shipped_as_new5 && new_worlds_pass planning-sib3 "$ONPOLICY2_WORLDS" new5; }
+train_planning_soup4() {
+  local out="$RUNS/train/planning-soup4" t="$RUNS/train"
+  [ -d "$out/last" ] || { mkdir -p "$out" && "$DL" model average "$t/planning-onpolicy/last" \
+      "$t/planning-onpolicy-control/last" "$t/planning-sib2/last" "$t/planning-sib3/last" --out "$out/last"; }
+}
+check_planning_soup4() {
+  local vl="$RUNS/eval/val-large/planning-soup4"
+  [ -f "$vl/results.json" ] || "$DL" eval --planner "vlm:$RUNS/train/planning-soup4/last" --scenario val-large \
+      --batch-episodes 8 --image-scale 0.5 --out "$vl"
+  check_planning_last planning-soup4 "$RUNS/eval/loss_gap_s27/soup4_mirror.json"
+}
+agent_planning_soup4() { agent_planning_candidate soup4; }
 paper_check() {  # label...: planning-LABEL's last weights on paper-check, the network alone and refined as the agent drives
   local l pc="$RUNS/eval/paper-check"
   for l in "$@"; do
