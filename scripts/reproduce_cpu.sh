@@ -757,11 +757,14 @@ grounding() {
       --out "$RUNS/train/grounding-sim" --epochs 40 --batch-size 8 --lr 1e-3 --patience 4 --max-minutes 40 --seed 0 --cpu
 }
 
+collect_grounding_data2() {  # session 4's view set: 14 training worlds, the held-out office/campus/indoor:900
+  local worlds="office:1 office:2 office:3 office:4 campus:1 campus:2 campus:3 campus:4 indoor:1 indoor:2 indoor:3 warehouse:1 forest:1 maze:1"
+  [ -d "$RUNS/grounding_data2/train" ] || "$DL" grounding collect --worlds $worlds --val-worlds office:900 campus:900 \
+      indoor:900 --out "$RUNS/grounding_data2" --views 250 --size 320 180 --seed 11 --paraphrase-split
+}
 grounding_depth() {  # session 4: the grounding adapter on tiny-sim-depth, samples with every query kind (the shipped one)
   local data="$RUNS/grounding_data2"
-  local worlds="office:1 office:2 office:3 office:4 campus:1 campus:2 campus:3 campus:4 indoor:1 indoor:2 indoor:3 warehouse:1 forest:1 maze:1"
-  [ -d "$data/train" ] || "$DL" grounding collect --worlds $worlds --val-worlds office:900 campus:900 indoor:900 \
-      --out "$data" --views 250 --size 320 180 --seed 11 --paraphrase-split
+  collect_grounding_data2
   [ -d "$RUNS/train/grounding-depthtower/best" ] || "$DL" train --planner grounding --backbone "$TINY_SIM_DEPTH" \
       --data "$data/train" --val-data "$data/val" --out "$RUNS/train/grounding-depthtower" --epochs 40 --batch-size 8 \
       --lr 1e-3 --patience 4 --max-minutes 45 --seed 0 --cpu
@@ -835,23 +838,29 @@ realworld_check_augment_more() {  # it held realworld at 16/35: realworld-check,
   agent_grounding augment-more "$RUNS/train/grounding-augment-more/best" realworld-check
 }
 grounding_augment_more_views() { grounding_views augment-more "$RUNS/train/grounding-augment-more/best"; }
+collect_grounding_data7() {
+  [ -d "$RUNS/grounding_data7/train" ] || "$DL" grounding collect --worlds office:34 office:35 office:36 office:37 \
+      office:38 office:39 office:40 office:41 office:42 campus:16 campus:17 indoor:14 indoor:15 warehouse:6 \
+      --out "$RUNS/grounding_data7" --views 250 --size 320 180 --seed 29 --paraphrase-split
+}
 grounding_augment_more() {  # a new view set (14 worlds never used, 9 offices) beside grounding_data2, 40 minutes with
   # the same augmentation from grounding-augment's best epoch at 3e-4: do more views pay once they are augmented?
   local more="$RUNS/grounding_data7" out="$RUNS/train/grounding-augment-more"
-  [ -d "$more/train" ] || "$DL" grounding collect --worlds office:34 office:35 office:36 office:37 office:38 office:39 \
-      office:40 office:41 office:42 campus:16 campus:17 indoor:14 indoor:15 warehouse:6 --out "$more" --views 250 \
-      --size 320 180 --seed 29 --paraphrase-split
+  collect_grounding_data7
   [ -d "$out/best" ] || train_grounding_more "$out" 40 --data "$RUNS/grounding_data2/train" "$more/train" \
       --val-data "$RUNS/grounding_data2/val" --lr 3e-4 --init-from "$RUNS/train/grounding-augment/best" \
       --backbone tiny-sim-depth --mirror-augment 0.5 --shift-augment 8
 }
 # Session 21: one more augmented view set (16 worlds never used, 12 offices), 40 minutes from grounding-augment-more's
 # best on the three sets at 3e-4: does a third set still pay?
+collect_grounding_data8() {
+  [ -d "$RUNS/grounding_data8/train" ] || "$DL" grounding collect --worlds office:43 office:44 office:45 office:46 \
+      office:47 office:48 office:49 office:50 office:51 office:52 office:53 office:54 campus:18 campus:19 indoor:16 \
+      indoor:17 --out "$RUNS/grounding_data8" --views 250 --size 320 180 --seed 31 --paraphrase-split
+}
 grounding_augment_more2() {
   local more="$RUNS/grounding_data8" out="$RUNS/train/grounding-augment-more2"
-  [ -d "$more/train" ] || "$DL" grounding collect --worlds office:43 office:44 office:45 office:46 office:47 office:48 \
-      office:49 office:50 office:51 office:52 office:53 office:54 campus:18 campus:19 indoor:16 indoor:17 --out "$more" \
-      --views 250 --size 320 180 --seed 31 --paraphrase-split
+  collect_grounding_data8
   [ -d "$out/best" ] || train_grounding_more "$out" 40 --data "$RUNS/grounding_data2/train" "$RUNS/grounding_data7/train" \
       "$more/train" --val-data "$RUNS/grounding_data2/val" --lr 3e-4 \
       --init-from "$RUNS/train/grounding-augment-more/best" --backbone tiny-sim-depth --mirror-augment 0.5 --shift-augment 8
@@ -885,10 +894,14 @@ realworld_check_augment_five() {
 grounding_augment_five_views() { grounding_views augment-five "$RUNS/train/grounding-augment-five/best"; }
 # Session 21, after them: a fourth augmented view set (grounding_data11: 16 more worlds, 12 offices) and 40 minutes from
 # grounding-augment-more2's best on the three sets it saw plus the new one (a candidate: realworld 18/35, check 31/70)
+collect_grounding_data11() {
+  [ -d "$RUNS/grounding_data11/train" ] || "$DL" grounding collect --worlds $(for i in $(seq 79 90); do \
+      printf 'office:%s ' "$i"; done) campus:24 campus:25 indoor:22 indoor:23 --out "$RUNS/grounding_data11" --views 250 \
+      --size 320 180 --seed 43 --paraphrase-split
+}
 grounding_augment_six() {
-  local more="$RUNS/grounding_data11" out="$RUNS/train/grounding-augment-six" set sets=()
-  [ -d "$more/train" ] || "$DL" grounding collect --worlds $(for i in $(seq 79 90); do printf 'office:%s ' "$i"; done) \
-      campus:24 campus:25 indoor:22 indoor:23 --out "$more" --views 250 --size 320 180 --seed 43 --paraphrase-split
+  local out="$RUNS/train/grounding-augment-six" set sets=()
+  collect_grounding_data11
   for set in 2 7 8 11; do sets+=("$RUNS/grounding_data$set/train"); done
   [ -d "$out/best" ] || train_grounding_more "$out" 40 --data "${sets[@]}" --val-data "$RUNS/grounding_data2/val" \
       --lr 3e-4 --init-from "$RUNS/train/grounding-augment-more2/best" --backbone tiny-sim-depth \
@@ -897,6 +910,39 @@ grounding_augment_six() {
 realworld_augment_six() { agent_grounding augment-six "$RUNS/train/grounding-augment-six/best" realworld; }
 realworld_check_augment_six() { agent_grounding augment-six "$RUNS/train/grounding-augment-six/best" realworld-check; }
 grounding_augment_six_views() { grounding_views augment-six "$RUNS/train/grounding-augment-six/best"; }
+# Session 27: the planner's soup of siblings, for grounding. The session-22 soup averaged a chain (more2, six = more2 +
+# 40 min, seven = six + 40 min); here a sibling of six: the same 40 minutes from more2 on sets 2, 7, 8 and another new
+# set (data12: 12 offices, 2 campus, 2 indoor no set has used; seed 47), and the means, chosen on the selection set
+grounding_sibling_sets() {  # the view sets six was trained on, the selection set, data12; more2 and six from the package
+  # and the candidates folder where their runs are gone
+  local t="$RUNS/train"
+  [ -d "$t/grounding-augment-more2/best" ] || cp -r src/dearllava/assets/checkpoints/grounding "$t/grounding-augment-more2/best"
+  [ -d "$t/grounding-augment-six/best" ] || cp -r docs/results/candidates/grounding-augment-six "$t/grounding-augment-six/best"
+  collect_grounding_data2 && collect_grounding_data7 && collect_grounding_data8 && collect_grounding_data11
+  grounding_select_set
+  [ -d "$RUNS/grounding_data12/train" ] || "$DL" grounding collect --worlds $(for i in $(seq 91 102); do \
+      printf 'office:%s ' "$i"; done) campus:26 campus:27 indoor:24 indoor:25 --out "$RUNS/grounding_data12" --views 250 \
+      --size 320 180 --seed 47 --paraphrase-split
+}
+grounding_sib12() {
+  local set sets=()
+  for set in 2 7 8 12; do sets+=("$RUNS/grounding_data$set/train"); done
+  [ -d "$RUNS/train/grounding-sib12/best" ] || train_grounding_more "$RUNS/train/grounding-sib12" 40 --data "${sets[@]}" \
+      --val-data "$RUNS/grounding_data2/val" --lr 3e-4 --init-from "$RUNS/train/grounding-augment-more2/best" \
+      --backbone tiny-sim-depth --mirror-augment 0.5 --shift-augment 8
+}
+grounding_sibling_soups() {  # the two siblings' mean and the mean with their start, beside the three on the selection set
+  local t="$RUNS/train"
+  [ -d "$t/grounding-soup-six-sib12" ] || "$DL" model average "$t/grounding-augment-six/best" "$t/grounding-sib12/best" \
+      --out "$t/grounding-soup-six-sib12"
+  [ -d "$t/grounding-soup-more2-six-sib12" ] || "$DL" model average "$t/grounding-augment-more2/best" \
+      "$t/grounding-augment-six/best" "$t/grounding-sib12/best" --out "$t/grounding-soup-more2-six-sib12"
+  soup_select_eval more2 "$t/grounding-augment-more2/best"
+  soup_select_eval six "$t/grounding-augment-six/best"
+  soup_select_eval sib12 "$t/grounding-sib12/best"
+  soup_select_eval soup-six-sib12 "$t/grounding-soup-six-sib12"
+  soup_select_eval soup-more2-six-sib12 "$t/grounding-soup-more2-six-sib12"
+}
 # Session 22: "not found" by the views' vote (MirrorConfig.not_found_votes, navigate/grounding eval --not-found-votes K).
 # One evaluation that grounds every view gives every vote count (scripts/not_found_votes.py re-fuses its views); the
 # count is chosen on a selection set of three worlds no other set uses (office/campus/indoor:901), then measured on the
