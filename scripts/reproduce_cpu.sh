@@ -927,9 +927,10 @@ grounding_sibling_sets() {  # the view sets six was trained on, the selection se
 grounding_sib12() {
   local set sets=()
   for set in 2 7 8 12; do sets+=("$RUNS/grounding_data$set/train"); done
-  [ -d "$RUNS/train/grounding-sib12/best" ] || train_grounding_more "$RUNS/train/grounding-sib12" 40 --data "${sets[@]}" \
+  # one pass, as six's best/ is its first epoch (4,392 steps of its 40 minutes), so the machine's load does not set the dose
+  [ -d "$RUNS/train/grounding-sib12/best" ] || train_grounding_more "$RUNS/train/grounding-sib12" 120 --data "${sets[@]}" \
       --val-data "$RUNS/grounding_data2/val" --lr 3e-4 --init-from "$RUNS/train/grounding-augment-more2/best" \
-      --backbone tiny-sim-depth --mirror-augment 0.5 --shift-augment 8
+      --backbone tiny-sim-depth --mirror-augment 0.5 --shift-augment 8 --epochs 1
 }
 grounding_sibling_soups() {  # the two siblings' mean and the mean with their start, beside the three on the selection set
   local t="$RUNS/train"
