@@ -485,17 +485,20 @@ check_planning_onpolicy2() { check_planning_last planning-onpolicy2 "$RUNS/eval/
 agent_planning_onpolicy2() { agent_planning_candidate onpolicy2; }
 # Session 27: the uniform weight mean of two siblings, planning-onpolicy and its control (each one pass from new5's last
 # weights, on different frames), judged by the session-26 rule like any next candidate
-train_planning_soup_oc() {
-  local out="$RUNS/train/planning-soup-oc"
-  [ -d "$out/last" ] || { mkdir -p "$out" && "$DL" model average "$RUNS/train/planning-onpolicy/last" \
-      "$RUNS/train/planning-onpolicy-control/last" --out "$out/last"; }
+planning_mean() {  # label checkpoint...: their uniform weight mean as planning-LABEL's last weights
+  local out="$RUNS/train/planning-$1"; shift
+  [ -d "$out/last" ] || { mkdir -p "$out" && "$DL" model average "$@" --out "$out/last"; }
 }
-check_planning_soup_oc() {  # val-large (the passes had it from training) beside check_planning_last's rows
-  local vl="$RUNS/eval/val-large/planning-soup-oc"
-  [ -f "$vl/results.json" ] || "$DL" eval --planner "vlm:$RUNS/train/planning-soup-oc/last" --scenario val-large \
+check_planning_mean() {  # label: val-large (the passes had it from training) beside check_planning_last's rows
+  local vl="$RUNS/eval/val-large/planning-$1"
+  [ -f "$vl/results.json" ] || "$DL" eval --planner "vlm:$RUNS/train/planning-$1/last" --scenario val-large \
       --batch-episodes 8 --image-scale 0.5 --out "$vl"
-  mkdir -p "$RUNS/eval/loss_gap_s27" && check_planning_last planning-soup-oc "$RUNS/eval/loss_gap_s27/soup_oc_mirror.json"
+  mkdir -p "$RUNS/eval/loss_gap_s27" && check_planning_last "planning-$1" "$RUNS/eval/loss_gap_s27/${1//-/_}_mirror.json"
 }
+train_planning_soup_oc() {
+  planning_mean soup-oc "$RUNS/train/planning-onpolicy/last" "$RUNS/train/planning-onpolicy-control/last"
+}
+check_planning_soup_oc() { check_planning_mean soup-oc; }
 agent_planning_soup_oc() { agent_planning_candidate soup-oc; }
 ship_planning_soup_oc() {  # session 27: planning-soup-oc passed the session-26 rule (pooled validation 0.610, paper 0.660
   # with 8.9% collisions, refined paper 0.810 with 1.2%, the agent suites tied) and had the higher network SPL on
@@ -522,32 +525,21 @@ train_planning_sib2() {
   new_worlds_pass planning-sib2 "$(for w in $ONPOLICY2_WORLDS; do printf 'data_onpolicy2/%s ' "${w/:/_}"; done)$ONPOLICY2_REGULAR" new5
 }
 train_planning_soup3() {  # the mean of new5's three sibling passes
-  local out="$RUNS/train/planning-soup3" t="$RUNS/train"
-  [ -d "$out/last" ] || { mkdir -p "$out" && "$DL" model average "$t/planning-onpolicy/last" \
-      "$t/planning-onpolicy-control/last" "$t/planning-sib2/last" --out "$out/last"; }
+  local t="$RUNS/train"
+  planning_mean soup3 "$t/planning-onpolicy/last" "$t/planning-onpolicy-control/last" "$t/planning-sib2/last"
 }
-check_planning_soup3() {
-  local vl="$RUNS/eval/val-large/planning-soup3"
-  [ -f "$vl/results.json" ] || "$DL" eval --planner "vlm:$RUNS/train/planning-soup3/last" --scenario val-large \
-      --batch-episodes 8 --image-scale 0.5 --out "$vl"
-  check_planning_last planning-soup3 "$RUNS/eval/loss_gap_s27/soup3_mirror.json"
-}
+check_planning_soup3() { check_planning_mean soup3; }
 agent_planning_soup3() { agent_planning_candidate soup3; }
 # A fourth sibling, sib2's control (as the control is planning-onpolicy's): one pass from new5 on the collected folders of
 # the 40 worlds of the second round, and the mean of the four siblings
 collect_sib3() { WORLDS="$ONPOLICY2_WORLDS" collect; }
 train_planning_sib3() { shipped_as_new5 && new_worlds_pass planning-sib3 "$ONPOLICY2_WORLDS" new5; }
 train_planning_soup4() {
-  local out="$RUNS/train/planning-soup4" t="$RUNS/train"
-  [ -d "$out/last" ] || { mkdir -p "$out" && "$DL" model average "$t/planning-onpolicy/last" \
-      "$t/planning-onpolicy-control/last" "$t/planning-sib2/last" "$t/planning-sib3/last" --out "$out/last"; }
+  local t="$RUNS/train"
+  planning_mean soup4 "$t/planning-onpolicy/last" "$t/planning-onpolicy-control/last" "$t/planning-sib2/last" \
+      "$t/planning-sib3/last"
 }
-check_planning_soup4() {
-  local vl="$RUNS/eval/val-large/planning-soup4"
-  [ -f "$vl/results.json" ] || "$DL" eval --planner "vlm:$RUNS/train/planning-soup4/last" --scenario val-large \
-      --batch-episodes 8 --image-scale 0.5 --out "$vl"
-  check_planning_last planning-soup4 "$RUNS/eval/loss_gap_s27/soup4_mirror.json"
-}
+check_planning_soup4() { check_planning_mean soup4; }
 agent_planning_soup4() { agent_planning_candidate soup4; }
 paper_check() {  # label...: planning-LABEL's last weights on paper-check, the network alone and refined as the agent drives
   local l pc="$RUNS/eval/paper-check"
