@@ -559,6 +559,10 @@ fear_soup_oc() {  # the shipped soup's fear threshold chosen on pooled validatio
   # then paper once at it (the rule: fear_onpolicy's, written before any of these runs)
   shipped_as_soup_oc
   fear_thresholds planning-soup-oc "$RUNS/train/planning-soup-oc/last" 0.7 0.9
+  # chosen: 0.9 (pooled validation 0.698, against 0.667 at 0.7 and 0.610 at 0.5)
+  [ -f "$RUNS/eval/paper/planning-soup-oc-f0.9/results.json" ] || "$DL" eval --planner \
+      "vlm:$RUNS/train/planning-soup-oc/last" --scenario paper --fear-threshold 0.9 --batch-episodes 8 --image-scale 0.5 \
+      --out "$RUNS/eval/paper/planning-soup-oc-f0.9"
 }
 mirror_paper() {  # label checkpoint: the network's plans asked on each depth image and its mirror (session 15's option)
   [ -f "$RUNS/eval/paper/$1-mirror/results.json" ] || "$DL" eval --planner "mirror:vlm:$2" --scenario paper \
