@@ -502,8 +502,9 @@ check_planning_soup_oc() { check_planning_mean soup-oc; }
 agent_planning_soup_oc() { agent_planning_candidate soup-oc; }
 ship_planning_soup_oc() {  # session 27: planning-soup-oc passed the session-26 rule (pooled validation 0.610, paper 0.660
   # with 8.9% collisions, refined paper 0.810 with 1.2%, the agent suites tied) and had the higher network SPL on
-  # paper-check of the two candidates: it becomes the shipped adapter (no selection.json: no run chose it), the tower named
-  # as the grounding adapter names it, the averaged runs named relative to the repository, its agent runs the shipped ones
+  # paper-check of the two candidates: it becomes the shipped adapter (no selection.json: no run chose it; session 27
+  # then wrote the rule's figures into its shipped.json by hand), the tower named as the
+  # grounding adapter names it, the averaged runs named relative to the repository, its agent runs the shipped ones
   local dst=src/dearllava/assets/checkpoints/planning suite
   rm -rf "$dst" && cp -r "$RUNS/train/planning-soup-oc/last" "$dst"
   sed -i 's#"[^"]*/backbones/tiny-sim-depth"#"tiny-sim-depth"#g' "$dst/config.json" "$dst/adapter/adapter_config.json"
