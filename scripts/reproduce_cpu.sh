@@ -941,6 +941,21 @@ grounding_sibling_soups() {  # the two siblings' mean and the mean with their st
   soup_select_eval soup-six-sib12 "$t/grounding-soup-six-sib12"
   soup_select_eval soup-more2-six-sib12 "$t/grounding-soup-more2-six-sib12"
 }
+grounding_sibling_candidate() {  # the mean with the higher one-view acc@IoU>=0.5 on the selection set: held-out, one view
+  # and six by consensus, then the agent suites (session 13's rule: neither lower than the shipped 17/35 and 34/70, one
+  # higher)
+  local e="$RUNS/eval/grounding" label
+  label=$("$(dirname "$DL")/python" -c 'import json, sys
+acc = {l: json.load(open(f"{sys.argv[1]}/select_soup-{l}.json"))["accuracy_iou50"] for l in sys.argv[2:]}
+print(max(acc, key=acc.get))' "$e" six-sib12 more2-six-sib12)
+  echo "[grounding] candidate: the mean $label"
+  [ -f "$e/soup_${label}_heldout.json" ] || "$DL" grounding eval --checkpoint "$RUNS/train/grounding-soup-$label" \
+      --data "$RUNS/grounding_data2/val" --out "$e/soup_${label}_heldout.json"
+  agent_grounding "soup-$label" "$RUNS/train/grounding-soup-$label" realworld realworld-check
+  [ -f "$e/soup_${label}_views6c_heldout.json" ] || "$DL" grounding eval --checkpoint "$RUNS/train/grounding-soup-$label" \
+      --data "$RUNS/grounding_data2/val" --mirror --view-shift 8 --shift-mirror --fuse consensus \
+      --out "$e/soup_${label}_views6c_heldout.json"
+}
 # Session 22: "not found" by the views' vote (MirrorConfig.not_found_votes, navigate/grounding eval --not-found-votes K).
 # One evaluation that grounds every view gives every vote count (scripts/not_found_votes.py re-fuses its views); the
 # count is chosen on a selection set of three worlds no other set uses (office/campus/indoor:901), then measured on the
