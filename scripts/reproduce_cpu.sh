@@ -571,6 +571,12 @@ mirror_paper() {  # label checkpoint: the network's plans asked on each depth im
 }
 mirror_paper_new5() { shipped_as_new5 && mirror_paper planning-new5 "$RUNS/train/planning-new5/last"; }
 mirror_paper_onpolicy() { mirror_paper planning-onpolicy "$RUNS/train/planning-onpolicy/last"; }
+mirror_paper_soup_oc() { mirror_paper planning-soup-oc "$RUNS/train/planning-soup-oc/last"; }  # session 27, the shipped mean
+hunter_refine_soup_oc() {  # session 27: the shipped mean's refined plans on the Hunter SE, as hunter_refine_new5
+  [ -f "$RUNS/eval/paper_hunter/planning-soup-oc-refine/results.json" ] || "$DL" eval --planner \
+      "refine:vlm:$RUNS/train/planning-soup-oc/last" --scenario paper --robot hunter --batch-episodes 8 --image-scale 0.5 \
+      --out "$RUNS/eval/paper_hunter/planning-soup-oc-refine"
+}
 fear_thresholds() {  # label checkpoint thresholds...: the network alone on the validation suites at other fear thresholds
   # (named fear_sweep until session 27, when the session-6 step of that name, defined further down, was found to
   # replace it: a rerun of fear_onpolicy ran the session-6 sweep)
