@@ -914,11 +914,13 @@ realworld_augment_six() { agent_grounding augment-six "$RUNS/train/grounding-aug
 realworld_check_augment_six() { agent_grounding augment-six "$RUNS/train/grounding-augment-six/best" realworld-check; }
 grounding_augment_six_views() { grounding_views augment-six "$RUNS/train/grounding-augment-six/best"; }
 # Session 27: the planner's soup of siblings, for grounding. The session-22 soup averaged a chain (more2, six = more2 +
-# 40 min, seven = six + 40 min); here a sibling of six: the same 40 minutes from more2 on sets 2, 7, 8 and another new
-# set (data12: 12 offices, 2 campus, 2 indoor no set has used; seed 47), and the means, chosen on the selection set
+# 40 min, seven = six + 40 min); here a sibling of six: one pass from more2 (six's best/ is its first) on sets 2, 7, 8 and
+# another new set (data12: 12 offices, 2 campus, 2 indoor no set has used; seed 47), and the means, chosen on the
+# selection set
 grounding_sibling_sets() {  # the view sets six was trained on, the selection set, data12; more2 and six from the package
   # and the candidates folder where their runs are gone
   local t="$RUNS/train"
+  mkdir -p "$t/grounding-augment-more2" "$t/grounding-augment-six"
   [ -d "$t/grounding-augment-more2/best" ] || cp -r src/dearllava/assets/checkpoints/grounding "$t/grounding-augment-more2/best"
   [ -d "$t/grounding-augment-six/best" ] || cp -r docs/results/candidates/grounding-augment-six "$t/grounding-augment-six/best"
   collect_grounding_data2 && collect_grounding_data7 && collect_grounding_data8 && collect_grounding_data11
@@ -947,9 +949,9 @@ grounding_sibling_soups() {  # the two siblings' mean and the mean with their st
   soup_select_eval soup-six-sib12 "$t/grounding-soup-six-sib12"
   soup_select_eval soup-more2-six-sib12 "$t/grounding-soup-more2-six-sib12"
 }
-grounding_sibling_candidate() {  # the mean with the higher one-view acc@IoU>=0.5 on the selection set: held-out, one view
-  # and six by consensus, then the agent suites (session 13's rule: neither lower than the shipped 17/35 and 34/70, one
-  # higher)
+grounding_sibling_candidate() {  # the mean with the higher one-view acc@IoU>=0.5 on the selection set: held-out with one
+  # view, the agent suites (session 13's rule: neither lower than the shipped 17/35 and 34/70, one higher), then held-out
+  # with six views by consensus
   local e="$RUNS/eval/grounding" label
   label=$("$(dirname "$DL")/python" -c 'import json, sys
 acc = {l: json.load(open(f"{sys.argv[1]}/select_soup-{l}.json"))["accuracy_iou50"] for l in sys.argv[2:]}
