@@ -437,6 +437,8 @@ def read_segment_starts(path: str | os.PathLike, num_frames: int) -> tuple[int, 
 def map_name_for_world(world_name: str) -> str:
     """The cost-map name a simulator world's folder is written with (``office:3`` -> ``office_3``)."""
     return world_name.replace(":", "_").replace("/", "_")
+
+
 class EnvFolderWriter:
     """Write an iPlanner environment folder frame by frame.
 

@@ -403,8 +403,8 @@ def write_results(runs: Path, out_md: Path, figures: Path | None = None, command
               loss_section(paper, load_loss_gaps(runs), load_paper_runs(runs, "paper_hunter")), ""]
     check = load_paper_runs(runs, "paper-check")
     if check:
-        parts += ["## A second draw of the test (`paper-check`: the `paper` protocol on 8 other evaluation worlds, "
-                  "indoor and forest 1002-1005, 336 episodes; point robot)", "", paper_check_section(check), ""]
+        parts += [("## A second draw of the test (`paper-check`: the `paper` protocol on 8 other evaluation worlds, "
+                   "indoor and forest 1002-1005, 336 episodes; point robot)"), "", paper_check_section(check), ""]
     missing = [label for label in ("iplanner", "vlm", "vlm-mean", "vlm-rgb", *EXTRA_ROWS) if label not in paper]
     learned_rows = [x for x in LOSS_ROWS if x not in (*EXTRA_ROWS, "oracle", "straight")]
     parts += ["## SPL on the `paper` suite (168 episodes: 2 indoor + 2 forest scenarios, 42 goals each)", "",
